@@ -1,0 +1,37 @@
+# LatentHuman for Blender: every set-up step a fresh clone needs.
+#   make test     create .venv if missing, install everything, run the default tests
+#   make demo     the main job: run the whole product headless (see README)
+PYTHON ?= python3.11
+VENV ?= .venv
+PY := $(VENV)/bin/python
+BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
+
+.PHONY: setup test test-all lint extension validate clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[train,dev]'
+	touch $@
+
+test: setup
+	$(PY) -m pytest -q
+
+test-all: setup
+	$(PY) -m pytest -q -m ''
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+validate: setup
+	$(PY) $(BLENDER_EXT) validate .
+
+extension: setup validate
+	mkdir -p dist
+	rm -f dist/latenthuman-$(VERSION).zip
+	$(PY) $(BLENDER_EXT) build --source-dir . --output-filepath dist/latenthuman-$(VERSION).zip
+
+clean:
+	rm -rf dist build *.egg-info

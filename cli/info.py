@@ -1,0 +1,39 @@
+"""``latenthuman info``: versions of the pieces and where the shipped model is."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata as md
+import json
+import platform
+
+from .. import __version__
+from ..core.dependencies import dependency_report
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="show versions, dependencies and the default checkpoint")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    report = {
+        "latenthuman": __version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "dependencies": dependency_report(),
+    }
+    try:
+        report["bpy"] = md.version("bpy")
+    except md.PackageNotFoundError:
+        report["bpy"] = None
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"latenthuman {report['latenthuman']} (Python {report['python']}, {report['platform']})")
+    print(f"  bpy module: {report['bpy'] or 'not installed'}")
+    for name, info in report["dependencies"].items():
+        state = info["version"] or f"MISSING ({info['hint']})"
+        print(f"  {name:14s} {state}")
+    return 0

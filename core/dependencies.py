@@ -1,0 +1,47 @@
+"""Which optional Python packages are importable, without importing them (cheap, bpy-free).
+
+Used by ``latenthuman info`` and by the add-on's panels and preferences, which must load and
+explain what is missing when Blender's Python lacks torch.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import importlib.util
+
+#: import name -> (distribution name, pinned requirement, what needs it)
+REQUIRED: dict[str, tuple[str, str, str]] = {
+    "torch": ("torch", "torch==2.13.0", "the body model, fitting and tracking"),
+    "numpy": ("numpy", "numpy>=1.26,<2", "everything"),
+    "scipy": ("scipy", "scipy>=1.11", "fitting (KD-trees) and retargeting"),
+    "skimage": ("scikit-image", "scikit-image>=0.22", "mesh extraction (marching cubes)"),
+    "trimesh": ("trimesh", "trimesh>=4.0", "scan import, sampling and metrics"),
+    "roma": ("roma", "roma>=1.5", "rotation conversions"),
+}
+
+
+def is_available(import_name: str) -> bool:
+    return importlib.util.find_spec(import_name) is not None
+
+
+def dependency_report() -> dict[str, dict[str, str | None]]:
+    """{import name: {"version": str or None, "requirement": str, "hint": str}}."""
+    out: dict[str, dict[str, str | None]] = {}
+    for name, (dist, requirement, purpose) in REQUIRED.items():
+        version = None
+        if is_available(name):
+            try:
+                version = md.version(dist)
+            except md.PackageNotFoundError:
+                version = "unknown"
+        out[name] = {
+            "version": version,
+            "requirement": requirement,
+            "hint": f"pip install '{requirement}' (needed for {purpose})",
+        }
+    return out
+
+
+def missing() -> list[str]:
+    """Import names of the required packages that are not importable."""
+    return [name for name in REQUIRED if not is_available(name)]

@@ -1,0 +1,51 @@
+"""Add-on preferences: checkpoint path, CPU threads, and the dependency status."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import IntProperty, StringProperty
+
+from ..core.dependencies import dependency_report
+
+#: the extension's package name ("bl_ext.<repo>.latenthuman" inside Blender)
+ADDON_PACKAGE = __name__.rpartition(".latenthuman_addon")[0]
+
+
+def get_preferences(context: bpy.types.Context | None = None):
+    context = context or bpy.context
+    addon = context.preferences.addons.get(ADDON_PACKAGE)
+    return addon.preferences if addon else None
+
+
+class LatentHumanPreferences(bpy.types.AddonPreferences):
+    bl_idname = ADDON_PACKAGE
+
+    checkpoint_path: StringProperty(  # type: ignore[valid-type]
+        name="Checkpoint",
+        description="Model checkpoint (.safetensors); empty uses the one shipped with the extension",
+        subtype="FILE_PATH",
+    )
+    cpu_threads: IntProperty(  # type: ignore[valid-type]
+        name="CPU Threads",
+        description="Threads for the body model (0 = PyTorch's default)",
+        default=0,
+        min=0,
+        max=256,
+    )
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.prop(self, "checkpoint_path")
+        layout.prop(self, "cpu_threads")
+        box = layout.box()
+        box.label(text="Python dependencies")
+        for name, info in dependency_report().items():
+            row = box.row()
+            if info["version"]:
+                row.label(text=f"{name} {info['version']}", icon="CHECKMARK")
+            else:
+                row.label(text=f"{name}: missing - {info['requirement']}", icon="ERROR")
+        box.operator("latenthuman.check_dependencies", icon="FILE_REFRESH")
+
+
+CLASSES: tuple[type, ...] = (LatentHumanPreferences,)

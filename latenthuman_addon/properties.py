@@ -1,0 +1,62 @@
+"""Properties saved in the .blend: per-object body settings and per-scene tool settings.
+
+Shape codes themselves are stored as ID properties on the body's armature (arrays of any
+length, saved with the file); these property groups hold the small, typed settings.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
+
+
+class LatentHumanBodyProperties(bpy.types.PropertyGroup):
+    """Marks an armature as a LatentHuman body and says where its codes came from."""
+
+    is_body: BoolProperty(name="Is LatentHuman Body", default=False)  # type: ignore[valid-type]
+    source: StringProperty(  # type: ignore[valid-type]
+        name="Source", description="How the shape was made (mean, random, identity, fit, file)"
+    )
+    checkpoint_id: StringProperty(  # type: ignore[valid-type]
+        name="Checkpoint", description="Identifier of the model the codes belong to"
+    )
+
+
+class LatentHumanSceneProperties(bpy.types.PropertyGroup):
+    """Tool settings shown in the N-panel."""
+
+    resolution: IntProperty(  # type: ignore[valid-type]
+        name="Resolution",
+        description="Marching-cubes grid resolution for body meshes",
+        default=128,
+        min=16,
+        max=1024,
+    )
+    shape_source: EnumProperty(  # type: ignore[valid-type]
+        name="Shape",
+        items=(
+            ("MEAN", "Mean", "The mean shape"),
+            ("RANDOM", "Random", "A random sample of the shape space"),
+            ("IDENTITY", "Training identity", "One of the model's training identities"),
+            ("FILE", "Code file", "A .npz code file written by 'latenthuman fit'"),
+        ),
+        default="MEAN",
+    )
+    heat_map: BoolProperty(  # type: ignore[valid-type]
+        name="Distance Heat-map",
+        description="Colour the scan by its distance to the fitted body",
+        default=True,
+    )
+
+
+CLASSES: tuple[type, ...] = (LatentHumanBodyProperties, LatentHumanSceneProperties)
+
+
+def register_pointers() -> None:
+    bpy.types.Object.latenthuman = PointerProperty(type=LatentHumanBodyProperties)
+    bpy.types.Scene.latenthuman = PointerProperty(type=LatentHumanSceneProperties)
+
+
+def unregister_pointers() -> None:
+    del bpy.types.Scene.latenthuman
+    del bpy.types.Object.latenthuman

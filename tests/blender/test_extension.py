@@ -1,0 +1,65 @@
+"""The built extension validates with Blender's own tool, installs into headless bpy, registers
+its operators, panels, properties and handlers, and unregisters all of them when disabled."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.blender
+
+HERE = pathlib.Path(__file__).parent
+
+
+def _blender_ext() -> pathlib.Path:
+    import sysconfig
+
+    path = pathlib.Path(sysconfig.get_paths()["platlib"]) / "bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py"
+    assert path.exists(), path
+    return path
+
+
+@pytest.fixture(scope="module")
+def extension_zip(repo_root, tmp_path_factory) -> pathlib.Path:
+    out = tmp_path_factory.mktemp("dist") / "latenthuman.zip"
+    tool = _blender_ext()
+    v = subprocess.run([sys.executable, tool, "validate", str(repo_root)], capture_output=True, text=True)
+    assert v.returncode == 0, v.stdout + v.stderr
+    b = subprocess.run(
+        [sys.executable, tool, "build", "--source-dir", str(repo_root), "--output-filepath", str(out)],
+        capture_output=True, text=True,
+    )
+    assert b.returncode == 0, b.stdout + b.stderr
+    return out
+
+
+def test_zip_excludes_tests_and_caches(extension_zip):
+    import zipfile
+
+    names = zipfile.ZipFile(extension_zip).namelist()
+    assert "blender_manifest.toml" in names and "__init__.py" in names
+    assert not [n for n in names if n.startswith(("tests/", ".venv/", ".git/", "dist/", "runs/", "out/"))]
+    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+
+
+def test_install_enable_disable_leaves_nothing(extension_zip):
+    proc = subprocess.run([sys.executable, str(HERE / "install_check.py"), str(extension_zip)],
+                          capture_output=True, text=True, timeout=300)
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert proc.returncode == 0 and line, proc.stdout[-2000:] + proc.stderr[-2000:]
+    r = json.loads(line[0][len("RESULT "):])
+    assert r["install_result"] == ["FINISHED"]
+    assert r["enabled"], "the extension did not enable on install"
+    during = r["during"]
+    assert "check_dependencies" in during["operators"]
+    assert {"LATENTHUMAN_PT_main", "LATENTHUMAN_PT_body", "LATENTHUMAN_PT_fit",
+            "LATENTHUMAN_PT_pose_motion"} <= set(during["panels"])
+    assert during["scene_property"] and during["object_property"]
+    assert any(h.endswith("on_load_post") for h in during["handlers"])
+    assert r["operator_result"] == ["FINISHED"]
+    assert r["disabled"]
+    # nothing left registered once disabled, and nothing was there before
+    assert r["after"] == r["before"]
+    assert r["after"]["operators"] == [] and r["after"]["panels"] == [] and r["after"]["handlers"] == []
