@@ -1,0 +1,97 @@
+"""``latenthuman data build|show``: training/evaluation data from the Anny body model."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import CommandError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("data", help="build training/evaluation data from Anny, or look at a sample")
+    dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+    b = dsub.add_parser("build", help="build (or resume) a sharded dataset of posed Anny bodies")
+    b.add_argument("--out", required=True, help="output folder")
+    b.add_argument("--identities", type=int, required=True, help="number of identities")
+    b.add_argument("--poses-per-identity", type=int, required=True)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--split", choices=("train", "test"), default="train",
+                   help="train: seen identities; test: unseen (every 10th) identities")
+    b.add_argument("--mocap-dir", help="folder of BVH/FBX clips; without it, procedural poses only")
+    b.add_argument("--surface-points", type=int, default=4000, help="M (paper: 4000)")
+    b.add_argument("--box-points", type=int, default=800, help="Q in total over the parts (paper: 800)")
+    b.add_argument("--samples-per-shard", type=int, default=64)
+    b.add_argument("--children", action="store_true", help="include teens and children (age 5+)")
+    b.add_argument("--no-local-changes", action="store_true", help="phenotypes only")
+    b.set_defaults(func=run_build)
+    s = dsub.add_parser("show", help="render a sample's surface points coloured by part")
+    s.add_argument("file", help="a dataset folder or one of its shard .npz files")
+    s.add_argument("--index", type=int, default=0, help="sample index inside the shard")
+    s.add_argument("--out", required=True, help="PNG to write")
+    s.set_defaults(func=run_show)
+
+
+def run_build(args: argparse.Namespace) -> int:
+    from ..core.dataset import BuildConfig, build
+    from ..core.sampling import SamplingConfig
+    from .progress import bar
+
+    for name in ("identities", "poses_per_identity", "surface_points", "samples_per_shard"):
+        if getattr(args, name) < 1:
+            raise CommandError(f"--{name.replace('_', '-')} must be at least 1")
+    if args.box_points < 24:
+        raise CommandError("--box-points must be at least 24 (one per part)")
+    cfg = BuildConfig(
+        identities=args.identities, poses_per_identity=args.poses_per_identity, seed=args.seed, split=args.split,
+        samples_per_shard=args.samples_per_shard, children=args.children, local_changes=not args.no_local_changes,
+        sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points),
+    )
+    mocap = None
+    if args.mocap_dir:
+        from ..core.mocap import load_mocap_corpus
+
+        mocap = load_mocap_corpus(args.mocap_dir)
+    total = args.identities * args.poses_per_identity
+    with bar(total, "posed bodies", unit="body") as pbar:
+        def progress(done: int, _total: int) -> None:
+            pbar.n = done
+            pbar.refresh()
+
+        manifest = build(args.out, cfg, mocap_poses=mocap, progress=progress)
+    stats = manifest.pop("_stats")
+    size = sum(f.stat().st_size for f in Path(args.out).glob("shard_*.npz"))
+    print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards, {size / 2**20:.1f} MiB; "
+          f"made {stats['made']} in {stats['seconds']:.1f} s ({stats['samples_per_s']:.2f} samples/s)")
+    return 0
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from ..core.anny_body import PHENOTYPES
+    from ..core.dataset import open_dataset
+    from ..core.plots import show_sample
+
+    path = Path(args.file)
+    if path.is_dir():
+        manifest = open_dataset(path)
+        if not manifest["shards"]:
+            raise CommandError(f"{path} holds no complete shard yet")
+        path = path / manifest["shards"][0]["file"]
+    if not path.exists():
+        raise CommandError(f"{path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            n = z["surf_points"].shape[0]
+            if not 0 <= args.index < n:
+                raise CommandError(f"--index {args.index} out of range: {path.name} holds {n} samples")
+            pts, parts = z["surf_points"][args.index], z["surf_parts"][args.index, :, 0]
+            phen = {k: round(float(v), 2) for k, v in zip(PHENOTYPES, z["phenotype"][args.index], strict=True)}
+            ident = int(z["identity"][args.index])
+    except (OSError, ValueError, KeyError) as exc:
+        raise CommandError(f"{path} is not a dataset shard ({exc})") from exc
+    show_sample(pts, parts, args.out, title=f"identity {ident}  {json.dumps(phen)}")
+    print(f"wrote {args.out}")
+    return 0
