@@ -1,0 +1,243 @@
+"""The piecewise SDF network of LatentHuman (paper section 3.2, Eqs. 1-3).
+
+One small MLP per body part b (24 parts, one per SMPL joint). A posed query point x is taken
+into part b's canonical frame, x_b = B_b^-1 x (Eq. 2's input), centred on the part's canonical
+bone midpoint and scaled, positionally encoded with coarse-to-fine annealing (Nerfies), and
+concatenated with the pose feature z_p^b = Pi_b(concat_j B_j^-1 t_0) (Eq. 1; t_0 = the posed
+root) and the shape code z_s. Each part MLP outputs a part SDF s_b (Eq. 2); the body SDF is
+SoftMin_b(lambda s_b) with lambda = 50 (Eq. 3).
+
+Parts are evaluated only where they can matter (:func:`candidate_parts`): the K parts whose
+capsules (bone segment + a per-part radius) are nearest to the point. Under SoftMin with
+lambda = 50 a part 0.1 m above the minimum weighs e^-5, so dropping far parts changes the blend
+by at most (1/lambda) log(1 + 24 e^(-lambda * gap)); tests measure the error against evaluating
+every part.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from .kinematics import forward_kinematics, invert_rigid
+from .skeleton import BONE_TAIL_CHILD, NUM_JOINTS, PARENTS
+
+
+@dataclass
+class ModelConfig:
+    num_parts: int = NUM_JOINTS
+    hidden: int = 64  #: width of each part MLP (paper: 64)
+    layers: int = 4  #: hidden layers per part (paper: 4)
+    shape_dim: int = 64  #: z_s (paper: 64)
+    pose_feature_dim: int = 32  #: z_p^b (paper: 32)
+    pe_frequencies: int = 6  #: positional-encoding bands
+    coord_scale_m: float = 0.25  #: canonical coordinates are divided by this before the MLP
+    softmin_lambda: float = 50.0  #: paper: 50
+    softplus_beta: float = 100.0  #: IGR's Softplus
+    candidates: int = 4  #: K parts evaluated per point
+    init_radius_m: float = 0.06  #: geometric init: each part starts as a sphere of this radius
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def bone_segments(joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Canonical bone segments (start, end), each (..., 24, 3): joint -> its tail child; leaves
+    (head, hands, feet) extend along their parent bone by 60 % of its length."""
+    start = joints
+    tails = list(BONE_TAIL_CHILD)
+    end = torch.empty_like(joints)
+    for j, c in enumerate(tails):
+        if c >= 0:
+            end[..., j, :] = joints[..., c, :]
+        else:
+            p = PARENTS[j]
+            end[..., j, :] = joints[..., j, :] + 0.6 * (joints[..., j, :] - joints[..., p, :])
+    return start, end
+
+
+def _point_segment_distance(x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """x (N, 3), a/b (P, 3) -> (N, P) distances to the segments."""
+    ab = b - a
+    t = ((x[:, None, :] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-12)[None]
+    closest = a[None] + t.clamp(0, 1)[..., None] * ab[None]
+    return (x[:, None, :] - closest).norm(dim=-1)
+
+
+def candidate_parts(
+    points: torch.Tensor, posed_start: torch.Tensor, posed_end: torch.Tensor, radius: torch.Tensor, k: int
+) -> torch.Tensor:
+    """(N, 3) posed points -> (N, k) part indices, nearest capsule first."""
+    d = _point_segment_distance(points, posed_start, posed_end) - radius[None]
+    return d.topk(k, dim=1, largest=False).indices
+
+
+class PartMLPs(nn.Module):
+    """24 weight-normalised MLPs evaluated as one batched module (weights (P, in, out))."""
+
+    def __init__(self, cfg: ModelConfig, in_dim: int, coord_dims: int, pe_dims: int) -> None:
+        super().__init__()
+        P, H = cfg.num_parts, cfg.hidden
+        dims = [in_dim] + [H] * cfg.layers + [1]
+        self.beta = cfg.softplus_beta
+        self.v = nn.ParameterList()
+        self.g = nn.ParameterList()
+        self.b = nn.ParameterList()
+        for li, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
+            w = torch.empty(P, d_in, d_out)
+            bias = torch.zeros(P, d_out)
+            if li == len(dims) - 2:  # last layer: SDF ~ |x| - r (Atzmon & Lipman's geometric init)
+                nn.init.normal_(w, mean=math.sqrt(math.pi) / math.sqrt(d_in), std=1e-4)
+                bias.fill_(-cfg.init_radius_m / cfg.coord_scale_m)
+            else:
+                nn.init.normal_(w, 0.0, math.sqrt(2.0) / math.sqrt(d_out))
+                if li == 0:  # IDR rule: only the raw coordinates drive the initial network
+                    w[:, coord_dims:, :] = 0.0
+            self.v.append(nn.Parameter(w))
+            self.g.append(nn.Parameter(w.norm(dim=1)))  # weight norm: W = g * V / ||V||
+            self.b.append(nn.Parameter(bias))
+        del pe_dims
+
+    def forward_part(self, part: int, h: torch.Tensor) -> torch.Tensor:
+        """h (n, in_dim) -> (n,) for one part."""
+        last = len(self.v) - 1
+        for li in range(len(self.v)):
+            v = self.v[li][part]
+            w = v * (self.g[li][part] / v.norm(dim=0).clamp_min(1e-12))
+            h = h @ w + self.b[li][part]
+            if li < last:
+                h = nn.functional.softplus(h, beta=self.beta)
+        return h[:, 0]
+
+
+class LatentHumanSDF(nn.Module):
+    """Body SDF conditioned on a shape code, canonical joints and a pose."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.pe_dims = 3 * 2 * cfg.pe_frequencies
+        in_dim = 3 + self.pe_dims + cfg.pose_feature_dim + cfg.shape_dim
+        self.mlps = PartMLPs(cfg, in_dim, coord_dims=3, pe_dims=self.pe_dims)
+        # Pi_b: R^{24x3} -> R^32 per part (Eq. 1), small init so the pose feature starts weak
+        self.pose_proj = nn.Parameter(torch.randn(cfg.num_parts, 3 * NUM_JOINTS, cfg.pose_feature_dim) * 1e-2)
+        self.pose_bias = nn.Parameter(torch.zeros(cfg.num_parts, cfg.pose_feature_dim))
+        self.register_buffer("part_radius", torch.full((cfg.num_parts,), 0.05))
+        self.register_buffer("pe_alpha", torch.tensor(float(cfg.pe_frequencies)))
+
+    # -- pieces -------------------------------------------------------------------------------
+    def pose_features(self, bone_transforms: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+        """(B, 24, 4, 4), (B, 3) -> (B, 24, 32): Eq. 1."""
+        inv = invert_rigid(bone_transforms)
+        t0 = (inv[..., :3, :3] @ root[:, None, :, None]).squeeze(-1) + inv[..., :3, 3]  # (B, 24, 3)
+        flat = t0.reshape(t0.shape[0], -1)  # (B, 72)
+        return torch.einsum("bi,pio->bpo", flat, self.pose_proj) + self.pose_bias
+
+    def encode(self, local: torch.Tensor) -> torch.Tensor:
+        """Scaled canonical coordinates (n, 3) -> [x, windowed sin/cos bands] (n, 3 + 6L)."""
+        L = self.cfg.pe_frequencies
+        freqs = (2.0 ** torch.arange(L, dtype=local.dtype, device=local.device)) * math.pi
+        ang = local[:, :, None] * freqs  # (n, 3, L)
+        j = torch.arange(L, dtype=local.dtype, device=local.device)
+        window = (1 - torch.cos(math.pi * (self.pe_alpha - j).clamp(0, 1))) / 2  # Nerfies' annealing
+        enc = torch.cat([torch.sin(ang) * window, torch.cos(ang) * window], dim=-1)
+        return torch.cat([local, enc.reshape(local.shape[0], -1)], dim=1)
+
+    def set_pe_progress(self, fraction: float) -> None:
+        self.pe_alpha.fill_(self.cfg.pe_frequencies * min(max(fraction, 0.0), 1.0))
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def part_sdf(
+        self,
+        points: torch.Tensor,
+        batch_index: torch.Tensor,
+        parts: torch.Tensor,
+        shape_codes: torch.Tensor,
+        joints: torch.Tensor,
+        bone_transforms: torch.Tensor,
+        pose_feat: torch.Tensor,
+        need_grad: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Part SDFs of point-part pairs.
+
+        points (N, 3) posed; batch_index (N,) which body; parts (N, K) which parts;
+        shape_codes (B, 64); joints (B, 24, 3) canonical; bone_transforms (B, 24, 4, 4);
+        pose_feat (B, 24, 32). Returns s (N, K) in metres and, with ``need_grad``, the spatial
+        gradients (N, K, 3) in the posed frame, differentiable (for the eikonal/normal losses).
+        """
+        n, k = parts.shape
+        bi = batch_index[:, None].expand(n, k).reshape(-1)
+        pi = parts.reshape(-1)
+        inv = invert_rigid(bone_transforms)[bi, pi]  # (NK, 4, 4)
+        x = points[:, None, :].expand(n, k, 3).reshape(-1, 3)
+        if need_grad and not x.requires_grad:
+            x = x.detach().requires_grad_(True)
+        start, end = bone_segments(joints)
+        centre = 0.5 * (start + end)[bi, pi]
+        local = ((inv[:, :3, :3] @ x[:, :, None]).squeeze(-1) + inv[:, :3, 3] - centre) / self.cfg.coord_scale_m
+        feats = torch.cat([self.encode(local), pose_feat[bi, pi], shape_codes[bi]], dim=1)
+        out = torch.empty(n * k, dtype=points.dtype, device=points.device)
+        order = torch.argsort(pi, stable=True)
+        counts = torch.bincount(pi, minlength=self.cfg.num_parts).tolist()
+        pieces, start_i = [], 0
+        for p, c in enumerate(counts):
+            if c:
+                idx = order[start_i : start_i + c]
+                pieces.append((idx, self.mlps.forward_part(p, feats[idx])))
+            start_i += c
+        out = torch.zeros(n * k, dtype=points.dtype, device=points.device)
+        out = out.index_put((torch.cat([i for i, _ in pieces]),), torch.cat([v for _, v in pieces]))
+        sdf = out * self.cfg.coord_scale_m
+        grad = None
+        if need_grad:
+            grad = torch.autograd.grad(sdf.sum(), x, create_graph=True)[0]  # posed-frame gradient
+        return sdf.reshape(n, k), None if grad is None else grad.reshape(n, k, 3)
+
+    def blend(self, part_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """SoftMin over the last axis (Eq. 3): returns (s, weights)."""
+        lam = self.cfg.softmin_lambda
+        w = torch.softmax(-lam * part_values, dim=-1)
+        s = -torch.logsumexp(-lam * part_values, dim=-1) / lam
+        return s, w
+
+    def pose(self, theta: torch.Tensor, joints: torch.Tensor, root: torch.Tensor | None = None):
+        """Forward kinematics plus the pose features of Eq. 1."""
+        skel = forward_kinematics(theta, joints, root)
+        feat = self.pose_features(skel.bone_transforms, skel.joints[:, 0])
+        return skel, feat
+
+    def sdf(
+        self,
+        points: torch.Tensor,
+        shape_code: torch.Tensor,
+        joints: torch.Tensor,
+        theta: torch.Tensor,
+        root: torch.Tensor | None = None,
+        candidates: int | None = None,
+        chunk: int = 65536,
+    ) -> torch.Tensor:
+        """Body SDF of one body at posed points (N, 3) -> (N,). ``candidates``: parts per point
+        (default the config's K; 24 evaluates every part)."""
+        if shape_code.ndim == 1:
+            shape_code, joints, theta = shape_code[None], joints[None], theta[None]
+            root = None if root is None else root[None]
+        k = min(candidates or self.cfg.candidates, self.cfg.num_parts)
+        skel, feat = self.pose(theta, joints, root)
+        start, end = bone_segments(joints)
+        rot, tr = skel.bone_transforms[0, :, :3, :3], skel.bone_transforms[0, :, :3, 3]
+        ps = (rot @ start[0, :, :, None]).squeeze(-1) + tr
+        pe = (rot @ end[0, :, :, None]).squeeze(-1) + tr
+        out = []
+        for i in range(0, points.shape[0], chunk):
+            x = points[i : i + chunk]
+            if k == self.cfg.num_parts:
+                parts = torch.arange(k, device=x.device).expand(x.shape[0], k)
+            else:
+                parts = candidate_parts(x, ps, pe, self.part_radius, k)
+            bidx = torch.zeros(x.shape[0], dtype=torch.long, device=x.device)
+            s, _ = self.part_sdf(x, bidx, parts, shape_code, joints, skel.bone_transforms, feat)
+            out.append(self.blend(s)[0])
+        return torch.cat(out)
