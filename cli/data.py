@@ -21,6 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--split", choices=("train", "test"), default="train",
                    help="train: seen identities; test: unseen (every 10th) identities")
+    b.add_argument("--pose-offset", type=int, default=0,
+                   help="first pose index: held-out motions of seen identities use e.g. 1000")
     b.add_argument("--mocap-dir", help="folder of BVH/FBX clips; without it, procedural poses only")
     b.add_argument("--surface-points", type=int, default=4000, help="M (paper: 4000)")
     b.add_argument("--box-points", type=int, default=800, help="Q in total over the parts (paper: 800)")
@@ -36,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ..core.dataset import BuildConfig, build
+    from ..core.dataset import BuildConfig, build, ensure_writable_dir
     from ..core.sampling import SamplingConfig
     from .progress import bar
 
@@ -47,9 +49,10 @@ def run_build(args: argparse.Namespace) -> int:
         raise CommandError("--box-points must be at least 24 (one per part)")
     cfg = BuildConfig(
         identities=args.identities, poses_per_identity=args.poses_per_identity, seed=args.seed, split=args.split,
-        samples_per_shard=args.samples_per_shard, children=args.children, local_changes=not args.no_local_changes,
+        samples_per_shard=args.samples_per_shard, pose_offset=args.pose_offset, children=args.children, local_changes=not args.no_local_changes,
         sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points),
     )
+    ensure_writable_dir(args.out)
     mocap = None
     if args.mocap_dir:
         from ..core.mocap import load_mocap_corpus

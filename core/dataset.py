@@ -48,6 +48,7 @@ class BuildConfig:
     children: bool = False
     local_changes: bool = True
     mocap_fraction: float = 0.5  #: share of poses from the mocap corpus when one is given
+    pose_offset: int = 0  #: first pose index (held-out motions of seen identities use an offset)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
     def identity_indices(self) -> list[int]:
@@ -59,7 +60,8 @@ class BuildConfig:
 
 
 def _sample_keys(cfg: BuildConfig) -> list[tuple[int, int]]:
-    return [(k, p) for k in cfg.identity_indices() for p in range(cfg.poses_per_identity)]
+    return [(k, p) for k in cfg.identity_indices()
+            for p in range(cfg.pose_offset, cfg.pose_offset + cfg.poses_per_identity)]
 
 
 def _pose_for(cfg: BuildConfig, identity: int, pose_index: int, mocap: np.ndarray | None) -> tuple[torch.Tensor, int]:
@@ -78,14 +80,7 @@ def build(
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Build (or resume) a dataset. Returns the manifest. ``mocap_poses``: (P, 24, 3) theta."""
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {out}: {exc.strerror}; choose another --out folder") from exc
+    out = ensure_writable_dir(out_dir)
     manifest_path = out / "manifest.json"
     params = {"build": asdict(cfg), "mocap_poses": 0 if mocap_poses is None else int(len(mocap_poses))}
     manifest = {"format": FORMAT, "params": params, "shards": [], "samples": 0}
@@ -142,6 +137,19 @@ def build(
     elapsed = time.perf_counter() - t0
     manifest["_stats"] = {"made": made, "seconds": elapsed, "samples_per_s": made / elapsed if elapsed else 0.0}
     return manifest
+
+
+def ensure_writable_dir(path: str | Path) -> Path:
+    """Create ``path`` if needed and check that files can be written in it."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write_test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UserInputError(f"cannot write to {out}: {exc.strerror}; choose another output folder") from exc
+    return out
 
 
 def _write_json(path: Path, obj: dict) -> None:

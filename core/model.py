@@ -101,15 +101,25 @@ class PartMLPs(nn.Module):
             self.b.append(nn.Parameter(bias))
         del pe_dims
 
-    def forward_part(self, part: int, h: torch.Tensor) -> torch.Tensor:
-        """h (n, in_dim) -> (n,) for one part."""
+    def weight(self, layer: int, part: int | slice = slice(None)) -> torch.Tensor:
+        """Weight-normalised W of one layer: (P, in, out) or (in, out) for one part."""
+        v = self.v[layer][part]
+        return v * (self.g[layer][part] / v.norm(dim=-2).clamp_min(1e-12)).unsqueeze(-2)
+
+    def conditioning(self, cond_features: torch.Tensor, coord_dims: int) -> torch.Tensor:
+        """First-layer contribution of the per-(body, part) constant inputs (pose feature and
+        shape code), computed once per body instead of once per point: (B, P, C) -> (B, P, H)."""
+        w = self.weight(0)[:, coord_dims:, :]  # (P, C, H)
+        return torch.einsum("bpc,pch->bph", cond_features, w) + self.b[0]
+
+    def forward_part(self, part: int, enc: torch.Tensor, cond: torch.Tensor, coord_dims: int) -> torch.Tensor:
+        """enc (n, E) encoded coordinates, cond (n, H) first-layer conditioning -> (n,)."""
         last = len(self.v) - 1
-        for li in range(len(self.v)):
-            v = self.v[li][part]
-            w = v * (self.g[li][part] / v.norm(dim=0).clamp_min(1e-12))
-            h = h @ w + self.b[li][part]
-            if li < last:
-                h = nn.functional.softplus(h, beta=self.beta)
+        h = enc @ self.weight(0, part)[:coord_dims] + cond
+        for li in range(1, len(self.v)):
+            h = nn.functional.softplus(h, beta=self.beta)
+            h = h @ self.weight(li, part) + self.b[li][part]
+        del last
         return h[:, 0]
 
 
@@ -163,38 +173,54 @@ class LatentHumanSDF(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Part SDFs of point-part pairs.
 
-        points (N, 3) posed; batch_index (N,) which body; parts (N, K) which parts;
-        shape_codes (B, 64); joints (B, 24, 3) canonical; bone_transforms (B, 24, 4, 4);
-        pose_feat (B, 24, 32). Returns s (N, K) in metres and, with ``need_grad``, the spatial
-        gradients (N, K, 3) in the posed frame, differentiable (for the eikonal/normal losses).
+        points (N, 3) posed; batch_index (N,) which body; parts (N, K) which parts (-1: none,
+        the value is then +inf); shape_codes (B, 64); joints (B, 24, 3) canonical;
+        bone_transforms (B, 24, 4, 4); pose_feat (B, 24, 32). Returns s (N, K) in metres and,
+        with ``need_grad``, the spatial gradients (N, K, 3) in the posed frame, differentiable
+        (for the eikonal and normal losses).
         """
         n, k = parts.shape
-        bi = batch_index[:, None].expand(n, k).reshape(-1)
-        pi = parts.reshape(-1)
-        inv = invert_rigid(bone_transforms)[bi, pi]  # (NK, 4, 4)
-        x = points[:, None, :].expand(n, k, 3).reshape(-1, 3)
+        valid = parts >= 0
+        all_valid = bool(valid.all())
+        if all_valid:
+            row = torch.arange(n, device=parts.device).repeat_interleave(k)
+            pi = parts.reshape(-1)
+        else:
+            row, col = valid.nonzero(as_tuple=True)
+            pi = parts[row, col]
+        bi = batch_index[row]
+        inv = invert_rigid(bone_transforms)[bi, pi]  # (P, 4, 4)
+        x = points[row]
         if need_grad and not x.requires_grad:
             x = x.detach().requires_grad_(True)
         start, end = bone_segments(joints)
         centre = 0.5 * (start + end)[bi, pi]
         local = ((inv[:, :3, :3] @ x[:, :, None]).squeeze(-1) + inv[:, :3, 3] - centre) / self.cfg.coord_scale_m
-        feats = torch.cat([self.encode(local), pose_feat[bi, pi], shape_codes[bi]], dim=1)
-        out = torch.empty(n * k, dtype=points.dtype, device=points.device)
+        enc = self.encode(local)
+        cond_all = self.mlps.conditioning(
+            torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, self.cfg.num_parts, -1)], dim=-1), enc.shape[1]
+        )  # (B, 24, H)
+        cond = cond_all[bi, pi]
         order = torch.argsort(pi, stable=True)
         counts = torch.bincount(pi, minlength=self.cfg.num_parts).tolist()
-        pieces, start_i = [], 0
+        idx_list, val_list, start_i = [], [], 0
         for p, c in enumerate(counts):
             if c:
                 idx = order[start_i : start_i + c]
-                pieces.append((idx, self.mlps.forward_part(p, feats[idx])))
+                idx_list.append(idx)
+                val_list.append(self.mlps.forward_part(p, enc[idx], cond[idx], enc.shape[1]))
             start_i += c
-        out = torch.zeros(n * k, dtype=points.dtype, device=points.device)
-        out = out.index_put((torch.cat([i for i, _ in pieces]),), torch.cat([v for _, v in pieces]))
-        sdf = out * self.cfg.coord_scale_m
+        flat = torch.zeros(len(pi), dtype=points.dtype, device=points.device)
+        flat = flat.index_put((torch.cat(idx_list),), torch.cat(val_list)) * self.cfg.coord_scale_m
+        grad_flat = torch.autograd.grad(flat.sum(), x, create_graph=True)[0] if need_grad else None
+        if all_valid:
+            return flat.reshape(n, k), None if grad_flat is None else grad_flat.reshape(n, k, 3)
+        sdf = torch.full((n, k), float("inf"), dtype=points.dtype, device=points.device)
+        sdf = sdf.index_put((row, col), flat)
         grad = None
-        if need_grad:
-            grad = torch.autograd.grad(sdf.sum(), x, create_graph=True)[0]  # posed-frame gradient
-        return sdf.reshape(n, k), None if grad is None else grad.reshape(n, k, 3)
+        if grad_flat is not None:
+            grad = torch.zeros(n, k, 3, dtype=points.dtype, device=points.device).index_put((row, col), grad_flat)
+        return sdf, grad
 
     def blend(self, part_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """SoftMin over the last axis (Eq. 3): returns (s, weights)."""

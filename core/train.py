@@ -218,13 +218,14 @@ class Trainer:
         tmp = self.out / (STATE_FILE + ".partial")
         torch.save(self.state(), tmp)
         os.replace(tmp, self.out / STATE_FILE)
+        self.export(self.out / "latenthuman.safetensors")
 
     def _maybe_resume(self) -> None:
         path = self.out / STATE_FILE
         if not path.exists():
             return
         st = torch.load(path, weights_only=True)
-        if json.loads(st["config"]) != asdict(self.cfg):
+        if _trajectory_config(json.loads(st["config"])) != _trajectory_config(asdict(self.cfg)):
             raise UserInputError(f"{path} was made with another config; use a new --out folder or the same config")
         self.model.load_state_dict(st["model"])
         self.codes.data.copy_(st["codes"])
@@ -313,6 +314,14 @@ class Trainer:
         header = {"model": asdict(self.cfg.model), "train": {**asdict(self.cfg), "model": None},
                   "steps": self.step, "train_seconds": self.elapsed, "world_size": self.world}
         save_checkpoint(path, tensors, header)
+
+
+#: settings that do not change which steps are taken: a run may resume with other values
+_RUN_ONLY = ("steps", "max_minutes", "checkpoint_minutes", "log_every", "threads", "data")
+
+
+def _trajectory_config(d: dict) -> dict:
+    return {k: v for k, v in d.items() if k not in _RUN_ONLY}
 
 
 def plot_log(log_path: Path, out: Path) -> None:

@@ -1,0 +1,51 @@
+"""``latenthuman eval``: IoU / Chamfer-L1 / F-score on the seen or unseen split."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from . import CommandError
+
+DEFAULT_DATA = {"seen": "data_cache/eval_seen", "unseen": "data_cache/eval_unseen"}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate a checkpoint: IoU, Chamfer-L1, F-score")
+    p.add_argument("--checkpoint", help="model file (default: the shipped one)")
+    p.add_argument("--split", choices=("seen", "unseen"), required=True)
+    p.add_argument("--data", help="evaluation dataset folder (default: data_cache/eval_<split>; "
+                                  "built with 'latenthuman data build', see docs)")
+    p.add_argument("--limit", type=int, help="evaluate at most N frames")
+    p.add_argument("--points", type=int, default=100_000, help="uniform and surface points per frame")
+    p.add_argument("--resolution", type=int, default=128, help="extraction resolution for Chamfer/F-score")
+    p.add_argument("--baseline", choices=("rigid",), help="rigidly moved canonical part meshes instead")
+    p.add_argument("--json", dest="json_out", help="write the metrics here")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.bundle import ModelBundle
+    from ..core.evaluation import EvalConfig, evaluate
+    from .progress import bar
+
+    data = args.data or DEFAULT_DATA[args.split]
+    if not Path(data).exists():
+        raise CommandError(f"evaluation data {data} not found; build it (README: 'Evaluation data') or pass --data")
+    if args.limit is not None and args.limit < 1:
+        raise CommandError("--limit must be at least 1")
+    bundle = None if args.baseline else ModelBundle.load(args.checkpoint)
+    with bar(args.limit or 0, f"eval {args.split}", unit="frame") as pbar:
+        def progress(done: int, total: int) -> None:
+            pbar.total = total
+            pbar.n = done
+            pbar.refresh()
+
+        res = evaluate(bundle, data, args.split, args.limit,
+                       EvalConfig(points=args.points, resolution=args.resolution), args.baseline, progress)
+    summary = {k: res[k] for k in ("iou", "chamfer_l1", "fscore", "frames")}
+    print(json.dumps(summary))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(res, indent=1))
+    return 0
