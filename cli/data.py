@@ -55,9 +55,15 @@ def run_build(args: argparse.Namespace) -> int:
     ensure_writable_dir(args.out)
     mocap = None
     if args.mocap_dir:
-        from ..core.mocap import load_mocap_corpus
+        from ..core.anny_body import AnnyRig
+        from ..latenthuman_addon.armature_io import mocap_corpus
 
-        mocap = load_mocap_corpus(args.mocap_dir)
+        if not Path(args.mocap_dir).is_dir():
+            raise CommandError(f"--mocap-dir {args.mocap_dir} is not a folder")
+        mocap, clips = mocap_corpus(args.mocap_dir, AnnyRig().canonical({}).joints.numpy())
+        for c in clips:
+            print(f"mocap {c['file']}: {c['frames']} frames, {c['mapped']} joints mapped, "
+                  f"bone directions within {c['max_direction_error_deg']:.2f} deg")
     total = args.identities * args.poses_per_identity
     with bar(total, "posed bodies", unit="body") as pbar:
         def progress(done: int, _total: int) -> None:
