@@ -188,6 +188,23 @@ class AnnyRig:
             phenotype=dict(phenotype), apose_theta=apose,
         )
 
+    def canonical_joints(self, phenotypes: list[dict[str, float]], local_changes: list[dict[str, float]]) -> torch.Tensor:
+        """(S, 24, 3) canonical T-pose joints of many shapes at once, without their meshes."""
+        for ph in phenotypes:
+            validate_phenotype(ph)
+        ph_t = torch.tensor([[ph.get(k, 0.5) for k in self.model.phenotype_labels] for ph in phenotypes],
+                            dtype=torch.float64)
+        lc_t = torch.tensor([[lc.get(k, 0.0) for k in self.local_change_labels] for lc in local_changes],
+                            dtype=torch.float64).reshape(len(phenotypes), len(self.local_change_labels))
+        with torch.no_grad():
+            out = self.model(phenotype_kwargs=ph_t, local_changes_kwargs=lc_t if lc_t.shape[1] else None)
+        result = []
+        for heads in out["rest_bone_heads"].double():
+            joints_a = torch.stack([self._joint_position(name, heads) for name in JOINT_NAMES])
+            skel = forward_kinematics(tpose_correction(joints_a).unsqueeze(0), joints_a.unsqueeze(0))
+            result.append(skel.joints[0])
+        return torch.stack(result)
+
     def _joint_position(self, name: str, heads: torch.Tensor) -> torch.Tensor:
         bones = JOINT_POSITION.get(name, BONE_GROUPS[name][:1])
         return heads[[self.bone_index[b] for b in bones]].mean(dim=0)

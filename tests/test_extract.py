@@ -1,0 +1,107 @@
+"""Mesh extraction: agreement with evaluating every part, completeness, closedness, bad input."""
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.extract import ExtractConfig, extract
+from latenthuman.core.metrics import mesh_chamfer_l1
+from latenthuman.core.model import LatentHumanSDF, ModelConfig
+from latenthuman.core.skeleton import JOINT_INDEX as J
+
+pytest.importorskip("anny")
+
+
+@pytest.fixture(scope="module")
+def body():
+    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.poses import sample_procedural
+
+    b = AnnyRig().canonical({"age": 0.7})
+    return b, sample_procedural(1, np.random.default_rng(11))[0].float()
+
+
+def _per_part_counts(mesh) -> np.ndarray:
+    return np.bincount(mesh.weights.argmax(1), minlength=24)
+
+
+def _compare(model, code, joints, theta):
+    ours = extract(model, code, joints, theta, cfg=ExtractConfig(resolution=128))
+    every = extract(model, code, joints, theta, cfg=ExtractConfig(resolution=128, candidates=24))
+    chamfer = mesh_chamfer_l1(ours.vertices, ours.faces, every.vertices, every.faces, count=50_000)
+    return ours, every, chamfer
+
+
+def test_ours_matches_every_part_on_the_shipped_model(shipped, body):
+    b, theta = body
+    ours, every, chamfer = _compare(shipped.sdf, shipped.mean_code, b.joints.float(), theta)
+    assert chamfer <= 0.5e-3, chamfer
+    assert ours.stats["evaluations"] * 4 < every.stats["evaluations"]
+    c_ours, c_all = _per_part_counts(ours), _per_part_counts(every)
+    assert (np.abs(c_ours - c_all) <= np.maximum(0.02 * c_all, 3)).all()
+    for part in ("left_hand", "right_hand", "left_foot", "right_foot", "head"):
+        assert c_ours[J[part]] > 20, f"{part} is missing from the mesh"
+    # a closed SDF gives a closed mesh, with outward normals and unit-sum part weights
+    tm = trimesh.Trimesh(ours.vertices, ours.faces, process=False)
+    assert tm.is_watertight and tm.volume > 0.03
+    np.testing.assert_allclose(ours.weights.sum(1), 1.0, atol=1e-5)
+    centre = ours.vertices.mean(0)
+    assert ((ours.vertices - centre) * ours.normals).sum(1).mean() > 0
+
+
+def test_ours_matches_every_part_on_a_random_network(body):
+    b, theta = body
+    torch.manual_seed(0)
+    model = LatentHumanSDF(ModelConfig())
+    model.part_radius.fill_(0.06)
+    model.eval()
+    ours, every, chamfer = _compare(model, torch.zeros(64), b.joints.float(), theta)
+    assert chamfer <= 0.5e-3, chamfer
+    assert len(ours.faces) > 1000
+
+
+def test_extraction_is_deterministic_and_canonical_pose_works(shipped, body):
+    b, theta = body
+    a = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(resolution=64))
+    c = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(resolution=64))
+    np.testing.assert_array_equal(a.vertices, c.vertices)
+    np.testing.assert_array_equal(a.faces, c.faces)
+    t = extract(shipped.sdf, shipped.mean_code, b.joints.float(), torch.zeros(24, 3), cfg=ExtractConfig(resolution=64))
+    # canonical T-pose: the hands are far out along +-X
+    hands = t.vertices[t.weights.argmax(1) == J["left_hand"]]
+    assert hands[:, 0].mean() > 0.6
+
+
+def test_bad_input_is_refused(shipped, body):
+    b, theta = body
+    with pytest.raises(UserInputError, match="resolution"):
+        extract(shipped.sdf, shipped.mean_code, b.joints, theta, cfg=ExtractConfig(resolution=8))
+    with pytest.raises(UserInputError, match="resolution"):
+        extract(shipped.sdf, shipped.mean_code, b.joints, theta, cfg=ExtractConfig(resolution=2048))
+    with pytest.raises(UserInputError, match="NaN"):
+        extract(shipped.sdf, torch.full((64,), float("nan")), b.joints, theta)
+    with pytest.raises(UserInputError, match="64 values"):
+        extract(shipped.sdf, torch.zeros(10), b.joints, theta)
+    empty = LatentHumanSDF(ModelConfig())
+    with torch.no_grad():
+        empty.mlps.b[-1].fill_(50.0)  # positive everywhere: no surface
+    with pytest.raises(UserInputError, match="no zero crossing"):
+        extract(empty, torch.zeros(64), b.joints, theta, cfg=ExtractConfig(resolution=32))
+    full = LatentHumanSDF(ModelConfig())
+    with torch.no_grad():
+        full.mlps.b[-1].fill_(-50.0)
+        for v in full.mlps.v:
+            v.mul_(1e-6)
+    with pytest.raises(UserInputError, match="no zero crossing"):
+        extract(full, torch.zeros(64), b.joints, theta, cfg=ExtractConfig(resolution=32))
+
+
+@pytest.mark.slow
+def test_ours_matches_dense_every_part_at_128(shipped, body):
+    b, theta = body
+    ours = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(resolution=128))
+    dense = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta,
+                    cfg=ExtractConfig(resolution=128, candidates=24, dense=True))
+    assert mesh_chamfer_l1(ours.vertices, ours.faces, dense.vertices, dense.faces, count=50_000) <= 0.5e-3

@@ -1,0 +1,170 @@
+"""The piecewise SDF network, its losses, training (resume, distributed) and checkpoints."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from latenthuman.core.checkpoint import FORMAT, load_checkpoint, save_checkpoint
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.evaluator import BodyEvaluator
+from latenthuman.core.model import LatentHumanSDF, ModelConfig
+from latenthuman.core.train import TrainConfig, Trainer
+
+pytest.importorskip("anny")
+
+
+@pytest.fixture(scope="module")
+def body_joints():
+    from latenthuman.core.anny_body import AnnyRig
+
+    return AnnyRig().canonical({}).joints.float()
+
+
+def _random_model(seed: int = 0) -> LatentHumanSDF:
+    torch.manual_seed(seed)
+    m = LatentHumanSDF(ModelConfig())
+    with torch.no_grad():  # move away from the pure-sphere init so parts differ
+        for v in m.mlps.v:
+            v.add_(0.05 * torch.randn_like(v))
+    m.eval()
+    return m
+
+
+def test_geometric_init_starts_each_part_as_a_sphere(body_joints):
+    from latenthuman.core.model import bone_segments
+
+    torch.manual_seed(0)
+    m = LatentHumanSDF(ModelConfig())
+    ev = BodyEvaluator(m, torch.zeros(64), body_joints, torch.zeros(24, 3))
+    start, end = bone_segments(body_joints[None])
+    centre = (0.5 * (start + end))[0]  # (24, 3)
+    g = torch.Generator().manual_seed(2)
+    u = torch.nn.functional.normalize(torch.randn(24, 20, 3, generator=g), dim=-1)
+    d = 0.1 + 0.2 * torch.rand(24, 20, 1, generator=g)
+    x = (centre[:, None] + d * u).reshape(-1, 3)
+    parts = torch.arange(24).repeat_interleave(20)[:, None]
+    s, _, grad = ev.part_values(x, need_grad=True, parts=parts)
+    expected = d.reshape(-1) - m.cfg.init_radius_m
+    err = (s[:, 0] - expected).detach()
+    # s_b ~ |x - c_b| - r on average (64-wide layers make the init noisier than IGR's 512)
+    assert float(err.abs().mean()) < 0.06
+    corr = np.corrcoef(s[:, 0].detach().numpy(), expected.numpy())[0, 1]
+    assert corr > 0.6
+    assert float((grad[:, 0].norm(dim=-1) - 1).abs().mean().detach()) < 0.3
+
+
+def test_part_culling_matches_every_part_near_the_surface(shipped):
+    """On the trained model the K nearest capsules hold every part that matters near the body."""
+    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.poses import sample_procedural
+
+    body = AnnyRig().canonical({"age": 0.8, "weight": 0.7})
+    theta = sample_procedural(1, np.random.default_rng(5))[0]
+    verts, _ = body.pose(theta)
+    code = shipped.mean_code
+    ev_k = BodyEvaluator(shipped.sdf, code, body.joints, theta)
+    ev_all = BodyEvaluator(shipped.sdf, code, body.joints, theta, candidates=24)
+    g = torch.Generator().manual_seed(1)
+    x = (verts[0, ::7].float() + 0.01 * torch.randn(len(verts[0, ::7]), 3, generator=g))
+    s_k, s_all = ev_k.sdf(x), ev_all.sdf(x)
+    near = s_all.abs() < 0.02
+    assert near.sum() > 500
+    err = (s_k - s_all)[near].abs()
+    # dropping parts can only raise the SoftMin, and near the surface by very little
+    assert (s_k >= s_all - 1e-6).all()
+    assert float(err.quantile(0.99)) < 1e-3, float(err.quantile(0.99))
+    assert float(err.mean()) < 2e-4
+    assert ev_k.evaluations * 5 < ev_all.evaluations
+
+
+def test_bad_codes_raise_clear_errors(body_joints):
+    m = _random_model()
+    with pytest.raises(UserInputError, match="NaN"):
+        BodyEvaluator(m, torch.full((64,), float("nan")), body_joints, torch.zeros(24, 3))
+    with pytest.raises(UserInputError, match="64 values"):
+        BodyEvaluator(m, torch.zeros(32), body_joints, torch.zeros(24, 3))
+
+
+def _cfg(data, **kw) -> TrainConfig:
+    base = dict(data=str(data), steps=8, bodies_per_step=2, surface_per_body=64, near_per_body=32, box_per_body=16,
+                log_every=1, checkpoint_minutes=1000, seed=3, threads=1, lr=5e-4)
+    base.update(kw)
+    return TrainConfig.from_dict(base)
+
+
+def test_training_reduces_the_losses_and_writes_outputs(tiny_dataset, tmp_path):
+    cfg = _cfg(tiny_dataset, steps=40, surface_per_body=256, near_per_body=128, box_per_body=64)
+    tr = Trainer(cfg, tmp_path / "run")
+    first = [tr.train_step() for _ in range(5)]
+    tr.run()
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "run" / "log.csv")))
+    last = rows[-5:]
+    for term in ("manifold", "sdf", "normal"):
+        before = np.mean([f[term] for f in first])
+        after = np.mean([float(r[term]) for r in last])
+        assert after < 0.8 * before, f"{term} did not go down: {before:.4f} -> {after:.4f}"
+    for name in ("latenthuman.safetensors", "loss.png", "train_state.pt"):
+        assert (tmp_path / "run" / name).stat().st_size > 0
+
+
+def test_resume_is_exact(tiny_dataset, tmp_path):
+    straight = Trainer(_cfg(tiny_dataset), tmp_path / "a")
+    straight.run()
+    half = Trainer(_cfg(tiny_dataset, steps=4), tmp_path / "b")
+    half.run()
+    resumed = Trainer(_cfg(tiny_dataset), tmp_path / "b")  # same folder: resumes at step 4
+    assert resumed.step == 4
+    resumed.run()
+    for (n, p), (_, q) in zip(straight.model.state_dict().items(), resumed.model.state_dict().items(), strict=True):
+        assert torch.equal(p, q), f"{n} differs after resume"
+    assert torch.equal(straight.codes, resumed.codes)
+    with pytest.raises(UserInputError, match="another config"):
+        Trainer(_cfg(tiny_dataset, lr=1e-3), tmp_path / "b")
+
+
+def test_two_cpu_processes_keep_identical_weights(tiny_dataset, tmp_path, repo_root):
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({**json.loads(json.dumps(_cfg(tiny_dataset).__dict__, default=lambda o: o.__dict__)),
+                               "steps": 3}))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+                        str(repo_root / "tests" / "distributed_check.py"), str(cfg), str(tmp_path / "ddp")],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    w0 = torch.load(tmp_path / "ddp" / "rank0.pt", weights_only=True)
+    w1 = torch.load(tmp_path / "ddp" / "rank1.pt", weights_only=True)
+    assert w0.keys() == w1.keys()
+    for k in w0:
+        assert torch.equal(w0[k], w1[k]), k
+    # and the ranks really saw different bodies (otherwise the test would prove nothing)
+    assert (tmp_path / "ddp" / "rank0_batch.txt").read_text() != (tmp_path / "ddp" / "rank1_batch.txt").read_text()
+
+
+def test_checkpoint_errors_name_the_file(tmp_path):
+    good = tmp_path / "m.safetensors"
+    save_checkpoint(good, {"x": torch.zeros(3)}, {"model": {}})
+    t, h = load_checkpoint(good)
+    assert torch.equal(t["x"], torch.zeros(3))
+    truncated = tmp_path / "t.safetensors"
+    truncated.write_bytes(good.read_bytes()[:40])
+    with pytest.raises(UserInputError, match="t.safetensors"):
+        load_checkpoint(truncated)
+    junk = tmp_path / "junk.safetensors"
+    junk.write_text("hello")
+    with pytest.raises(UserInputError, match="not a LatentHuman checkpoint"):
+        load_checkpoint(junk)
+    from safetensors.torch import save_file
+
+    other = tmp_path / "other.safetensors"
+    save_file({"x": torch.zeros(1)}, str(other), metadata={"format": "latenthuman-model/0"})
+    with pytest.raises(UserInputError, match=f"reads '{FORMAT}'"):
+        load_checkpoint(other)
+    with pytest.raises(UserInputError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.safetensors")
