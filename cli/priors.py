@@ -35,7 +35,11 @@ def run_priors(args: argparse.Namespace) -> int:
     from ..core.checkpoint import save_checkpoint
     from ..core.poses import sample_procedural
     from ..core.priors import (
-        PriorConfig, joint_reconstruction_error_m, pose_reconstruction_error_deg, prior_tensors, train_pose_vae,
+        PriorConfig,
+        joint_reconstruction_error_m,
+        pose_reconstruction_error_deg,
+        prior_tensors,
+        train_pose_vae,
         train_vjointer,
     )
     from ..core.shapes import sample_identity, test_identities, train_identities

@@ -14,6 +14,7 @@ import torch
 from .checkpoint import load_checkpoint
 from .errors import UserInputError
 from .model import LatentHumanSDF, ModelConfig
+from .priors import PoseVAE, VJointer, load_priors
 
 
 @dataclass
@@ -24,6 +25,9 @@ class ModelBundle:
     header: dict
     tensors: dict[str, torch.Tensor] = field(repr=False, default_factory=dict)
     path: Path | None = None
+    pose_prior: PoseVAE | None = None
+    joint_prior: VJointer | None = None
+    train_joints: torch.Tensor | None = None  #: (I, 24, 3) canonical joints of the identities
 
     @staticmethod
     def load(path: str | Path | None = None) -> ModelBundle:
@@ -39,8 +43,50 @@ class ModelBundle:
         sdf.eval()
         for p in sdf.parameters():
             p.requires_grad_(False)
+        pose_prior = joint_prior = None
+        if "priors" in header:
+            pose_prior, joint_prior = load_priors(tensors, header)
         return ModelBundle(sdf=sdf, train_codes=codes, train_identities=ids, header=header, tensors=tensors,
-                           path=None if path is None else Path(path))
+                           path=None if path is None else Path(path), pose_prior=pose_prior, joint_prior=joint_prior,
+                           train_joints=tensors.get("codes.joints"))
+
+    def require_priors(self) -> tuple[PoseVAE, VJointer]:
+        if self.pose_prior is None or self.joint_prior is None:
+            raise UserInputError(f"{self.path or 'the checkpoint'} has no pose/skeleton priors; "
+                                 "make one with 'latenthuman ship'")
+        return self.pose_prior, self.joint_prior
+
+    @property
+    def mean_joints(self) -> torch.Tensor:
+        if self.train_joints is not None:
+            return self.train_joints.mean(0)
+        if self.joint_prior is not None:
+            return self.joint_prior.mean.clone()
+        raise UserInputError("the checkpoint holds no skeletons (train_joints) nor VJointer")
+
+    def identity_joints(self, k: int) -> torch.Tensor:
+        if self.train_joints is None:
+            raise UserInputError("the checkpoint holds no training skeletons; make it with 'latenthuman ship'")
+        hits = (self.train_identities == k).nonzero()
+        if not len(hits):
+            raise UserInputError(f"identity {k} is not a training identity of this model")
+        return self.train_joints[int(hits[0, 0])]
+
+    def sample_shape(self, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """A random body of the shape space: (shape code, canonical joints). The surface code is
+        drawn from a Gaussian fitted to the training codes, the skeleton from VJointer's prior."""
+        g = torch.Generator().manual_seed(seed)
+        codes = self.train_codes
+        mean = codes.mean(0)
+        u, s, vt = torch.linalg.svd(codes - mean, full_matrices=False)
+        std = s / max(1.0, (len(codes) - 1) ** 0.5)
+        code = mean + (torch.randn(len(std), generator=g) * std) @ vt
+        if self.joint_prior is not None:
+            with torch.no_grad():
+                joints = self.joint_prior.decode(torch.randn(1, self.joint_prior.cfg.latent, generator=g))[0]
+        else:
+            joints = self.mean_joints
+        return code, joints
 
     @property
     def mean_code(self) -> torch.Tensor:

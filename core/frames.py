@@ -59,3 +59,20 @@ def project_pose_to_smpl(theta: torch.Tensor, world: str = "amass") -> torch.Ten
     if world == "amass":
         out[..., 0, :, :] = rot[..., 0, :, :] @ c
     return matrix_to_axis_angle(out)
+
+
+#: The pelvis joint of SMPL's neutral template in SMPL's canonical frame (metres, approximately:
+#: shapes move it by a centimetre or two). AMASS ``trans`` is SMPL's global translation, applied
+#: after rotating the body about the origin, so the pelvis lands at R_root @ J0 + trans.
+SMPL_PELVIS_OFFSET = torch.tensor([0.0, -0.23, 0.028], dtype=torch.float64)
+
+
+def amass_trans_to_root(trans: torch.Tensor, smpl_theta: torch.Tensor) -> torch.Tensor:
+    """AMASS ``trans`` (T, 3) and SMPL-frame poses (T, 24, 3) -> our root: the pelvis position."""
+    r = axis_angle_to_matrix(smpl_theta[..., 0, :])
+    return trans + (r @ SMPL_PELVIS_OFFSET.to(trans.dtype)[:, None]).squeeze(-1)
+
+
+def root_to_amass_trans(root: torch.Tensor, smpl_theta: torch.Tensor) -> torch.Tensor:
+    r = axis_angle_to_matrix(smpl_theta[..., 0, :])
+    return root - (r @ SMPL_PELVIS_OFFSET.to(root.dtype)[:, None]).squeeze(-1)

@@ -182,8 +182,9 @@ def bone_direction_errors_deg(
 ) -> dict[str, float]:
     """Per mapped bone, the largest angle (degrees) over frames between the source bone's world
     direction (head -> mapped child's head) and the SMPL result's."""
-    from .kinematics import forward_kinematics
     import torch
+
+    from .kinematics import forward_kinematics
 
     fk = forward_kinematics(torch.from_numpy(theta), torch.from_numpy(np.broadcast_to(target_joints, theta.shape).copy()))
     posed = fk.joints.numpy()

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-
 from latenthuman.core.train import TrainConfig, Trainer, init_distributed
 
 cfg = TrainConfig.load(sys.argv[1])

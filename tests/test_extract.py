@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 import trimesh
-
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.extract import ExtractConfig, extract
 from latenthuman.core.metrics import mesh_chamfer_l1

@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 import torch
-
 from latenthuman.core.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.evaluator import BodyEvaluator

@@ -1,0 +1,117 @@
+"""``latenthuman fit SCAN --out CODES.npz`` and ``latenthuman track DIR --shape CODES.npz --out MOTION.npz``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import CommandError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud")
+    p.add_argument("scan", help="PLY, OBJ, PCD or NPY (N x 3, or N x 6 with normals)")
+    p.add_argument("--out", required=True, help="code file (.npz) to write")
+    p.add_argument("--checkpoint", help="model file (default: the shipped one)")
+    p.add_argument("--units", default="auto", choices=("auto", "m", "cm", "mm"))
+    p.add_argument("--up", default="auto", help="up axis of the scan: auto, x, y, z, -x, -y, -z")
+    p.add_argument("--no-normals", action="store_true", help="ignore the file's normals")
+    p.add_argument("--pose-space", choices=("latent", "direct"), default="latent",
+                   help="optimise the pose-prior latent (paper) or 6D rotations directly (ablation)")
+    p.add_argument("--mesh", help="also write the fitted mesh here (.ply/.obj)")
+    p.add_argument("--report", help="write the fit report (JSON) here")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0)
+    p.set_defaults(func=run_fit)
+    t = sub.add_parser("track", help="track the pose through a folder of per-frame point clouds")
+    t.add_argument("folder", help="folder of per-frame PLY/OBJ/PCD/NPY files, in name order")
+    t.add_argument("--shape", required=True, help="code file of the body (from 'latenthuman fit')")
+    t.add_argument("--out", required=True, help="AMASS-style motion .npz to write")
+    t.add_argument("--checkpoint")
+    t.add_argument("--fps", type=float, default=30.0, help="frame rate of the sequence")
+    t.add_argument("--units", default="m", choices=("m", "cm", "mm"))
+    t.add_argument("--pose-space", choices=("latent", "direct"), default="latent")
+    t.add_argument("--smoothing", type=float, default=0.0, help="temporal smoothing 0..1 (default none)")
+    t.add_argument("--threads", type=int, default=0)
+    t.set_defaults(func=run_track)
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    from ..core.bundle import ModelBundle
+    from ..core.codes import BodyCodes, save_codes
+    from ..core.fit import FitConfig, fit
+    from ..core.scan_io import read_cloud
+    from .progress import bar
+
+    points, normals = read_cloud(args.scan)
+    bundle = ModelBundle.load(args.checkpoint)
+    cfg = FitConfig(units=args.units, up_axis=args.up, pose_space=args.pose_space, seed=args.seed, threads=args.threads)
+    with bar(100, "fitting", unit="%") as pbar:
+        def progress(fraction: float, stage: str) -> None:
+            pbar.n = int(100 * fraction)
+            pbar.set_postfix(stage=stage, refresh=False)
+            pbar.refresh()
+
+        res = fit(bundle, points, None if args.no_normals else normals, cfg, progress)
+    save_codes(args.out, BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent,
+                                   theta=res.theta, root=res.root, source=f"fit:{Path(args.scan).name}"))
+    if args.mesh:
+        import trimesh
+
+        trimesh.Trimesh(res.mesh.vertices / res.scale_to_m, res.mesh.faces, process=False).export(args.mesh)
+    r = res.report
+    if args.report:
+        Path(args.report).write_text(json.dumps(r, indent=1))
+    flag = "  POOR FIT: check units, up axis and that the scan is one person" if r.get("poor_fit") else ""
+    print(f"D_s2m {r['d_s2m_m'] * 1000:.2f} mm (median {r['d_s2m_median_m'] * 1000:.2f} mm) over "
+          f"{r['input_points'] - r['dropped_nonfinite']} points ({r['dropped_nonfinite']} non-finite dropped, "
+          f"units {r['units']}), {r['seconds']:.1f} s; wrote {args.out}{flag}")
+    return 0
+
+
+def run_track(args: argparse.Namespace) -> int:
+    from ..core.bundle import ModelBundle
+    from ..core.codes import load_codes
+    from ..core.fit import UNIT_SCALE, TrackConfig, track
+    from ..core.frames import project_pose_to_smpl, root_to_amass_trans
+    from ..core.scan_io import SUFFIXES, read_cloud
+    from .progress import bar
+
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise CommandError(f"{folder} is not a folder")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES)
+    if not files:
+        raise CommandError(f"no {', '.join(SUFFIXES)} files in {folder}")
+    codes = load_codes(args.shape)
+    bundle = ModelBundle.load(args.checkpoint)
+    frames = []
+    for f in files:
+        try:
+            pts, _ = read_cloud(f)
+            frames.append(pts * UNIT_SCALE[args.units])
+        except Exception:  # an unreadable frame is reported as skipped, not fatal
+            frames.append(None)
+    with bar(len(frames), "tracking", unit="frame") as pbar:
+        def progress(done: int, total: int) -> None:
+            pbar.n = done
+            pbar.refresh()
+
+        res = track(bundle, frames, codes.shape_code, codes.joints,
+                    TrackConfig(pose_space=args.pose_space, smoothing=args.smoothing, threads=args.threads),
+                    init_theta=codes.theta, init_root=codes.root, progress=progress)
+    import torch
+
+    poses_t = project_pose_to_smpl(torch.from_numpy(res["theta"]).double(), world="amass")
+    trans = root_to_amass_trans(torch.from_numpy(res["root"]).double(), poses_t).numpy()
+    poses = poses_t.numpy()
+    np.savez(args.out, poses=poses.reshape(len(poses), 72).astype(np.float32), trans=trans.astype(np.float32),
+             mocap_framerate=np.float32(args.fps), residual_m=res["residual_m"].astype(np.float32),
+             skipped=np.asarray(res["skipped"], dtype=np.int32))
+    skipped = f", skipped frames {res['skipped']}" if res["skipped"] else ""
+    print(f"tracked {len(frames)} frames at {res['fps']:.2f} frames/s, mean residual "
+          f"{np.nanmean(res['residual_m']) * 1000:.2f} mm{skipped}; wrote {args.out}")
+    return 0

@@ -1,0 +1,390 @@
+"""Fitting codes to point clouds and tracking poses through sequences (paper sections 4.4, 4.5).
+
+:func:`fit` optimises, for an unordered point cloud (a scan: complete or one depth view, noisy,
+non-watertight, with outliers or loose clothing), the surface code z_s and the skeleton latent
+z_j (VJointer) of the shape, and the pose: the pose-prior latent z_p (VPoser-style), the global
+orientation and the root translation. The data term is the paper's manifold loss - the model's
+SDF at the scan points should be zero - made robust (Cauchy, scale ``robust_scale_m``) so that
+outliers and clothing offsets pull weakly; with normals, the normal term aligns the SDF gradient
+with them. Priors: ||z_p||^2, ||z_j||^2 and ||z_s - mean||^2. Stages, as the paper initialises
+from the casual A-pose: (1) global alignment from several headings and both up directions,
+(2) pose, (3) shape, (4) everything jointly. :func:`track` keeps the shape fixed and optimises
+pose latent, orientation and root per frame, warm-started from the previous frame (section 4.5).
+``pose_space="direct"`` optimises 6D joint rotations instead of the latent (Table 4's ablation).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .bundle import ModelBundle
+from .errors import LatentHumanError, UserInputError
+from .model import bone_segments, candidate_parts
+from .poses import casual_apose
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
+
+
+class FitCancelled(LatentHumanError):
+    """The progress callback asked to stop."""
+
+
+@dataclass
+class FitConfig:
+    max_points: int = 20_000  #: clouds are subsampled to this many points (bounded memory)
+    batch_points: int = 1000  #: points per optimisation step
+    units: str = "auto"  #: "auto" (from the extent), "m", "cm" or "mm"
+    up_axis: str = "auto"  #: "auto" or one of x, y, z, -x, -y, -z
+    headings: int = 4  #: initial headings tried about the up axis
+    align_steps: int = 25
+    pose_steps: int = 120
+    shape_steps: int = 100
+    joint_steps: int = 150
+    lr: float = 0.03
+    robust_scale_m: float = 0.015
+    normal_weight: float = 0.02
+    pose_prior_weight: float = 2e-4
+    shape_prior_weight: float = 1e-3
+    joint_prior_weight: float = 1e-3
+    pose_space: str = "latent"  #: "latent" (the paper) or "direct" (6D rotations, Table 4)
+    seed: int = 0
+    threads: int = 0
+    poor_fit_m: float = 0.01  #: D_s2m above this flags the fit as poor
+    mesh_resolution: int = 128
+
+
+@dataclass
+class TrackConfig:
+    steps_per_frame: int = 25
+    first_frame_steps: int = 80
+    batch_points: int = 1000
+    lr: float = 0.02
+    robust_scale_m: float = 0.015
+    pose_prior_weight: float = 2e-4
+    pose_space: str = "latent"
+    smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
+    seed: int = 0
+    threads: int = 0
+
+
+@dataclass
+class FitResult:
+    shape_code: np.ndarray
+    joint_latent: np.ndarray
+    joints: np.ndarray
+    theta: np.ndarray
+    root: np.ndarray
+    scale_to_m: float
+    report: dict = field(default_factory=dict)
+    mesh: object | None = None
+    residuals_m: np.ndarray | None = None  #: per input point (after NaN removal), scan -> model
+
+
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+
+def prepare_points(points: np.ndarray, normals: np.ndarray | None, units: str, max_points: int, seed: int):
+    """Drop NaN/inf points, detect or apply units, subsample. Returns (points_m, normals, info)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise UserInputError(f"points must be (N, 3), got {pts.shape}")
+    finite = np.isfinite(pts).all(1)
+    if normals is not None:
+        normals = np.asarray(normals, dtype=np.float64)
+        if normals.shape != pts.shape:
+            raise UserInputError("normals must have the shape of the points")
+        finite &= np.isfinite(normals).all(1)
+    dropped = int((~finite).sum())
+    pts = pts[finite]
+    normals = None if normals is None else normals[finite]
+    if len(pts) < 100:
+        raise UserInputError(f"the cloud has {len(pts)} valid points; at least 100 are needed")
+    extent = float((pts.max(0) - pts.min(0)).max())
+    if units == "auto":
+        units = "mm" if extent > 60 else "cm" if extent > 6 else "m"
+    if units not in UNIT_SCALE:
+        raise UserInputError(f"unknown units {units!r}; use auto, m, cm or mm")
+    scale = UNIT_SCALE[units]
+    pts = pts * scale
+    ext_sorted = np.sort(pts.max(0) - pts.min(0))
+    if ext_sorted[-1] < 0.2 or ext_sorted[-1] > 3.0:
+        raise UserInputError(f"the cloud is {ext_sorted[-1]:.2f} m across in {units}; a body is 0.5-2.5 m. "
+                             "Set the units explicitly")
+    if ext_sorted[1] < 0.02 * ext_sorted[-1]:
+        raise UserInputError("the cloud is flat or degenerate (all points on a line or plane)")
+    rng = np.random.default_rng(seed)
+    if len(pts) > max_points:
+        keep = rng.choice(len(pts), max_points, replace=False)
+        pts_s = pts[keep]
+        normals_s = None if normals is None else normals[keep]
+    else:
+        pts_s, normals_s = pts, normals
+    if normals_s is not None:
+        normals_s = normals_s / np.linalg.norm(normals_s, axis=1, keepdims=True).clip(1e-12)
+    info = {"input_points": int(len(finite)), "dropped_nonfinite": dropped, "units": units, "used_points": len(pts_s)}
+    return pts_s, pts, normals_s, scale, info
+
+
+def _up_candidates(points: np.ndarray, up_axis: str) -> list[np.ndarray]:
+    axes = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}
+    if up_axis != "auto":
+        sign = -1.0 if up_axis.startswith("-") else 1.0
+        key = up_axis.lstrip("+-")
+        if key not in axes:
+            raise UserInputError(f"unknown up axis {up_axis!r}; use auto, x, y, z, -x, -y or -z")
+        return [sign * np.array(axes[key], dtype=np.float64)]
+    c = points - points.mean(0)
+    _, _, vt = np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)
+    major = vt[0]
+    return [major, -major]
+
+
+def _rotation_taking_z_to(up: np.ndarray) -> np.ndarray:
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, up)
+    s, c = np.linalg.norm(axis), float(np.dot(z, up))
+    if s < 1e-9:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(axis / s * math.atan2(s, c)).as_matrix()
+
+
+class _Body(torch.nn.Module):
+    """The optimisable body: latents (or 6D rotations), orientation, translation."""
+
+    def __init__(self, bundle: ModelBundle, pose_space: str, orient: np.ndarray, trans: np.ndarray,
+                 theta0: torch.Tensor, shape_code: torch.Tensor, joint_latent: torch.Tensor) -> None:
+        super().__init__()
+        self.bundle = bundle
+        self.pose_prior, self.joint_prior = bundle.require_priors()
+        if pose_space not in ("latent", "direct"):
+            raise UserInputError(f"unknown pose space {pose_space!r}; use latent or direct")
+        self.pose_space = pose_space
+        with torch.no_grad():
+            zp = self.pose_prior.encode(theta0[None])[0][0]
+        self.z_pose = torch.nn.Parameter(zp.clone())
+        self.rot6d = torch.nn.Parameter(matrix_to_rot6d(axis_angle_to_matrix(theta0[1:].float())))
+        self.orient = torch.nn.Parameter(torch.as_tensor(orient, dtype=torch.float32).clone())
+        self.trans = torch.nn.Parameter(torch.as_tensor(trans, dtype=torch.float32).clone())
+        self.z_shape = torch.nn.Parameter(shape_code.clone().float())
+        self.z_joint = torch.nn.Parameter(joint_latent.clone().float())
+        self.mean_code = bundle.mean_code.float()
+
+    def theta(self) -> torch.Tensor:
+        if self.pose_space == "latent":
+            body = matrix_to_axis_angle(self.pose_prior.decode_matrices(self.z_pose[None])[0])
+        else:
+            body = matrix_to_axis_angle(rot6d_to_matrix(self.rot6d))
+        return torch.cat([self.orient[None], body], dim=0)
+
+    def joints(self) -> torch.Tensor:
+        return self.joint_prior.decode(self.z_joint[None])[0]
+
+    def pose_params(self) -> list[torch.nn.Parameter]:
+        return [self.z_pose if self.pose_space == "latent" else self.rot6d]
+
+
+def _data_loss(bundle: ModelBundle, body: _Body, pts: torch.Tensor, nrm: torch.Tensor | None, scale: float,
+               normal_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    model = bundle.sdf
+    theta, joints = body.theta(), body.joints()
+    skel, feat = model.pose(theta[None], joints[None], body.trans[None])
+    with torch.no_grad():
+        start, end = bone_segments(joints[None])
+        rot, tr = skel.bone_transforms[0, :, :3, :3], skel.bone_transforms[0, :, :3, 3]
+        ps = (rot @ start[0, :, :, None]).squeeze(-1) + tr
+        pe = (rot @ end[0, :, :, None]).squeeze(-1) + tr
+        parts = candidate_parts(pts, ps, pe, model.part_radius, model.cfg.candidates)
+    need_grad = nrm is not None and normal_weight > 0
+    s, g = model.part_sdf(pts, torch.zeros(len(pts), dtype=torch.long), parts, body.z_shape[None], joints[None],
+                          skel.bone_transforms, feat, need_grad=need_grad)
+    blend, w = model.blend(s)
+    loss = torch.log1p((blend / scale) ** 2).mean()
+    if need_grad:
+        grad = (w[..., None] * g).sum(1)
+        cos = torch.nn.functional.cosine_similarity(grad, nrm, dim=-1)
+        near = (blend.detach().abs() < 2 * scale).float()
+        loss = loss + normal_weight * ((1 - cos) * near).mean() / scale * 0.01
+    return loss, blend.detach()
+
+
+def _priors(body: _Body, cfg) -> torch.Tensor:
+    out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space == "latent" else body.z_pose.sum() * 0
+    if hasattr(cfg, "shape_prior_weight"):
+        out = out + cfg.shape_prior_weight * ((body.z_shape - body.mean_code) ** 2).sum()
+        out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()
+    return out
+
+
+def fit(
+    bundle: ModelBundle,
+    points: np.ndarray,
+    normals: np.ndarray | None = None,
+    cfg: FitConfig | None = None,
+    progress: Callable[[float, str], bool | None] | None = None,
+    extract_mesh: bool = True,
+) -> FitResult:
+    """Fit a body to a point cloud. ``progress(fraction, stage)`` may return True to cancel."""
+    cfg = cfg or FitConfig()
+    t0 = time.perf_counter()
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    pts_np, pts_all, nrm_np, scale, info = prepare_points(points, normals, cfg.units, cfg.max_points, cfg.seed)
+    pts = torch.from_numpy(pts_np).float()
+    nrm = None if nrm_np is None else torch.from_numpy(nrm_np).float()
+    g = torch.Generator().manual_seed(cfg.seed)
+    pose_prior, joint_prior = bundle.require_priors()
+    with torch.no_grad():
+        z_joint0 = joint_prior.encode(bundle.mean_joints[None].float())[0][0]
+    apose = casual_apose().float()
+    total = len(_up_candidates(pts_np, cfg.up_axis)) * cfg.headings * cfg.align_steps + cfg.pose_steps + \
+        cfg.shape_steps + cfg.joint_steps
+    done = [0]
+
+    def tick(stage: str) -> None:
+        done[0] += 1
+        if progress and done[0] % 5 == 0 and progress(done[0] / total, stage):
+            raise FitCancelled("fitting cancelled")
+
+    def batch() -> tuple[torch.Tensor, torch.Tensor | None]:
+        i = torch.randint(len(pts), (min(cfg.batch_points, len(pts)),), generator=g)
+        return pts[i], None if nrm is None else nrm[i]
+
+    def run(body: _Body, params: list, steps: int, stage: str, normals_on: bool = True) -> float:
+        opt = torch.optim.Adam(params, lr=cfg.lr)
+        last = 0.0
+        for _ in range(steps):
+            p, n = batch()
+            loss, _ = _data_loss(bundle, body, p, n if normals_on else None, cfg.robust_scale_m, cfg.normal_weight)
+            loss = loss + _priors(body, cfg)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            last = float(loss.detach())
+            tick(stage)
+        return last
+
+    # (1) global alignment: both up directions x several headings, A-pose, mean shape
+    centroid = pts_np.mean(0)
+    best = None
+    from scipy.spatial.transform import Rotation
+
+    for up in _up_candidates(pts_np, cfg.up_axis):
+        r_up = _rotation_taking_z_to(up)
+        for h in range(cfg.headings):
+            r = r_up @ Rotation.from_rotvec([0, 0, 2 * math.pi * h / cfg.headings]).as_matrix()
+            orient = Rotation.from_matrix(r).as_rotvec()
+            body = _Body(bundle, cfg.pose_space, orient, centroid, apose, bundle.mean_code, z_joint0)
+            loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
+            if best is None or loss < best[0]:
+                best = (loss, body)
+    body = best[1]
+    # (2) pose, (3) shape, (4) jointly
+    run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose")
+    run(body, [body.z_shape, body.z_joint, body.trans], cfg.shape_steps, "shape")
+    run(body, [*body.pose_params(), body.orient, body.trans, body.z_shape, body.z_joint], cfg.joint_steps, "joint")
+    with torch.no_grad():
+        theta, joints = body.theta(), body.joints()
+    result = FitResult(shape_code=body.z_shape.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),
+                       joints=joints.numpy().copy(), theta=theta.numpy().copy(), root=body.trans.detach().numpy().copy(),
+                       scale_to_m=scale)
+    fit_seconds = time.perf_counter() - t0
+    report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space}
+    if extract_mesh:
+        from .extract import ExtractConfig, extract
+        from .metrics import point_to_mesh_distance
+
+        mesh = extract(bundle.sdf, result.shape_code, result.joints, result.theta, result.root,
+                       cfg=ExtractConfig(resolution=cfg.mesh_resolution))
+        res = point_to_mesh_distance(pts_all, mesh.vertices, mesh.faces)
+        result.mesh, result.residuals_m = mesh, res
+        report.update(d_s2m_m=float(res.mean()), d_s2m_median_m=float(np.median(res)),
+                      d_s2m_p90_m=float(np.quantile(res, 0.9)))
+        report["poor_fit"] = bool(report["d_s2m_m"] > cfg.poor_fit_m)
+    report["seconds"] = time.perf_counter() - t0
+    result.report = report
+    return result
+
+
+def track(
+    bundle: ModelBundle,
+    frames: list[np.ndarray],
+    shape_code: np.ndarray,
+    joints: np.ndarray,
+    cfg: TrackConfig | None = None,
+    init_theta: np.ndarray | None = None,
+    init_root: np.ndarray | None = None,
+    progress: Callable[[int, int], bool | None] | None = None,
+) -> dict:
+    """Track a sequence of clouds (metres) with the shape fixed. Returns theta (T, 24, 3), root
+    (T, 3), per-frame residuals (mean |SDF| at the points, m), skipped frame indices and fps."""
+    cfg = cfg or TrackConfig()
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    if not frames:
+        raise UserInputError("the sequence has no frames")
+    t0 = time.perf_counter()
+    g = torch.Generator().manual_seed(cfg.seed)
+    theta0 = torch.from_numpy(init_theta).float() if init_theta is not None else casual_apose().float()
+    first = next((f for f in frames if f is not None and len(f) >= 100), None)
+    if first is None:
+        raise UserInputError("no frame of the sequence has 100 valid points")
+    root0 = init_root if init_root is not None else np.asarray(first, dtype=np.float64).mean(0)
+    pose_prior, joint_prior = bundle.require_priors()
+    with torch.no_grad():
+        z_joint = joint_prior.encode(torch.as_tensor(joints, dtype=torch.float32)[None])[0][0]
+    body = _Body(bundle, cfg.pose_space, theta0[0].numpy(), root0, theta0, torch.as_tensor(shape_code), z_joint)
+    body.z_shape.requires_grad_(False)
+    body.z_joint.requires_grad_(False)
+    # the skeleton is given exactly (not through VJointer's reconstruction)
+    fixed_joints = torch.as_tensor(joints, dtype=torch.float32)
+    body.joints = lambda: fixed_joints  # type: ignore[method-assign]
+    thetas, roots, residuals, skipped = [], [], [], []
+    for fi, frame in enumerate(frames):
+        pts = None if frame is None else np.asarray(frame, dtype=np.float64)
+        if pts is not None:
+            pts = pts[np.isfinite(pts).all(1)]
+        if pts is None or len(pts) < 100:
+            skipped.append(fi)
+            thetas.append(thetas[-1] if thetas else theta0.numpy())
+            roots.append(roots[-1] if roots else np.asarray(root0, dtype=np.float32))
+            residuals.append(float("nan"))
+            continue
+        p_all = torch.from_numpy(pts).float()
+        opt = torch.optim.Adam([*body.pose_params(), body.orient, body.trans], lr=cfg.lr)
+        steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
+        for _ in range(steps):
+            i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
+            loss, _ = _data_loss(bundle, body, p_all[i], None, cfg.robust_scale_m, 0.0)
+            loss = loss + _priors(body, cfg)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            _, blend = _data_loss(bundle, body, p_all[: cfg.batch_points * 4], None, cfg.robust_scale_m, 0.0)
+            thetas.append(body.theta().numpy().copy())
+            roots.append(body.trans.detach().numpy().copy())
+        residuals.append(float(blend.abs().mean()))
+        if progress and progress(fi + 1, len(frames)):
+            raise FitCancelled("tracking cancelled")
+    theta = np.stack(thetas)
+    if cfg.smoothing > 0 and len(theta) > 2:
+        theta = _smooth(theta, cfg.smoothing)
+    seconds = time.perf_counter() - t0
+    return {"theta": theta, "root": np.stack(roots), "residual_m": np.array(residuals), "skipped": skipped,
+            "seconds": seconds, "fps": len(frames) / seconds}
+
+
+def _smooth(theta: np.ndarray, strength: float) -> np.ndarray:
+    """Light temporal smoothing on rotation matrices (neighbour average, re-orthonormalised)."""
+    r = axis_angle_to_matrix(torch.from_numpy(theta)).numpy()
+    out = r.copy()
+    out[1:-1] = (1 - strength) * r[1:-1] + strength * 0.5 * (r[:-2] + r[2:])
+    u, _, vt = np.linalg.svd(out)
+    return matrix_to_axis_angle(torch.from_numpy(u @ vt)).numpy()

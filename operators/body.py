@@ -1,0 +1,250 @@
+"""Body operators: Add Body, Swap Shape, Refine Pose, Import/Export Codes."""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+import numpy as np
+import torch
+from bpy.props import EnumProperty, IntProperty, StringProperty
+
+from ..core.codes import BodyCodes, load_codes, save_codes
+from ..core.errors import UserInputError
+from ..core.extract import ExtractConfig, extract
+from ..latenthuman_addon import bodies
+from ..latenthuman_addon.model_cache import get_bundle
+from .common import begin_progress, guarded, progress
+
+
+def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
+    """The body's mesh in the canonical T-pose (the rigged preview mesh)."""
+    return extract(bundle.sdf, codes.shape_code, codes.joints, np.zeros((24, 3), np.float32),
+                   cfg=ExtractConfig(resolution=resolution))
+
+
+def codes_from_source(bundle, source: str, seed: int, identity: int, filepath: str) -> BodyCodes:
+    if source == "MEAN":
+        return BodyCodes(bundle.mean_code.numpy(), bundle.mean_joints.numpy(), source="mean").validate()
+    if source == "RANDOM":
+        code, joints = bundle.sample_shape(seed)
+        return BodyCodes(code.numpy(), joints.numpy(), source=f"random:{seed}").validate()
+    if source == "IDENTITY":
+        return BodyCodes(bundle.identity_code(identity).numpy(), bundle.identity_joints(identity).numpy(),
+                         source=f"identity:{identity}").validate()
+    if source == "FILE":
+        if not filepath:
+            raise UserInputError("choose a code file (.npz)")
+        return load_codes(bpy.path.abspath(filepath), bundle.sdf.cfg.shape_dim)
+    raise UserInputError(f"unknown source {source}")
+
+
+def selected_bodies(context) -> list[bpy.types.Object]:
+    return [o for o in context.selected_objects if bodies.is_body(o)]
+
+
+class LATENTHUMAN_OT_add_body(bpy.types.Operator):
+    """Add a LatentHuman body: an armature whose bone rotations are SMPL pose parameters, with its mesh"""
+
+    bl_idname = "latenthuman.add_body"
+    bl_label = "Add Body"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source: EnumProperty(  # type: ignore[valid-type]
+        name="Shape",
+        items=(("MEAN", "Mean", "The mean shape"), ("RANDOM", "Random", "A random sample of the shape space"),
+               ("IDENTITY", "Training identity", "One of the model's training identities"),
+               ("FILE", "Code file", "A .npz code file")),
+        default="MEAN",
+    )
+    seed: IntProperty(name="Seed", default=0, min=0)  # type: ignore[valid-type]
+    identity: IntProperty(name="Identity", default=0, min=0)  # type: ignore[valid-type]
+    filepath: StringProperty(name="Code File", subtype="FILE_PATH")  # type: ignore[valid-type]
+    resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+    name: StringProperty(name="Name", default="Body")  # type: ignore[valid-type]
+
+    @guarded
+    def execute(self, context):
+        t0 = time.perf_counter()
+        begin_progress(context)
+        bundle = get_bundle(context)
+        codes = codes_from_source(bundle, self.source, self.seed, self.identity, self.filepath)
+        progress(context, 0.2)
+        mesh = canonical_mesh(bundle, codes, self.resolution)
+        progress(context, 0.8)
+        arm = bodies.create_body(context, self.name, codes, mesh.vertices, mesh.faces, mesh.weights)
+        if codes.theta is not None:
+            bodies.write_theta(arm, codes.theta, codes.root)
+        for o in context.selected_objects:
+            o.select_set(False)
+        arm.select_set(True)
+        context.view_layer.objects.active = arm
+        self.report({"INFO"}, f"Added {arm.name} ({codes.source}, {len(mesh.vertices)} vertices) "
+                              f"in {time.perf_counter() - t0:.1f} s")
+        return {"FINISHED"}
+
+
+class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
+    """Exchange shapes between two selected bodies, or copy the active body's shape to the other selected ones; poses and animation are kept"""
+
+    bl_idname = "latenthuman.swap_shape"
+    bl_label = "Swap Shape"
+    bl_options = {"REGISTER", "UNDO"}
+
+    mode: EnumProperty(  # type: ignore[valid-type]
+        name="Mode",
+        items=(("AUTO", "Auto", "Exchange when two bodies are selected, else copy from the active one"),
+               ("EXCHANGE", "Exchange", "Swap the shapes of exactly two bodies"),
+               ("COPY", "Copy from Active", "Give every selected body the active body's shape")),
+        default="AUTO",
+    )
+    resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+
+    @guarded
+    def execute(self, context):
+        chosen = selected_bodies(context)
+        active = context.active_object if bodies.is_body(context.active_object) else None
+        mode = self.mode
+        if mode == "AUTO":
+            mode = "EXCHANGE" if len(chosen) == 2 else "COPY"
+        if mode == "EXCHANGE" and len(chosen) != 2:
+            raise UserInputError(f"select exactly two LatentHuman bodies to exchange shapes ({len(chosen)} selected)")
+        if mode == "COPY" and (active is None or len(chosen) < 2):
+            raise UserInputError("select the bodies to change and make the one whose shape to copy active")
+        bundle = get_bundle(context)
+        begin_progress(context)
+        if mode == "EXCHANGE":
+            a, b = chosen
+            plan = [(a, bodies.codes_of(b)), (b, bodies.codes_of(a))]
+        else:
+            src = bodies.codes_of(active)
+            plan = [(o, src) for o in chosen if o != active]
+        meshes = []
+        for i, (_, codes) in enumerate(plan):  # compute everything before touching the scene
+            meshes.append(canonical_mesh(bundle, codes, self.resolution))
+            progress(context, (i + 1) / (len(plan) + 1))
+        for (obj, codes), mesh in zip(plan, meshes, strict=True):
+            bodies.rebuild_body(context, obj, codes, mesh.vertices, mesh.faces, mesh.weights)
+        names = ", ".join(o.name for o, _ in plan)
+        self.report({"INFO"}, f"{'Exchanged shapes of' if mode == 'EXCHANGE' else 'Copied the shape to'} {names}")
+        return {"FINISHED"}
+
+
+class LATENTHUMAN_OT_refine_pose(bpy.types.Operator):
+    """Re-extract the body's SDF at its current pose (pose-dependent shape); over a frame range, bake a mesh sequence"""
+
+    bl_idname = "latenthuman.refine_pose"
+    bl_label = "Refine Pose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    resolution: IntProperty(name="Resolution", default=96, min=16, max=1024)  # type: ignore[valid-type]
+    frame_start: IntProperty(name="Start", default=-1, description="-1: the current frame only")  # type: ignore[valid-type]
+    frame_end: IntProperty(name="End", default=-1)  # type: ignore[valid-type]
+
+    @guarded
+    def execute(self, context):
+        arm = context.active_object
+        if not bodies.is_body(arm):
+            raise UserInputError("make a LatentHuman body active")
+        bundle = get_bundle(context)
+        codes = bodies.codes_of(arm)
+        scene = context.scene
+        frames = [scene.frame_current] if self.frame_start < 0 else list(range(self.frame_start, self.frame_end + 1))
+        if not frames:
+            raise UserInputError(f"empty frame range {self.frame_start}..{self.frame_end}")
+        begin_progress(context)
+        current = scene.frame_current
+        results = []
+        try:
+            for i, f in enumerate(frames):
+                scene.frame_set(f)
+                theta, root = bodies.read_theta(arm)
+                m = extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
+                            root.astype(np.float32), cfg=ExtractConfig(resolution=self.resolution))
+                results.append((f, m))
+                progress(context, (i + 1) / len(frames))
+        finally:
+            scene.frame_set(current)
+        coll = bpy.data.collections.new(f"{arm.name}_refined")
+        scene.collection.children.link(coll)
+        for f, m in results:
+            me = bpy.data.meshes.new(f"{arm.name}_refined_{f:04d}")
+            bodies._fill_mesh(me, m.vertices, m.faces)
+            obj = bpy.data.objects.new(me.name, me)
+            coll.objects.link(obj)
+            obj.matrix_world = arm.matrix_world
+            if len(results) > 1:  # a mesh sequence: each mesh visible on its own frame only
+                for frame, hidden in ((f - 1, True), (f, False), (f + 1, True)):
+                    obj.hide_viewport = obj.hide_render = hidden
+                    obj.keyframe_insert("hide_viewport", frame=frame)
+                    obj.keyframe_insert("hide_render", frame=frame)
+        self.report({"INFO"}, f"Refined {len(results)} frame(s) of {arm.name} into {coll.name}")
+        return {"FINISHED"}
+
+
+class LATENTHUMAN_OT_export_codes(bpy.types.Operator):
+    """Write the active body's codes (and current pose) to a .npz code file"""
+
+    bl_idname = "latenthuman.export_codes"
+    bl_label = "Export Codes"
+    bl_options = {"REGISTER"}
+
+    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    @guarded
+    def execute(self, context):
+        arm = context.active_object
+        if not bodies.is_body(arm):
+            raise UserInputError("make a LatentHuman body active")
+        if not self.filepath:
+            raise UserInputError("choose a file to write")
+        codes = bodies.codes_of(arm)
+        codes.theta, codes.root = (v.astype(np.float32) for v in bodies.read_theta(arm))
+        path = bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".npz")
+        save_codes(path, codes)
+        self.report({"INFO"}, f"Wrote the codes of {arm.name} to {path}")
+        return {"FINISHED"}
+
+
+class LATENTHUMAN_OT_import_codes(bpy.types.Operator):
+    """Apply a .npz code file to the active body (shape and pose), or add a new body from it"""
+
+    bl_idname = "latenthuman.import_codes"
+    bl_label = "Import Codes"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
+    resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    @guarded
+    def execute(self, context):
+        bundle = get_bundle(context)
+        codes = load_codes(bpy.path.abspath(self.filepath), bundle.sdf.cfg.shape_dim)
+        mesh = canonical_mesh(bundle, codes, self.resolution)
+        arm = context.active_object
+        if bodies.is_body(arm):
+            bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights)
+            verb = "Applied"
+        else:
+            arm = bodies.create_body(context, "Body", codes, mesh.vertices, mesh.faces, mesh.weights)
+            context.view_layer.objects.active = arm
+            verb = "Added"
+        if codes.theta is not None:
+            bodies.write_theta(arm, codes.theta, codes.root)
+        self.report({"INFO"}, f"{verb} {self.filepath} to {arm.name}")
+        return {"FINISHED"}
+
+
+CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_refine_pose,
+           LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes)
+del torch
