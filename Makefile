@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 
-.PHONY: setup test test-all lint extension validate clean
+.PHONY: setup test test-all lint extension validate clean demo
 
 setup: $(VENV)/.installed
 
@@ -35,3 +35,6 @@ extension: setup validate
 
 clean:
 	rm -rf dist build *.egg-info
+
+demo: setup
+	$(PY) -m latenthuman demo --out out

@@ -34,6 +34,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--checkpoint", help="model file (default: the shipped one)")
     e.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     e.set_defaults(func=run_extract)
+    f = bsub.add_parser("fit", help="fitting on held-out identities: A-pose, any pose, one view, clothed")
+    f.add_argument("--limit", type=int, default=3, help="bodies per condition")
+    f.add_argument("--json", dest="json_out")
+    f.add_argument("--checkpoint")
+    f.set_defaults(func=run_fit)
+    t = bsub.add_parser("track", help="tracking unseen motions at several point counts (paper Table 2)")
+    t.add_argument("--frames", type=int, default=10)
+    t.add_argument("--points", type=int, nargs="+", default=[4000, 2000, 1000, 500])
+    t.add_argument("--json", dest="json_out")
+    t.add_argument("--checkpoint")
+    t.set_defaults(func=run_track)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
@@ -104,4 +115,108 @@ def run_extract(args: argparse.Namespace) -> int:
                           "cpus": __import__("os").cpu_count()}
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(results, indent=1))
+    return 0
+
+
+def _iou_against(bundle, codes, joints, theta, root, verts, faces, rng, n=100_000) -> float:
+    import torch
+
+    from ..core.evaluator import BodyEvaluator
+    from ..core.metrics import iou
+    from ..core.sampling import evaluation_ground_truth
+
+    gt = evaluation_ground_truth(verts, faces, rng, count=n)
+    ev = BodyEvaluator(bundle.sdf, codes, joints, theta, root)
+    pred = (ev.sdf(torch.from_numpy(gt["uniform_points"]).float()) < 0).numpy()
+    return iou(pred, gt["uniform_inside"])
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from ..core.anny_body import AnnyRig
+    from ..core.bundle import ModelBundle
+    from ..core.fit import FitConfig, fit
+    from ..core.poses import casual_apose, sample_procedural
+    from ..core.scan_sim import FIT_CONDITIONS, simulate_scan
+    from ..core.shapes import sample_identity, test_identities
+
+    bundle = ModelBundle.load(args.checkpoint)
+    rig = AnnyRig()
+    ids = test_identities(args.limit)
+    out: dict = {}
+    for name, (pose_kind, scan_cfg) in FIT_CONDITIONS.items():
+        rows = []
+        for n, k in enumerate(ids):
+            ident = sample_identity(k, 0, rig.local_change_labels)
+            body = rig.canonical(ident.phenotype, ident.local_changes)
+            rng = np.random.default_rng([k, n, 7])
+            theta = casual_apose(rng, jitter=0.05) if pose_kind == "apose" else sample_procedural(1, rng, 0.4)[0]
+            theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
+            root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
+            verts, _ = body.pose(theta, root)
+            pts, nrm = simulate_scan(verts[0].numpy(), body.faces, scan_cfg, rng)
+            res = fit(bundle, pts, None, FitConfig(seed=n))
+            rows.append({"d_s2m_m": res.report["d_s2m_m"], "seconds": res.report["seconds"],
+                         "iou": _iou_against(bundle, res.shape_code, res.joints, res.theta, res.root, verts[0].numpy(),
+                                             body.faces, rng)})
+            print(f"{name} identity {k}: D_s2m {rows[-1]['d_s2m_m'] * 1000:.2f} mm, IoU {rows[-1]['iou']:.1f} %, "
+                  f"{rows[-1]['seconds']:.0f} s", flush=True)
+        out[name] = {key: float(np.mean([r[key] for r in rows])) for key in ("d_s2m_m", "iou", "seconds")}
+        out[name]["bodies"] = len(rows)
+    print(json.dumps(out))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+def run_track(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from ..core.anny_body import AnnyRig
+    from ..core.bundle import ModelBundle
+    from ..core.fit import FitConfig, TrackConfig, fit, track
+    from ..core.kinematics import forward_kinematics
+    from ..core.sampling import sample_surface
+    from ..core.shapes import sample_identity, test_identities
+    from .demo import _generated_motion
+
+    bundle = ModelBundle.load(args.checkpoint)
+    rig = AnnyRig()
+    ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
+    body = rig.canonical(ident.phenotype, ident.local_changes)
+    motion = _generated_motion(args.frames, 123)  # an unseen motion: procedural keys, slerped
+    root = np.stack([np.zeros(args.frames), -np.linspace(0, 0.3, args.frames), np.full(args.frames, 1.0)], axis=1)
+    rng = np.random.default_rng(5)
+    # the shape: fitted once on a dense first frame (the person is unseen)
+    v0, _ = body.pose(torch.from_numpy(motion[0]), torch.from_numpy(root[0]))
+    s0 = sample_surface(v0[0].numpy(), body.faces, body.weights.numpy(), 4000, rng)
+    shape = fit(bundle, s0["points"], s0["normals"], FitConfig(), extract_mesh=False)
+    gt_verts, gt_joints = [], []
+    for t in range(args.frames):
+        v, skel = body.pose(torch.from_numpy(motion[t]), torch.from_numpy(root[t]))
+        gt_verts.append(v[0].numpy())
+        gt_joints.append(skel.joints[0].numpy())
+    out: dict = {}
+    runs = [(str(p), p, "latent") for p in args.points] + [("direct_1000", 1000, "direct")]
+    for name, n_points, space in runs:
+        frames = []
+        for t in range(args.frames):
+            s = sample_surface(gt_verts[t], body.faces, body.weights.numpy(), n_points, rng)
+            frames.append(s["points"] + rng.normal(scale=0.005, size=s["points"].shape))  # paper: sigma 0.005
+        res = track(bundle, frames, shape.shape_code, shape.joints, TrackConfig(pose_space=space),
+                    init_theta=shape.theta, init_root=shape.root)
+        fk = forward_kinematics(torch.from_numpy(res["theta"]).float(),
+                                torch.from_numpy(shape.joints)[None].expand(args.frames, -1, -1),
+                                torch.from_numpy(res["root"]).float())
+        mpjpe = float(np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean())
+        ious = [_iou_against(bundle, shape.shape_code, shape.joints, res["theta"][t], res["root"][t], gt_verts[t],
+                             body.faces, rng, n=20_000) for t in range(args.frames)]
+        out[name] = {"iou": float(np.mean(ious)), "mpjpe_m": mpjpe, "fps": res["fps"]}
+        print(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res['fps']:.2f} frames/s", flush=True)
+    print(json.dumps(out))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(out, indent=1))
     return 0

@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--procedural", type=int, default=20000, help="procedural poses added to the corpus")
     p.add_argument("--identities", type=int, default=3600, help="training shapes for VJointer")
     p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--kl-weight", type=float, default=0.005, help="pose VAE KL weight (VPoser: 0.005)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run_priors)
     s = sub.add_parser("ship", help="merge an SDF checkpoint and the priors into one model file")
@@ -71,7 +72,7 @@ def run_priors(args: argparse.Namespace) -> int:
             pbar.set_postfix(loss=f"{loss:.3g}", refresh=False)
             pbar.refresh()
 
-        pose_cfg = PriorConfig(steps=args.steps, seed=args.seed)
+        pose_cfg = PriorConfig(steps=args.steps, seed=args.seed, kl_weight=args.kl_weight)
         pose_vae = train_pose_vae(corpus, pose_cfg, prog)
     report["pose"] = {
         "train_poses": {"procedural": len(proc), "mocap": len(mocap_train)},

@@ -78,8 +78,8 @@ def load_codes(path: str | Path, shape_dim: int = 64) -> BodyCodes:
             get = {k: z[k] for k in z.files}
     except UserInputError:
         raise
-    except (OSError, ValueError, EOFError) as exc:
-        raise UserInputError(f"{path.name} is not a readable .npz code file ({exc})") from exc
+    except Exception as exc:  # zipfile.BadZipFile, OSError, ValueError ...: a damaged file of any kind
+        raise UserInputError(f"{path.name} is not a readable .npz code file ({type(exc).__name__}: {exc})") from exc
     codes = BodyCodes(
         shape_code=get["shape_code"], joints=get["joints"], joint_latent=get.get("joint_latent"),
         theta=get.get("theta"), root=get.get("root"), source=str(get.get("source", "")),

@@ -47,6 +47,7 @@ class FitConfig:
     joint_steps: int = 150
     lr: float = 0.03
     robust_scale_m: float = 0.015
+    coarse_scale_m: float = 0.08  #: the robust scale starts here in every stage and shrinks to robust_scale_m
     normal_weight: float = 0.02
     pose_prior_weight: float = 2e-4
     shape_prior_weight: float = 1e-3
@@ -63,8 +64,9 @@ class TrackConfig:
     steps_per_frame: int = 25
     first_frame_steps: int = 80
     batch_points: int = 1000
-    lr: float = 0.02
+    lr: float = 0.05  #: measured: 0.02 lags a 0.25 rad/frame knee bend by half; 0.1 overshoots
     robust_scale_m: float = 0.015
+    coarse_scale_m: float = 0.08
     pose_prior_weight: float = 2e-4
     pose_space: str = "latent"
     smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
@@ -104,18 +106,20 @@ def prepare_points(points: np.ndarray, normals: np.ndarray | None, units: str, m
     normals = None if normals is None else normals[finite]
     if len(pts) < 100:
         raise UserInputError(f"the cloud has {len(pts)} valid points; at least 100 are needed")
-    extent = float((pts.max(0) - pts.min(0)).max())
+    lo, hi = np.percentile(pts, [5, 95], axis=0)  # robust to outliers
+    extent = float((hi - lo).max()) * 1.15
     if units == "auto":
-        units = "mm" if extent > 60 else "cm" if extent > 6 else "m"
+        units = "mm" if extent > 300 else "cm" if extent > 3.5 else "m"
     if units not in UNIT_SCALE:
         raise UserInputError(f"unknown units {units!r}; use auto, m, cm or mm")
     scale = UNIT_SCALE[units]
     pts = pts * scale
-    ext_sorted = np.sort(pts.max(0) - pts.min(0))
-    if ext_sorted[-1] < 0.2 or ext_sorted[-1] > 3.0:
+    lo, hi = np.percentile(pts, [5, 95], axis=0)
+    ext_sorted = np.sort((hi - lo) * 1.15)
+    if ext_sorted[-1] < 0.15 or ext_sorted[-1] > 3.0:
         raise UserInputError(f"the cloud is {ext_sorted[-1]:.2f} m across in {units}; a body is 0.5-2.5 m. "
                              "Set the units explicitly")
-    if ext_sorted[1] < 0.02 * ext_sorted[-1]:
+    if ext_sorted[0] < 0.01 * ext_sorted[-1]:
         raise UserInputError("the cloud is flat or degenerate (all points on a line or plane)")
     rng = np.random.default_rng(seed)
     if len(pts) > max_points:
@@ -138,10 +142,19 @@ def _up_candidates(points: np.ndarray, up_axis: str) -> list[np.ndarray]:
         if key not in axes:
             raise UserInputError(f"unknown up axis {up_axis!r}; use auto, x, y, z, -x, -y or -z")
         return [sign * np.array(axes[key], dtype=np.float64)]
-    c = points - points.mean(0)
+    c = _inliers(points)
+    c = c - c.mean(0)
     _, _, vt = np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)
     major = vt[0]
     return [major, -major]
+
+
+def _inliers(points: np.ndarray) -> np.ndarray:
+    """Points inside the robust box (median +- 1.5 x the 5-95 % half-range): for statistics."""
+    lo, hi = np.percentile(points, [5, 95], axis=0)
+    mid, half = np.median(points, axis=0), (hi - lo) * 0.75 + 1e-6
+    keep = (np.abs(points - mid) <= half).all(1)
+    return points[keep] if keep.sum() >= 50 else points
 
 
 def _rotation_taking_z_to(up: np.ndarray) -> np.ndarray:
@@ -214,6 +227,14 @@ def _data_loss(bundle: ModelBundle, body: _Body, pts: torch.Tensor, nrm: torch.T
     return loss, blend.detach()
 
 
+def annealed_scale(step: int, steps: int, fine: float, coarse: float) -> float:
+    """Robust-loss scale, geometric from ``coarse`` to ``fine`` over the first 60 % of a stage: a
+    Cauchy loss with a small scale has almost no gradient for residuals far above it, so large
+    pose changes (a knee bending between frames) need a wide scale first (graduated non-convexity)."""
+    t = min(1.0, step / max(1.0, 0.6 * steps))
+    return float(coarse * (fine / coarse) ** t)
+
+
 def _priors(body: _Body, cfg) -> torch.Tensor:
     out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space == "latent" else body.z_pose.sum() * 0
     if hasattr(cfg, "shape_prior_weight"):
@@ -259,9 +280,10 @@ def fit(
     def run(body: _Body, params: list, steps: int, stage: str, normals_on: bool = True) -> float:
         opt = torch.optim.Adam(params, lr=cfg.lr)
         last = 0.0
-        for _ in range(steps):
+        for i in range(steps):
             p, n = batch()
-            loss, _ = _data_loss(bundle, body, p, n if normals_on else None, cfg.robust_scale_m, cfg.normal_weight)
+            scale = annealed_scale(i, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
+            loss, _ = _data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight)
             loss = loss + _priors(body, cfg)
             opt.zero_grad()
             loss.backward()
@@ -271,7 +293,7 @@ def fit(
         return last
 
     # (1) global alignment: both up directions x several headings, A-pose, mean shape
-    centroid = pts_np.mean(0)
+    centroid = _inliers(pts_np).mean(0)
     best = None
     from scipy.spatial.transform import Rotation
 
@@ -359,9 +381,10 @@ def track(
         p_all = torch.from_numpy(pts).float()
         opt = torch.optim.Adam([*body.pose_params(), body.orient, body.trans], lr=cfg.lr)
         steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
-        for _ in range(steps):
+        for k in range(steps):
             i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
-            loss, _ = _data_loss(bundle, body, p_all[i], None, cfg.robust_scale_m, 0.0)
+            scale = annealed_scale(k, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
+            loss, _ = _data_loss(bundle, body, p_all[i], None, scale, 0.0)
             loss = loss + _priors(body, cfg)
             opt.zero_grad()
             loss.backward()

@@ -37,6 +37,7 @@ class LossWeights:
     one_sided: float = 0.1
     shape_code: float = 1e-3
     sdf: float = 1.0
+    part_bound: float = 1.0  #: our addition: no part more inside than the body (train.part_bound_loss)
     nm_alpha: float = 5.0  #: paper: alpha = 5 (per metre)
     os_delta_m: float = 0.01  #: paper: delta = 0.01
     os_beta: float = 10.0  #: paper: beta = 10
@@ -112,5 +113,5 @@ def training_losses(
     known = off & torch.isfinite(sdf_target)
     out["sdf"] = ((blend_s[known] - sdf_target[known]).abs() * u).mean() if known.any() else zero
     w = weights.to_dict()
-    out["total"] = sum(w[name] * value for name, value in out.items())
+    out["total"] = sum(w[name] * value for name, value in out.items())  # part_bound is added by the trainer
     return out

@@ -32,7 +32,7 @@ from .skeleton import NUM_JOINTS
 
 STATE_FILE = "train_state.pt"
 LOSS_NAMES = ("total", "manifold", "dual_manifold", "normal", "eikonal", "non_manifold", "one_sided",
-              "shape_code", "sdf")
+              "shape_code", "sdf", "part_bound")
 
 
 @dataclass
@@ -53,6 +53,8 @@ class TrainConfig:
     threads: int = 0
     code_init_std: float = 0.01
     max_minutes: float = 0.0  #: stop (with a checkpoint) after this long; 0 = no limit
+    far_parts: int = 0  #: random extra parts per point held above the body SDF (see part_bound_loss)
+    init_from: str = ""  #: start from another run's train_state.pt (network and codes; fine-tuning)
     model: ModelConfig = field(default_factory=ModelConfig)
     losses: LossWeights = field(default_factory=LossWeights)
 
@@ -158,6 +160,24 @@ class TrainingData:
         return idx, batch
 
 
+def part_bound_loss(s: torch.Tensor, s_far: torch.Tensor, far: torch.Tensor, batch: Batch, cfg: TrainConfig) -> torch.Tensor:
+    """No part may be more inside than the body: s_b(x) >= s(x) for every part b, because the
+    body SDF is the minimum over parts. Where the exact SDF is known (near and box points) every
+    evaluated part, near or far, is held above it (a hinge); at surface points a far part that is
+    not one of the point's two skinning parts is held above delta (the one-sided loss of Eq. 9).
+    Our addition for watertight training data; the weight is ``losses.part_bound``."""
+    u = 1.0 / cfg.model.coord_scale_m
+    known = torch.isfinite(batch.sdf)
+    both = torch.cat([s, s_far], dim=1)
+    hinge = torch.relu(batch.sdf[known, None] - both[known]) * u
+    surf = batch.kind == 0
+    not_label = (far[surf] != batch.forced[surf, 0:1]) & (far[surf] != batch.forced[surf, 1:2])
+    d = cfg.losses.os_delta_m
+    os_far = torch.nn.functional.softplus((-s_far[surf] + d) / (2 * d), beta=cfg.losses.os_beta)[not_label]
+    zero = s.new_zeros(())
+    return (hinge.mean() if known.any() else zero) + (os_far.mean() if not_label.any() else zero)
+
+
 def choose_parts(model: LatentHumanSDF, batch: Batch, skel_bones: torch.Tensor, k: int) -> torch.Tensor:
     """(N, k) parts per point: the forced labels first, then the nearest capsules."""
     start, end = bone_segments(batch.joints)
@@ -198,6 +218,13 @@ class Trainer:
         if world > 1:
             for p in self._params():
                 dist.broadcast(p.data, src=0)
+        if cfg.init_from and not (self.out / STATE_FILE).exists():
+            st = torch.load(cfg.init_from, weights_only=True)
+            self.model.load_state_dict(st["model"])
+            if st["codes"].shape != self.codes.shape:
+                raise UserInputError(f"{cfg.init_from} has codes for {st['codes'].shape[0]} identities, "
+                                     f"this dataset {self.codes.shape[0]}")
+            self.codes.data.copy_(st["codes"])
         self._maybe_resume()
 
     def _params(self) -> list[torch.Tensor]:
@@ -255,6 +282,15 @@ class Trainer:
                                       feat, need_grad=True)
         terms = training_losses(s, grad, parts, batch.kind, batch.normals, batch.top_weights, batch.sdf, codes,
                                 cfg.losses, cfg.model.softmin_lambda, cfg.model.coord_scale_m)
+        if cfg.far_parts and cfg.losses.part_bound:
+            # parts outside the K nearest: without this they are never supervised away from their
+            # region, and evaluating every part (the reference for culling) would see arbitrary values
+            far = torch.randint(cfg.model.num_parts, (len(batch.points), cfg.far_parts), generator=self.gen)
+            s_far, _ = self.model.part_sdf(batch.points, batch.body, far, codes, batch.joints, skel.bone_transforms,
+                                           feat, need_grad=False)
+            bound = part_bound_loss(s, s_far, far, batch, cfg)
+            terms["part_bound"] = bound
+            terms["total"] = terms["total"] + cfg.losses.part_bound * bound
         self.opt.zero_grad(set_to_none=False)
         terms["total"].backward()
         if self.world > 1:
@@ -287,7 +323,7 @@ class Trainer:
                     raise FloatingPointError(f"non-finite loss at step {self.step}: {terms}")
                 if writer and (self.step % cfg.log_every == 0 or self.step == cfg.steps):
                     writer.writerow([self.step, f"{self.elapsed:.2f}", f"{cfg.lr * self.lr_factor():.3g}",
-                                     *(f"{terms[k]:.6g}" for k in LOSS_NAMES)])
+                                     *(f"{terms.get(k, 0.0):.6g}" for k in LOSS_NAMES)])
                     log.flush()
                 if progress:
                     progress(self.step, cfg.steps, {**terms, "step_s": time.perf_counter() - t0})

@@ -31,8 +31,8 @@ def read_amass(path: str) -> tuple[np.ndarray, np.ndarray, float]:
             fps = float(z[fps_key]) if fps_key else 30.0
     except UserInputError:
         raise
-    except (OSError, ValueError, EOFError) as exc:
-        raise UserInputError(f"{p.name} is not a readable .npz file ({exc})") from exc
+    except Exception as exc:  # zipfile.BadZipFile, OSError, ValueError ...: a damaged file of any kind
+        raise UserInputError(f"{p.name} is not a readable .npz file ({type(exc).__name__}: {exc})") from exc
     if poses.ndim != 2 or poses.shape[1] not in (72, 156, 165) or len(poses) == 0:
         raise UserInputError(f"{p.name}: 'poses' has shape {poses.shape}; expected (T, 72) or (T, 156)")
     if trans.shape != (len(poses), 3):

@@ -1,0 +1,229 @@
+"""``latenthuman demo --out DIR``: the whole product headless on embedded defaults.
+
+Synthesises a held-out scan (an unseen Anny identity in a casual A-pose, with noise), fits a
+body to it in Blender through the add-on's operators, swaps shapes with a second body, drives the
+fitted body with a generated motion (AMASS-style .npz import), tracks a short point-cloud
+sequence of the same person, renders a picture and a shape-interpolation strip, and writes
+``demo.blend``, the images and ``report.md`` (metrics and timings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import CommandError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="run the whole product headless and write a report")
+    p.add_argument("--out", default="out", help="output folder (default: out)")
+    p.add_argument("--track-frames", type=int, default=12)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=run)
+
+
+def _generated_motion(frames: int, seed: int) -> np.ndarray:
+    """A smooth motion (T, 24, 3): procedural key poses 15 frames apart, interpolated (slerp)."""
+    import torch
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from ..core.poses import casual_apose, sample_procedural
+
+    keys = sample_procedural(frames // 15 + 2, np.random.default_rng(seed), spread=0.3).numpy()
+    keys[0] = casual_apose().numpy()
+    times = np.arange(len(keys)) * 15.0
+    out = np.zeros((frames, 24, 3))
+    for j in range(24):
+        slerp = Slerp(times, Rotation.from_rotvec(keys[:, j]))
+        out[:, j] = slerp(np.arange(frames, dtype=float)).as_rotvec()
+    del torch
+    return out
+
+
+def _render(scene, path: Path, resolution: int = 512) -> None:
+    import bpy
+
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x = scene.render.resolution_y = resolution
+    scene.render.filepath = str(path)
+    scene.display.shading.light = "STUDIO"
+    scene.display.shading.color_type = "OBJECT"
+    bpy.ops.render.render(write_still=True)
+
+
+def _camera(scene, objects, name: str = "Camera"):
+    import bpy
+    from mathutils import Vector
+
+    pts = [o.matrix_world @ Vector(c) for o in objects for c in o.bound_box]
+    lo = Vector((min(p.x for p in pts), min(p.y for p in pts), min(p.z for p in pts)))
+    hi = Vector((max(p.x for p in pts), max(p.y for p in pts), max(p.z for p in pts)))
+    centre, size = (lo + hi) / 2, max((hi - lo).x, (hi - lo).z)
+    cam = bpy.data.objects.new(name, bpy.data.cameras.new(name))
+    scene.collection.objects.link(cam)
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = size * 1.15
+    cam.location = centre + Vector((0.0, -6.0, 0.0))
+    cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    scene.camera = cam
+    return cam
+
+
+def run(args: argparse.Namespace) -> int:
+    import bpy
+    import torch
+
+    from .. import register as register_addon
+    from ..core.anny_body import AnnyRig
+    from ..core.bundle import ModelBundle
+    from ..core.extract import ExtractConfig, extract
+    from ..core.fit import TrackConfig, track
+    from ..core.frames import project_pose_to_smpl, root_to_amass_trans
+    from ..core.kinematics import forward_kinematics
+    from ..core.poses import casual_apose
+    from ..core.sampling import sample_surface
+    from ..core.shapes import sample_identity, test_identities
+    from ..latenthuman_addon import bodies
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"cannot create {out}: {exc.strerror}") from exc
+    t_all = time.perf_counter()
+    timings: dict[str, float] = {}
+    metrics: dict[str, object] = {}
+
+    def timed(name: str, t0: float) -> None:
+        timings[name] = round(time.perf_counter() - t0, 2)
+        print(f"  {name}: {timings[name]:.1f} s", flush=True)
+
+    print("LatentHuman demo", flush=True)
+    t0 = time.perf_counter()
+    bundle = ModelBundle.load()
+    rig = AnnyRig()
+    ident = sample_identity(test_identities(1)[0], 0, rig.local_change_labels)
+    person = rig.canonical(ident.phenotype, ident.local_changes)
+    timed("load model and Anny", t0)
+    # -- a held-out scan: unseen identity, casual A-pose, 5000 points with 3 mm noise ---------------
+    rng = np.random.default_rng(args.seed)
+    theta_scan = casual_apose(rng, jitter=0.04)
+    verts, _ = person.pose(theta_scan, torch.tensor([0.0, 0.0, 0.0], dtype=torch.float64))
+    scan = sample_surface(verts[0].numpy(), person.faces, person.weights.numpy(), 5000, rng)
+    scan_pts = scan["points"] + rng.normal(scale=0.003, size=scan["points"].shape)
+    # -- Blender scene ------------------------------------------------------------------------------
+    bpy.ops.wm.read_homefile(use_empty=True)
+    register_addon()
+    scene = bpy.context.scene
+    me = bpy.data.meshes.new("scan")
+    me.from_pydata(scan_pts.tolist(), [], [])
+    scan_obj = bpy.data.objects.new("scan", me)
+    scene.collection.objects.link(scan_obj)
+    bpy.context.view_layer.objects.active = scan_obj
+    t0 = time.perf_counter()
+    bpy.ops.latenthuman.fit_scan(heat_map=True)
+    timed("fit to scan (5000 points)", t0)
+    fitted = bpy.context.view_layer.objects.active
+    metrics["fit_d_s2m_mm"] = round(float(fitted["latenthuman_fit_d_s2m_m"]) * 1000, 2)
+    fitted.name = "Fitted"
+    # -- a second body, then swap shapes --------------------------------------------------------------
+    t0 = time.perf_counter()
+    bpy.ops.latenthuman.add_body(source="RANDOM", seed=7, name="Second")
+    timed("add body", t0)
+    second = bpy.data.objects["Second"]
+    second.location = (1.2, 0.0, 0.0)
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    fitted.select_set(True)
+    second.select_set(True)
+    bpy.context.view_layer.objects.active = fitted
+    t0 = time.perf_counter()
+    bpy.ops.latenthuman.swap_shape()
+    bpy.ops.latenthuman.swap_shape()  # and back: the fitted body keeps the scan's shape
+    timed("swap shapes (twice)", t0)
+    # -- drive the fitted body with a generated motion (AMASS-style npz) -----------------------------
+    motion = _generated_motion(60, args.seed)
+    root = np.tile([0.0, 0.0, float(fitted.pose.bones["pelvis"].head[2])], (60, 1))
+    root[:, 1] = -np.linspace(0, 0.6, 60)
+    smpl = project_pose_to_smpl(torch.from_numpy(motion), world="amass")
+    trans = root_to_amass_trans(torch.from_numpy(root), smpl).numpy()
+    npz = out / "generated_motion.npz"
+    np.savez(npz, poses=smpl.numpy().reshape(60, 72), trans=trans, mocap_framerate=np.float64(30))
+    bpy.context.view_layer.objects.active = fitted
+    t0 = time.perf_counter()
+    bpy.ops.latenthuman.import_smpl_motion(filepath=str(npz))
+    timed("import 60-frame motion", t0)
+    # -- track a short point-cloud sequence of the same person -----------------------------------------
+    T = args.track_frames
+    frames, gt = [], []
+    for t in range(T):
+        v, skel = person.pose(torch.from_numpy(motion[t]), torch.from_numpy(root[t]))
+        s = sample_surface(v[0].numpy(), person.faces, person.weights.numpy(), 1000, rng)
+        frames.append(s["points"] + rng.normal(scale=0.005, size=s["points"].shape))
+        gt.append(skel.joints[0].numpy())
+    codes = bodies.codes_of(fitted)
+    t0 = time.perf_counter()
+    res = track(bundle, frames, codes.shape_code, codes.joints, TrackConfig(),
+                init_theta=theta_scan.numpy(), init_root=root[0])
+    timed(f"track {T} frames", t0)
+    fk = forward_kinematics(torch.from_numpy(res["theta"]).float(), torch.from_numpy(codes.joints)[None].expand(T, -1, -1),
+                            torch.from_numpy(res["root"]).float())
+    # MPJPE against the person's true joints; the fitted skeleton differs slightly from the truth
+    metrics["track_mpjpe_mm"] = round(float(np.linalg.norm(fk.joints.numpy() - np.stack(gt), axis=-1).mean()) * 1000, 1)
+    metrics["track_fps"] = round(res["fps"], 2)
+    bpy.ops.latenthuman.add_body(source="MEAN", name="Tracked", resolution=32)
+    tracked = bpy.data.objects["Tracked"]
+    fitted_codes = bodies.codes_of(fitted)
+    mesh = extract(bundle.sdf, fitted_codes.shape_code, fitted_codes.joints, np.zeros((24, 3), np.float32),
+                   cfg=ExtractConfig(resolution=96))
+    bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights)
+    bodies.key_motion(tracked, res["theta"], res["root"], scene.frame_start, "tracked")
+    tracked.location = (-1.2, 0.0, 0.0)
+    # -- pictures -------------------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    scene.frame_set(1)
+    visible = [o for o in scene.objects if o.type == "MESH"]
+    _camera(scene, visible)
+    _render(scene, out / "demo.png")
+    # a shape-interpolation strip: the fitted shape to the second body's, 5 steps
+    a, b = bodies.codes_of(fitted), bodies.codes_of(second)
+    strip_coll = bpy.data.collections.new("interpolation")
+    scene.collection.children.link(strip_coll)
+    for o in visible:
+        o.hide_render = True
+    scan_obj.hide_render = True
+    for i, w in enumerate(np.linspace(0, 1, 5)):
+        m = extract(bundle.sdf, (1 - w) * a.shape_code + w * b.shape_code, (1 - w) * a.joints + w * b.joints,
+                    casual_apose().numpy().astype(np.float32), cfg=ExtractConfig(resolution=96))
+        me_i = bpy.data.meshes.new(f"interp_{i}")
+        bodies._fill_mesh(me_i, m.vertices + np.array([1.1 * i, 0, 0], np.float32), m.faces)
+        strip_coll.objects.link(bpy.data.objects.new(me_i.name, me_i))
+    scene.camera = None
+    _camera(scene, list(strip_coll.objects), "StripCamera")
+    scene.render.resolution_x, scene.render.resolution_y = 1280, 400
+    scene.render.filepath = str(out / "interpolation.png")
+    bpy.ops.render.render(write_still=True)
+    timed("render pictures", t0)
+    for o in visible:
+        o.hide_render = False
+    bpy.ops.wm.save_as_mainfile(filepath=str((out / "demo.blend").resolve()))
+    timings["total"] = round(time.perf_counter() - t_all, 1)
+    report = ["# LatentHuman demo report", "", "## Metrics", ""]
+    targets = {"fit_d_s2m_mm": "<= 5 mm (issue 6, 1000-point A-pose scans)",
+               "track_mpjpe_mm": "<= 15 mm (issue 6 at 1000 points)", "track_fps": ">= 1 frame/s"}
+    for k, v in metrics.items():
+        report.append(f"- {k}: {v}   (target {targets.get(k, '-')})")
+    report += ["", "## Timings (seconds)", ""] + [f"- {k}: {v}" for k, v in timings.items()]
+    report += ["", "## Not in this demo yet", "",
+               "- retargeting onto Rigify's meta-rig and a cartoon rig (issue 8)",
+               "- batch rendering through `render-interpolation` (issue 9); the strip above is rendered inline", "",
+               "Files: demo.blend, demo.png, interpolation.png, generated_motion.npz"]
+    (out / "report.md").write_text("\n".join(report) + "\n")
+    print(json.dumps({"metrics": metrics, "timings": timings}))
+    print(f"wrote {out}/demo.blend, demo.png, interpolation.png, report.md")
+    return 0

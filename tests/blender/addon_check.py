@@ -1,0 +1,200 @@
+"""Headless scenario on the installed extension (run as a subprocess by test_addon.py):
+bodies, theta round trips, swap, motion round trip, fit to a scan, undo and bad input.
+Prints one JSON line starting with RESULT."""
+
+import json
+import os
+import sys
+import tempfile
+
+import numpy as np
+
+
+def snapshot(bpy) -> dict:
+    return {c: sorted(b.name for b in getattr(bpy.data, c)) for c in ("objects", "meshes", "armatures", "actions",
+                                                                          "collections")}
+
+
+def refused(op, **kw) -> str:
+    """Run an operator that must fail: its report becomes a RuntimeError in background mode."""
+    try:
+        result = op(**kw)
+    except RuntimeError as exc:
+        return "ERROR: " + str(exc).replace("Error: ", "").strip()
+    return "RETURNED " + ",".join(sorted(result))
+
+
+def main() -> None:
+    zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
+    os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
+    import bpy
+
+    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+    import importlib
+
+    bodies = importlib.import_module("bl_ext.user_default.latenthuman.latenthuman_addon.bodies")
+    out: dict = {}
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    # -- add bodies ----------------------------------------------------------------------------
+    import time
+
+    t0 = time.perf_counter()
+    out["add_mean"] = sorted(bpy.ops.latenthuman.add_body(source="MEAN", name="A"))
+    out["add_seconds"] = time.perf_counter() - t0
+    a = bpy.data.objects["A"]
+    mesh_a = bodies.body_mesh(a)
+    out["bones"] = [b.name for b in a.data.bones]
+    out["vertex_groups"] = len(mesh_a.vertex_groups)
+    out["armature_modifier"] = [m.type for m in mesh_a.modifiers]
+    out["codes_stored"] = len(a["latenthuman_shape_code"])
+    bpy.ops.latenthuman.add_body(source="RANDOM", seed=3, name="B")
+    b = bpy.data.objects["B"]
+    # -- theta round trip in every rotation mode ----------------------------------------------
+    rng = np.random.default_rng(0)
+    theta = rng.normal(scale=0.4, size=(24, 3))
+    root = np.array([0.2, -0.1, 0.9])
+    errs = {}
+    for mode in ("QUATERNION", "XYZ", "ZXY", "AXIS_ANGLE"):
+        for pb in a.pose.bones:
+            pb.rotation_mode = mode
+        bodies.write_theta(a, theta, root)
+        t2, r2 = bodies.read_theta(a)
+        from scipy.spatial.transform import Rotation
+
+        d = (Rotation.from_rotvec(t2) * Rotation.from_rotvec(theta).inv()).magnitude().max()
+        errs[mode] = float(max(d, np.abs(r2 - root).max()))
+    out["theta_roundtrip"] = errs
+    # the armature pose equals forward kinematics of theta: compare the left wrist position
+    import torch
+    from latenthuman.core.kinematics import forward_kinematics
+
+    joints = np.array(a["latenthuman_joints"]).reshape(24, 3)
+    fk = forward_kinematics(torch.from_numpy(theta)[None], torch.from_numpy(joints)[None], torch.from_numpy(root)[None])
+    bpy.context.view_layer.update()
+    wrist = np.array(a.matrix_world @ a.pose.bones["left_wrist"].head)
+    out["fk_match_m"] = float(np.linalg.norm(wrist - fk.joints[0, 20].numpy()))
+    # -- swap keeps poses, changes meshes --------------------------------------------------------
+    theta_b = rng.normal(scale=0.3, size=(24, 3))
+    bodies.write_theta(b, theta_b, np.zeros(3) + [1.0, 0, 0.9])
+    pose_a, pose_b = bodies.read_theta(a), bodies.read_theta(b)
+    va = np.array([v.co[:] for v in bodies.body_mesh(a).data.vertices])
+    vb = np.array([v.co[:] for v in bodies.body_mesh(b).data.vertices])
+    code_a, code_b = list(a["latenthuman_shape_code"]), list(b["latenthuman_shape_code"])
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    a.select_set(True)
+    b.select_set(True)
+    bpy.context.view_layer.objects.active = a
+    out["swap"] = sorted(bpy.ops.latenthuman.swap_shape())
+    out["swap_codes_exchanged"] = list(a["latenthuman_shape_code"]) == code_b and list(b["latenthuman_shape_code"]) == code_a
+    va2 = np.array([v.co[:] for v in bodies.body_mesh(a).data.vertices])
+    out["swap_mesh_changed"] = va2.shape != va.shape or float(np.abs(va2 - va).max()) > 1e-3
+    out["swap_b_mesh_like_old_a"] = abs(len(bodies.body_mesh(b).data.vertices) - len(va)) <= 0.02 * len(va)
+    pa2, pb2 = bodies.read_theta(a), bodies.read_theta(b)
+    out["swap_pose_kept"] = float(max(np.abs(pa2[0] - pose_a[0]).max(), np.abs(pb2[0] - pose_b[0]).max()))
+    del vb
+    # -- motion npz import -> export round trip ---------------------------------------------------
+    from latenthuman.core.poses import sample_procedural
+
+    T = 12
+    poses = sample_procedural(T, np.random.default_rng(1)).numpy()
+    poses[:, 0] = rng.normal(scale=0.5, size=(T, 3))
+    trans = np.cumsum(rng.normal(scale=0.02, size=(T, 3)), axis=0)
+    src = os.path.join(work, "motion_in.npz")
+    np.savez(src, poses=poses.reshape(T, 72), trans=trans, mocap_framerate=np.float64(60))
+    bpy.context.view_layer.objects.active = a
+    out["import_motion"] = sorted(bpy.ops.latenthuman.import_smpl_motion(filepath=src))
+    out["frame_range"] = [scene.frame_start, scene.frame_end]
+    dst = os.path.join(work, "motion_out.npz")
+    out["export_motion"] = sorted(bpy.ops.latenthuman.export_smpl_motion(filepath=dst))
+    z = np.load(dst)
+    from scipy.spatial.transform import Rotation
+
+    rel = Rotation.from_rotvec(z["poses"].reshape(-1, 3)) * Rotation.from_rotvec(poses.reshape(-1, 3)).inv()
+    out["motion_roundtrip_rad"] = float(rel.magnitude().max())
+    out["motion_trans_err_m"] = float(np.abs(z["trans"] - trans).max())
+    out["motion_fps"] = float(z["mocap_framerate"])
+    # -- code files ----------------------------------------------------------------------------------
+    codes_path = os.path.join(work, "a_codes.npz")
+    out["export_codes"] = sorted(bpy.ops.latenthuman.export_codes(filepath=codes_path))
+    # -- bad input changes nothing ------------------------------------------------------------------
+    bad = {}
+    before = snapshot(bpy)
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    bpy.context.view_layer.objects.active = None
+    bad["fit_nothing_selected"] = refused(bpy.ops.latenthuman.fit_scan)
+    wrong = os.path.join(work, "wrong.npz")
+    np.savez(wrong, poses=np.zeros((5, 10)))
+    bpy.context.view_layer.objects.active = a
+    bad["motion_wrong_shape"] = refused(bpy.ops.latenthuman.import_smpl_motion, filepath=wrong)
+    corrupt = os.path.join(work, "corrupt.npz")
+    with open(corrupt, "wb") as fh:
+        fh.write(b"PK\x03\x04 not really a zip")
+    bad["codes_corrupt"] = refused(bpy.ops.latenthuman.add_body, source="FILE", filepath=corrupt)
+    bpy.context.view_layer.objects.active = bpy.data.objects["A_mesh"]
+    bad["swap_wrong_type"] = refused(bpy.ops.latenthuman.swap_shape, mode="EXCHANGE")
+    empty = bpy.data.meshes.new("empty_scan")
+    eo = bpy.data.objects.new("empty_scan", empty)
+    scene.collection.objects.link(eo)
+    bpy.context.view_layer.objects.active = eo
+    before_empty = snapshot(bpy)
+    bad["fit_empty_scan"] = refused(bpy.ops.latenthuman.fit_scan)
+    bad["unchanged_empty"] = snapshot(bpy) == before_empty
+    bpy.data.objects.remove(eo)
+    bpy.data.meshes.remove(empty)
+    bad["unchanged"] = snapshot(bpy) == before
+    out["bad"] = bad
+    # -- fit to a scan: an unseen identity, as a scaled (cm) and rotated object ---------------------
+    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.poses import casual_apose
+    from latenthuman.core.shapes import sample_identity, test_identities
+
+    rig = AnnyRig()
+    ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
+    body = rig.canonical(ident.phenotype, ident.local_changes)
+    verts, _ = body.pose(casual_apose(np.random.default_rng(4), jitter=0.04), torch.tensor([0.0, 0.0, 0.0]).double())
+    verts = verts[0].numpy()
+    keep = np.random.default_rng(5).choice(len(verts), 3000, replace=False)
+    me = bpy.data.meshes.new("scan")
+    me.from_pydata((verts[keep] * 100).tolist(), [], [])  # a point scan in centimetres
+    scan = bpy.data.objects.new("scan", me)
+    scene.collection.objects.link(scan)
+    scan.scale = (0.01, 0.01, 0.01)  # ... whose object transform brings it back to metres
+    scan.rotation_euler = (0.0, 0.0, 1.2)
+    scan.location = (0.5, 0.3, 0.0)
+    bpy.context.view_layer.update()
+    bpy.context.view_layer.objects.active = scan
+    t0 = time.perf_counter()
+    out["fit"] = sorted(bpy.ops.latenthuman.fit_scan(heat_map=True))
+    out["fit_seconds"] = time.perf_counter() - t0
+    fitted = bpy.context.view_layer.objects.active
+    out["fit_body"] = fitted.name if fitted else None
+    out["fit_d_s2m_m"] = float(fitted["latenthuman_fit_d_s2m_m"]) if fitted else None
+    # independent check: scan world points -> the fitted body's posed mesh (evaluated with the modifier)
+    dg = bpy.context.evaluated_depsgraph_get()
+    fm = bodies.body_mesh(fitted).evaluated_get(dg)
+    fv = np.array([fm.matrix_world @ v.co for v in fm.data.vertices])
+    world = np.array([scan.matrix_world @ v.co for v in scan.data.vertices])
+    from scipy.spatial import cKDTree
+
+    out["fit_world_nn_m"] = float(cKDTree(fv).query(world)[0].mean())
+    out["heat_map"] = "LatentHuman distance" in scan.data.color_attributes
+    # -- undo: Blender's undo stack needs a window, which background mode has none of
+    # (ed.undo's poll fails headless); what can be checked is that scene-changing operators are
+    # registered with UNDO so the UI pushes an undo step for them.
+    out["undo_flags"] = {name: sorted(getattr(bpy.types, cls).bl_options) for name, cls in (
+        ("add_body", "LATENTHUMAN_OT_add_body"), ("fit_scan", "LATENTHUMAN_OT_fit_scan"),
+        ("swap_shape", "LATENTHUMAN_OT_swap_shape"), ("refine_pose", "LATENTHUMAN_OT_refine_pose"),
+        ("import_smpl_motion", "LATENTHUMAN_OT_import_smpl_motion"), ("import_codes", "LATENTHUMAN_OT_import_codes"))}
+    # -- refine at the current pose (timed) -------------------------------------------------------
+    bpy.context.view_layer.objects.active = a
+    t0 = time.perf_counter()
+    out["refine"] = sorted(bpy.ops.latenthuman.refine_pose())
+    out["refine_seconds"] = time.perf_counter() - t0
+    print("RESULT " + json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""The add-on's operators on the installed extension, headless (one Blender session,
+tests/blender/addon_check.py); each assertion is a behaviour an artist relies on."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from .test_extension import extension_zip  # noqa: F401  (the built zip fixture)
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture(scope="module")
+def scenario(extension_zip, tmp_path_factory):  # noqa: F811
+    pytest.importorskip("anny")
+    from pathlib import Path
+
+    work = tmp_path_factory.mktemp("addon")
+    script = Path(__file__).parent / "addon_check.py"
+    r = subprocess.run([sys.executable, str(script), str(extension_zip), str(work)], capture_output=True, text=True,
+                       timeout=1500)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and line, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(line[0][len("RESULT "):])
+
+
+def test_add_body_builds_a_rigged_body(scenario):
+    from latenthuman.core.skeleton import JOINT_NAMES
+
+    assert scenario["add_mean"] == ["FINISHED"]
+    assert sorted(scenario["bones"]) == sorted(JOINT_NAMES)
+    assert scenario["vertex_groups"] == 24 and scenario["armature_modifier"] == ["ARMATURE"]
+    assert scenario["codes_stored"] == 64
+
+
+def test_theta_round_trips_in_every_rotation_mode_and_matches_fk(scenario):
+    for mode, err in scenario["theta_roundtrip"].items():
+        assert err < 1e-5, (mode, err)
+    assert scenario["fk_match_m"] < 1e-5
+
+
+def test_swap_changes_both_meshes_and_keeps_both_poses(scenario):
+    assert scenario["swap"] == ["FINISHED"] and scenario["swap_codes_exchanged"]
+    assert scenario["swap_mesh_changed"] and scenario["swap_b_mesh_like_old_a"]
+    assert scenario["swap_pose_kept"] < 1e-5
+
+
+def test_amass_npz_import_export_round_trip(scenario):
+    assert scenario["import_motion"] == ["FINISHED"] and scenario["export_motion"] == ["FINISHED"]
+    assert scenario["frame_range"] == [1, 12]
+    assert scenario["motion_roundtrip_rad"] < 1e-5 and scenario["motion_trans_err_m"] < 1e-5
+    assert scenario["motion_fps"] == 60.0
+    assert scenario["export_codes"] == ["FINISHED"]
+
+
+def test_fit_to_a_scaled_rotated_scan_of_an_unseen_identity(scenario):
+    assert scenario["fit"] == ["FINISHED"], scenario
+    assert scenario["fit_d_s2m_m"] < 0.01, scenario["fit_d_s2m_m"]
+    # independently: the fitted body's evaluated (posed, skinned) mesh lies on the scan in world space
+    assert scenario["fit_world_nn_m"] < 0.02, scenario["fit_world_nn_m"]
+    assert scenario["heat_map"]
+
+
+def test_bad_input_reports_and_changes_nothing(scenario):
+    bad = scenario["bad"]
+    for key in ("fit_nothing_selected", "motion_wrong_shape", "codes_corrupt", "swap_wrong_type", "fit_empty_scan"):
+        assert bad[key].startswith("ERROR: "), (key, bad[key])
+        assert "Traceback" not in bad[key], (key, bad[key][:300])
+    assert bad["unchanged"] and bad["unchanged_empty"]
+
+
+def test_scene_changing_operators_are_undoable_and_refine_works(scenario):
+    for name, flags in scenario["undo_flags"].items():
+        assert "UNDO" in flags and "REGISTER" in flags, name
+    assert scenario["refine"] == ["FINISHED"]

@@ -1,0 +1,95 @@
+"""Fitting to scans and tracking point-cloud sequences (paper sections 4.4 and 4.5)."""
+
+import numpy as np
+import pytest
+import torch
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.fit import FitCancelled, FitConfig, TrackConfig, fit, prepare_points, track
+from scipy.spatial.transform import Rotation
+
+pytest.importorskip("anny")
+
+
+@pytest.fixture(scope="module")
+def unseen_body():
+    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.shapes import sample_identity, test_identities
+
+    rig = AnnyRig()
+    ident = sample_identity(test_identities(3)[2], 0, rig.local_change_labels)
+    return rig.canonical(ident.phenotype, ident.local_changes)
+
+
+def _scan(body, theta, root, n, seed):
+    from latenthuman.core.sampling import sample_surface
+
+    v, skel = body.pose(theta, torch.as_tensor(root, dtype=torch.float64))
+    s = sample_surface(v[0].numpy(), body.faces, body.weights.numpy(), n, np.random.default_rng(seed))
+    return s["points"], s["normals"], skel.joints[0].numpy()
+
+
+def test_fit_a_casual_apose_scan_of_an_unseen_identity(shipped, unseen_body):
+    from latenthuman.core.poses import casual_apose
+
+    theta = casual_apose(np.random.default_rng(1), jitter=0.05)
+    theta[0] = torch.from_numpy(Rotation.from_euler("z", 200, degrees=True).as_rotvec())
+    pts, normals, _ = _scan(unseen_body, theta, [0.5, 0.2, 0.95], 1000, 0)
+    # in millimetres, with 30 NaN rows and 20 far outliers
+    noisy = np.concatenate([pts * 1000, np.full((30, 3), np.nan), np.random.default_rng(2).uniform(-3000, 3000, (20, 3))])
+    res = fit(shipped, noisy, None, FitConfig(threads=0))
+    r = res.report
+    assert r["units"] == "mm" and r["dropped_nonfinite"] == 30
+    assert r["d_s2m_median_m"] < 0.005, r
+    assert np.linalg.norm(res.root - [0.5, 0.2, 0.95]) < 0.05
+    assert not r["poor_fit"] or r["d_s2m_m"] > 0.01
+    assert res.residuals_m.shape == (1020,)
+
+
+def test_bad_clouds_are_refused(shipped):
+    with pytest.raises(UserInputError, match="at least 100"):
+        prepare_points(np.random.rand(50, 3), None, "auto", 1000, 0)
+    with pytest.raises(UserInputError, match="flat or degenerate"):
+        flat = np.random.rand(500, 3)
+        flat[:, 2] = 0
+        prepare_points(flat, None, "m", 1000, 0)
+    with pytest.raises(UserInputError, match="across"):
+        prepare_points(np.random.rand(500, 3) * 0.05, None, "m", 1000, 0)
+    pts, _, _, _, info = prepare_points(np.random.rand(6_000_000 // 100, 3) * 170, None, "auto", 2000, 0)
+    assert info["units"] == "cm" and len(pts) == 2000
+
+
+def test_fit_can_be_cancelled(shipped, unseen_body):
+    from latenthuman.core.poses import casual_apose
+
+    pts, _, _ = _scan(unseen_body, casual_apose(), [0, 0, 1.0], 500, 3)
+    with pytest.raises(FitCancelled):
+        fit(shipped, pts, None, FitConfig(), progress=lambda f, stage: f > 0.05)
+
+
+def test_track_a_short_sequence(shipped, unseen_body):
+    from latenthuman.core.poses import casual_apose
+
+    # a walk-like sequence: the left knee bends, the body moves forward
+    frames, gt_joints = [], []
+    for t in range(4):
+        theta = casual_apose()
+        theta[4] = torch.tensor([0.25 * t, 0.0, 0.0], dtype=torch.float64)
+        theta[18] = torch.tensor([0.0, 0.0, -0.2 * t], dtype=torch.float64)
+        pts, _, joints = _scan(unseen_body, theta, [0.0, -0.05 * t, 0.95], 1000, 10 + t)
+        frames.append(pts + np.random.default_rng(t).normal(scale=0.005, size=pts.shape))
+        gt_joints.append(joints)
+    frames.insert(2, np.zeros((0, 3)))  # an empty frame: reported as skipped
+    res = track(shipped, frames, shipped.mean_code.numpy(), unseen_body.joints.numpy(), TrackConfig(),
+                init_theta=casual_apose().numpy(), init_root=np.array([0.0, 0.0, 0.95]))
+    assert res["skipped"] == [2]
+    assert res["theta"].shape == (5, 24, 3) and res["fps"] > 0
+    from latenthuman.core.kinematics import forward_kinematics
+
+    kept = [i for i in range(5) if i != 2]
+    fk = forward_kinematics(torch.from_numpy(res["theta"][kept]).float(),
+                            unseen_body.joints.float()[None].expand(4, -1, -1),
+                            torch.from_numpy(res["root"][kept]).float())
+    mpjpe = np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean()
+    assert mpjpe < 0.04, mpjpe
+    # the knee bend is followed: the left ankle rises
+    assert fk.joints[3, 7, 2] - fk.joints[0, 7, 2] > 0.05
