@@ -49,7 +49,8 @@ def run_build(args: argparse.Namespace) -> int:
         raise CommandError("--box-points must be at least 24 (one per part)")
     cfg = BuildConfig(
         identities=args.identities, poses_per_identity=args.poses_per_identity, seed=args.seed, split=args.split,
-        samples_per_shard=args.samples_per_shard, pose_offset=args.pose_offset, children=args.children, local_changes=not args.no_local_changes,
+        samples_per_shard=args.samples_per_shard, pose_offset=args.pose_offset, children=args.children,
+        local_changes=not args.no_local_changes,
         sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points),
     )
     ensure_writable_dir(args.out)

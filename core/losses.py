@@ -74,7 +74,7 @@ def training_losses(
     box's part; kind (N,) 0 surface, 1 near, 2 box; normals (N, 3); top_weights (N, 2) the two
     skinning weights; sdf_target (N,) exact SDF (m, NaN where unknown); codes (B, 64).
     """
-    surf, near, box = kind == 0, kind == 1, kind == 2
+    surf, box = kind == 0, kind == 2
     off = ~surf
     blend_s, blend_g = _blend(softmin_lambda, s, grad)
     u = 1.0 / scale_m

@@ -85,7 +85,7 @@ class LATENTHUMAN_OT_add_body(bpy.types.Operator):
 
 
 class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
-    """Exchange shapes between two selected bodies, or copy the active body's shape to the other selected ones; poses and animation are kept"""
+    """Exchange the shapes of two selected bodies, or copy the active body's shape to the others; poses are kept"""
 
     bl_idname = "latenthuman.swap_shape"
     bl_label = "Swap Shape"

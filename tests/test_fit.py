@@ -8,6 +8,7 @@ from latenthuman.core.fit import FitCancelled, FitConfig, TrackConfig, fit, prep
 from scipy.spatial.transform import Rotation
 
 pytest.importorskip("anny")
+_RNG = np.random.default_rng(0)
 
 
 @pytest.fixture(scope="module")
@@ -47,14 +48,14 @@ def test_fit_a_casual_apose_scan_of_an_unseen_identity(shipped, unseen_body):
 
 def test_bad_clouds_are_refused(shipped):
     with pytest.raises(UserInputError, match="at least 100"):
-        prepare_points(np.random.rand(50, 3), None, "auto", 1000, 0)
+        prepare_points(_RNG.random((50, 3)), None, "auto", 1000, 0)
     with pytest.raises(UserInputError, match="flat or degenerate"):
-        flat = np.random.rand(500, 3)
+        flat = _RNG.random((500, 3))
         flat[:, 2] = 0
         prepare_points(flat, None, "m", 1000, 0)
     with pytest.raises(UserInputError, match="across"):
-        prepare_points(np.random.rand(500, 3) * 0.05, None, "m", 1000, 0)
-    pts, _, _, _, info = prepare_points(np.random.rand(6_000_000 // 100, 3) * 170, None, "auto", 2000, 0)
+        prepare_points(_RNG.random((500, 3)) * 0.05, None, "m", 1000, 0)
+    pts, _, _, _, info = prepare_points(_RNG.random((6_000_000 // 100, 3)) * 170, None, "auto", 2000, 0)
     assert info["units"] == "cm" and len(pts) == 2000
 
 
