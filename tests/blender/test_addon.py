@@ -7,13 +7,11 @@ import sys
 
 import pytest
 
-from .test_extension import extension_zip  # noqa: F401  (the built zip fixture)
-
 pytestmark = pytest.mark.blender
 
 
 @pytest.fixture(scope="module")
-def scenario(extension_zip, tmp_path_factory):  # noqa: F811
+def scenario(extension_zip, tmp_path_factory):
     pytest.importorskip("anny")
     from pathlib import Path
 
