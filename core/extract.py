@@ -153,15 +153,20 @@ def extract(
     from skimage import measure
 
     try:
+        # with scikit-image's default winding the faces of our negative-inside field face outward
+        # (tests check a positive volume and normals that agree with the face winding)
         verts, faces, normals, _ = measure.marching_cubes(vol, level=0.0, spacing=(step,) * 3, mask=mask_pts)
     except (ValueError, RuntimeError) as exc:
         raise UserInputError(f"marching cubes failed: {exc}") from exc
     verts = verts + lo
-    faces = faces[:, ::-1].copy()  # skimage winds faces for a positive-inside field; ours is negative
-    normals = -normals
+    normals = -normals  # skimage's normals point down the field; ours point outward (up the SDF)
     if cfg.largest_component and len(faces):
         verts, faces, normals = _largest(verts, faces, normals)
-    weights = ev.part_weights(torch.from_numpy(verts.astype(np.float32))).numpy()
+    # part weights from the K0 nearest parts (as the coarse level): the labels then agree with
+    # evaluating every part, also where several torso parts meet
+    wk = ev if ev.k >= k0 else BodyEvaluator(model, shape_code, joints, theta, root, candidates=k0)
+    weights = wk.part_weights(torch.from_numpy(verts.astype(np.float32))).numpy()
+    ev.evaluations += wk.evaluations if wk is not ev else 0
     stats = {"seconds": time.perf_counter() - t0, "evaluations": int(ev.evaluations), "grid": cells.tolist(),
              "voxel_m": step, "vertices": len(verts), "faces": len(faces)}
     return Mesh(vertices=verts.astype(np.float32), faces=faces.astype(np.int64), normals=normals.astype(np.float32),
