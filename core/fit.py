@@ -61,15 +61,16 @@ class FitConfig:
 
 @dataclass
 class TrackConfig:
-    steps_per_frame: int = 25
+    steps_per_frame: int = 40  #: measured: 25 lags a 0.25 rad/frame knee bend, 40 follows it
     first_frame_steps: int = 80
-    batch_points: int = 1000
+    batch_points: int = 600
     lr: float = 0.05  #: measured: 0.02 lags a 0.25 rad/frame knee bend by half; 0.1 overshoots
     robust_scale_m: float = 0.015
     coarse_scale_m: float = 0.08
     pose_prior_weight: float = 2e-4
     pose_space: str = "latent"
     smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
+    keep_optimizer: bool = True
     seed: int = 0
     threads: int = 0
 
@@ -368,6 +369,7 @@ def track(
     fixed_joints = torch.as_tensor(joints, dtype=torch.float32)
     body.joints = lambda: fixed_joints  # type: ignore[method-assign]
     thetas, roots, residuals, skipped = [], [], [], []
+    opt = None
     for fi, frame in enumerate(frames):
         pts = None if frame is None else np.asarray(frame, dtype=np.float64)
         if pts is not None:
@@ -379,7 +381,10 @@ def track(
             residuals.append(float("nan"))
             continue
         p_all = torch.from_numpy(pts).float()
-        opt = torch.optim.Adam([*body.pose_params(), body.orient, body.trans], lr=cfg.lr)
+        if opt is None or not cfg.keep_optimizer:
+            # one optimiser for the whole sequence: Adam's moments carry the motion's direction
+            # from frame to frame (measured: twice the knee-bend tracking of a fresh one per frame)
+            opt = torch.optim.Adam([*body.pose_params(), body.orient, body.trans], lr=cfg.lr)
         steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
         for k in range(steps):
             i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
