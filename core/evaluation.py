@@ -124,17 +124,22 @@ def evaluate(
     frames = [{k: v[i] for k, v in data.items()} for i in order]
     rig = AnnyRig()
     codes: dict[int, torch.Tensor] = {}
+    first_seen: set[int] = set()
     eval_frames = []
     for f in frames:
+        if limit and len(eval_frames) >= limit:
+            break
         ident = int(f["identity"])
-        if baseline is None and split == "unseen" and ident not in codes:
-            codes[ident] = fit_shape_code(bundle, f, cfg.code_steps, cfg.seed)
-            continue  # the first frame fits the code; the rest of the sequence is evaluated
+        if split == "unseen" and ident not in first_seen:
+            # the first frame of an unseen identity fits its code; the rest of the sequence is
+            # evaluated (the baseline skips the same frames so both see the same ones)
+            first_seen.add(ident)
+            if baseline is None:
+                codes[ident] = fit_shape_code(bundle, f, cfg.code_steps, cfg.seed)
+            continue
         if baseline is None and split == "seen":
             codes.setdefault(ident, bundle.identity_code(ident))
         eval_frames.append(f)
-    if limit:
-        eval_frames = eval_frames[:limit]
     if not eval_frames:
         raise UserInputError(f"{data_dir} gives no frame to evaluate ({n} samples)")
     cache: dict = {}
