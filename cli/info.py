@@ -28,11 +28,18 @@ def run(args: argparse.Namespace) -> int:
         report["bpy"] = md.version("bpy")
     except md.PackageNotFoundError:
         report["bpy"] = None
+    from ..core.checkpoint import DEFAULT_CHECKPOINT
+
+    report["checkpoint"] = {"path": str(DEFAULT_CHECKPOINT), "exists": DEFAULT_CHECKPOINT.exists()}
+    if DEFAULT_CHECKPOINT.exists():
+        report["checkpoint"]["mib"] = round(DEFAULT_CHECKPOINT.stat().st_size / 2**20, 1)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
     print(f"latenthuman {report['latenthuman']} (Python {report['python']}, {report['platform']})")
     print(f"  bpy module: {report['bpy'] or 'not installed'}")
+    ck = report["checkpoint"]
+    print(f"  checkpoint: {ck['path']} ({str(ck.get('mib')) + ' MiB' if ck['exists'] else 'MISSING'})")
     for name, info in report["dependencies"].items():
         state = info["version"] or f"MISSING ({info['hint']})"
         print(f"  {name:14s} {state}")
