@@ -90,28 +90,34 @@ def _kl(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     return (-0.5 * (1 + logvar - mu**2 - logvar.exp()).sum(-1)).mean()
 
 
-def train_pose_vae(train: torch.Tensor, cfg: PriorConfig | None = None, progress=None) -> PoseVAE:
-    """train: (P, 24, 3) theta (root ignored). Loss: rotation-matrix MSE + KL (VPoser)."""
-    cfg = cfg or PriorConfig()
-    torch.manual_seed(cfg.seed)
-    vae = PoseVAE(cfg)
-    opt = torch.optim.Adam(vae.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+def _fit_vae(model: nn.Module, data: torch.Tensor, reconstruction, cfg: PriorConfig, progress) -> None:
+    """The VAE loop both priors share: Adam with weight decay and a cosine schedule, a random
+    batch a step, the reparameterised latent, ``reconstruction(decoded z, batch indices)`` + KL."""
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.steps)
     g = torch.Generator().manual_seed(cfg.seed)
-    target_all = axis_angle_to_matrix(train[:, 1:].float())
     for step in range(cfg.steps):
-        idx = torch.randint(len(train), (cfg.batch,), generator=g)
-        mu, logvar = vae.encode(train[idx].float())
+        idx = torch.randint(len(data), (min(cfg.batch, len(data)),), generator=g)
+        mu, logvar = model.encode(data[idx])
         z = mu + torch.randn(mu.shape, generator=g) * (0.5 * logvar).exp()
-        rec = vae.decode_matrices(z)
-        loss = ((rec - target_all[idx]) ** 2).sum((-1, -2)).mean() + cfg.kl_weight * _kl(mu, logvar)
+        loss = reconstruction(z, idx) + cfg.kl_weight * _kl(mu, logvar)
         opt.zero_grad()
         loss.backward()
         opt.step()
         sched.step()
         if progress:
-            progress(step + 1, cfg.steps, float(loss))
-    vae.eval()
+            progress(step + 1, cfg.steps, float(loss.detach()))
+    model.eval()
+
+
+def train_pose_vae(train: torch.Tensor, cfg: PriorConfig | None = None, progress=None) -> PoseVAE:
+    """train: (P, 24, 3) theta (root ignored). Loss: rotation-matrix MSE + KL (VPoser)."""
+    cfg = cfg or PriorConfig()
+    torch.manual_seed(cfg.seed)
+    vae = PoseVAE(cfg)
+    target = axis_angle_to_matrix(train[:, 1:].float())
+    _fit_vae(vae, train.float(), lambda z, idx: ((vae.decode_matrices(z) - target[idx]) ** 2).sum((-1, -2)).mean(),
+             cfg, progress)
     return vae
 
 
@@ -130,26 +136,10 @@ def train_vjointer(train: torch.Tensor, cfg: PriorConfig | None = None, progress
     cfg = cfg or PriorConfig(hidden=256, kl_weight=1e-3)
     torch.manual_seed(cfg.seed)
     vj = VJointer(cfg)
-    vj.mean.copy_(train.float().mean(0))
-    vj.scale.fill_(float((train.float() - vj.mean).std()))
-    opt = torch.optim.Adam(vj.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.steps)
-    g = torch.Generator().manual_seed(cfg.seed)
-    x_all = train.float()
-    for step in range(cfg.steps):
-        idx = torch.randint(len(train), (min(cfg.batch, len(train)),), generator=g)
-        x = x_all[idx]
-        mu, logvar = vj.encode(x)
-        z = mu + torch.randn(mu.shape, generator=g) * (0.5 * logvar).exp()
-        rec = vj.decode(z)
-        loss = (((rec - x) / vj.scale) ** 2).sum((-1, -2)).mean() + cfg.kl_weight * _kl(mu, logvar)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        if progress:
-            progress(step + 1, cfg.steps, float(loss))
-    vj.eval()
+    x = train.float()
+    vj.mean.copy_(x.mean(0))
+    vj.scale.fill_(float((x - vj.mean).std()))
+    _fit_vae(vj, x, lambda z, idx: (((vj.decode(z) - x[idx]) / vj.scale) ** 2).sum((-1, -2)).mean(), cfg, progress)
     return vj
 
 

@@ -33,27 +33,6 @@ def bone_tails(joints: np.ndarray, leaf_fraction: float = 0.5) -> np.ndarray:
     return tails
 
 
-def bone_rest_rotation(head: np.ndarray, tail: np.ndarray, roll: float = 0.0) -> np.ndarray:
-    """Blender's rest rotation of a bone (``bone.matrix_local`` 3x3, roll in radians): Y along
-    the bone, built the way Blender's ``vec_roll_to_mat3`` does for directions not near -Y."""
-    y = (tail - head) / np.linalg.norm(tail - head)
-    # the rotation taking +Y onto y with no twist (Blender's convention), then the roll about y
-    base = _align_y(y)
-    return Rotation.from_rotvec(y * roll).as_matrix() @ base
-
-
-def _align_y(y: np.ndarray) -> np.ndarray:
-    x, yy, z = y
-    theta = 1.0 + yy
-    if theta > 1e-9:
-        return np.array([
-            [1 - x * x / theta, x, -x * z / theta],
-            [-x, yy, -z],
-            [-x * z / theta, z, 1 - z * z / theta],
-        ])
-    return np.array([[-1.0, 0, 0], [0, -1.0, 0], [0, 0, 1.0]])
-
-
 def theta_from_local(rest: np.ndarray, local: np.ndarray) -> np.ndarray:
     """rest (24, 3, 3) bone rest rotations, local (..., 24, 3, 3) pose-bone rotations -> theta (..., 24, 3)."""
     m = rest @ local @ np.swapaxes(rest, -1, -2)

@@ -30,10 +30,3 @@ def get_bundle(context=None):
         _cache.clear()
         _cache[key] = ModelBundle.load(path or None)
     return _cache[key]
-
-
-def checkpoint_label(context=None) -> str:
-    from .preferences import get_preferences
-
-    prefs = get_preferences(context)
-    return (prefs.checkpoint_path if prefs and prefs.checkpoint_path else "shipped")

@@ -7,6 +7,11 @@ import bpy
 from ..core.dependencies import missing
 
 
+def _has(operator: str) -> bool:
+    """Whether a model operator is registered (they are not when torch is missing)."""
+    return hasattr(bpy.types, f"LATENTHUMAN_OT_{operator}")
+
+
 def _active_body(context: bpy.types.Context):
     obj = context.active_object
     if obj is not None and obj.type == "ARMATURE" and obj.latenthuman.is_body:
@@ -50,6 +55,20 @@ class LATENTHUMAN_PT_body(_SubPanel, bpy.types.Panel):
         col = self.layout.column()
         col.prop(settings, "shape_source")
         col.prop(settings, "resolution")
+        if _has("add_body"):
+            op = col.operator("latenthuman.add_body", icon="OUTLINER_OB_ARMATURE")
+            op.source = settings.shape_source
+            op.resolution = settings.resolution
+            row = col.row(align=True)
+            row.operator("latenthuman.swap_shape", icon="UV_SYNC_SELECT")
+            row = col.row(align=True)
+            row.operator("latenthuman.import_codes", icon="IMPORT")
+            row.operator("latenthuman.export_codes", icon="EXPORT")
+        body = _active_body(context)
+        if body is not None:
+            col.label(text=f"Shape: {body.latenthuman.source or 'unknown'}")
+            if "latenthuman_fit_d_s2m_m" in body:
+                col.label(text=f"Fit D_s2m: {1000 * body['latenthuman_fit_d_s2m_m']:.1f} mm")
 
 
 class LATENTHUMAN_PT_fit(_SubPanel, bpy.types.Panel):
@@ -57,7 +76,12 @@ class LATENTHUMAN_PT_fit(_SubPanel, bpy.types.Panel):
     bl_idname = "LATENTHUMAN_PT_fit"
 
     def draw(self, context: bpy.types.Context) -> None:
-        self.layout.prop(context.scene.latenthuman, "heat_map")
+        col = self.layout.column()
+        col.label(text="Select the scan (mesh or point cloud)")
+        col.prop(context.scene.latenthuman, "heat_map")
+        if _has("fit_scan"):
+            op = col.operator("latenthuman.fit_scan", icon="MOD_SHRINKWRAP")
+            op.heat_map = context.scene.latenthuman.heat_map
 
 
 class LATENTHUMAN_PT_pose_motion(_SubPanel, bpy.types.Panel):
@@ -66,9 +90,16 @@ class LATENTHUMAN_PT_pose_motion(_SubPanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         body = _active_body(context)
-        self.layout.label(text="Pose the body's bones; rotations are SMPL parameters")
+        col = self.layout.column()
+        col.label(text="Bone rotations are SMPL pose parameters")
         if body is None:
-            self.layout.label(text="Select a LatentHuman body", icon="INFO")
+            col.label(text="Select a LatentHuman body", icon="INFO")
+            return
+        if _has("refine_pose"):
+            col.operator("latenthuman.refine_pose", icon="MESH_DATA")
+            row = col.row(align=True)
+            row.operator("latenthuman.import_smpl_motion", text="Import .npz", icon="IMPORT")
+            row.operator("latenthuman.export_smpl_motion", text="Export .npz", icon="EXPORT")
 
 
 CLASSES: tuple[type, ...] = (

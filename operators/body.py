@@ -6,7 +6,6 @@ import time
 
 import bpy
 import numpy as np
-import torch
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from ..core.codes import BodyCodes, load_codes, save_codes
@@ -14,7 +13,7 @@ from ..core.errors import UserInputError
 from ..core.extract import ExtractConfig, extract
 from ..latenthuman_addon import bodies
 from ..latenthuman_addon.model_cache import get_bundle
-from .common import begin_progress, guarded, progress
+from .common import NpzFileOperator, begin_progress, guarded, progress
 
 
 def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
@@ -182,19 +181,13 @@ class LATENTHUMAN_OT_refine_pose(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class LATENTHUMAN_OT_export_codes(bpy.types.Operator):
+class LATENTHUMAN_OT_export_codes(NpzFileOperator, bpy.types.Operator):
     """Write the active body's codes (and current pose) to a .npz code file"""
 
     bl_idname = "latenthuman.export_codes"
     bl_label = "Export Codes"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @guarded
     def execute(self, context):
@@ -211,20 +204,14 @@ class LATENTHUMAN_OT_export_codes(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class LATENTHUMAN_OT_import_codes(bpy.types.Operator):
+class LATENTHUMAN_OT_import_codes(NpzFileOperator, bpy.types.Operator):
     """Apply a .npz code file to the active body (shape and pose), or add a new body from it"""
 
     bl_idname = "latenthuman.import_codes"
     bl_label = "Import Codes"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
     resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @guarded
     def execute(self, context):
@@ -247,4 +234,3 @@ class LATENTHUMAN_OT_import_codes(bpy.types.Operator):
 
 CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_refine_pose,
            LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes)
-del torch

@@ -7,8 +7,21 @@ import functools
 import time
 
 import bpy
+from bpy.props import StringProperty
 
 from ..core.errors import LatentHumanError
+
+
+class NpzFileOperator:
+    """Mixin of the operators that read or write a .npz file: the file browser in the UI, a
+    ``filepath`` property when scripted (as Blender's importers and exporters)."""
+
+    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
 
 
 class Transaction:

@@ -7,12 +7,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 import torch
-from bpy.props import StringProperty
 
 from ..core.errors import UserInputError
 from ..core.frames import amass_trans_to_root, project_pose_to_smpl, root_to_amass_trans, smpl_pose_to_project
 from ..latenthuman_addon import bodies
-from .common import guarded
+from .common import NpzFileOperator, guarded
 
 
 def read_amass(path: str) -> tuple[np.ndarray, np.ndarray, float]:
@@ -46,19 +45,13 @@ def read_amass(path: str) -> tuple[np.ndarray, np.ndarray, float]:
     return np.concatenate([body, hands], axis=1), trans, fps
 
 
-class LATENTHUMAN_OT_import_smpl_motion(bpy.types.Operator):
+class LATENTHUMAN_OT_import_smpl_motion(NpzFileOperator, bpy.types.Operator):
     """Import an AMASS-style .npz motion onto the selected body (SMPL to project frame, keyed in bulk)"""
 
     bl_idname = "latenthuman.import_smpl_motion"
     bl_label = "Import SMPL Motion (.npz)"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @guarded
     def execute(self, context):
@@ -79,19 +72,13 @@ class LATENTHUMAN_OT_import_smpl_motion(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class LATENTHUMAN_OT_export_smpl_motion(bpy.types.Operator):
+class LATENTHUMAN_OT_export_smpl_motion(NpzFileOperator, bpy.types.Operator):
     """Export the selected body's motion over the scene's frame range as an AMASS-style .npz"""
 
     bl_idname = "latenthuman.export_smpl_motion"
     bl_label = "Export SMPL Motion (.npz)"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     @guarded
     def execute(self, context):
