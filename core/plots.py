@@ -53,7 +53,7 @@ def loss_curves(columns: dict[str, np.ndarray], steps: np.ndarray, out: str | Pa
         ax.plot(steps, np.abs(values), label=name, linewidth=1)
     ax.set_yscale("log")
     ax.set_xlabel("step")
-    ax.set_ylabel("loss (weighted)")
+    ax.set_ylabel("loss term (unweighted)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
