@@ -118,3 +118,27 @@ def test_data_build_refuses_unwritable_output(tmp_path):
     r = _build(blocker / "sub")
     assert r.returncode == 1
     assert "cannot write" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_raw_scan_simulation(posed_body):
+    from latenthuman.core.sampling import _sdf
+    from latenthuman.core.scan_sim import ScanConfig, simulate_scan
+
+    verts, body = posed_body
+    rng = np.random.default_rng(3)
+    full, _ = simulate_scan(verts, body.faces, ScanConfig(points=3000), rng)
+    view, view_n = simulate_scan(verts, body.faces, ScanConfig(views=1, points=3000), rng)
+    # one depth view sees one side: its points face the camera, and it misses about half the body
+    d_full = np.abs(_sdf(full, verts, body.faces))
+    assert d_full.max() < 1e-4 and len(full) == 3000
+    from scipy.spatial import cKDTree
+
+    covered = cKDTree(view).query(full)[0] < 0.03
+    assert 0.25 < covered.mean() < 0.8
+    clothed, _ = simulate_scan(verts, body.faces, ScanConfig(points=2000, clothing_m=0.02), rng)
+    s = _sdf(clothed, verts, body.faces)
+    # offsets go outward, up to 2 cm (a few land inside another part where the body folds)
+    assert (s > -1e-4).mean() > 0.98 and 0.005 < s.mean() < 0.02
+    noisy, _ = simulate_scan(verts, body.faces, ScanConfig(points=2000, outliers=0.05, holes=3), rng)
+    assert len(noisy) == 2100
+    assert (np.abs(_sdf(noisy, verts, body.faces)) > 0.05).sum() >= 50  # the outliers are off the body
