@@ -70,27 +70,31 @@ def test_fit_can_be_cancelled(shipped, unseen_body):
 def test_track_a_short_sequence(shipped, unseen_body):
     from latenthuman.core.poses import casual_apose
 
-    # a walk-like sequence: the left knee bends, the body moves forward
+    # a walk-like sequence at 30 fps: the left knee bends by 0.15 rad a frame, the elbow too,
+    # the body moves forward
     frames, gt_joints = [], []
-    for t in range(4):
+    T = 6
+    for t in range(T):
         theta = casual_apose()
-        theta[4] = torch.tensor([0.25 * t, 0.0, 0.0], dtype=torch.float64)
-        theta[18] = torch.tensor([0.0, 0.0, -0.2 * t], dtype=torch.float64)
-        pts, _, joints = _scan(unseen_body, theta, [0.0, -0.05 * t, 0.95], 1000, 10 + t)
+        theta[4] = torch.tensor([0.15 * t, 0.0, 0.0], dtype=torch.float64)
+        theta[18] = torch.tensor([0.0, 0.0, -0.12 * t], dtype=torch.float64)
+        pts, _, joints = _scan(unseen_body, theta, [0.0, -0.03 * t, 0.95], 1000, 10 + t)
         frames.append(pts + np.random.default_rng(t).normal(scale=0.005, size=pts.shape))
         gt_joints.append(joints)
     frames.insert(2, np.zeros((0, 3)))  # an empty frame: reported as skipped
     res = track(shipped, frames, shipped.mean_code.numpy(), unseen_body.joints.numpy(), TrackConfig(),
                 init_theta=casual_apose().numpy(), init_root=np.array([0.0, 0.0, 0.95]))
     assert res["skipped"] == [2]
-    assert res["theta"].shape == (5, 24, 3) and res["fps"] > 0
+    assert res["theta"].shape == (T + 1, 24, 3) and res["fps"] > 0
     from latenthuman.core.kinematics import forward_kinematics
 
-    kept = [i for i in range(5) if i != 2]
+    kept = [i for i in range(T + 1) if i != 2]
     fk = forward_kinematics(torch.from_numpy(res["theta"][kept]).float(),
-                            unseen_body.joints.float()[None].expand(4, -1, -1),
+                            unseen_body.joints.float()[None].expand(T, -1, -1),
                             torch.from_numpy(res["root"][kept]).float())
     mpjpe = np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean()
     assert mpjpe < 0.04, mpjpe
-    # the knee bend is followed: the left ankle rises
-    assert fk.joints[3, 7, 2] - fk.joints[0, 7, 2] > 0.05
+    # the knee bend is followed: the left ankle rises (by 9 cm in the truth)
+    rise = float(fk.joints[-1, 7, 2] - fk.joints[0, 7, 2])
+    truth = float(gt_joints[-1][7, 2] - gt_joints[0][7, 2])
+    assert rise > 0.6 * truth, (rise, truth)
