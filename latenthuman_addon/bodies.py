@@ -24,6 +24,16 @@ def is_body(obj) -> bool:
     return obj is not None and obj.type == "ARMATURE" and obj.latenthuman.is_body
 
 
+def require_active_body(context, purpose: str = "") -> bpy.types.Object:
+    """The active object if it is a LatentHuman body, else a user error saying what to select."""
+    from ..core.errors import UserInputError
+
+    arm = context.active_object
+    if not is_body(arm):
+        raise UserInputError("make a LatentHuman body active" + (f" {purpose}" if purpose else ""))
+    return arm
+
+
 def body_mesh(arm: bpy.types.Object) -> bpy.types.Object | None:
     for child in arm.children:
         if child.type == "MESH" and child.get("latenthuman_body_mesh"):

@@ -142,9 +142,7 @@ class LATENTHUMAN_OT_refine_pose(bpy.types.Operator):
 
     @guarded
     def execute(self, context):
-        arm = context.active_object
-        if not bodies.is_body(arm):
-            raise UserInputError("make a LatentHuman body active")
+        arm = bodies.require_active_body(context)
         bundle = get_bundle(context)
         codes = bodies.codes_of(arm)
         scene = context.scene
@@ -188,12 +186,9 @@ class LATENTHUMAN_OT_export_codes(NpzFileOperator, bpy.types.Operator):
     bl_label = "Export Codes"
     bl_options = {"REGISTER"}
 
-
     @guarded
     def execute(self, context):
-        arm = context.active_object
-        if not bodies.is_body(arm):
-            raise UserInputError("make a LatentHuman body active")
+        arm = bodies.require_active_body(context)
         if not self.filepath:
             raise UserInputError("choose a file to write")
         codes = bodies.codes_of(arm)

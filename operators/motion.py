@@ -52,12 +52,9 @@ class LATENTHUMAN_OT_import_smpl_motion(NpzFileOperator, bpy.types.Operator):
     bl_label = "Import SMPL Motion (.npz)"
     bl_options = {"REGISTER", "UNDO"}
 
-
     @guarded
     def execute(self, context):
-        arm = context.active_object
-        if not bodies.is_body(arm):
-            raise UserInputError("make a LatentHuman body active to receive the motion")
+        arm = bodies.require_active_body(context, "to receive the motion")
         smpl, trans, fps = read_amass(bpy.path.abspath(self.filepath))
         smpl_t = torch.from_numpy(smpl)
         theta = smpl_pose_to_project(smpl_t, world="amass").numpy()
@@ -79,12 +76,9 @@ class LATENTHUMAN_OT_export_smpl_motion(NpzFileOperator, bpy.types.Operator):
     bl_label = "Export SMPL Motion (.npz)"
     bl_options = {"REGISTER"}
 
-
     @guarded
     def execute(self, context):
-        arm = context.active_object
-        if not bodies.is_body(arm):
-            raise UserInputError("make a LatentHuman body active")
+        arm = bodies.require_active_body(context)
         if not self.filepath:
             raise UserInputError("choose a file to write")
         scene = context.scene
