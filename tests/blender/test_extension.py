@@ -41,3 +41,18 @@ def test_install_enable_disable_leaves_nothing(extension_zip):
     # nothing left registered once disabled, and nothing was there before
     assert r["after"] == r["before"]
     assert r["after"]["operators"] == [] and r["after"]["panels"] == [] and r["after"]["handlers"] == []
+
+
+def test_without_torch_the_addon_loads_and_says_what_is_missing(extension_zip):
+    proc = subprocess.run([sys.executable, str(HERE / "no_torch_check.py"), str(extension_zip)],
+                          capture_output=True, text=True, timeout=300)
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert proc.returncode == 0 and line, proc.stdout[-2000:] + proc.stderr[-2000:]
+    r = json.loads(line[0][len("RESULT "):])
+    assert r["install"] == ["FINISHED"] and r["enabled"]
+    assert "LATENTHUMAN_PT_main" in r["panels"]
+    # only the dependency check is registered; model operators refuse by not existing
+    assert r["operators"] == ["check_dependencies"], r["operators"]
+    assert not r["torch_imported"]
+    # the dependency check reports (a warning in the status bar; printed in background mode)
+    assert "Missing: torch (torch==2.13.0)" in proc.stdout + proc.stderr
