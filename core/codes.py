@@ -48,8 +48,8 @@ class BodyCodes:
         return self
 
 
-def save_codes(path: str | Path, codes: BodyCodes) -> None:
-    codes.validate(len(codes.shape_code))
+def save_codes(path: str | Path, codes: BodyCodes, shape_dim: int = 64) -> None:
+    codes.validate(shape_dim)
     path = Path(path)
     arrays = {"format": np.array(FORMAT), "shape_code": codes.shape_code, "joints": codes.joints,
               "source": np.array(codes.source), "checkpoint": np.array(codes.checkpoint)}

@@ -1,0 +1,41 @@
+"""``latenthuman codes --identity K | --random SEED | --mean --out FILE.npz``: a code file from
+the shipped (or given) model, for batch rendering and the add-on's Import Codes."""
+
+from __future__ import annotations
+
+import argparse
+
+from . import CommandError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("codes", help="write a code file: a training identity, a random body or the mean")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--identity", type=int, help="a training identity of the model")
+    which.add_argument("--random", type=int, metavar="SEED", help="a random sample of the shape space")
+    which.add_argument("--mean", action="store_true", help="the mean shape")
+    p.add_argument("--out", required=True, help=".npz code file to write")
+    p.add_argument("--checkpoint", help="model file (default: the shipped one)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.bundle import ModelBundle
+    from ..core.checkpoint import DEFAULT_CHECKPOINT
+    from ..core.codes import BodyCodes, checkpoint_id, save_codes
+
+    if not args.out.endswith(".npz"):
+        raise CommandError("--out must be a .npz file")
+    bundle = ModelBundle.load(args.checkpoint)
+    if args.mean:
+        code, joints, source = bundle.mean_code, bundle.mean_joints, "mean"
+    elif args.random is not None:
+        code, joints = bundle.sample_shape(args.random)
+        source = f"random:{args.random}"
+    else:
+        code, joints, source = bundle.identity_code(args.identity), bundle.identity_joints(args.identity), \
+            f"identity:{args.identity}"
+    save_codes(args.out, BodyCodes(code.numpy(), joints.numpy(), source=source,
+                                   checkpoint=checkpoint_id(args.checkpoint or DEFAULT_CHECKPOINT)))
+    print(f"wrote {args.out} ({source})")
+    return 0
