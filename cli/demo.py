@@ -29,7 +29,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _generated_motion(frames: int, seed: int) -> np.ndarray:
     """A smooth motion (T, 24, 3): procedural key poses 15 frames apart, interpolated (slerp)."""
-    import torch
     from scipy.spatial.transform import Rotation, Slerp
 
     from ..core.poses import casual_apose, sample_procedural
@@ -41,7 +40,6 @@ def _generated_motion(frames: int, seed: int) -> np.ndarray:
     for j in range(24):
         slerp = Slerp(times, Rotation.from_rotvec(keys[:, j]))
         out[:, j] = slerp(np.arange(frames, dtype=float)).as_rotvec()
-    del torch
     return out
 
 
@@ -201,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
         m = extract(bundle.sdf, (1 - w) * a.shape_code + w * b.shape_code, (1 - w) * a.joints + w * b.joints,
                     casual_apose().numpy().astype(np.float32), cfg=ExtractConfig(resolution=96))
         me_i = bpy.data.meshes.new(f"interp_{i}")
-        bodies._fill_mesh(me_i, m.vertices + np.array([1.1 * i, 0, 0], np.float32), m.faces)
+        bodies.fill_mesh(me_i, m.vertices + np.array([1.1 * i, 0, 0], np.float32), m.faces)
         strip_coll.objects.link(bpy.data.objects.new(me_i.name, me_i))
     scene.camera = None
     _camera(scene, list(strip_coll.objects), "StripCamera")

@@ -56,6 +56,13 @@ def save_codes(path: str | Path, codes: BodyCodes, shape_dim: int = 64) -> None:
     for k in ("joint_latent", "theta", "root"):
         if getattr(codes, k) is not None:
             arrays[k] = getattr(codes, k)
+    write_npz(path, **arrays)
+
+
+def write_npz(path: str | Path, **arrays: np.ndarray) -> None:
+    """Write an .npz atomically: a ``.partial`` file renamed when complete, removed on failure,
+    so a failed write never leaves a file that looks complete."""
+    path = Path(path)
     tmp = path.with_name(path.name + ".partial")
     try:
         with open(tmp, "wb") as fh:

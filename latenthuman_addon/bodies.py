@@ -94,7 +94,7 @@ def rest_rotations(arm: bpy.types.Object) -> np.ndarray:
     return np.stack([np.array(arm.data.bones[n].matrix_local.to_3x3()) for n in JOINT_NAMES])
 
 
-def _fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
+def fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
     me.clear_geometry()
     me.vertices.add(len(vertices))
     me.vertices.foreach_set("co", np.asarray(vertices, dtype=np.float32).reshape(-1))
@@ -129,7 +129,7 @@ def create_body(context, name: str, codes: BodyCodes, vertices: np.ndarray, face
     _build_bones(context, arm, np.asarray(codes.joints, dtype=np.float64))
     store_codes(arm, codes)
     me = bpy.data.meshes.new(name + "_mesh")
-    _fill_mesh(me, vertices, faces)
+    fill_mesh(me, vertices, faces)
     mesh_obj = bpy.data.objects.new(name + "_mesh", me)
     collection.objects.link(mesh_obj)
     mesh_obj.parent = arm
@@ -151,7 +151,7 @@ def rebuild_body(context, arm: bpy.types.Object, codes: BodyCodes, vertices: np.
     store_codes(arm, codes)
     write_theta(arm, theta, root)
     mesh_obj = body_mesh(arm)
-    _fill_mesh(mesh_obj.data, vertices, faces)
+    fill_mesh(mesh_obj.data, vertices, faces)
     _set_groups(mesh_obj, weights)
 
 

@@ -166,7 +166,7 @@ class LATENTHUMAN_OT_refine_pose(bpy.types.Operator):
         scene.collection.children.link(coll)
         for f, m in results:
             me = bpy.data.meshes.new(f"{arm.name}_refined_{f:04d}")
-            bodies._fill_mesh(me, m.vertices, m.faces)
+            bodies.fill_mesh(me, m.vertices, m.faces)
             obj = bpy.data.objects.new(me.name, me)
             coll.objects.link(obj)
             obj.matrix_world = arm.matrix_world
@@ -189,11 +189,9 @@ class LATENTHUMAN_OT_export_codes(NpzFileOperator, bpy.types.Operator):
     @guarded
     def execute(self, context):
         arm = bodies.require_active_body(context)
-        if not self.filepath:
-            raise UserInputError("choose a file to write")
+        path = self.output_path()
         codes = bodies.codes_of(arm)
         codes.theta, codes.root = (v.astype(np.float32) for v in bodies.read_theta(arm))
-        path = bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".npz")
         save_codes(path, codes)
         self.report({"INFO"}, f"Wrote the codes of {arm.name} to {path}")
         return {"FINISHED"}

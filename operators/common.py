@@ -23,6 +23,14 @@ class NpzFileOperator:
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
+    def output_path(self) -> str:
+        """The absolute .npz path to write (an error when none was chosen)."""
+        from ..core.errors import UserInputError
+
+        if not self.filepath:
+            raise UserInputError("choose a file to write")
+        return bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".npz")
+
 
 class Transaction:
     """Remembers the data-blocks an operator creates and removes them if it fails."""

@@ -8,6 +8,7 @@ import bpy
 import numpy as np
 import torch
 
+from ..core.codes import write_npz
 from ..core.errors import UserInputError
 from ..core.frames import amass_trans_to_root, project_pose_to_smpl, root_to_amass_trans, smpl_pose_to_project
 from ..latenthuman_addon import bodies
@@ -79,8 +80,7 @@ class LATENTHUMAN_OT_export_smpl_motion(NpzFileOperator, bpy.types.Operator):
     @guarded
     def execute(self, context):
         arm = bodies.require_active_body(context)
-        if not self.filepath:
-            raise UserInputError("choose a file to write")
+        path = self.output_path()
         scene = context.scene
         if scene.frame_end < scene.frame_start:
             raise UserInputError("the scene's frame range is empty")
@@ -89,13 +89,9 @@ class LATENTHUMAN_OT_export_smpl_motion(NpzFileOperator, bpy.types.Operator):
         trans = root_to_amass_trans(torch.from_numpy(root), smpl).numpy()
         codes = bodies.codes_of(arm)
         fps = scene.render.fps / scene.render.fps_base
-        path = bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".npz")
-        tmp = path + ".partial"
-        with open(tmp, "wb") as fh:
-            np.savez(fh, poses=smpl.numpy().reshape(len(theta), 72).astype(np.float32), trans=trans.astype(np.float32),
-                     mocap_framerate=np.float32(fps), latenthuman_shape_code=codes.shape_code,
-                     latenthuman_joints=codes.joints)
-        Path(tmp).replace(path)
+        write_npz(path, poses=smpl.numpy().reshape(len(theta), 72).astype(np.float32), trans=trans.astype(np.float32),
+                  mocap_framerate=np.float32(fps), latenthuman_shape_code=codes.shape_code,
+                  latenthuman_joints=codes.joints)
         self.report({"INFO"}, f"Exported {len(theta)} frames of {arm.name} to {path}")
         return {"FINISHED"}
 
