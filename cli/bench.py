@@ -179,15 +179,15 @@ def run_track(args: argparse.Namespace) -> int:
     from ..core.bundle import ModelBundle
     from ..core.fit import FitConfig, TrackConfig, fit, track
     from ..core.kinematics import forward_kinematics
+    from ..core.poses import smooth_motion
     from ..core.sampling import sample_surface
     from ..core.shapes import sample_identity, test_identities
-    from .demo import _generated_motion
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
     ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
-    motion = _generated_motion(args.frames, 123)  # an unseen motion: procedural keys, slerped
+    motion = smooth_motion(args.frames, 123)  # an unseen motion: procedural keys, slerped
     root = np.stack([np.zeros(args.frames), -np.linspace(0, 0.3, args.frames), np.full(args.frames, 1.0)], axis=1)
     rng = np.random.default_rng(5)
     # the shape: fitted once on a dense first frame (the person is unseen)

@@ -27,22 +27,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _generated_motion(frames: int, seed: int) -> np.ndarray:
-    """A smooth motion (T, 24, 3): procedural key poses 15 frames apart, interpolated (slerp)."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    from ..core.poses import casual_apose, sample_procedural
-
-    keys = sample_procedural(frames // 15 + 2, np.random.default_rng(seed), spread=0.3).numpy()
-    keys[0] = casual_apose().numpy()
-    times = np.arange(len(keys)) * 15.0
-    out = np.zeros((frames, 24, 3))
-    for j in range(24):
-        slerp = Slerp(times, Rotation.from_rotvec(keys[:, j]))
-        out[:, j] = slerp(np.arange(frames, dtype=float)).as_rotvec()
-    return out
-
-
 def _render(scene, path: Path, resolution: int = 512) -> None:
     import bpy
 
@@ -83,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from ..core.fit import TrackConfig, track
     from ..core.frames import project_pose_to_smpl, root_to_amass_trans
     from ..core.kinematics import forward_kinematics
-    from ..core.poses import casual_apose
+    from ..core.poses import casual_apose, smooth_motion
     from ..core.sampling import sample_surface
     from ..core.shapes import sample_identity, test_identities
     from ..latenthuman_addon import bodies
@@ -145,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     bpy.ops.latenthuman.swap_shape()  # and back: the fitted body keeps the scan's shape
     timed("swap shapes (twice)", t0)
     # -- drive the fitted body with a generated motion (AMASS-style npz) -----------------------------
-    motion = _generated_motion(60, args.seed)
+    motion = smooth_motion(60, args.seed)
     root = np.tile([0.0, 0.0, float(fitted.pose.bones["pelvis"].head[2])], (60, 1))
     root[:, 1] = -np.linspace(0, 0.6, 60)
     smpl = project_pose_to_smpl(torch.from_numpy(motion), world="amass")

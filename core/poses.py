@@ -88,6 +88,20 @@ def casual_apose(rng: np.random.Generator | None = None, jitter: float = 0.0) ->
     return torch.from_numpy(Rotation.from_euler("XYZ", euler).as_rotvec())
 
 
+def smooth_motion(frames: int, seed: int, key_every: int = 15) -> np.ndarray:
+    """A smooth motion (T, 24, 3): an A-pose then procedural key poses ``key_every`` frames
+    apart, slerped per joint (the demo's driving motion and the tracking benchmark's unseen one)."""
+    from scipy.spatial.transform import Slerp
+
+    keys = sample_procedural(frames // key_every + 2, np.random.default_rng(seed), spread=0.3).numpy()
+    keys[0] = casual_apose().numpy()
+    times = np.arange(len(keys)) * float(key_every)
+    out = np.zeros((frames, NUM_JOINTS, 3))
+    for j in range(NUM_JOINTS):
+        out[:, j] = Slerp(times, Rotation.from_rotvec(keys[:, j]))(np.arange(frames, dtype=float)).as_rotvec()
+    return out
+
+
 def clip_to_limits(theta: torch.Tensor) -> torch.Tensor:
     """Clamp (..., 24, 3) poses into :data:`LIMITS` (as Euler XYZ); the pelvis is kept."""
     shape = theta.shape
@@ -100,4 +114,4 @@ def clip_to_limits(theta: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(out).reshape(shape).to(theta.dtype)
 
 
-__all__ = ["JOINT_LIMITS", "LIMITS", "JOINT_NAMES", "sample_procedural", "casual_apose", "clip_to_limits"]
+__all__ = ["JOINT_LIMITS", "LIMITS", "JOINT_NAMES", "sample_procedural", "casual_apose", "smooth_motion", "clip_to_limits"]
