@@ -18,6 +18,8 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
+import numpy as np
+
 from .skeleton import JOINT_NAMES, PARENTS
 
 _PREFIXES = re.compile(r"^(mixamorig\d*:|.*:|def[-_.]|org[-_.]|mch[-_.]|bip0?1[ _]?|b_|j_|jnt_|bn_|cc_base_)",
@@ -82,48 +84,187 @@ def _role(base: str, names: set[str]) -> str | None:
     return None
 
 
-def auto_map(bone_names: Sequence[str], parents: Sequence[int]) -> dict[str, str]:
+def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarray | None = None) -> dict[str, str]:
     """SMPL joint name -> bone name for the bones that could be matched.
 
-    ``parents`` gives each bone's parent index (-1 for roots), used to order spine bones and
-    to resolve the pelvis as the ancestor of both legs.
+    ``parents`` gives each bone's parent index (-1 for roots): it orders spine bones, makes the
+    pelvis the common ancestor of both thighs, and splits a numbered spine chain (Rigify's
+    ``spine.001`` ... ``spine.006``) at the bone the arms hang from into spine and neck/head.
+    With ``heads`` (rest head positions, Z up, the character's left at +X as Blender rigs are
+    built) joints that names could not place are found from the hierarchy's shape
+    (:func:`structural_map`).
     """
+    exact = {n.lower(): n for n in bone_names}
+    if sum(j in exact for j in JOINT_NAMES) >= len(JOINT_NAMES) - 4:  # SMPL's own names
+        return {j: exact[j] for j in JOINT_NAMES if j in exact}
     info = [normalise(n) for n in bone_names]
     sided: dict[str, set[str]] = {"left": set(), "right": set(), None: set()}
     for base, side in info:
         sided[side].add(base)
-    found: dict[str, str] = {}
+    candidates: dict[str, list[int]] = {}
     spine: list[int] = []
-    for i, (name, (base, side)) in enumerate(zip(bone_names, info, strict=True)):
-        if _IGNORE.search(base) and base not in ("lowerback",):
+    for i, (base, side) in enumerate(info):
+        if _MECHANISM.match(bone_names[i]) or (_IGNORE.search(base) and base not in ("lowerback",)):
             continue
         role = _role(base, sided[side] | sided[None] if side else sided[None] | sided["left"])
         if role is None:
             continue
         if role == "spine":
-            spine.append(i)
+            if side is None:
+                spine.append(i)
             continue
-        if role in ("pelvis", "spine", "neck", "head"):
-            if side is None and role not in found:
-                found[role] = name
-            elif side is None and role in ("neck",):
-                pass  # keep the lowest neck bone
+        if role in ("pelvis", "neck", "head"):
+            if side is None:
+                candidates.setdefault(role, []).append(i)
             continue
-        if side is None:
-            continue
-        key = f"{side}_{role}"
-        found.setdefault(key, name)
-    # spine bones between pelvis and neck, ordered from the pelvis up
+        if side is not None:
+            candidates.setdefault(f"{side}_{role}", []).append(i)
+    found = {key: min(idx, key=lambda i: _rank(i, bone_names, parents)) for key, idx in candidates.items()}
+    if "pelvis" in found:  # "hips" / "pelvis" before a floor-level "root"
+        found["pelvis"] = min(candidates["pelvis"], key=lambda i: (_PELVIS_WORDS.index(_pelvis_word(info[i][0])),
+                                                                    _rank(i, bone_names, parents)))
+    if "left_hip" in found and "right_hip" in found:
+        lca = _common_ancestor(found["left_hip"], found["right_hip"], parents)
+        while lca is not None and info[lca][1] is not None:
+            lca = parents[lca] if parents[lca] >= 0 else None
+        if lca is not None:
+            found["pelvis"] = lca
+    spine = _depth_sorted(spine, parents)
     if "pelvis" not in found and spine:
-        found["pelvis"] = bone_names[_depth_sorted(spine, parents)[0]]
-        spine = _depth_sorted(spine, parents)[1:]
-    spine = [i for i in _depth_sorted(spine, parents) if bone_names[i] != found.get("pelvis")]
+        found["pelvis"] = spine.pop(0)
+    if "pelvis" in found:
+        spine = [i for i in spine if i != found["pelvis"] and _is_ancestor(found["pelvis"], i, parents)]
+    branch = _arm_branch(found, parents)
+    if branch is not None and branch in spine:
+        above = [i for i in spine if i != branch and _is_ancestor(branch, i, parents)]
+        spine = [i for i in spine if i not in above]
+        if above and "neck" not in found:
+            found["neck"] = above[0]
+        if len(above) > 1 and "head" not in found:
+            found["head"] = above[-1]
     if spine:
-        picks = _spread(len(spine))
-        for joint, k in zip(("spine1", "spine2", "spine3"), picks, strict=True):
+        for joint, k in zip(("spine1", "spine2", "spine3"), _spread(len(spine)), strict=True):
             if k is not None:
-                found[joint] = bone_names[spine[k]]
-    return {j: found[j] for j in JOINT_NAMES if j in found}
+                found[joint] = spine[k]
+    if heads is not None and any(j not in found for j in JOINT_NAMES if not j.endswith(("_hand", "_foot"))):
+        for joint, i in structural_map(parents, heads).items():
+            if joint not in found and i not in found.values():
+                found[joint] = i
+    return {j: bone_names[found[j]] for j in JOINT_NAMES if j in found}
+
+
+_MECHANISM = re.compile(r"^(mch|vis|wgt|ctrl)[-_.]", re.IGNORECASE)
+_PELVIS_WORDS = ("hips", "pelvis", "hip", "root")
+
+
+def _pelvis_word(base: str) -> str:
+    return next((w for w in _PELVIS_WORDS if base.startswith(w)), "root")
+
+
+def _rank(i: int, names: Sequence[str], parents: Sequence[int]) -> tuple[int, int, str]:
+    """Deform bones first (Rigify's DEF- over ORG-), then the bone nearest the root."""
+    prefix = names[i][:4].lower()
+    return ({"def-": 0, "def_": 0, "org-": 2, "org_": 2}.get(prefix, 1), _depth(i, parents), names[i])
+
+
+def _ancestors(i: int, parents: Sequence[int]) -> list[int]:
+    out = []
+    while parents[i] >= 0:
+        i = parents[i]
+        out.append(i)
+    return out
+
+
+def _is_ancestor(a: int, i: int, parents: Sequence[int]) -> bool:
+    return a in _ancestors(i, parents)
+
+
+def _common_ancestor(a: int, b: int, parents: Sequence[int]) -> int | None:
+    up = set(_ancestors(a, parents))
+    return next((i for i in _ancestors(b, parents) if i in up), None)
+
+
+def _arm_branch(found: dict[str, int], parents: Sequence[int]) -> int | None:
+    """The bone both arm chains hang from (the parent of the collars, or of the upper arms)."""
+    for role in ("collar", "shoulder"):
+        if f"left_{role}" in found and f"right_{role}" in found:
+            return _common_ancestor(found[f"left_{role}"], found[f"right_{role}"], parents)
+    return None
+
+
+def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float] = (0.0, 0.0, 1.0)) -> dict[str, int]:
+    """SMPL joint -> bone index from the hierarchy's shape alone, for rigs whose names say nothing
+    ("Bone.017"). The pelvis is the bone with two subtrees reaching the floor (legs) and one
+    reaching up (the spine); along the spine the bone with two subtrees reaching out sideways
+    carries the arms; each limb is its main chain (the child whose subtree reaches farthest),
+    ended at a hand where it fans into fingers. Sides from the lateral axis (+X = left).
+    Returns what it could place (nothing for a rig without that shape)."""
+    heads = np.asarray(heads, dtype=np.float64)
+    n = len(parents)
+    if n < 10:
+        return {}
+    up = np.asarray(up, dtype=np.float64)
+    h = heads @ up
+    x = heads[:, 0]
+    kids: list[list[int]] = [[] for _ in range(n)]
+    for i, p in enumerate(parents):
+        if p >= 0:
+            kids[p].append(i)
+    sub: list[list[int]] = [[] for _ in range(n)]
+    for i in sorted(range(n), key=lambda i: -_depth(i, parents)):
+        sub[i] = [i] + [k for c in kids[i] for k in sub[c]]
+    height = float(h.max() - h.min())
+    if height <= 0:
+        return {}
+
+    def chain(start: int, score, fan_stop: bool = False) -> list[int]:
+        out = [start]
+        while kids[out[-1]]:
+            if fan_stop and len(kids[out[-1]]) >= 3 and len(out) > 2:  # a hand fanning into fingers
+                break
+            out.append(max(kids[out[-1]], key=lambda c: max(score(k) for k in sub[c])))
+        return out
+
+    def distinct(c: list[int]) -> list[int]:
+        return [b for k, b in enumerate(c) if k == 0 or np.linalg.norm(heads[b] - heads[c[k - 1]]) > 1e-3 * height]
+
+    for pelvis in sorted(range(n), key=lambda i: _depth(i, parents)):
+        legs = [c for c in kids[pelvis] if h[sub[c]].min() < h[pelvis] - 0.3 * height and h[sub[c]].max() <= h[pelvis] + 0.05 * height]
+        ups = [c for c in kids[pelvis] if h[sub[c]].max() > h[pelvis] + 0.3 * height]
+        if len(legs) >= 2 and ups:
+            break
+    else:
+        return {}
+    out: dict[str, int] = {"pelvis": pelvis}
+    legs = sorted(legs, key=lambda c: h[sub[c]].min())[:2]
+    for c in legs:
+        side = "left" if x[sub[c]].mean() > x[pelvis] else "right"
+        lc = distinct(chain(c, lambda k: -h[k]))[-4:]
+        if len(lc) >= 3:
+            roles = ("hip", "knee", "ankle", "foot")[: len(lc)] if len(lc) == 4 else ("hip", "knee", "ankle")
+            out.update({f"{side}_{r}": b for r, b in zip(roles, lc, strict=False)})
+    trunk = chain(max(ups, key=lambda c: h[sub[c]].max()), lambda k: h[k])
+    for k, b in enumerate(trunk):
+        arms = [c for c in kids[b] if c not in trunk and np.abs(x[sub[c]] - x[b]).max() > 0.2 * height]
+        if len(arms) >= 2:
+            break
+    else:
+        return out
+    spine, rest = trunk[: k + 1], trunk[k + 1 :]
+    for joint, s in zip(("spine1", "spine2", "spine3"), _spread(len(spine)), strict=True):
+        if s is not None:
+            out[joint] = spine[s]
+    if rest:
+        out["neck"] = rest[0]
+        if len(rest) > 1:
+            fans = [b for b in rest[1:] if len(kids[b]) >= 2]  # a head carrying jaw, eyes ...
+            out["head"] = fans[0] if fans else rest[-1]
+    for c in sorted(arms, key=lambda c: -np.abs(x[sub[c]] - x[b]).max())[:2]:
+        side = "left" if x[sub[c]].mean() > x[b] else "right"
+        ac = distinct(chain(c, lambda k, s=np.sign(x[sub[c]].mean() - x[b]): s * x[k], fan_stop=True))
+        roles = ("collar", "shoulder", "elbow", "wrist") if len(ac) >= 4 else ("shoulder", "elbow", "wrist")
+        out.update({f"{side}_{r}": a for r, a in zip(roles, ac[:4], strict=False)})
+    return out
 
 
 def _depth(i: int, parents: Sequence[int]) -> int:
@@ -153,4 +294,48 @@ def missing_joints(mapping: dict[str, str], required: Sequence[str] | None = Non
     return [j for j in required if j not in mapping]
 
 
-__all__ = ["normalise", "auto_map", "missing_joints", "PARENTS"]
+PRESET_FORMAT = "latenthuman-bone-map/1"
+
+
+def save_preset(path, mapping: dict[str, str], rig: str = "") -> None:
+    """A bone mapping as a small JSON preset (written whole or not at all)."""
+    import json
+    import os
+    from pathlib import Path
+
+    _check_mapping(mapping)
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps({"format": PRESET_FORMAT, "rig": rig, "mapping": {j: mapping[j] for j in JOINT_NAMES
+                                                                                 if j in mapping}}, indent=1))
+    os.replace(tmp, path)
+
+
+def load_preset(path) -> dict[str, str]:
+    import json
+    from pathlib import Path
+
+    from .errors import UserInputError
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise UserInputError(f"{path}: not a readable bone-map preset ({e})") from None
+    if not isinstance(data, dict) or data.get("format") != PRESET_FORMAT or not isinstance(data.get("mapping"), dict):
+        raise UserInputError(f"{path}: not a LatentHuman bone-map preset (expected format {PRESET_FORMAT!r})")
+    _check_mapping(data["mapping"])
+    return dict(data["mapping"])
+
+
+def _check_mapping(mapping: dict) -> None:
+    from .errors import UserInputError
+
+    unknown = [j for j in mapping if j not in JOINT_NAMES]
+    if unknown:
+        raise UserInputError(f"unknown joints in the bone map: {unknown} (joints are SMPL names: {JOINT_NAMES[:3]} ...)")
+    bad = [j for j, b in mapping.items() if not isinstance(b, str) or not b]
+    if bad:
+        raise UserInputError(f"the bone map names no bone for {bad}")
+
+
+__all__ = ["normalise", "auto_map", "structural_map", "missing_joints", "save_preset", "load_preset", "PARENTS"]

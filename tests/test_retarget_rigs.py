@@ -1,0 +1,233 @@
+"""Retargeting onto arbitrary humanoid rigs (bpy-free): a cartoon rig unlike the source (A-pose
+rest, rolled bones, 4-bone spine, twist bones, fingers), a 1-bone spine, a scaled and rotated
+armature object; automatic mapping for each naming convention; the structural fallback;
+presets; foot clean-up."""
+
+import numpy as np
+import pytest
+from latenthuman.core.bone_mapping import auto_map, load_preset, save_preset, structural_map
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.retarget import TargetRig, direction_errors_deg, pose_from_basis, retarget, source_leg_length
+from latenthuman.core.sample_rigs import as_arrays, cartoon_rig
+from scipy.spatial.transform import Rotation
+from test_retarget import _source
+
+
+def _cartoon(matrix_world=None):
+    names, parents, rest = as_arrays(cartoon_rig())
+    return TargetRig(names, parents, rest, np.eye(4) if matrix_world is None else matrix_world)
+
+
+def _check(motion, target, in_place=False, min_bones=15):
+    smap = auto_map(motion.names, motion.parents)
+    tmap = auto_map(target.names, target.parents)
+    res = retarget(motion, smap, target, tmap, in_place=in_place)
+    err = direction_errors_deg(motion, smap, target, tmap, res.pose_world)
+    assert len(err) >= min_bones and max(err.values()) < 5.0, err
+    # the matrix_basis values reproduce the pose under Blender's evaluation rule
+    np.testing.assert_allclose(pose_from_basis(target, res.basis), res.pose_world, atol=1e-6)
+    return smap, tmap, res
+
+
+def test_cartoon_rig_mapping_and_directions():
+    target = _cartoon()
+    tmap = auto_map(target.names, target.parents)
+    assert tmap["pelvis"] == "Hips" and tmap["left_shoulder"] == "UpperArm.L" and tmap["left_elbow"] == "LowerArm.L"
+    assert (tmap["spine1"], tmap["spine3"], tmap["neck"], tmap["head"]) == ("Spine01", "Spine04", "Neck", "Head")
+    assert "UpperArm_twist.L" not in tmap.values() and "Index1.L" not in tmap.values()
+    _check((_source(T=30)[0]), target)
+
+
+def test_root_motion_scaled_by_leg_ratio_and_in_place():
+    motion = (_source(T=30, seed=3)[0])
+    target = _cartoon()
+    smap, tmap, res = _check(motion, target)
+    i = target.names.index("Hips")
+    s = motion.names.index(smap["pelvis"])
+    ratio = res.scale
+    legs = [np.linalg.norm(target.rest[target.names.index(a), :3, 3] - target.rest[target.names.index(b), :3, 3])
+            for a, b in (("Thigh.L", "Shin.L"), ("Shin.L", "Foot.L"))]
+    assert ratio == pytest.approx(sum(legs) / source_leg_length(motion, smap), rel=0.02)
+    d_t = res.pose_world[:, i, :3, 3] - target.rest[i, :3, 3]
+    d_s = motion.pose[:, s, :3, 3] - motion.rest[s, :3, 3]
+    np.testing.assert_allclose(d_t, d_s * ratio, atol=1e-9)
+    _, _, flat = _check(motion, target, in_place=True)
+    assert np.abs(flat.pose_world[:, i, :2, 3] - target.rest[i, :2, 3]).max() < 1e-9
+    assert np.abs(flat.pose_world[:, i, 2, 3] - res.pose_world[:, i, 2, 3]).max() < 1e-9
+
+
+def test_scaled_rotated_armature_object_and_one_bone_spine():
+    mw = np.eye(4)
+    mw[:3, :3] = Rotation.from_euler("z", 70, degrees=True).as_matrix() * 2.5
+    mw[:3, 3] = [1.0, -2.0, 0.5]
+    specs = [b for b in cartoon_rig() if b.name not in ("Spine02", "Spine03", "Spine04")]
+    specs = [type(b)(b.name, "Spine01" if b.parent in ("Spine04",) else b.parent, b.head,
+                     (0, 0.01 * 1.2, 0.66 * 1.2) if b.name == "Spine01" else b.tail, b.roll) for b in specs]
+    names, parents, rest = as_arrays(specs)
+    target = TargetRig(names, parents, rest, mw)
+    assert auto_map(names, parents)["spine2"] == "Spine01"
+    _check((_source(T=20, seed=5)[0]), target, min_bones=13)
+
+
+def test_unmapped_and_missing_bones_stay_at_rest_and_are_listed():
+    motion = (_source(T=10)[0])
+    target = _cartoon()
+    smap = auto_map(motion.names, motion.parents)
+    tmap = auto_map(target.names, target.parents)
+    del tmap["left_wrist"]
+    res = retarget(motion, smap, target, tmap)
+    assert "left_wrist" in res.unmapped
+    for name in ("Index2.L", "UpperArm_twist.R", "Jaw", "Root"):
+        assert np.allclose(res.basis[:, target.names.index(name)], np.eye(4), atol=1e-6), name
+
+
+def test_refuses_non_humanoid_and_unknown_bones():
+    motion = (_source(T=5)[0])
+    target = _cartoon()
+    smap = auto_map(motion.names, motion.parents)
+    with pytest.raises(UserInputError, match="humanoid"):
+        retarget(motion, smap, target, {"pelvis": "Hips"})
+    with pytest.raises(UserInputError, match="no bones named"):
+        retarget(motion, smap, target, {**auto_map(target.names, target.parents), "neck": "Nope"})
+
+
+def test_foot_cleanup_removes_skating():
+    motion = (_source(T=40, seed=2)[0])
+    motion.pose[:, :, :3, :3] = motion.rest[None, :, :3, :3]  # stand still at rest ...
+    motion.pose[:, :, :3, 3] = motion.rest[None, :, :3, 3]
+    motion.pose[:, :, 0, 3] += np.linspace(0, 0.1, 40)[:, None] * 25  # ... and glide sideways
+    target = _cartoon()
+    smap = auto_map(motion.names, motion.parents)
+    tmap = auto_map(target.names, target.parents)
+    foot = target.names.index("Foot.L")
+    slid = retarget(motion, smap, target, tmap).pose_world[:, foot, :3, 3]
+    fixed = retarget(motion, smap, target, tmap, foot_cleanup=True).pose_world[:, foot, :3, 3]
+    assert np.ptp(slid[:, 0]) > 0.03 and np.ptp(fixed[:, 0]) < 0.01 * np.ptp(slid[:, 0])
+
+
+RIGIFY_META = [("spine", None), ("spine.001", "spine"), ("spine.002", "spine.001"), ("spine.003", "spine.002"),
+               ("spine.004", "spine.003"), ("spine.005", "spine.004"), ("spine.006", "spine.005"),
+               ("shoulder.L", "spine.003"), ("upper_arm.L", "shoulder.L"), ("forearm.L", "upper_arm.L"),
+               ("hand.L", "forearm.L"), ("shoulder.R", "spine.003"), ("upper_arm.R", "shoulder.R"),
+               ("forearm.R", "upper_arm.R"), ("hand.R", "forearm.R"), ("breast.L", "spine.003"),
+               ("breast.R", "spine.003"), ("pelvis.L", "spine"), ("pelvis.R", "spine"), ("thigh.L", "spine"),
+               ("shin.L", "thigh.L"), ("foot.L", "shin.L"), ("toe.L", "foot.L"), ("heel.02.L", "foot.L"),
+               ("thigh.R", "spine"), ("shin.R", "thigh.R"), ("foot.R", "shin.R"), ("toe.R", "foot.R"),
+               ("heel.02.R", "foot.R"), ("f_index.01.L", "hand.L"), ("thumb.01.L", "hand.L"), ("palm.01.L", "hand.L")]
+RIGIFY_META_MAP = {"pelvis": "spine", "spine1": "spine.001", "spine2": "spine.002", "spine3": "spine.003",
+                   "neck": "spine.004", "head": "spine.006", "left_collar": "shoulder.L", "left_shoulder": "upper_arm.L",
+                   "left_elbow": "forearm.L", "left_wrist": "hand.L", "right_wrist": "hand.R", "left_hip": "thigh.L",
+                   "left_knee": "shin.L", "left_ankle": "foot.L", "left_foot": "toe.L", "right_foot": "toe.R"}
+
+
+def _tree(pairs, prefix=""):
+    names = [prefix + n for n, _ in pairs]
+    return names, [names.index(prefix + p) if p else -1 for _, p in pairs]
+
+
+def _deformed(pairs):
+    """A generated Rigify rig's bone soup: root, DEF-, ORG- and MCH- copies."""
+    names, parents = ["root"], [-1]
+    for prefix in ("ORG-", "DEF-", "MCH-"):
+        n, p = _tree(pairs, prefix)
+        names += n
+        parents += [q + len(parents) - 0 if q >= 0 else 0 for q in p]
+    return names, parents
+
+
+@pytest.mark.parametrize("convention", ["rigify_meta", "rigify_def", "mixamo", "mpfb", "cmu", "max", "unreal", "generic"])
+def test_auto_mapping_per_convention(convention):
+    if convention == "rigify_meta":
+        names, parents = _tree(RIGIFY_META)
+        expected = RIGIFY_META_MAP
+    elif convention == "rigify_def":
+        names, parents = _deformed(RIGIFY_META)
+        expected = {j: "DEF-" + b for j, b in RIGIFY_META_MAP.items()}
+    else:
+        chains = {
+            "mixamo": ("mixamorig:Hips", ["mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2", "mixamorig:Neck",
+                                          "mixamorig:Head"], "mixamorig:{S}Shoulder mixamorig:{S}Arm mixamorig:{S}ForeArm "
+                       "mixamorig:{S}Hand", "mixamorig:{S}UpLeg mixamorig:{S}Leg mixamorig:{S}Foot mixamorig:{S}ToeBase",
+                       {"Left": "Left", "Right": "Right"}),
+            "mpfb": ("root", ["spine05", "spine04", "spine03", "spine02", "spine01", "neck01", "neck02", "head"],
+                     "clavicle.{S} shoulder01.{S} upperarm01.{S} upperarm02.{S} lowerarm01.{S} lowerarm02.{S} wrist.{S}",
+                     "pelvis.{S} upperleg01.{S} upperleg02.{S} lowerleg01.{S} lowerleg02.{S} foot.{S} toe1-1.{S}",
+                     {"Left": "L", "Right": "R"}),
+            "cmu": ("Hips", ["LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head"],
+                    "{S}Shoulder {S}Arm {S}ForeArm {S}Hand", "{S}HipJoint {S}UpLeg {S}Leg {S}Foot {S}ToeBase",
+                    {"Left": "Left", "Right": "Right"}),
+            "max": ("Hips", ["Chest", "Chest2", "Chest3", "Neck", "Head"], "{S}Collar {S}Shoulder {S}Elbow {S}Wrist",
+                    "{S}Hip {S}Knee {S}Ankle {S}Toe", {"Left": "Left", "Right": "Right"}),
+            "unreal": ("pelvis", ["spine_01", "spine_02", "spine_03", "neck_01", "head"],
+                       "clavicle_{S} upperarm_{S} upperarm_twist_01_{S} lowerarm_{S} hand_{S}",
+                       "thigh_{S} thigh_twist_01_{S} calf_{S} foot_{S} ball_{S}", {"Left": "l", "Right": "r"}),
+            "generic": ("Hips", ["Spine", "Chest", "Neck", "Head"], "Shoulder_{S} UpperArm_{S} LowerArm_{S} Hand_{S}",
+                        "UpperLeg_{S} LowerLeg_{S} Foot_{S} Toes_{S}", {"Left": "L", "Right": "R"}),
+        }[convention]
+        pelvis, spine, arm, leg, sides = chains
+        pairs = [("root", None)] if convention == "unreal" else []
+        pairs.append((pelvis, "root" if convention == "unreal" else None))
+        prev = pelvis
+        for s in spine:
+            pairs.append((s, prev))
+            prev = s
+        arm_parent = spine[[i for i, s in enumerate(spine) if "neck" in s.lower()][0] - 1]
+        for side, token in sides.items():
+            for chain, parent in ((arm, arm_parent), (leg, pelvis)):
+                prev = parent
+                for b in chain.format(S=token).split():
+                    pairs.append((b, prev))
+                    prev = b
+        names, parents = _tree(pairs)
+        got = dict(zip(names, range(len(names))))
+        assert len(got) == len(names)
+        expected = {
+            "mixamo": {"pelvis": "mixamorig:Hips", "spine3": "mixamorig:Spine2", "left_collar": "mixamorig:LeftShoulder",
+                       "left_shoulder": "mixamorig:LeftArm", "left_knee": "mixamorig:LeftLeg", "head": "mixamorig:Head"},
+            "mpfb": {"pelvis": "root", "spine1": "spine05", "spine3": "spine01", "neck": "neck01", "head": "head",
+                     "left_collar": "clavicle.L", "left_shoulder": "upperarm01.L", "left_elbow": "lowerarm01.L",
+                     "left_wrist": "wrist.L", "left_hip": "upperleg01.L", "left_knee": "lowerleg01.L",
+                     "left_ankle": "foot.L", "right_foot": "toe1-1.R"},
+            "cmu": {"pelvis": "Hips", "spine1": "LowerBack", "neck": "Neck", "left_collar": "LeftShoulder",
+                    "left_shoulder": "LeftArm", "left_hip": "LeftUpLeg", "left_knee": "LeftLeg", "left_ankle": "LeftFoot"},
+            "max": {"pelvis": "Hips", "spine1": "Chest", "spine3": "Chest3", "left_collar": "LeftCollar",
+                    "left_shoulder": "LeftShoulder", "left_elbow": "LeftElbow", "left_hip": "LeftHip",
+                    "left_knee": "LeftKnee", "left_ankle": "LeftAnkle", "left_foot": "LeftToe"},
+            "unreal": {"pelvis": "pelvis", "spine2": "spine_02", "neck": "neck_01", "left_collar": "clavicle_l",
+                       "left_shoulder": "upperarm_l", "left_elbow": "lowerarm_l", "left_hip": "thigh_l",
+                       "left_knee": "calf_l", "right_foot": "ball_r"},
+            "generic": {"pelvis": "Hips", "spine1": "Spine", "spine3": "Chest", "left_collar": "Shoulder_L",
+                        "left_shoulder": "UpperArm_L", "left_hip": "UpperLeg_L", "left_knee": "LowerLeg_L",
+                        "left_ankle": "Foot_L", "right_foot": "Toes_R"},
+        }[convention]
+    mapping = auto_map(names, parents)
+    for joint, bone in expected.items():
+        assert mapping.get(joint) == bone, (convention, joint, mapping.get(joint))
+    assert len(mapping) >= 20, (convention, sorted(set(mapping) ^ set(expected)))
+
+
+def test_structural_fallback_for_meaningless_names():
+    names, parents, rest = as_arrays(cartoon_rig())
+    by_name = auto_map(names, parents)
+    anonymous = [f"Bone.{i:03d}" for i in range(len(names))]
+    assert auto_map(anonymous, parents) == {}
+    found = structural_map(parents, rest[:, :3, 3])
+    got = {j: names[i] for j, i in found.items()}
+    for j in ("pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "spine1", "neck", "head",
+              "left_shoulder", "right_elbow", "left_wrist"):
+        assert got.get(j) == by_name[j], (j, got.get(j), by_name[j])
+    mapped = auto_map(anonymous, parents, heads=rest[:, :3, 3])
+    assert {j: names[anonymous.index(b)] for j, b in mapped.items()}["left_knee"] == "Shin.L"
+
+
+def test_presets_round_trip_and_refuse_garbage(tmp_path):
+    names, parents, _ = as_arrays(cartoon_rig())
+    mapping = auto_map(names, parents)
+    save_preset(tmp_path / "cartoon.json", mapping, rig="cartoon")
+    assert load_preset(tmp_path / "cartoon.json") == mapping
+    (tmp_path / "bad.json").write_text('{"format": "latenthuman-bone-map/1", "mapping": {"tail": "Bone"}}')
+    with pytest.raises(UserInputError, match="unknown joints"):
+        load_preset(tmp_path / "bad.json")
+    (tmp_path / "junk.json").write_text("not json")
+    with pytest.raises(UserInputError, match="not a readable"):
+        load_preset(tmp_path / "junk.json")
