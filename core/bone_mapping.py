@@ -147,7 +147,8 @@ def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarra
             if k is not None:
                 found[joint] = spine[k]
     if heads is not None and any(j not in found for j in JOINT_NAMES if not j.endswith(("_hand", "_foot"))):
-        for joint, i in structural_map(parents, heads).items():
+        helpers = [i for i, (base, _) in enumerate(info) if re.search("twist|roll|bend", base)]
+        for joint, i in structural_map(parents, heads, skip=helpers).items():
             if joint not in found and i not in found.values():
                 found[joint] = i
     return {j: bone_names[found[j]] for j in JOINT_NAMES if j in found}
@@ -192,12 +193,15 @@ def _arm_branch(found: dict[str, int], parents: Sequence[int]) -> int | None:
     return None
 
 
-def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float] = (0.0, 0.0, 1.0)) -> dict[str, int]:
+def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float] = (0.0, 0.0, 1.0),
+                   skip: Sequence[int] = ()) -> dict[str, int]:
     """SMPL joint -> bone index from the hierarchy's shape alone, for rigs whose names say nothing
     ("Bone.017"). The pelvis is the bone with two subtrees reaching the floor (legs) and one
     reaching up (the spine); along the spine the bone with two subtrees reaching out sideways
     carries the arms; each limb is its main chain (the child whose subtree reaches farthest),
     ended at a hand where it fans into fingers. Sides from the lateral axis (+X = left).
+    In-chain helper bones (twist, roll) cannot be told from a limb segment by shape alone: pass
+    them as ``skip`` (auto_map skips bones whose names say so).
     Returns what it could place (nothing for a rig without that shape)."""
     heads = np.asarray(heads, dtype=np.float64)
     n = len(parents)
@@ -226,6 +230,7 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
         return out
 
     def distinct(c: list[int]) -> list[int]:
+        c = [b for b in c if b not in skip] or c[:1]
         return [b for k, b in enumerate(c) if k == 0 or np.linalg.norm(heads[b] - heads[c[k - 1]]) > 1e-3 * height]
 
     for pelvis in sorted(range(n), key=lambda i: _depth(i, parents)):

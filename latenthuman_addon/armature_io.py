@@ -98,3 +98,203 @@ def mocap_corpus(folder: str | Path, target_joints: np.ndarray, fps: float = 30.
         if max(err.values()) > max_error_deg:
             raise UserInputError(f"{f.name}: bone directions differ by {max(err.values()):.1f} degrees after transfer")
     return np.concatenate(poses).astype(np.float32), report
+
+
+def read_target_rig(obj: bpy.types.Object):
+    """An armature's rest skeleton as a :class:`~latenthuman.core.retarget.TargetRig`."""
+    from ..core.retarget import TargetRig
+
+    if obj is None or obj.type != "ARMATURE":
+        raise UserInputError(f"{getattr(obj, 'name', 'nothing')} is not an armature; retargeting needs an armature target")
+    bones = list(obj.data.bones)
+    if not bones:
+        raise UserInputError(f"{obj.name} has no bones")
+    names = [b.name for b in bones]
+    index = {n: i for i, n in enumerate(names)}
+    order = _parents_first(bones, index)
+    bones = [bones[i] for i in order]
+    names = [b.name for b in bones]
+    index = {n: i for i, n in enumerate(names)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
+    rest = np.stack([np.array(b.matrix_local) for b in bones])
+    return TargetRig(names=names, parents=parents, rest=rest, matrix_world=np.array(obj.matrix_world))
+
+
+def _parents_first(bones, index) -> list[int]:
+    depth = []
+    for b in bones:
+        d, p = 0, b.parent
+        while p is not None:
+            d, p = d + 1, p.parent
+        depth.append(d)
+    return sorted(range(len(bones)), key=lambda i: depth[i])
+
+
+def _channelbag(obj: bpy.types.Object):
+    from bpy_extras.anim_utils import action_get_channelbag_for_slot
+
+    ad = obj.animation_data
+    if ad is None or ad.action is None:
+        return None
+    return action_get_channelbag_for_slot(ad.action, ad.action_slot)
+
+
+def action_frame_range(obj: bpy.types.Object) -> tuple[int, int] | None:
+    ad = obj.animation_data
+    if ad is None or ad.action is None:
+        return None
+    start, end = ad.action.frame_range
+    return int(round(start)), int(round(end))
+
+
+def read_motion_fast(obj: bpy.types.Object, frame_start: int, frame_end: int) -> SkeletonMotion:
+    """World matrices over a frame range from the action's F-curves (no scene evaluation):
+    ``matrix_basis`` per bone from its curves (or its current value where a channel has none),
+    then Blender's pose rule in numpy. Used when nothing but the action moves the bones (no
+    bone constraints, no drivers); :func:`read_armature_motion` otherwise."""
+    from scipy.spatial.transform import Rotation
+
+    from ..core.retarget import pose_from_basis
+
+    rig = read_target_rig(obj)
+    frames = np.arange(frame_start, frame_end + 1, dtype=np.float64)
+    T, B = len(frames), len(rig.names)
+    if T == 0:
+        raise UserInputError(f"empty frame range {frame_start}..{frame_end}")
+    bag = _channelbag(obj)
+    curves = {}
+    if bag is not None:
+        for fc in bag.fcurves:
+            curves[(fc.data_path, fc.array_index)] = fc
+    basis = np.tile(np.eye(4), (T, B, 1, 1))
+    for i, name in enumerate(rig.names):
+        pb = obj.pose.bones[name]
+        prefix = f'pose.bones["{name}"].'
+
+        def channel(prop: str, n: int, current) -> np.ndarray:
+            out = np.empty((T, n))
+            for k in range(n):
+                fc = curves.get((prefix + prop, k))
+                out[:, k] = [fc.evaluate(f) for f in frames] if fc is not None else current[k]
+            return out
+
+        loc = channel("location", 3, pb.location)
+        mode = pb.rotation_mode
+        if mode == "QUATERNION":
+            q = channel("rotation_quaternion", 4, pb.rotation_quaternion)
+            q /= np.linalg.norm(q, axis=1, keepdims=True).clip(1e-12)
+            rot = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
+        elif mode == "AXIS_ANGLE":
+            aa = channel("rotation_axis_angle", 4, pb.rotation_axis_angle)
+            ax = aa[:, 1:] / np.linalg.norm(aa[:, 1:], axis=1, keepdims=True).clip(1e-12)
+            rot = Rotation.from_rotvec(ax * aa[:, :1]).as_matrix()
+        else:
+            xyz = channel("rotation_euler", 3, pb.rotation_euler)  # angles per axis, applied in mode's order
+            rot = Rotation.from_euler(mode.lower(), xyz[:, ["xyz".index(a) for a in mode.lower()]]).as_matrix()
+        basis[:, i, :3, :3] = rot
+        basis[:, i, :3, 3] = loc
+    pose = pose_from_basis(rig, basis)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    return SkeletonMotion(names=rig.names, parents=rig.parents, rest=rig.world_rest(), pose=pose, fps=fps)
+
+
+def needs_scene_evaluation(obj: bpy.types.Object) -> bool:
+    """Whether something besides the action moves the bones (constraints, drivers, NLA)."""
+    ad = obj.animation_data
+    if ad is not None and (len(ad.drivers) or len(ad.nla_tracks)):
+        return True
+    return any(len(pb.constraints) for pb in obj.pose.bones) or obj.parent is not None or len(obj.constraints) > 0
+
+
+def read_source_motion(obj: bpy.types.Object, frame_start: int, frame_end: int) -> SkeletonMotion:
+    if obj is None or obj.type != "ARMATURE":
+        raise UserInputError(f"{getattr(obj, 'name', 'nothing')} is not an armature; the source must be one")
+    if action_frame_range(obj) is None:
+        raise UserInputError(f"{obj.name} has no action to retarget; animate it or import a motion first")
+    if needs_scene_evaluation(obj):
+        return read_armature_motion(obj, frame_start, frame_end)
+    return read_motion_fast(obj, frame_start, frame_end)
+
+
+def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str) -> bpy.types.Action:
+    """A new Action on ``obj`` (a new slot, Blender 5.0's layered actions) with the retarget's
+    keys: rotation of every driven bone in its own rotation mode, location of the root bone.
+    Keys are written in bulk; nothing on the armature changes until the action is complete."""
+    from bpy_extras.anim_utils import action_ensure_channelbag_for_slot
+    from scipy.spatial.transform import Rotation
+
+    basis = result.basis
+    T = basis.shape[0]
+    frames = np.arange(frame_start, frame_start + T, dtype=np.float64)
+    action = bpy.data.actions.new(name)
+    slot = action.slots.new(id_type="OBJECT", name=obj.name)
+    bag = action_ensure_channelbag_for_slot(action, slot)
+
+    def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
+        fc = bag.fcurves.new(path, index=index, group_name=group)
+        fc.keyframe_points.add(T)
+        fc.keyframe_points.foreach_set("co", np.stack([frames, values], axis=1).reshape(-1))
+        fc.keyframe_points.foreach_set("interpolation", np.full(T, 2, dtype=np.int32))  # LINEAR
+        fc.update()
+
+    modes = {}
+    for i in sorted(set(result.keyed) | {result.root_bone}):
+        bone = rig.names[i]
+        pb = obj.pose.bones[bone]
+        rot = Rotation.from_matrix(basis[:, i, :3, :3])
+        path = f'pose.bones["{bone}"].'
+        mode = pb.rotation_mode
+        if mode in ("QUATERNION", "AXIS_ANGLE"):
+            q = rot.as_quat()[:, [3, 0, 1, 2]]
+            for t in range(1, T):
+                if (q[t] * q[t - 1]).sum() < 0:
+                    q[t] *= -1
+            modes[bone] = "QUATERNION"
+            for k in range(4):
+                curve(path + "rotation_quaternion", k, q[:, k], bone)
+        else:
+            seq = rot.as_euler(mode.lower())  # angles in the mode's order; Blender stores them per axis
+            e = np.unwrap(seq[:, [mode.lower().index(a) for a in "xyz"]], axis=0)
+            for k in range(3):
+                curve(path + "rotation_euler", k, e[:, k], bone)
+        if i == result.root_bone:
+            for k in range(3):
+                curve(path + "location", k, basis[:, i, k, 3], bone)
+    # everything computed: now assign (axis-angle bones switch to quaternions, said in the report)
+    switched = [b for b, m in modes.items() if obj.pose.bones[b].rotation_mode == "AXIS_ANGLE"]
+    for b in switched:
+        obj.pose.bones[b].rotation_mode = "QUATERNION"
+    ad = obj.animation_data_create()
+    if ad.action is not None:
+        ad.action.use_fake_user = True  # the previous action stays in the file
+    ad.action = action
+    ad.action_slot = slot
+    action["latenthuman_switched_to_quaternion"] = switched
+    return action
+
+
+def build_armature(context, specs, name: str, collection=None) -> bpy.types.Object:
+    """An armature object from :class:`~latenthuman.core.sample_rigs.BoneSpec` rows (edit bones:
+    head, tail, roll, parent), linked into ``collection`` (the scene's by default)."""
+    collection = collection or context.scene.collection
+    data = bpy.data.armatures.new(name)
+    obj = bpy.data.objects.new(name, data)
+    collection.objects.link(obj)
+    view_layer = context.view_layer
+    prev = view_layer.objects.active
+    view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        made = {}
+        for s in specs:
+            eb = data.edit_bones.new(s.name)
+            eb.head, eb.tail, eb.roll = s.head, s.tail, s.roll
+            made[s.name] = eb
+        for s in specs:
+            if s.parent:
+                made[s.name].parent = made[s.parent]
+                made[s.name].use_connect = False
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = prev
+    return obj

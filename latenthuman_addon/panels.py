@@ -102,9 +102,54 @@ class LATENTHUMAN_PT_pose_motion(_SubPanel, bpy.types.Panel):
             row.operator("latenthuman.export_smpl_motion", text="Export .npz", icon="EXPORT")
 
 
+class LATENTHUMAN_PT_track_retarget(_SubPanel, bpy.types.Panel):
+    bl_label = "Track & Retarget"
+    bl_idname = "LATENTHUMAN_PT_track_retarget"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        col = self.layout.column()
+        if not _has("retarget"):
+            col.label(text="Needs the dependencies above", icon="INFO")
+            return
+        if _active_body(context) is not None:
+            op = col.operator("latenthuman.track_sequence", text="Track Folder of Clouds", icon="TRACKING")
+            op.frames_from = "FOLDER"
+            op = col.operator("latenthuman.track_sequence", text="Track Selected Objects", icon="TRACKING")
+            op.frames_from = "OBJECTS"
+        col.separator()
+        col.label(text="Active: target rig; selected: source")
+        col.operator("latenthuman.retarget", icon="ACTION_TWEAK")
+
+
+class LATENTHUMAN_PT_bone_map(_SubPanel, bpy.types.Panel):
+    bl_label = "Bone Map"
+    bl_idname = "LATENTHUMAN_PT_bone_map"
+    bl_parent_id = "LATENTHUMAN_PT_track_retarget"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "ARMATURE" and _has("auto_map_bones")
+
+    def draw(self, context: bpy.types.Context) -> None:
+        obj = context.active_object
+        col = self.layout.column(align=True)
+        row = col.row(align=True)
+        row.operator("latenthuman.auto_map_bones", icon="AUTO")
+        row.operator("latenthuman.load_bone_map", text="", icon="IMPORT")
+        row.operator("latenthuman.save_bone_map", text="", icon="EXPORT")
+        if not len(obj.latenthuman.bone_map):
+            col.label(text="Automatic (press Auto Map to edit)", icon="INFO")
+        for item in obj.latenthuman.bone_map:
+            col.prop_search(item, "bone", obj.data, "bones", text=item.joint)
+
+
 CLASSES: tuple[type, ...] = (
     LATENTHUMAN_PT_main,
     LATENTHUMAN_PT_body,
     LATENTHUMAN_PT_fit,
     LATENTHUMAN_PT_pose_motion,
+    LATENTHUMAN_PT_track_retarget,
+    LATENTHUMAN_PT_bone_map,
 )

@@ -7,7 +7,14 @@ length, saved with the file); these property groups hold the small, typed settin
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
+
+
+class LatentHumanBoneMapItem(bpy.types.PropertyGroup):
+    """One row of an armature's bone map: an SMPL joint and the rig's bone that plays it."""
+
+    joint: StringProperty(name="Joint")  # type: ignore[valid-type]
+    bone: StringProperty(name="Bone", description="The rig's bone for this SMPL joint (empty: not mapped)")  # type: ignore[valid-type]
 
 
 class LatentHumanBodyProperties(bpy.types.PropertyGroup):
@@ -20,6 +27,7 @@ class LatentHumanBodyProperties(bpy.types.PropertyGroup):
     checkpoint_id: StringProperty(  # type: ignore[valid-type]
         name="Checkpoint", description="Identifier of the model the codes belong to"
     )
+    bone_map: CollectionProperty(type=LatentHumanBoneMapItem)  # type: ignore[valid-type]
 
 
 class LatentHumanSceneProperties(bpy.types.PropertyGroup):
@@ -49,7 +57,7 @@ class LatentHumanSceneProperties(bpy.types.PropertyGroup):
     )
 
 
-CLASSES: tuple[type, ...] = (LatentHumanBodyProperties, LatentHumanSceneProperties)
+CLASSES: tuple[type, ...] = (LatentHumanBoneMapItem, LatentHumanBodyProperties, LatentHumanSceneProperties)
 
 
 def register_pointers() -> None:

@@ -13,6 +13,6 @@ from . import dependencies
 CLASSES: tuple[type, ...] = (*dependencies.CLASSES,)
 
 if not [m for m in missing() if m in ("torch", "scipy", "skimage", "roma")]:
-    from . import body, fit_scan, motion
+    from . import body, fit_scan, motion, retarget, track
 
-    CLASSES = (*CLASSES, *body.CLASSES, *fit_scan.CLASSES, *motion.CLASSES)
+    CLASSES = (*CLASSES, *body.CLASSES, *fit_scan.CLASSES, *motion.CLASSES, *track.CLASSES, *retarget.CLASSES)

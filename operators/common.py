@@ -89,3 +89,85 @@ def begin_progress(context) -> None:
     wm = context.window_manager
     if wm is not None:
         wm.progress_begin(0, 1000)
+
+
+class WorkerOperator:
+    """Long operators: in the UI the pure-core work runs in a worker thread while a modal
+    handler shows progress in the status bar and Esc cancels; the scene is touched only on the
+    main thread once the work is done (``finish``), inside a rollback transaction. In background
+    mode ``execute`` runs the same work synchronously.
+
+    Subclasses implement ``prepare(context) -> work`` (reads Blender data, returns a callable
+    ``work(progress) -> result`` where ``progress(fraction, stage) -> bool`` says "cancel"),
+    ``finish(context, result) -> set`` and set ``cancelled_error`` (the core's cancel exception).
+    """
+
+    busy_label = "working"
+    cancelled_error: type[BaseException] = KeyboardInterrupt
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        import threading
+
+        try:
+            work = self.prepare(context)
+        except (LatentHumanError, OSError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc).splitlines()[0])
+            return {"CANCELLED"}
+        self._state = state = {"fraction": 0.0, "stage": "starting", "cancel": False, "result": None, "error": None}
+
+        def run() -> None:
+            try:
+                state["result"] = work(lambda f, stage="": state.update(fraction=f, stage=stage) or state["cancel"])
+            except BaseException as exc:  # reported by the modal handler in the main thread
+                state["error"] = exc
+
+        self._thread = threading.Thread(target=run, daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.progress_begin(0, 1000)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        wm = context.window_manager
+        state = self._state
+        if event.type == "ESC":
+            state["cancel"] = True
+        if event.type != "TIMER":
+            return {"RUNNING_MODAL"}
+        wm.progress_update(int(1000 * state["fraction"]))
+        context.workspace.status_text_set(f"LatentHuman: {self.busy_label} ({state['stage']}, "
+                                          f"{100 * state['fraction']:.0f} %) - Esc to cancel")
+        if self._thread.is_alive():
+            return {"RUNNING_MODAL"}
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+        if isinstance(state["error"], self.cancelled_error):
+            self.report({"WARNING"}, "Cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if state["error"] is not None:
+            self.report({"ERROR"}, str(state["error"]).splitlines()[0])
+            return {"CANCELLED"}
+        tx = Transaction()
+        tx.track_new()
+        try:
+            return self.finish(context, state["result"])
+        except Exception as exc:  # leave nothing half-made behind
+            tx.rollback()
+            self.report({"ERROR"}, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            return {"CANCELLED"}
+
+    @guarded
+    def execute(self, context):
+        work = self.prepare(context)
+        begin_progress(context)
+
+        def report_progress(fraction: float, stage: str = "") -> bool:
+            progress(context, 0.9 * fraction)
+            return False
+
+        return self.finish(context, work(report_progress))

@@ -12,7 +12,7 @@ from ..core.fit import FitCancelled, FitConfig, fit
 from ..latenthuman_addon import bodies
 from ..latenthuman_addon.model_cache import get_bundle
 from .body import canonical_mesh
-from .common import Transaction, begin_progress, guarded, progress
+from .common import WorkerOperator
 
 MAX_SCAN_VERTICES = 5_000_000
 
@@ -63,12 +63,14 @@ def _heat_map(obj, residuals: np.ndarray, limit_m: float = 0.02) -> None:
     me.color_attributes.active_color = attr
 
 
-class LATENTHUMAN_OT_fit_scan(bpy.types.Operator):
+class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
     """Fit a LatentHuman body (shape and pose) to the active scan object"""
 
     bl_idname = "latenthuman.fit_scan"
     bl_label = "Fit to Scan"
     bl_options = {"REGISTER", "UNDO"}
+    busy_label = "fitting"
+    cancelled_error = FitCancelled
 
     units: EnumProperty(  # type: ignore[valid-type]
         name="Units", items=(("auto", "Auto", "From the scan's size"), ("m", "Metres", ""), ("cm", "Centimetres", ""),
@@ -83,81 +85,15 @@ class LATENTHUMAN_OT_fit_scan(bpy.types.Operator):
     def _config(self) -> FitConfig:
         return FitConfig(units=self.units, up_axis=self.up_axis, seed=self.seed, mesh_resolution=self.resolution)
 
-    # -- interactive: the fit runs in a worker thread (pure core, no bpy), the modal handler shows
-    #    progress in the status bar and Esc cancels; the scene is only touched when it is done
-    def invoke(self, context, event):
-        if bpy.app.background:
-            return self.execute(context)
-        import threading
-
-        try:
-            self._scan = context.active_object
-            pts, normals = scan_points(context, self._scan)
-            bundle = get_bundle(context)
-        except Exception as exc:  # the same messages as execute
-            self.report({"ERROR"}, str(exc).splitlines()[0])
-            return {"CANCELLED"}
-        self._state = {"fraction": 0.0, "stage": "starting", "cancel": False, "result": None, "error": None}
-        state = self._state
-
-        def work() -> None:
-            try:
-                state["result"] = fit(bundle, pts, normals, self._config(),
-                                      lambda f, stage: state.update(fraction=f, stage=stage) or state["cancel"])
-            except Exception as exc:  # reported by the modal handler in the main thread
-                state["error"] = exc
-
-        self._thread = threading.Thread(target=work, daemon=True)
-        self._thread.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.2, window=context.window)
-        wm.progress_begin(0, 1000)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        wm = context.window_manager
-        state = self._state
-        if event.type == "ESC":
-            state["cancel"] = True
-        if event.type != "TIMER":
-            return {"RUNNING_MODAL"}
-        wm.progress_update(int(1000 * state["fraction"]))
-        context.workspace.status_text_set(f"LatentHuman: fitting ({state['stage']}, {100 * state['fraction']:.0f} %) "
-                                          "- Esc to cancel")
-        if self._thread.is_alive():
-            return {"RUNNING_MODAL"}
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
-        if isinstance(state["error"], FitCancelled):
-            self.report({"WARNING"}, "Fit cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if state["error"] is not None:
-            self.report({"ERROR"}, str(state["error"]).splitlines()[0])
-            return {"CANCELLED"}
-        tx = Transaction()
-        tx.track_new()
-        try:
-            return self._finish(context, self._scan, state["result"])
-        except Exception as exc:  # leave no half-made body behind
-            tx.rollback()
-            self.report({"ERROR"}, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-            return {"CANCELLED"}
-
-    @guarded
-    def execute(self, context):
-        scan = context.active_object
-        pts, normals = scan_points(context, scan)
+    def prepare(self, context):
+        self._scan = context.active_object
+        pts, normals = scan_points(context, self._scan)
         bundle = get_bundle(context)
-        begin_progress(context)
+        cfg = self._config()
+        return lambda progress: fit(bundle, pts, normals, cfg, progress)
 
-        def report_progress(fraction: float, stage: str) -> bool:
-            progress(context, 0.9 * fraction)
-            return False
-
-        res = fit(bundle, pts, normals, self._config(), report_progress)
-        return self._finish(context, scan, res)
+    def finish(self, context, res):
+        return self._finish(context, self._scan, res)
 
     def _finish(self, context, scan, res):
         bundle = get_bundle(context)

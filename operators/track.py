@@ -1,0 +1,109 @@
+"""``latenthuman.track_sequence``: a point-cloud sequence -> an action on a body's armature
+(paper section 4.5 through :func:`latenthuman.core.fit.track`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import EnumProperty, IntProperty, StringProperty
+
+from ..core.errors import UserInputError
+from ..core.fit import FitCancelled, TrackConfig, track
+from ..core.scan_io import SUFFIXES, read_cloud
+from ..latenthuman_addon import bodies
+from ..latenthuman_addon.model_cache import get_bundle
+from .common import WorkerOperator
+from .fit_scan import scan_points
+
+
+class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
+    """Track a point-cloud sequence with the active body's shape and key the motion on its armature"""
+
+    bl_idname = "latenthuman.track_sequence"
+    bl_label = "Track Sequence"
+    bl_options = {"REGISTER", "UNDO"}
+    busy_label = "tracking"
+    cancelled_error = FitCancelled
+
+    frames_from: EnumProperty(  # type: ignore[valid-type]
+        name="Frames", items=(
+            ("FOLDER", "Folder", "One PLY/OBJ/PCD/NPY file per frame, in name order"),
+            ("OBJECTS", "Selected Objects", "The selected mesh or point-cloud objects, one per frame, in name order"),
+            ("ANIMATED", "Animated Object", "The selected mesh evaluated at every frame of the scene range")),
+        default="FOLDER")
+    directory: StringProperty(name="Folder", subtype="DIR_PATH")  # type: ignore[valid-type]
+    frame_start: IntProperty(name="First Frame", description="Frame of the first key (0: the scene's start)",
+                             default=0)  # type: ignore[valid-type]
+    pose_space: EnumProperty(  # type: ignore[valid-type]
+        name="Pose Space", items=(("latent", "Pose Prior", "The paper's latent pose space"),
+                                  ("direct", "6D Rotations", "Rotations directly (the paper's Table 4 ablation)")),
+        default="latent")
+    action_name: StringProperty(name="Action", default="tracked")  # type: ignore[valid-type]
+
+    def _clouds(self, context, arm) -> list[np.ndarray | None]:
+        scene = context.scene
+        if self.frames_from == "FOLDER":
+            folder = Path(bpy.path.abspath(self.directory)) if self.directory else None
+            if folder is None or not folder.is_dir():
+                raise UserInputError(f"choose a folder of per-frame clouds ({self.directory or 'none chosen'})")
+            files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES)
+            if not files:
+                raise UserInputError(f"no {', '.join(SUFFIXES)} files in {folder}")
+            clouds = []
+            for f in files:
+                try:
+                    clouds.append(read_cloud(f)[0])
+                except Exception:  # an unreadable frame is skipped and reported, not fatal
+                    clouds.append(None)
+            return clouds  # file coordinates are world coordinates
+        others = sorted((o for o in context.selected_objects if o is not arm and o.type in ("MESH", "POINTCLOUD")),
+                        key=lambda o: o.name)
+        if not others:
+            raise UserInputError("select the cloud objects as well as the body (the body active)")
+        if self.frames_from == "OBJECTS":
+            return [scan_points(context, o)[0] for o in others]
+        if len(others) != 1:
+            raise UserInputError(f"select one animated object besides the body ({len(others)} selected)")
+        current = scene.frame_current
+        clouds = []
+        try:
+            for f in range(scene.frame_start, scene.frame_end + 1):
+                scene.frame_set(f)
+                clouds.append(scan_points(context, others[0])[0])
+        finally:
+            scene.frame_set(current)
+        return clouds
+
+    def prepare(self, context):
+        arm = bodies.require_active_body(context, "to track with (its shape is kept)")
+        clouds = self._clouds(context, arm)
+        # world -> the armature's space (metres for the model)
+        inv = np.linalg.inv(np.array(arm.matrix_world))
+        local = [None if c is None else c @ inv[:3, :3].T + inv[:3, 3] for c in clouds]
+        codes = bodies.codes_of(arm)
+        theta0, root0 = bodies.read_theta(arm)
+        bundle = get_bundle(context)
+        cfg = TrackConfig(pose_space=self.pose_space)
+        self._arm = arm
+        return lambda progress: track(bundle, local, codes.shape_code, codes.joints, cfg, init_theta=theta0,
+                                      init_root=root0, progress=lambda d, n: progress(d / n, f"frame {d}/{n}"))
+
+    def finish(self, context, res):
+        arm = self._arm
+        start = self.frame_start or context.scene.frame_start
+        action = bodies.key_motion(arm, res["theta"], res["root"], start, self.action_name)
+        residual_mm = np.asarray(res["residual_m"]) * 1000
+        action["latenthuman_residual_mm"] = [float(v) for v in np.nan_to_num(residual_mm, nan=-1.0)]
+        ok = residual_mm[np.isfinite(residual_mm)]
+        msg = (f"Tracked {len(residual_mm)} frames onto {arm.name} ('{action.name}') at {res['fps']:.2f} frames/s; "
+               f"residual mean {ok.mean():.1f} mm, worst {ok.max():.1f} mm (frame {start + int(np.nanargmax(residual_mm))})")
+        if res["skipped"]:
+            self.report({"WARNING"}, msg + f"; skipped frames (too few points): {[start + i for i in res['skipped']]}")
+        else:
+            self.report({"INFO"}, msg)
+        return {"FINISHED"}
+
+
+CLASSES = (LATENTHUMAN_OT_track_sequence,)

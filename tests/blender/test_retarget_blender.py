@@ -1,0 +1,71 @@
+"""Retargeting and tracking operators on the installed extension, headless
+(tests/blender/retarget_check.py): BVH round trip onto Rigify's meta-rig and a cartoon rig."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture(scope="module")
+def scenario(extension_zip, tmp_path_factory):
+    work = tmp_path_factory.mktemp("retarget")
+    script = Path(__file__).parent / "retarget_check.py"
+    r = subprocess.run([sys.executable, str(script), str(extension_zip), str(work)], capture_output=True, text=True,
+                       timeout=900)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and line, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(line[0][len("RESULT "):])
+
+
+def test_rigify_metarig_is_mapped_by_name(scenario):
+    m = scenario["meta_map"]
+    assert (m["pelvis"], m["spine1"], m["spine3"], m["neck"], m["head"]) == ("spine", "spine.001", "spine.003",
+                                                                             "spine.004", "spine.006")
+    assert (m["left_collar"], m["left_shoulder"], m["left_elbow"], m["left_wrist"]) == (
+        "shoulder.L", "upper_arm.L", "forearm.L", "hand.L")
+    assert (m["right_hip"], m["right_knee"], m["right_ankle"], m["right_foot"]) == ("thigh.R", "shin.R", "foot.R", "toe.R")
+
+
+@pytest.mark.parametrize("target", ["metarig", "Cartoon"])
+def test_bvh_motion_retargets_with_matching_directions_and_scaled_root(scenario, target):
+    assert scenario[f"retarget_{target}"] == ["FINISHED"]
+    errors = scenario[f"{target}_direction_errors"]
+    assert len(errors) >= 9 and max(errors.values()) < 5.0, errors
+    ratios = scenario[f"{target}_root_ratios"]
+    assert ratios and max(abs(r / scenario[f"{target}_leg_ratio"] - 1) for r in ratios) < 0.02, ratios
+    assert scenario[f"{target}_action"] == f"BVH->{target}"
+
+
+def test_constraints_kept_and_body_as_source(scenario):
+    assert scenario["constraint_kept"] == ["COPY_ROTATION"]
+    assert scenario["retarget_body"] == ["FINISHED"]
+    assert max(scenario["body_direction_errors"].values()) < 5.0
+
+
+def test_tracked_sequence_keys_the_body_and_retargets(scenario):
+    assert scenario["track"] == ["FINISHED"] and scenario["track_keys"] == 3
+    assert max(scenario["track_residual_mm"]) < 10.0, scenario["track_residual_mm"]
+    assert scenario["retarget_tracked"] == ["FINISHED"]
+
+
+def test_bone_map_presets_keep_edits(scenario):
+    assert scenario["auto_map_op"] == ["FINISHED"]
+    assert scenario["save_map"] == ["FINISHED"] and scenario["load_map"] == ["FINISHED"]
+    assert scenario["edited_kept"] == "Index1.L"
+
+
+def test_bad_input_is_refused_and_changes_nothing(scenario):
+    bad = scenario["bad"]
+    assert "not an armature" in bad["mesh_target"], bad
+    assert "does not look humanoid" in bad["non_humanoid"] and "pelvis" in bad["non_humanoid"], bad
+    assert "no action" in bad["no_action"], bad
+    assert "no object named" in bad["missing"], bad
+    assert "empty frame range" in bad["empty_range"], bad
+    assert "preset" in bad["bad_preset"], bad
+    assert "folder" in bad["track_no_folder"], bad
+    assert scenario["bad_unchanged"]
