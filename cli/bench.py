@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -45,6 +46,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--json", dest="json_out")
     t.add_argument("--checkpoint")
     t.set_defaults(func=run_track)
+    r = bsub.add_parser("retarget", help="retarget + bake 1000 frames onto a 60-bone rig; tracking inside Blender")
+    r.add_argument("--frames", type=int, default=1000)
+    r.add_argument("--track-frames", type=int, default=10)
+    r.add_argument("--json", dest="json_out")
+    r.set_defaults(func=run_retarget)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
@@ -220,3 +226,72 @@ def run_track(args: argparse.Namespace) -> int:
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
     return 0
+
+
+def run_retarget(args: argparse.Namespace) -> int:
+    """In the bpy module, through the add-on's operators: a body keyed with ``--frames`` frames
+    of procedural motion retargeted and baked onto the 60-bone cartoon rig, then a
+    ``--track-frames`` sequence of 1000-point clouds tracked by ``latenthuman.track_sequence``."""
+    import tempfile
+
+    import bpy
+    import numpy as np
+    import trimesh
+
+    from .. import register as register_addon
+    from ..core.extract import ExtractConfig, extract
+    from ..core.poses import smooth_motion
+    from ..core.sample_rigs import cartoon_rig
+    from ..latenthuman_addon import armature_io, bodies
+    from ..latenthuman_addon.model_cache import get_bundle
+
+    if args.frames < 2 or args.track_frames < 1:
+        raise CommandError("--frames must be at least 2 and --track-frames at least 1")
+    bpy.ops.wm.read_homefile(use_empty=True)
+    register_addon()
+    ctx = bpy.context
+    scene = ctx.scene
+    bpy.ops.latenthuman.add_body(source="MEAN", name="Actor", resolution=32)
+    actor = bpy.data.objects["Actor"]
+    T = args.frames
+    theta = smooth_motion(T, 3)
+    root = np.tile([0.0, 0.0, float(actor.pose.bones["pelvis"].head[2])], (T, 1))
+    root[:, 1] = -np.linspace(0.0, 0.01 * T, T)
+    bodies.key_motion(actor, theta, root, 1, "motion")
+    scene.frame_start, scene.frame_end = 1, T
+    specs = cartoon_rig()
+    armature_io.build_armature(ctx, specs, "Cartoon")
+    t0 = time.perf_counter()
+    bpy.ops.latenthuman.retarget(source="Actor", target="Cartoon")
+    bake = time.perf_counter() - t0
+    print(f"retarget + bake: {T} frames onto {len(specs)} bones in {bake:.2f} s", flush=True)
+    # tracking inside Blender: clouds of the body's own model at known poses, read from a folder
+    bundle = get_bundle(ctx)
+    codes = bodies.codes_of(actor)
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as folder:
+        for t in range(args.track_frames):
+            m = extract(bundle.sdf, codes.shape_code, codes.joints, theta[t].astype(np.float32),
+                        root[t].astype(np.float32), cfg=ExtractConfig(resolution=64))
+            pts, _ = trimesh.sample.sample_surface(trimesh.Trimesh(m.vertices, m.faces, process=False), 1000, seed=t)
+            np.save(Path(folder) / f"frame_{t:04d}.npy", pts + rng.normal(scale=0.005, size=pts.shape))
+        bpy.ops.latenthuman.add_body(source="MEAN", name="Tracker", resolution=32)
+        tracker = bpy.data.objects["Tracker"]
+        bodies.write_theta(tracker, theta[0], root[0])
+        t0 = time.perf_counter()
+        bpy.ops.latenthuman.track_sequence(frames_from="FOLDER", directory=folder)
+        track_s = time.perf_counter() - t0
+    out = {"bake_1000_frames_seconds": bake * 1000 / T, "frames": T, "bones": len(specs),
+           "track_fps_in_blender": args.track_frames / track_s, "track_frames": args.track_frames,
+           "machine": f"{platform.machine()} {os.cpu_count()} CPUs", "torch_threads": _threads()}
+    print(f"tracking in Blender: {out['track_fps_in_blender']:.2f} frames/s ({args.track_frames} frames, 1000 points)")
+    print(json.dumps(out))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+def _threads() -> int:
+    import torch
+
+    return torch.get_num_threads()

@@ -108,7 +108,9 @@ def run_track(args: argparse.Namespace) -> int:
     poses_t = project_pose_to_smpl(torch.from_numpy(res["theta"]).double(), world="amass")
     trans = root_to_amass_trans(torch.from_numpy(res["root"]).double(), poses_t).numpy()
     poses = poses_t.numpy()
-    np.savez(args.out, poses=poses.reshape(len(poses), 72).astype(np.float32), trans=trans.astype(np.float32),
+    from ..core.codes import write_npz
+
+    write_npz(args.out, poses=poses.reshape(len(poses), 72).astype(np.float32), trans=trans.astype(np.float32),
              mocap_framerate=np.float32(args.fps), residual_m=res["residual_m"].astype(np.float32),
              skipped=np.asarray(res["skipped"], dtype=np.int32))
     skipped = f", skipped frames {res['skipped']}" if res["skipped"] else ""
