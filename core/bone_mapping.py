@@ -234,7 +234,8 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
         return [b for k, b in enumerate(c) if k == 0 or np.linalg.norm(heads[b] - heads[c[k - 1]]) > 1e-3 * height]
 
     for pelvis in sorted(range(n), key=lambda i: _depth(i, parents)):
-        legs = [c for c in kids[pelvis] if h[sub[c]].min() < h[pelvis] - 0.3 * height and h[sub[c]].max() <= h[pelvis] + 0.05 * height]
+        legs = [c for c in kids[pelvis]
+                if h[sub[c]].min() < h[pelvis] - 0.3 * height and h[sub[c]].max() <= h[pelvis] + 0.05 * height]
         ups = [c for c in kids[pelvis] if h[sub[c]].max() > h[pelvis] + 0.3 * height]
         if len(legs) >= 2 and ups:
             break
@@ -249,7 +250,7 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
             roles = ("hip", "knee", "ankle", "foot")[: len(lc)] if len(lc) == 4 else ("hip", "knee", "ankle")
             out.update({f"{side}_{r}": b for r, b in zip(roles, lc, strict=False)})
     trunk = chain(max(ups, key=lambda c: h[sub[c]].max()), lambda k: h[k])
-    for k, b in enumerate(trunk):
+    for k, b in enumerate(trunk):  # noqa: B007 (k and b are used after the loop)
         arms = [c for c in kids[b] if c not in trunk and np.abs(x[sub[c]] - x[b]).max() > 0.2 * height]
         if len(arms) >= 2:
             break
@@ -266,7 +267,8 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
             out["head"] = fans[0] if fans else rest[-1]
     for c in sorted(arms, key=lambda c: -np.abs(x[sub[c]] - x[b]).max())[:2]:
         side = "left" if x[sub[c]].mean() > x[b] else "right"
-        ac = distinct(chain(c, lambda k, s=np.sign(x[sub[c]].mean() - x[b]): s * x[k], fan_stop=True))
+        outward = float(np.sign(x[sub[c]].mean() - x[b]))
+        ac = distinct(chain(c, lambda k, s=outward: s * x[k], fan_stop=True))
         roles = ("collar", "shoulder", "elbow", "wrist") if len(ac) >= 4 else ("shoulder", "elbow", "wrist")
         out.update({f"{side}_{r}": a for r, a in zip(roles, ac[:4], strict=False)})
     return out

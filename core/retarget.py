@@ -405,4 +405,5 @@ def resample(values: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
     return values[idx]
 
 
-__all__: Sequence[str] = ("SkeletonMotion", "TargetRig", "RetargetResult", "retarget", "plant_feet", "pose_from_basis", "direction_errors_deg", "to_smpl", "bone_direction_errors_deg", "resample", "leg_length")
+__all__: Sequence[str] = ("SkeletonMotion", "TargetRig", "RetargetResult", "retarget", "plant_feet", "pose_from_basis",
+                         "direction_errors_deg", "to_smpl", "bone_direction_errors_deg", "resample", "leg_length")

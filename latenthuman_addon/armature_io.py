@@ -171,7 +171,7 @@ def read_motion_fast(obj: bpy.types.Object, frame_start: int, frame_end: int) ->
         pb = obj.pose.bones[name]
         prefix = f'pose.bones["{name}"].'
 
-        def channel(prop: str, n: int, current) -> np.ndarray:
+        def channel(prop: str, n: int, current, prefix=prefix) -> np.ndarray:
             out = np.empty((T, n))
             for k in range(n):
                 fc = curves.get((prefix + prop, k))

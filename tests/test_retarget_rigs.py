@@ -172,15 +172,14 @@ def test_auto_mapping_per_convention(convention):
             pairs.append((s, prev))
             prev = s
         arm_parent = spine[[i for i, s in enumerate(spine) if "neck" in s.lower()][0] - 1]
-        for side, token in sides.items():
+        for token in sides.values():
             for chain, parent in ((arm, arm_parent), (leg, pelvis)):
                 prev = parent
                 for b in chain.format(S=token).split():
                     pairs.append((b, prev))
                     prev = b
         names, parents = _tree(pairs)
-        got = dict(zip(names, range(len(names))))
-        assert len(got) == len(names)
+        assert len(set(names)) == len(names)
         expected = {
             "mixamo": {"pelvis": "mixamorig:Hips", "spine3": "mixamorig:Spine2", "left_collar": "mixamorig:LeftShoulder",
                        "left_shoulder": "mixamorig:LeftArm", "left_knee": "mixamorig:LeftLeg", "head": "mixamorig:Head"},

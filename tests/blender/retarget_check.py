@@ -120,7 +120,7 @@ def main() -> None:
     con.target = cartoon
     con.subtarget = "Head"
     bpy.context.view_layer.update()
-    out["meta_map"] = aio_map = mapping.auto_map([b.name for b in meta.data.bones],
+    out["meta_map"] = mapping.auto_map([b.name for b in meta.data.bones],
                                                  [[b.name for b in meta.data.bones].index(b.parent.name) if b.parent else -1
                                                   for b in meta.data.bones])
     frames = list(range(1, T + 1, 3))
