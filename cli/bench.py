@@ -51,6 +51,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--track-frames", type=int, default=10)
     r.add_argument("--json", dest="json_out")
     r.set_defaults(func=run_retarget)
+    rr = bsub.add_parser("render", help="seconds per interpolation step (extraction + render), Workbench 512x512")
+    rr.add_argument("--steps", type=int, default=6)
+    rr.add_argument("--resolution", type=int, default=512)
+    rr.add_argument("--engine", default="workbench")
+    rr.add_argument("--json", dest="json_out")
+    rr.set_defaults(func=run_render)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
@@ -295,3 +301,39 @@ def _threads() -> int:
     import torch
 
     return torch.get_num_threads()
+
+
+def run_render(args: argparse.Namespace) -> int:
+    """``render-interpolation`` between two training identities in a fresh process (so that the
+    figure includes loading, as a farm task would), timed per step from its manifest."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        codes = []
+        for k in (0, 7):
+            p = Path(tmp) / f"id{k}.npz"
+            subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--identity", str(k), "--out", str(p)],
+                           check=True, capture_output=True)
+            codes.append(str(p))
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "latenthuman", "render-interpolation", "--codes", *codes, "--steps",
+                            str(args.steps), "--resolution", str(args.resolution), "--engine", args.engine,
+                            "--out", str(Path(tmp) / "out")], capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if r.returncode != 0:
+            raise CommandError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "render failed")
+        manifest = json.loads((Path(tmp) / "out" / "manifest.json").read_text())
+    steps = manifest["steps"]
+    per_step = [s["extract_seconds"] + s["render_seconds"] for s in steps]
+    out = {"engine": args.engine, "resolution": args.resolution, "steps": len(steps),
+           "seconds_per_step": sum(per_step) / len(per_step),
+           "extract_seconds_per_step": sum(s["extract_seconds"] for s in steps) / len(steps),
+           "render_seconds_per_step": sum(s["render_seconds"] for s in steps) / len(steps),
+           "wall_seconds_with_startup": wall, "machine": f"{platform.machine()} {os.cpu_count()} CPUs"}
+    print(f"{args.engine} {args.resolution}x{args.resolution}: {out['seconds_per_step']:.2f} s/step "
+          f"(extract {out['extract_seconds_per_step']:.2f} s + render {out['render_seconds_per_step']:.2f} s); "
+          f"{wall:.1f} s wall for {len(steps)} steps with start-up")
+    print(json.dumps(out))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(out, indent=1))
+    return 0

@@ -59,3 +59,34 @@ def loss_curves(columns: dict[str, np.ndarray], steps: np.ndarray, out: str | Pa
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def contact_sheet(images: list[np.ndarray], labels: list[str], out: str | Path, columns: int | None = None,
+                  label_px: int = 24) -> tuple[int, int]:
+    """Tile equally sized RGBA images (H, W, 4 floats) in a grid with a label band under each;
+    writes a PNG of exactly columns*W x rows*(H + label_px) pixels and returns (width, height)."""
+    plt = _plt()
+    if not images:
+        raise ValueError("no images for the contact sheet")
+    h, w = images[0].shape[:2]
+    n = len(images)
+    cols = columns or min(n, 8)
+    rows = -(-n // cols)
+    sheet = np.ones((rows * (h + label_px), cols * w, 4), dtype=np.float32)
+    for i, img in enumerate(images):
+        r, c = divmod(i, cols)
+        rgba = img if img.shape[2] == 4 else np.concatenate([img, np.ones((h, w, 1), img.dtype)], axis=2)
+        sheet[r * (h + label_px): r * (h + label_px) + h, c * w:(c + 1) * w] = rgba
+    H, W = sheet.shape[:2]
+    dpi = 100
+    fig = plt.figure(figsize=(W / dpi, H / dpi), dpi=dpi)
+    fig.figimage(sheet, xo=0, yo=0, origin="upper")
+    size = max(6, min(12, label_px * 0.45, w / max(len(s) for s in labels) * 1.3))
+    for i, text in enumerate(labels):
+        r, c = divmod(i, cols)
+        x = (c * w + w / 2) / W
+        y = 1 - (r * (h + label_px) + h + label_px / 2) / H
+        fig.text(x, y, text, ha="center", va="center", fontsize=size, family="DejaVu Sans")
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return W, H

@@ -1,0 +1,119 @@
+"""``latenthuman render-interpolation`` end to end (bpy module): Workbench and Cycles pictures
+in order, the contact sheet, the manifest, farm slices equal to one run, jobs, bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.blender
+
+
+def cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "latenthuman", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def codes(tmp_path_factory):
+    d = tmp_path_factory.mktemp("codes")
+    paths = []
+    for k in (0, 5):  # two training identities of the shipped model
+        p = d / f"id{k}.npz"
+        r = cli("codes", "--identity", k, "--out", p)
+        assert r.returncode == 0, r.stderr
+        paths.append(p)
+    return paths
+
+
+def render(codes, out, *extra):
+    r = cli("render-interpolation", "--codes", *codes, "--steps", 3, "--resolution", 64, "--mesh-resolution", 64,
+            "--out", out, *extra)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return out
+
+
+def pixels(path):
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(path)[..., :3].astype(np.float64)
+
+
+@pytest.fixture(scope="module")
+def workbench(codes, tmp_path_factory):
+    return render(codes, tmp_path_factory.mktemp("wb") / "out")
+
+
+@pytest.mark.parametrize("engine", ["workbench", "cycles"])
+def test_steps_are_pictures_in_order(codes, workbench, tmp_path, engine):
+    out = workbench if engine == "workbench" else render(codes, tmp_path / "out", "--engine", "cycles", "--samples", 4)
+    imgs = [pixels(out / f"step_{i:03d}.png") for i in range(3)]
+    assert all(im.shape == (64, 64, 3) for im in imgs)
+    d01, d02 = np.abs(imgs[0] - imgs[1]).mean(), np.abs(imgs[0] - imgs[2]).mean()
+    assert d02 > d01 > 0, (d01, d02)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["parameters"]["engine"] == engine
+
+
+def test_contact_sheet_and_manifest(workbench, codes):
+    import matplotlib.image as mpimg
+
+    sheet = mpimg.imread(workbench / "contact_sheet.png")
+    assert sheet.shape[:2] == (64 + 24, 3 * 64)
+    m = json.loads((workbench / "manifest.json").read_text())
+    assert m["complete"] and m["format"] == "latenthuman-render/1"
+    assert [s["index"] for s in m["steps"]] == [0, 1, 2] and [s["t"] for s in m["steps"]] == [0.0, 0.5, 1.0]
+    assert all(s["extract_seconds"] > 0 and s["render_seconds"] > 0 for s in m["steps"])
+    assert [i["path"] for i in m["inputs"]] == [str(c) for c in codes] and all(len(i["sha256"]) == 64 for i in m["inputs"])
+    assert {"latenthuman", "blender", "torch", "numpy", "python"} <= set(m["software"])
+    assert m["outputs"]["contact_sheet_size"] == [192, 88]
+
+
+def test_farm_slices_equal_one_run(workbench, codes, tmp_path):
+    out = tmp_path / "sliced"
+    render(codes, out, "--range", "2:3")
+    assert not (out / "manifest.json").exists()  # unfinished folders do not look complete
+    render(codes, out, "--range", "0:2")
+    for i in range(3):
+        np.testing.assert_array_equal(pixels(out / f"step_{i:03d}.png"), pixels(workbench / f"step_{i:03d}.png"))
+    a, b = (json.loads((d / "manifest.json").read_text()) for d in (out, workbench))
+    for m in (a, b):
+        for s in m["steps"]:
+            s.pop("extract_seconds"), s.pop("render_seconds")
+    assert a == b
+
+
+def test_job_file_with_a_range_across_interpolations(codes, tmp_path):
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps({"defaults": {"steps": 2, "resolution": 32, "mesh_resolution": 48},
+                               "interpolations": [{"name": "one", "codes": [str(c) for c in codes]},
+                                                  {"name": "two", "codes": [str(c) for c in reversed(codes)],
+                                                   "pose": "T", "through": "prior"}]}))
+    r = cli("render-interpolation", "--job", job, "--out", tmp_path / "farm", "--range", "1:3")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "farm/one/step_001.png").exists() and not (tmp_path / "farm/one/step_000.png").exists()
+    assert (tmp_path / "farm/two/step_000.png").exists() and not (tmp_path / "farm/two/manifest.json").exists()
+
+
+def test_bad_input_exits_1_with_one_line(codes, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    wrong = tmp_path / "wrong.npz"
+    np.savez(wrong, format=np.array("latenthuman-codes/1"), shape_code=np.zeros(64, np.float32),
+             joints=np.zeros((24, 3), np.float32), checkpoint=np.array("0123456789ab"))
+    cases = {
+        "missing": (["--codes", codes[0], tmp_path / "nope.npz"], "does not exist"),
+        "one step": (["--codes", *codes, "--steps", 1], "at least 2"),
+        "engine": (["--codes", *codes, "--engine", "povray"], "unknown engine"),
+        "unwritable": (["--codes", *codes, "--out", blocker / "sub"], "cannot write"),
+        "other model": (["--codes", codes[0], wrong], "another model"),
+    }
+    for name, (args, message) in cases.items():
+        out = [] if "--out" in args else ["--out", tmp_path / name.replace(" ", "_")]
+        r = cli("render-interpolation", *args, *out)
+        assert r.returncode == 1, (name, r.stderr[-500:])
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (name, r.stderr)
+        assert not list(tmp_path.glob("**/manifest.json"))
