@@ -3,8 +3,10 @@
 Synthesises a held-out scan (an unseen Anny identity in a casual A-pose, with noise), fits a
 body to it in Blender through the add-on's operators, swaps shapes with a second body, drives the
 fitted body with a generated motion (AMASS-style .npz import), tracks a short point-cloud
-sequence of the same person, renders a picture and a shape-interpolation strip, and writes
-``demo.blend``, the images and ``report.md`` (metrics and timings).
+sequence of the same person, retargets the tracked motion onto Rigify's human meta-rig and onto
+a cartoon rig, renders a picture, and renders a shape-interpolation strip with
+``render-interpolation`` (batch rendering); writes ``demo.blend``, the images and ``report.md``
+(metrics and timings).
 """
 
 from __future__ import annotations
@@ -27,25 +29,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _render(scene, path: Path, resolution: int = 512) -> None:
+def _render(scene, path: Path, width: int = 512, height: int = 512) -> None:
     import bpy
 
     scene.render.engine = "BLENDER_WORKBENCH"
-    scene.render.resolution_x = scene.render.resolution_y = resolution
+    scene.render.resolution_x, scene.render.resolution_y = width, height
     scene.render.filepath = str(path)
     scene.display.shading.light = "STUDIO"
     scene.display.shading.color_type = "OBJECT"
     bpy.ops.render.render(write_still=True)
 
 
-def _camera(scene, objects, name: str = "Camera"):
+def _camera(scene, objects, name: str = "Camera", aspect: float = 1.0):
     import bpy
     from mathutils import Vector
 
     pts = [o.matrix_world @ Vector(c) for o in objects for c in o.bound_box]
     lo = Vector((min(p.x for p in pts), min(p.y for p in pts), min(p.z for p in pts)))
     hi = Vector((max(p.x for p in pts), max(p.y for p in pts), max(p.z for p in pts)))
-    centre, size = (lo + hi) / 2, max((hi - lo).x, (hi - lo).z)
+    centre, size = (lo + hi) / 2, max((hi - lo).x, (hi - lo).z * aspect)
     cam = bpy.data.objects.new(name, bpy.data.cameras.new(name))
     scene.collection.objects.link(cam)
     cam.data.type = "ORTHO"
@@ -166,46 +168,66 @@ def run(args: argparse.Namespace) -> int:
     bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights)
     bodies.key_motion(tracked, res["theta"], res["root"], scene.frame_start, "tracked")
     tracked.location = (-1.2, 0.0, 0.0)
+    # -- retarget the tracked motion onto Rigify's meta-rig and a cartoon rig -------------------------
+    import addon_utils
+
+    from ..core.sample_rigs import cartoon_rig
+    from ..latenthuman_addon import armature_io
+
+    addon_utils.enable("rigify", default_set=True)
+    scene.frame_start, scene.frame_end = 1, T
+    bpy.ops.object.armature_human_metarig_add()
+    meta = bpy.context.active_object
+    meta.name = "metarig"
+    meta.location = (-2.6, 0.0, 0.0)
+    cartoon = armature_io.build_armature(bpy.context, cartoon_rig(), "Cartoon")
+    cartoon.location = (2.6, 0.0, 0.0)
+    for rig_obj in (meta, cartoon):
+        armature_io.bone_mesh(bpy.context, rig_obj, radius=0.03)
+    t0 = time.perf_counter()
+    for target in (meta, cartoon):
+        bpy.ops.latenthuman.retarget(source="Tracked", target=target.name)
+        metrics[f"retarget_{target.name}_max_direction_error_deg"] = round(
+            float(target.animation_data.action["latenthuman_max_direction_error_deg"]), 2)
+    timed(f"retarget {T} frames onto the meta-rig and the cartoon rig", t0)
     # -- pictures -------------------------------------------------------------------------------------
     t0 = time.perf_counter()
-    scene.frame_set(1)
+    scene.frame_set(T // 2)
     visible = [o for o in scene.objects if o.type == "MESH"]
-    _camera(scene, visible)
-    _render(scene, out / "demo.png")
-    # a shape-interpolation strip: the fitted shape to the second body's, 5 steps
-    a, b = bodies.codes_of(fitted), bodies.codes_of(second)
-    strip_coll = bpy.data.collections.new("interpolation")
-    scene.collection.children.link(strip_coll)
-    for o in visible:
-        o.hide_render = True
-    scan_obj.hide_render = True
-    for i, w in enumerate(np.linspace(0, 1, 5)):
-        m = extract(bundle.sdf, (1 - w) * a.shape_code + w * b.shape_code, (1 - w) * a.joints + w * b.joints,
-                    casual_apose().numpy().astype(np.float32), cfg=ExtractConfig(resolution=96))
-        me_i = bpy.data.meshes.new(f"interp_{i}")
-        bodies.fill_mesh(me_i, m.vertices + np.array([1.1 * i, 0, 0], np.float32), m.faces)
-        strip_coll.objects.link(bpy.data.objects.new(me_i.name, me_i))
-    scene.camera = None
-    _camera(scene, list(strip_coll.objects), "StripCamera")
-    scene.render.resolution_x, scene.render.resolution_y = 1280, 400
-    scene.render.filepath = str(out / "interpolation.png")
-    bpy.ops.render.render(write_still=True)
-    timed("render pictures", t0)
-    for o in visible:
-        o.hide_render = False
+    _camera(scene, visible, aspect=1280 / 480)
+    _render(scene, out / "demo.png", 1280, 480)
+    timed("render the scene", t0)
     bpy.ops.wm.save_as_mainfile(filepath=str((out / "demo.blend").resolve()))
+    # -- batch rendering: the fitted shape to the second body's, through render-interpolation --------
+    from ..core.codes import BodyCodes, save_codes
+    from . import main as cli_main
+
+    for name, arm in (("fitted", fitted), ("second", second)):
+        c = bodies.codes_of(arm)
+        save_codes(out / f"{name}_codes.npz", BodyCodes(c.shape_code, c.joints, c.joint_latent, source=name,
+                                                         checkpoint=c.checkpoint))
+    t0 = time.perf_counter()
+    rc = cli_main(["render-interpolation", "--codes", str(out / "fitted_codes.npz"), str(out / "second_codes.npz"),
+                   "--steps", "5", "--resolution", "384", "--out", str(out / "interpolation")])
+    if rc != 0:
+        raise CommandError("render-interpolation failed in the demo")
+    timed("render-interpolation (5 steps, 384x384)", t0)
+    steps = json.loads((out / "interpolation" / "manifest.json").read_text())["steps"]
+    metrics["render_seconds_per_step"] = round(sum(s["extract_seconds"] + s["render_seconds"] for s in steps) / len(steps), 2)
     timings["total"] = round(time.perf_counter() - t_all, 1)
     report = ["# LatentHuman demo report", "", "## Metrics", ""]
     targets = {"fit_d_s2m_mm": "<= 5 mm (issue 6, 1000-point A-pose scans)",
-               "track_mpjpe_mm": "<= 15 mm (issue 6 at 1000 points)", "track_fps": ">= 1 frame/s"}
+               "track_mpjpe_mm": "<= 15 mm (issue 6 at 1000 points)", "track_fps": ">= 1 frame/s",
+               "retarget_metarig_max_direction_error_deg": "<= 5 deg (issue 8)",
+               "retarget_Cartoon_max_direction_error_deg": "<= 5 deg (issue 8)",
+               "render_seconds_per_step": "<= 3 s at 512x512 (issue 9; here 384x384)"}
     for k, v in metrics.items():
         report.append(f"- {k}: {v}   (target {targets.get(k, '-')})")
     report += ["", "## Timings (seconds)", ""] + [f"- {k}: {v}" for k, v in timings.items()]
-    report += ["", "## Not in this demo yet", "",
-               "- retargeting onto Rigify's meta-rig and a cartoon rig (issue 8)",
-               "- batch rendering through `render-interpolation` (issue 9); the strip above is rendered inline", "",
-               "Files: demo.blend, demo.png, interpolation.png, generated_motion.npz"]
+    report += ["", "Files: demo.blend (bodies, the tracked body, the meta-rig and the cartoon rig with their retargeted",
+               "actions), demo.png, interpolation/ (step PNGs, contact_sheet.png, manifest.json), generated_motion.npz,",
+               "fitted_codes.npz, second_codes.npz"]
     (out / "report.md").write_text("\n".join(report) + "\n")
     print(json.dumps({"metrics": metrics, "timings": timings}))
-    print(f"wrote {out}/demo.blend, demo.png, interpolation.png, report.md")
+    print(f"wrote {out}/demo.blend, demo.png, interpolation/contact_sheet.png, report.md")
     return 0

@@ -298,3 +298,30 @@ def build_armature(context, specs, name: str, collection=None) -> bpy.types.Obje
         bpy.ops.object.mode_set(mode="OBJECT")
         view_layer.objects.active = prev
     return obj
+
+
+def bone_mesh(context, arm: bpy.types.Object, radius: float = 0.025, name: str | None = None) -> bpy.types.Object:
+    """A visible stand-in for a rig in renders: one tapered box per deforming bone, rigidly
+    skinned to it (vertex group + Armature modifier), parented to the armature."""
+    bones = [b for b in arm.data.bones if b.use_deform and b.length > 1e-4]
+    verts, faces, groups = [], [], []
+    for b in bones:
+        m = np.array(b.matrix_local)
+        r = min(radius, 0.25 * b.length)
+        ring0 = [(-r, 0, -r), (r, 0, -r), (r, 0, r), (-r, 0, r)]
+        ring1 = [(x * 0.5, b.length, z * 0.5) for x, _, z in ring0]
+        base = len(verts)
+        for p in ring0 + ring1:
+            verts.append((m[:3, :3] @ np.array(p) + m[:3, 3]).tolist())
+        faces += [[base + i for i in q] for q in ((0, 1, 2, 3), (7, 6, 5, 4), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3),
+                                                  (3, 7, 4, 0))]
+        groups.append((b.name, range(base, base + 8)))
+    me = bpy.data.meshes.new(name or f"{arm.name}_bones")
+    me.from_pydata(verts, [], faces)
+    obj = bpy.data.objects.new(me.name, me)
+    (arm.users_collection[0] if arm.users_collection else context.scene.collection).objects.link(obj)
+    obj.parent = arm
+    for bone, idx in groups:
+        obj.vertex_groups.new(name=bone).add(list(idx), 1.0, "REPLACE")
+    obj.modifiers.new("Armature", "ARMATURE").object = arm
+    return obj
