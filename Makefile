@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 
-.PHONY: setup test test-all lint extension validate clean demo
+.PHONY: setup test test-all lint extension extension-platforms validate clean demo
 
 setup: $(VENV)/.installed
 
@@ -32,6 +32,10 @@ extension: setup validate
 	mkdir -p dist
 	rm -f dist/latenthuman-$(VERSION).zip
 	$(PY) $(BLENDER_EXT) build --source-dir . --output-filepath dist/latenthuman-$(VERSION).zip
+
+# one zip per platform with scipy, scikit-image, trimesh, roma and safetensors bundled as wheels
+extension-platforms: setup validate
+	$(PY) tools/platform_zips.py --out dist
 
 clean:
 	rm -rf dist build *.egg-info

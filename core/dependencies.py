@@ -17,7 +17,30 @@ REQUIRED: dict[str, tuple[str, str, str]] = {
     "skimage": ("scikit-image", "scikit-image>=0.22", "mesh extraction (marching cubes)"),
     "trimesh": ("trimesh", "trimesh>=4.0", "scan import, sampling and metrics"),
     "roma": ("roma", "roma>=1.5", "rotation conversions"),
+    "safetensors": ("safetensors", "safetensors>=0.4", "reading the model file"),
 }
+
+#: the CPU-only PyTorch wheels (the PyPI ones for Linux and Windows pull several GB of CUDA)
+TORCH_CPU_INDEX = "https://download.pytorch.org/whl/cpu"
+
+
+def install_command(python: str, target: str, requirements: list[str] | None = None, wheels_dir: str | None = None,
+                    platform: str | None = None) -> list[str]:
+    """The pip command that installs the pinned requirements into ``target`` (the extension's
+    own user folder): from a folder of wheels with no network when ``wheels_dir`` is given,
+    else from PyPI with PyTorch's CPU index on Linux and Windows."""
+    import sys
+
+    platform = platform or sys.platform
+    reqs = requirements if requirements is not None else [r for n, (_, r, _) in REQUIRED.items()
+                                                          if n != "numpy"]  # Blender ships numpy
+    cmd = [python, "-m", "pip", "install", "--disable-pip-version-check", "--no-input", "--upgrade",
+           "--target", target, "--only-binary=:all:"]
+    if wheels_dir:
+        cmd += ["--no-index", "--find-links", wheels_dir]
+    elif not platform.startswith("darwin") and any(r.startswith("torch") for r in reqs):
+        cmd += ["--extra-index-url", TORCH_CPU_INDEX]
+    return cmd + reqs
 
 
 def is_available(import_name: str) -> bool:

@@ -33,8 +33,9 @@ class LATENTHUMAN_PT_main(bpy.types.Panel):
             box = layout.box()
             box.alert = True
             box.label(text="Missing: " + ", ".join(lacking), icon="ERROR")
-            box.label(text="Install them from the add-on preferences")
-            box.operator("latenthuman.check_dependencies", icon="FILE_REFRESH")
+            row = box.row()
+            row.operator("latenthuman.install_dependencies", icon="IMPORT")
+            row.operator("latenthuman.check_dependencies", text="", icon="FILE_REFRESH")
         body = _active_body(context)
         layout.label(text=f"Active body: {body.name}" if body else "No body selected", icon="ARMATURE_DATA")
 

@@ -33,6 +33,12 @@ class LatentHumanPreferences(bpy.types.AddonPreferences):
         max=256,
     )
 
+    wheels_dir: StringProperty(  # type: ignore[valid-type]
+        name="Wheels Folder",
+        description="Install dependencies from this folder of wheels instead of the internet (studios, offline)",
+        subtype="DIR_PATH",
+    )
+
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
         layout.prop(self, "checkpoint_path")
@@ -45,7 +51,12 @@ class LatentHumanPreferences(bpy.types.AddonPreferences):
                 row.label(text=f"{name} {info['version']}", icon="CHECKMARK")
             else:
                 row.label(text=f"{name}: missing - {info['requirement']}", icon="ERROR")
-        box.operator("latenthuman.check_dependencies", icon="FILE_REFRESH")
+        row = box.row()
+        row.operator("latenthuman.check_dependencies", icon="FILE_REFRESH")
+        row.operator("latenthuman.install_dependencies", icon="IMPORT")
+        box.prop(self, "wheels_dir")
+        if not bpy.app.online_access and not self.wheels_dir:
+            box.label(text="Online access is off (Preferences > System > Network): give a wheels folder", icon="INFO")
 
 
 CLASSES: tuple[type, ...] = (LatentHumanPreferences,)

@@ -11,8 +11,15 @@ from ..core.dependencies import missing
 from . import dependencies
 
 CLASSES: tuple[type, ...] = (*dependencies.CLASSES,)
+MODEL_NEEDS = ("torch", "scipy", "skimage", "roma", "safetensors", "trimesh")
 
-if not [m for m in missing() if m in ("torch", "scipy", "skimage", "roma")]:
+
+def model_classes() -> tuple[type, ...]:
+    """The operators that need the model's packages (importing them imports those packages)."""
     from . import body, fit_scan, motion, retarget, track
 
-    CLASSES = (*CLASSES, *body.CLASSES, *fit_scan.CLASSES, *motion.CLASSES, *track.CLASSES, *retarget.CLASSES)
+    return (*body.CLASSES, *fit_scan.CLASSES, *motion.CLASSES, *track.CLASSES, *retarget.CLASSES)
+
+
+if not [m for m in missing() if m in MODEL_NEEDS]:
+    CLASSES = (*CLASSES, *model_classes())

@@ -36,9 +36,42 @@ def main() -> None:
         report = "no warning"
     except RuntimeError as exc:
         report = str(exc)
+    # "Install Dependencies": refused offline without a wheels folder; from a folder of wheels it
+    # installs into the extension's own user folder and the package becomes importable
+    try:
+        bpy.ops.latenthuman.install_dependencies()
+        offline = "ran"
+    except RuntimeError as exc:
+        offline = str(exc)
+    wheels = tempfile.mkdtemp(prefix="lh_wheels_")
+    _probe_wheel(wheels)
+    installed = sorted(bpy.ops.latenthuman.install_dependencies(requirements="lhprobe==1.0", wheels_dir=wheels))
+    import lhprobe
+
     print("RESULT " + json.dumps({"install": sorted(result), "enabled": enabled, "operators": ops, "panels": panels,
                                   "torch_imported": "torch" in sys.modules and sys.modules["torch"] is not None,
-                                  "report": report}))
+                                  "report": report, "offline": offline, "installed": installed,
+                                  "probe_path": lhprobe.__file__, "user_dir": os.environ["BLENDER_USER_RESOURCES"]}))
+
+
+def _probe_wheel(folder: str) -> None:
+    """A minimal pure-Python wheel, made by hand (no network, no build tools)."""
+    import base64
+    import hashlib
+    import zipfile
+
+    files = {"lhprobe/__init__.py": "VALUE = 42\n",
+             "lhprobe-1.0.dist-info/METADATA": "Metadata-Version: 2.1\nName: lhprobe\nVersion: 1.0\n",
+             "lhprobe-1.0.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: hand\nRoot-Is-Purelib: true\nTag: py3-none-any\n"}
+    record = []
+    for name, text in files.items():
+        digest = base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
+        record.append(f"{name},sha256={digest},{len(text.encode())}")
+    record.append("lhprobe-1.0.dist-info/RECORD,,")
+    with zipfile.ZipFile(os.path.join(folder, "lhprobe-1.0-py3-none-any.whl"), "w") as z:
+        for name, text in files.items():
+            z.writestr(name, text)
+        z.writestr("lhprobe-1.0.dist-info/RECORD", "\n".join(record) + "\n")
 
 
 if __name__ == "__main__":

@@ -52,7 +52,12 @@ def test_without_torch_the_addon_loads_and_says_what_is_missing(extension_zip):
     assert r["install"] == ["FINISHED"] and r["enabled"]
     assert "LATENTHUMAN_PT_main" in r["panels"]
     # only the dependency check is registered; model operators refuse by not existing
-    assert r["operators"] == ["check_dependencies"], r["operators"]
+    assert r["operators"] == ["check_dependencies", "install_dependencies"], r["operators"]
     assert not r["torch_imported"]
     # the dependency check reports (a warning in the status bar; printed in background mode)
     assert "Missing: torch (torch==2.13.0)" in proc.stdout + proc.stderr
+    # Install Dependencies: refused without online access or a wheels folder ...
+    assert "online access" in r["offline"], r["offline"]
+    # ... and from a folder of wheels it installs into the extension's own user folder
+    assert r["installed"] == ["FINISHED"]
+    assert r["probe_path"].startswith(r["user_dir"]) and "site-packages" in r["probe_path"], r["probe_path"]
