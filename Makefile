@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 
-.PHONY: setup test test-all lint extension extension-platforms validate clean demo
+.PHONY: setup test test-all lint extension extension-platforms validate clean demo doc-images
 
 setup: $(VENV)/.installed
 
@@ -42,3 +42,8 @@ clean:
 
 demo: setup
 	$(PY) -m latenthuman demo --out out
+
+# the pictures of the README and docs/, made by the demo
+doc-images: demo
+	cp out/demo.png docs/images/demo_bodies.png
+	cp out/interpolation/contact_sheet.png docs/images/interpolation.png

@@ -45,6 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--points", type=int, nargs="+", default=[4000, 2000, 1000, 500])
     t.add_argument("--json", dest="json_out")
     t.add_argument("--checkpoint")
+    t.add_argument("--steps-per-frame", type=int, help="optimisation steps per frame (default: TrackConfig's)")
+    t.add_argument("--extrapolate", type=float, help="constant-velocity warm start (default: TrackConfig's)")
     t.set_defaults(func=run_track)
     r = bsub.add_parser("retarget", help="retarget + bake 1000 frames onto a 60-bone rig; tracking inside Blender")
     r.add_argument("--frames", type=int, default=1000)
@@ -218,7 +220,12 @@ def run_track(args: argparse.Namespace) -> int:
         for t in range(args.frames):
             s = sample_surface(gt_verts[t], body.faces, body.weights.numpy(), n_points, rng)
             frames.append(s["points"] + rng.normal(scale=0.005, size=s["points"].shape))  # paper: sigma 0.005
-        res = track(bundle, frames, shape.shape_code, shape.joints, TrackConfig(pose_space=space),
+        tcfg = TrackConfig(pose_space=space)
+        if args.steps_per_frame:
+            tcfg.steps_per_frame = args.steps_per_frame
+        if args.extrapolate is not None:
+            tcfg.extrapolate = args.extrapolate
+        res = track(bundle, frames, shape.shape_code, shape.joints, tcfg,
                     init_theta=shape.theta, init_root=shape.root)
         fk = forward_kinematics(torch.from_numpy(res["theta"]).float(),
                                 torch.from_numpy(shape.joints)[None].expand(args.frames, -1, -1),

@@ -42,6 +42,10 @@ class ExtractConfig:
     cull_margin_m: float = 0.08
     coarse_candidates: int = 6  #: K on the coarsest grid
     largest_component: bool = True
+    #: with largest_component False: drop components with fewer faces than this fraction of the
+    #: largest (floaters); 0 keeps everything. A body in an extreme pose can come out in pieces
+    #: (a hand pinched off at the wrist): fitting reports keep the pieces that matter.
+    min_component_fraction: float = 0.0
     padding_m: float = 0.08
 
 
@@ -160,8 +164,9 @@ def extract(
         raise UserInputError(f"marching cubes failed: {exc}") from exc
     verts = verts + lo
     normals = -normals  # skimage's normals point down the field; ours point outward (up the SDF)
-    if cfg.largest_component and len(faces):
-        verts, faces, normals = _largest(verts, faces, normals)
+    if len(faces) and (cfg.largest_component or cfg.min_component_fraction > 0):
+        verts, faces, normals = _components(verts, faces, normals, 1.0 if cfg.largest_component
+                                            else cfg.min_component_fraction)
     # part weights from the K0 nearest parts (as the coarse level): the labels then agree with
     # evaluating every part, also where several torso parts meet
     wk = ev if ev.k >= k0 else BodyEvaluator(model, shape_code, joints, theta, root, candidates=k0)
@@ -208,7 +213,9 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
     return torch.where(keep, pp, torch.full_like(pp, -1))
 
 
-def _largest(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray):
+def _components(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray, fraction: float):
+    """Keep the connected components with at least ``fraction`` of the largest one's faces
+    (1.0: the largest only)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -217,8 +224,9 @@ def _largest(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray):
     c = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
     _, lab = connected_components(coo_matrix((np.ones_like(r), (r, c)), shape=(n, n)), directed=False)
     face_lab = lab[faces[:, 0]]
-    big = np.bincount(face_lab).argmax()
-    keep_f = faces[face_lab == big]
+    counts = np.bincount(face_lab)
+    big = np.flatnonzero(counts >= fraction * counts.max()) if fraction < 1.0 else [counts.argmax()]
+    keep_f = faces[np.isin(face_lab, big)]
     used = np.unique(keep_f)
     remap = -np.ones(n, dtype=np.int64)
     remap[used] = np.arange(len(used))

@@ -42,6 +42,13 @@ class FitConfig:
     up_axis: str = "auto"  #: "auto" or one of x, y, z, -x, -y, -z
     headings: int = 4  #: initial headings tried about the up axis
     align_steps: int = 25
+    pose_search: bool = True  #: search prior poses for bodies that are not in an A-pose (pose_search())
+    search_samples: int = 1024
+    search_headings: int = 12
+    search_keep: int = 4
+    search_steps: int = 30
+    #: a searched pose replaces the (equally refined) aligned A-pose only if its loss is lower by this factor
+    search_margin: float = 0.9
     pose_steps: int = 120
     shape_steps: int = 100
     joint_steps: int = 150
@@ -71,6 +78,9 @@ class TrackConfig:
     pose_space: str = "latent"
     smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
     keep_optimizer: bool = True
+    #: warm start: each frame starts from the previous one moved on by this fraction of the last
+    #: frame-to-frame change of every parameter (constant-velocity prediction; 0 = previous frame)
+    extrapolate: float = 0.0
     seed: int = 0
     threads: int = 0
 
@@ -244,6 +254,123 @@ def _priors(body: _Body, cfg) -> torch.Tensor:
     return out
 
 
+def _segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Distances (C, N, S) from points p (N, 3) to segments a -> b (C, S, 3)."""
+    ab = b - a
+    ap = p[None, :, None, :] - a[:, None]  # (C, N, S, 3)
+    t = ((ap * ab[:, None]).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-9)[:, None]).clamp(0, 1)
+    return (ap - t[..., None] * ab[:, None]).norm(dim=-1)
+
+
+def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarray], centroid: np.ndarray,
+                samples: int = 1024, keep: int = 4, seed: int = 0, n_points: int = 256, refine: int = 96,
+                refine_steps: int = 150) -> list[tuple]:
+    """Initial poses for bodies in arbitrary poses (FitConfig.pose_search; the paper starts every
+    fit from the casual A-pose, section 4.4, which fails for a crouch or a raised leg).
+
+    Candidates: the casual A-pose plus ``samples`` poses drawn from the pose prior (section 3.3),
+    under every given root orientation, each translated so that its skeleton's volume centre sits
+    on the cloud's centroid. Score (cheap: the mean skeleton's bone capsules, no network):
+    scan points outside every capsule (a robust one-sided distance) plus capsules with no scan
+    point near them (what is not covered). Returns the ``keep`` best (theta (24, 3), root (3,)),
+    best first, for a short SDF refinement each."""
+    from .poses import casual_apose
+
+    pose_prior, _ = bundle.require_priors()
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        z = torch.randn(samples, pose_prior.cfg.latent, generator=g)
+        bank = pose_prior.decode(z).float()  # (P, 24, 3), root orientation zero
+        bank = torch.cat([casual_apose().float().reshape(1, 24, 3), bank])
+        R = torch.from_numpy(np.stack(orients)).float()  # (O, 3)
+        theta = bank[None].repeat(len(R), 1, 1, 1)
+        theta[:, :, 0] = R[:, None]
+        theta = theta.reshape(-1, 24, 3)  # (O * P, 24, 3)
+    scores, shift = skeleton_scores(bundle, points, theta, centroid, seed, n_points)
+    top = torch.argsort(scores)[:refine]
+    theta, shift = _refine_skeletons(bundle, points, theta[top], shift[top], refine_steps, seed, n_points)
+    scores, _ = skeleton_scores(bundle, points, theta, centroid, seed, n_points, shift=shift)
+    best = torch.argsort(scores)[:keep]
+    return [(theta[i].numpy().astype(np.float64), shift[i].numpy().astype(np.float64)) for i in best.tolist()]
+
+
+def _capsule_terms(bundle, pts, tree_pts, theta, shift, radius):
+    """The two score terms (C,) for posed mean skeletons: points outside every capsule, and
+    capsule samples far from every point; differentiable in theta and shift."""
+    from .kinematics import forward_kinematics
+
+    joints = bundle.mean_joints.float()[None].expand(len(theta), -1, -1)
+    posed = forward_kinematics(theta, joints).joints + shift[:, None]
+    start, end = bone_segments(posed)
+    d = _segment_distance(pts, start, end) - radius
+    outside = d.min(dim=2).values.clamp(0, 0.15).mean(1)
+    mids = torch.stack([start * (1 - f) + end * f for f in (0.2, 0.5, 0.8)], 2).reshape(len(theta), -1, 3)
+    near = torch.cdist(mids, tree_pts[None].expand(len(theta), -1, -1)).min(dim=2).values
+    gap = near.reshape(len(theta), 24, 3) - radius[None, :, None]
+    return outside, gap.clamp(0, 0.15).mean((1, 2))
+
+
+def _refine_skeletons(bundle, points, theta, shift, steps, seed, n_points):
+    """Adam on the capsule score for a batch of candidates at once: pose latent (through the
+    prior's decoder), root orientation and translation. No network: milliseconds per step."""
+    pose_prior, _ = bundle.require_priors()
+    rng = np.random.default_rng(seed + 1)
+    pts = torch.from_numpy(points[rng.choice(len(points), min(n_points, len(points)), replace=False)]).float()
+    cover = torch.from_numpy(points[rng.choice(len(points), min(2 * n_points, len(points)), replace=False)]).float()
+    radius = bundle.sdf.part_radius.float() * 0.6
+    with torch.no_grad():
+        z = pose_prior.encode(theta)[0].clone()
+    z.requires_grad_(True)
+    orient = theta[:, 0].clone().requires_grad_(True)
+    trans = shift.clone().requires_grad_(True)
+    opt = torch.optim.Adam([z, orient, trans], lr=0.03)
+    for _ in range(steps):
+        th = torch.cat([orient[:, None], matrix_to_axis_angle(pose_prior.decode_matrices(z))], dim=1)
+        outside, uncovered = _capsule_terms(bundle, pts, cover, th, trans, radius)
+        loss = (outside + 0.5 * uncovered).sum() + 1e-4 * (z**2).sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        th = torch.cat([orient[:, None], matrix_to_axis_angle(pose_prior.decode_matrices(z))], dim=1)
+    return th.detach(), trans.detach()
+
+
+def skeleton_scores(bundle: ModelBundle, points: np.ndarray, theta: torch.Tensor, centroid: np.ndarray, seed: int = 0,
+                    n_points: int = 256, shift: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """pose_search's score of candidate poses theta (C, 24, 3) (lower is better) and the root
+    translation each was given (C, 3)."""
+    from scipy.spatial import cKDTree
+
+    from .kinematics import forward_kinematics
+
+    with torch.no_grad():
+        joints = bundle.mean_joints.float()[None].expand(len(theta), -1, -1)
+        posed = forward_kinematics(theta, joints).joints  # root at the origin
+        start, end = bone_segments(posed)
+        radius = bundle.sdf.part_radius.float() * 0.6
+        length = (end - start).norm(dim=-1)
+        weight = length * radius**2  # a capsule's volume, roughly
+        centre = (((start + end) / 2) * weight[..., None]).sum(1) / weight.sum(1, keepdim=True)
+        if shift is None:
+            shift = torch.from_numpy(np.asarray(centroid)).float()[None] - centre  # (C, 3)
+        start, end = start + shift[:, None], end + shift[:, None]
+        rng = np.random.default_rng(seed)
+        pts = torch.from_numpy(points[rng.choice(len(points), min(n_points, len(points)), replace=False)]).float()
+        scores = torch.empty(len(theta))
+        tree = cKDTree(points)
+        for c0 in range(0, len(theta), 512):
+            sl = slice(c0, c0 + 512)
+            d = _segment_distance(pts, start[sl], end[sl]) - radius  # (c, N, 24)
+            outside = d.min(dim=2).values.clamp(0, 0.15).mean(1)
+            mids = torch.stack([start[sl] * (1 - f) + end[sl] * f for f in (0.2, 0.5, 0.8)], 2)  # (c, 24, 3, 3)
+            near, _ = tree.query(mids.reshape(-1, 3).numpy())
+            gap = torch.from_numpy(near).float().reshape(mids.shape[:3]) - radius[None, :, None]
+            uncovered = gap.clamp(0, 0.15).mean((1, 2))
+            scores[sl] = outside + 0.5 * uncovered
+    return scores, shift
+
+
 def fit(
     bundle: ModelBundle,
     points: np.ndarray,
@@ -266,7 +393,7 @@ def fit(
         z_joint0 = joint_prior.encode(bundle.mean_joints[None].float())[0][0]
     apose = casual_apose().float()
     total = len(_up_candidates(pts_np, cfg.up_axis)) * cfg.headings * cfg.align_steps + cfg.pose_steps + \
-        cfg.shape_steps + cfg.joint_steps
+        cfg.shape_steps + cfg.joint_steps + ((cfg.search_keep + 1) * cfg.search_steps if cfg.pose_search else 0)
     done = [0]
 
     def tick(stage: str) -> None:
@@ -274,15 +401,16 @@ def fit(
         if progress and done[0] % 5 == 0 and progress(done[0] / total, stage):
             raise FitCancelled("fitting cancelled")
 
-    def batch() -> tuple[torch.Tensor, torch.Tensor | None]:
-        i = torch.randint(len(pts), (min(cfg.batch_points, len(pts)),), generator=g)
+    def batch(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None]:
+        i = torch.randint(len(pts), (min(cfg.batch_points, len(pts)),), generator=gen)
         return pts[i], None if nrm is None else nrm[i]
 
-    def run(body: _Body, params: list, steps: int, stage: str, normals_on: bool = True) -> float:
+    def run(body: _Body, params: list, steps: int, stage: str, normals_on: bool = True,
+            gen: torch.Generator | None = None) -> float:
         opt = torch.optim.Adam(params, lr=cfg.lr)
         last = 0.0
         for i in range(steps):
-            p, n = batch()
+            p, n = batch(gen or g)
             scale = annealed_scale(i, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
             loss, _ = _data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight)
             loss = loss + _priors(body, cfg)
@@ -307,7 +435,30 @@ def fit(
             loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
             if best is None or loss < best[0]:
                 best = (loss, body)
-    body = best[1]
+    body = aligned = best[1]
+    if cfg.pose_search:
+        search_gen = torch.Generator().manual_seed(cfg.seed + 7919)
+        # a fair race: the aligned A-pose gets the same short pose refinement as each candidate
+        best = (run(aligned, [*aligned.pose_params(), aligned.orient, aligned.trans], cfg.search_steps, "pose search",
+                    gen=search_gen), aligned)
+        # (1b) arbitrary poses: skeleton-level search over prior samples x orientations, then a
+        # short SDF refinement of the best few; kept only if it beats the aligned A-pose
+        orients = []
+        for up in _up_candidates(pts_np, cfg.up_axis):
+            r_up = _rotation_taking_z_to(up)
+            for h in range(cfg.search_headings):
+                r = r_up @ Rotation.from_rotvec([0, 0, 2 * math.pi * h / cfg.search_headings]).as_matrix()
+                orients.append(Rotation.from_matrix(r).as_rotvec())
+        for theta0, root0 in pose_search(bundle, pts_np, orients, centroid, cfg.search_samples, cfg.search_keep,
+                                         cfg.seed):
+            cand = _Body(bundle, cfg.pose_space, theta0[0], root0, torch.from_numpy(theta0).float(), bundle.mean_code,
+                         z_joint0)
+            loss = run(cand, [*cand.pose_params(), cand.orient, cand.trans], cfg.search_steps, "pose search",
+                       gen=search_gen)  # its own batches: a rejected search leaves the fit as it was
+            if loss < best[0] * (cfg.search_margin if best[1] is aligned else 1.0):
+                best = (loss, cand)
+        report_search = "searched pose" if best[1] is not aligned else "A-pose"
+        body = best[1]
     # (2) pose, (3) shape, (4) jointly
     run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose")
     run(body, [body.z_shape, body.z_joint, body.trans], cfg.shape_steps, "shape")
@@ -318,13 +469,15 @@ def fit(
                        joints=joints.numpy().copy(), theta=theta.numpy().copy(), root=body.trans.detach().numpy().copy(),
                        scale_to_m=scale)
     fit_seconds = time.perf_counter() - t0
-    report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space}
+    report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space,
+              "initial_pose": report_search if cfg.pose_search else "A-pose"}
     if extract_mesh:
         from .extract import ExtractConfig, extract
         from .metrics import point_to_mesh_distance
 
         mesh = extract(bundle.sdf, result.shape_code, result.joints, result.theta, result.root,
-                       cfg=ExtractConfig(resolution=cfg.mesh_resolution))
+                       cfg=ExtractConfig(resolution=cfg.mesh_resolution, largest_component=False,
+                                         min_component_fraction=0.02))
         res = point_to_mesh_distance(pts_all, mesh.vertices, mesh.faces)
         result.mesh, result.residuals_m = mesh, res
         report.update(d_s2m_m=float(res.mean()), d_s2m_median_m=float(np.median(res)),
@@ -369,6 +522,7 @@ def track(
     fixed_joints = torch.as_tensor(joints, dtype=torch.float32)
     body.joints = lambda: fixed_joints  # type: ignore[method-assign]
     thetas, roots, residuals, skipped = [], [], [], []
+    history: list[tuple[int, list[torch.Tensor]]] = []
     opt = None
     for fi, frame in enumerate(frames):
         pts = None if frame is None else np.asarray(frame, dtype=np.float64)
@@ -386,6 +540,11 @@ def track(
             # from frame to frame (measured: twice the knee-bend tracking of a fresh one per frame)
             opt = torch.optim.Adam([*body.pose_params(), body.orient, body.trans], lr=cfg.lr)
         steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
+        params = [*body.pose_params(), body.orient, body.trans]
+        if cfg.extrapolate and len(history) >= 2 and history[-1][0] == fi - 1 and history[-2][0] == fi - 2:
+            with torch.no_grad():
+                for p_, a, b in zip(params, history[-2][1], history[-1][1], strict=True):
+                    p_.copy_(b + cfg.extrapolate * (b - a))
         for k in range(steps):
             i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
             scale = annealed_scale(k, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
@@ -395,6 +554,7 @@ def track(
             loss.backward()
             opt.step()
         with torch.no_grad():
+            history = (history + [(fi, [p_.detach().clone() for p_ in params])])[-2:]
             _, blend = _data_loss(bundle, body, p_all[: cfg.batch_points * 4], None, cfg.robust_scale_m, 0.0)
             thetas.append(body.theta().numpy().copy())
             roots.append(body.trans.detach().numpy().copy())

@@ -98,3 +98,25 @@ def test_track_a_short_sequence(shipped, unseen_body):
     rise = float(fk.joints[-1, 7, 2] - fk.joints[0, 7, 2])
     truth = float(gt_joints[-1][7, 2] - gt_joints[0][7, 2])
     assert rise > 0.6 * truth, (rise, truth)
+
+
+def test_pose_search_finds_an_arbitrary_pose_better_than_the_apose(shipped, unseen_body):
+    from latenthuman.core.fit import _inliers, pose_search
+    from latenthuman.core.kinematics import forward_kinematics
+    from latenthuman.core.poses import casual_apose, sample_procedural
+
+    rng = np.random.default_rng([9, 0, 7])
+    theta = sample_procedural(1, rng, 0.4)[0]
+    theta[0] = torch.tensor([0.0, 0.0, 2.1], dtype=torch.float64)
+    pts, _, true_joints = _scan(unseen_body, theta, [0.3, -0.2, 1.0], 1000, 3)
+    heading = [Rotation.from_rotvec([0, 0, 2 * np.pi * h / 12]).as_rotvec() for h in range(12)]
+    found = pose_search(shipped, pts, heading, _inliers(pts).mean(0), samples=512, keep=2)
+
+    def mpjpe(th, root):
+        j = forward_kinematics(torch.as_tensor(th)[None].double(), shipped.mean_joints[None].double(),
+                               torch.as_tensor(root)[None].double()).joints[0].numpy()
+        return float(np.linalg.norm(j - true_joints, axis=1).mean())
+
+    a = casual_apose().numpy().reshape(24, 3).copy()
+    a[0] = theta[0].numpy()  # even given the true heading and root, the A-pose is far off
+    assert mpjpe(*found[0]) < 0.6 * mpjpe(a, true_joints[0]), (mpjpe(*found[0]), mpjpe(a, true_joints[0]))
