@@ -216,18 +216,28 @@ def run(args: argparse.Namespace) -> int:
     metrics["render_seconds_per_step"] = round(sum(s["extract_seconds"] + s["render_seconds"] for s in steps) / len(steps), 2)
     timings["total"] = round(time.perf_counter() - t_all, 1)
     report = ["# LatentHuman demo report", "", "## Metrics", ""]
-    targets = {"fit_d_s2m_mm": "<= 5 mm (issue 6, 1000-point A-pose scans)",
-               "track_mpjpe_mm": "<= 15 mm (issue 6 at 1000 points)", "track_fps": ">= 1 frame/s",
-               "retarget_metarig_max_direction_error_deg": "<= 5 deg (issue 8)",
-               "retarget_Cartoon_max_direction_error_deg": "<= 5 deg (issue 8)",
-               "render_seconds_per_step": "<= 3 s at 512x512 (issue 9; here 384x384)"}
+    # metric -> (comparison, limit, what the target is)
+    targets = {"fit_d_s2m_mm": ("<=", 5.0, "mm (issue 6, 1000-point A-pose scans)"),
+               "track_mpjpe_mm": ("<=", 15.0, "mm (issue 6 at 1000 points)"),
+               "track_fps": (">=", 1.0, "frames/s (issue 6)"),
+               "retarget_metarig_max_direction_error_deg": ("<=", 5.0, "deg (issue 8)"),
+               "retarget_Cartoon_max_direction_error_deg": ("<=", 5.0, "deg (issue 8)"),
+               "render_seconds_per_step": ("<=", 3.0, "s at 512x512 (issue 9; here 384x384)"),
+               "total_minutes": ("<=", 15.0, "min (issue 10)")}
+    metrics["total_minutes"] = round(timings["total"] / 60, 2)
+    missed = []
     for k, v in metrics.items():
-        report.append(f"- {k}: {v}   (target {targets.get(k, '-')})")
+        op, limit, what = targets[k]
+        ok = v <= limit if op == "<=" else v >= limit
+        if not ok:
+            missed.append(k)
+        report.append(f"- {k}: {v}   (target {op} {limit:g} {what}: {'met' if ok else '**NOT MET**'})")
+    report += ["", "Targets not met: " + (", ".join(missed) if missed else "none")]
     report += ["", "## Timings (seconds)", ""] + [f"- {k}: {v}" for k, v in timings.items()]
     report += ["", "Files: demo.blend (bodies, the tracked body, the meta-rig and the cartoon rig with their retargeted",
                "actions), demo.png, interpolation/ (step PNGs, contact_sheet.png, manifest.json), generated_motion.npz,",
                "fitted_codes.npz, second_codes.npz"]
     (out / "report.md").write_text("\n".join(report) + "\n")
-    print(json.dumps({"metrics": metrics, "timings": timings}))
+    print(json.dumps({"metrics": metrics, "timings": timings, "targets_not_met": missed}))
     print(f"wrote {out}/demo.blend, demo.png, interpolation/contact_sheet.png, report.md")
     return 0

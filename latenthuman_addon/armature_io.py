@@ -211,6 +211,9 @@ def read_source_motion(obj: bpy.types.Object, frame_start: int, frame_end: int) 
         raise UserInputError(f"{getattr(obj, 'name', 'nothing')} is not an armature; the source must be one")
     if action_frame_range(obj) is None:
         raise UserInputError(f"{obj.name} has no action to retarget; animate it or import a motion first")
+    bag = _channelbag(obj)
+    if bag is None or not any(len(fc.keyframe_points) for fc in bag.fcurves):
+        raise UserInputError(f"{obj.name}'s action '{obj.animation_data.action.name}' has no keys; nothing to retarget")
     if needs_scene_evaluation(obj):
         return read_armature_motion(obj, frame_start, frame_end)
     return read_motion_fast(obj, frame_start, frame_end)

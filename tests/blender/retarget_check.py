@@ -187,19 +187,22 @@ def main() -> None:
     out["load_map"] = sorted(bpy.ops.latenthuman.load_bone_map(filepath=preset))
     out["edited_kept"] = retarget_ops.bone_map(cartoon).get("left_hand")
     # -- bad input: nothing changes -----------------------------------------------------------------
-    snap = snapshot(bpy)
     me = bpy.data.meshes.new("plane")
-    plane = bpy.data.objects.new("plane", me)
-    scene.collection.objects.link(plane)
-    snap = snapshot(bpy)
+    scene.collection.objects.link(bpy.data.objects.new("plane", me))
     blob = aio.build_armature(bpy.context, [rigs.BoneSpec("Bone", None, (0, 0, 0), (0, 0, 1)),
                                             rigs.BoneSpec("Bone.001", "Bone", (0, 0, 1), (0, 0, 2))], "Tentacle")
+    aio.build_armature(bpy.context, [rigs.BoneSpec("Bone", None, (0, 0, 0), (0, 0, 1))], "Plain")
+    blob.animation_data_create().action = bpy.data.actions.new("empty")
+    bpy.data.actions["empty"].slots.new(id_type="OBJECT", name="Tentacle")
+    blob.animation_data.action_slot = bpy.data.actions["empty"].slots[0]
     snap = snapshot(bpy)
+    cartoon_action = cartoon.animation_data.action.name
     bpy.context.view_layer.objects.active = tracked
     bad = {
         "mesh_target": refused(bpy.ops.latenthuman.retarget, source="BVH", target="plane"),
         "non_humanoid": refused(bpy.ops.latenthuman.retarget, source="BVH", target="Tentacle"),
-        "no_action": refused(bpy.ops.latenthuman.retarget, source="Tentacle", target="Cartoon"),
+        "no_action": refused(bpy.ops.latenthuman.retarget, source="Plain", target="Cartoon"),
+        "empty_action": refused(bpy.ops.latenthuman.retarget, source="Tentacle", target="Cartoon"),
         "missing": refused(bpy.ops.latenthuman.retarget, source="Nobody", target="Cartoon"),
         "empty_range": refused(bpy.ops.latenthuman.retarget, source="BVH", target="Cartoon", use_scene_range=False,
                                frame_start=10, frame_end=5),
@@ -207,9 +210,8 @@ def main() -> None:
         "track_no_folder": refused(bpy.ops.latenthuman.track_sequence, frames_from="FOLDER",
                                    directory=os.path.join(work, "nope")),
     }
-    del blob
     out["bad"] = bad
-    out["bad_unchanged"] = snapshot(bpy) == snap
+    out["bad_unchanged"] = snapshot(bpy) == snap and cartoon.animation_data.action.name == cartoon_action
     print("RESULT " + json.dumps(out))
 
 

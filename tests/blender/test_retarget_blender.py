@@ -64,6 +64,7 @@ def test_bad_input_is_refused_and_changes_nothing(scenario):
     assert "not an armature" in bad["mesh_target"], bad
     assert "does not look humanoid" in bad["non_humanoid"] and "pelvis" in bad["non_humanoid"], bad
     assert "no action" in bad["no_action"], bad
+    assert "no keys" in bad["empty_action"], bad
     assert "no object named" in bad["missing"], bad
     assert "empty frame range" in bad["empty_range"], bad
     assert "preset" in bad["bad_preset"], bad
