@@ -47,6 +47,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--checkpoint")
     t.add_argument("--steps-per-frame", type=int, help="optimisation steps per frame (default: TrackConfig's)")
     t.add_argument("--extrapolate", type=float, help="constant-velocity warm start (default: TrackConfig's)")
+    t.add_argument("--coverage", type=float, help="bone-coverage weight (default: TrackConfig's)")
+    t.add_argument("--shape-source", choices=("fit", "train"), default="fit",
+                   help="fit: an unseen person, shape fitted on the first frame; train: a training identity "
+                        "with its learnt code (the paper's Table 2 setting: known subjects, unseen motion)")
     t.set_defaults(func=run_track)
     r = bsub.add_parser("retarget", help="retarget + bake 1000 frames onto a 60-bone rig; tracking inside Blender")
     r.add_argument("--frames", type=int, default=1000)
@@ -199,7 +203,8 @@ def run_track(args: argparse.Namespace) -> int:
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
-    ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
+    person = test_identities(2)[1] if args.shape_source == "fit" else int(bundle.train_identities[1])
+    ident = sample_identity(person, 0, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
     motion = smooth_motion(args.frames, 123)  # an unseen motion: procedural keys, slerped
     root = np.stack([np.zeros(args.frames), -np.linspace(0, 0.3, args.frames), np.full(args.frames, 1.0)], axis=1)
@@ -208,6 +213,9 @@ def run_track(args: argparse.Namespace) -> int:
     v0, _ = body.pose(torch.from_numpy(motion[0]), torch.from_numpy(root[0]))
     s0 = sample_surface(v0[0].numpy(), body.faces, body.weights.numpy(), 4000, rng)
     shape = fit(bundle, s0["points"], s0["normals"], FitConfig(), extract_mesh=False)
+    if args.shape_source == "train":  # the learnt code and skeleton; the fit only gives the first pose
+        shape.shape_code = bundle.identity_code(person).numpy()
+        shape.joints = bundle.identity_joints(person).numpy()
     gt_verts, gt_joints = [], []
     for t in range(args.frames):
         v, skel = body.pose(torch.from_numpy(motion[t]), torch.from_numpy(root[t]))
@@ -225,6 +233,8 @@ def run_track(args: argparse.Namespace) -> int:
             tcfg.steps_per_frame = args.steps_per_frame
         if args.extrapolate is not None:
             tcfg.extrapolate = args.extrapolate
+        if args.coverage is not None:
+            tcfg.coverage_weight = args.coverage
         res = track(bundle, frames, shape.shape_code, shape.joints, tcfg,
                     init_theta=shape.theta, init_root=shape.root)
         fk = forward_kinematics(torch.from_numpy(res["theta"]).float(),

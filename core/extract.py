@@ -15,7 +15,9 @@ level above (a corner of its parent cell) and keeps those whose value there is w
 ``cull_margin_m`` + 2 x (the distance between the two points) of the smallest (SDFs are ~1-Lipschitz,
 so a part cannot come closer than that). A dropped part lies at least ``cull_margin_m`` above
 the minimum, so it would change the SoftMin by at most (1/lambda) exp(-lambda * margin) each
-(0.37 mm at lambda = 50 and 0.08 m; measured against every part: < 0.3 mm Chamfer).
+(0.37 mm at lambda = 50 and 0.08 m; measured against every part: < 0.3 mm Chamfer). The
+default margin is therefore 4 / lambda: the same bound for a model trained with a sharper SoftMin,
+which needs fewer parts per point.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ class ExtractConfig:
     candidates: int | None = None  #: parts per point (None: the model's K; 24: every part)
     dense: bool = False  #: evaluate every grid point (reference, slow)
     hierarchical_culling: bool = True  #: inherit candidate parts from the coarser level
-    cull_margin_m: float = 0.08
+    cull_margin_m: float | None = None  #: None: 4 / the model's SoftMin lambda (0.08 m at the paper's 50)
     coarse_candidates: int = 6  #: K on the coarsest grid
     largest_component: bool = True
     #: with largest_component False: drop components with fewer faces than this fraction of the
@@ -142,7 +144,8 @@ def extract(
             p = (idx.to(torch.float64) * step + torch.from_numpy(lo)).to(torch.float32)
             parts = None
             if cull:
-                parts = _inherit_parts(idx, rows_prev, parts_prev, vals_prev, cfg.cull_margin_m, step)
+                margin = cfg.cull_margin_m if cfg.cull_margin_m is not None else 4.0 / model.cfg.softmin_lambda
+                parts = _inherit_parts(idx, rows_prev, parts_prev, vals_prev, margin, step)
             new_vals, parts_prev, vals_prev = _evaluate(ev, model, p, parts)
             values[todo] = new_vals
             rows[todo] = torch.arange(len(idx))

@@ -81,6 +81,8 @@ class TrackConfig:
     #: warm start: each frame starts from the previous one moved on by this fraction of the last
     #: frame-to-frame change of every parameter (constant-velocity prediction; 0 = previous frame)
     extrapolate: float = 0.0
+    #: weight of the bone-coverage term (_coverage); 0 = the paper's one-sided loss only
+    coverage_weight: float = 0.0
     seed: int = 0
     threads: int = 0
 
@@ -523,6 +525,7 @@ def track(
     body.joints = lambda: fixed_joints  # type: ignore[method-assign]
     thetas, roots, residuals, skipped = [], [], [], []
     history: list[tuple[int, list[torch.Tensor]]] = []
+    radius = bundle.sdf.part_radius.float() * 0.6
     opt = None
     for fi, frame in enumerate(frames):
         pts = None if frame is None else np.asarray(frame, dtype=np.float64)
@@ -550,6 +553,8 @@ def track(
             scale = annealed_scale(k, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
             loss, _ = _data_loss(bundle, body, p_all[i], None, scale, 0.0)
             loss = loss + _priors(body, cfg)
+            if cfg.coverage_weight:
+                loss = loss + cfg.coverage_weight * _coverage(bundle, body, fixed_joints, p_all[i], radius)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -567,6 +572,20 @@ def track(
     seconds = time.perf_counter() - t0
     return {"theta": theta, "root": np.stack(roots), "residual_m": np.array(residuals), "skipped": skipped,
             "seconds": seconds, "fps": len(frames) / seconds}
+
+
+def _coverage(bundle: ModelBundle, body: _Body, joints: torch.Tensor, pts: torch.Tensor, radius: torch.Tensor
+              ) -> torch.Tensor:
+    """The other direction of the data term, cheaply: points along every posed bone should have a
+    scan point within the bone's capsule radius (pose_search's "uncovered" term). It pulls limbs
+    back onto the cloud where the one-sided manifold loss is blind (a limb drifting off it)."""
+    from .kinematics import forward_kinematics
+
+    posed = forward_kinematics(body.theta()[None], joints[None], body.trans[None]).joints
+    start, end = bone_segments(posed)
+    mids = torch.stack([start * (1 - f) + end * f for f in (0.2, 0.5, 0.8)], 2).reshape(-1, 3)
+    near = torch.cdist(mids, pts).min(dim=1).values.reshape(24, 3)
+    return (near - radius[:, None]).clamp(0, 0.15).mean()
 
 
 def _smooth(theta: np.ndarray, strength: float) -> np.ndarray:

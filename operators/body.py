@@ -13,7 +13,7 @@ from ..core.errors import UserInputError
 from ..core.extract import ExtractConfig, extract
 from ..latenthuman_addon import bodies
 from ..latenthuman_addon.model_cache import get_bundle
-from .common import NpzFileOperator, begin_progress, guarded, progress
+from .common import NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
 
 
 def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
@@ -129,19 +129,24 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class LATENTHUMAN_OT_refine_pose(bpy.types.Operator):
+class RefineCancelled(Exception):
+    pass
+
+
+class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
     """Re-extract the body's SDF at its current pose (pose-dependent shape); over a frame range, bake a mesh sequence"""
 
     bl_idname = "latenthuman.refine_pose"
     bl_label = "Refine Pose"
     bl_options = {"REGISTER", "UNDO"}
+    busy_label = "refining"
+    cancelled_error = RefineCancelled
 
     resolution: IntProperty(name="Resolution", default=96, min=16, max=1024)  # type: ignore[valid-type]
     frame_start: IntProperty(name="Start", default=-1, description="-1: the current frame only")  # type: ignore[valid-type]
     frame_end: IntProperty(name="End", default=-1)  # type: ignore[valid-type]
 
-    @guarded
-    def execute(self, context):
+    def prepare(self, context):
         arm = bodies.require_active_body(context)
         bundle = get_bundle(context)
         codes = bodies.codes_of(arm)
@@ -149,21 +154,33 @@ class LATENTHUMAN_OT_refine_pose(bpy.types.Operator):
         frames = [scene.frame_current] if self.frame_start < 0 else list(range(self.frame_start, self.frame_end + 1))
         if not frames:
             raise UserInputError(f"empty frame range {self.frame_start}..{self.frame_end}")
-        begin_progress(context)
+        # the poses are read here, on the main thread; the extraction runs in the worker
         current = scene.frame_current
-        results = []
+        poses = []
         try:
-            for i, f in enumerate(frames):
+            for f in frames:
                 scene.frame_set(f)
-                theta, root = bodies.read_theta(arm)
-                m = extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
-                            root.astype(np.float32), cfg=ExtractConfig(resolution=self.resolution))
-                results.append((f, m))
-                progress(context, (i + 1) / len(frames))
+                poses.append((f, *bodies.read_theta(arm)))
         finally:
             scene.frame_set(current)
+        self._arm = arm
+        cfg = ExtractConfig(resolution=self.resolution)
+
+        def work(progress):
+            results = []
+            for i, (f, theta, root) in enumerate(poses):
+                results.append((f, extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
+                                           root.astype(np.float32), cfg=cfg)))
+                if progress((i + 1) / len(poses), f"frame {f}"):
+                    raise RefineCancelled()
+            return results
+
+        return work
+
+    def finish(self, context, results):
+        arm = self._arm
         coll = bpy.data.collections.new(f"{arm.name}_refined")
-        scene.collection.children.link(coll)
+        context.scene.collection.children.link(coll)
         for f, m in results:
             me = bpy.data.meshes.new(f"{arm.name}_refined_{f:04d}")
             bodies.fill_mesh(me, m.vertices, m.faces)

@@ -144,6 +144,18 @@ def main() -> None:
     bad["unchanged_empty"] = snapshot(bpy) == before_empty
     bpy.data.objects.remove(eo)
     bpy.data.meshes.remove(empty)
+    # a scan over the 5M-vertex limit is refused before anything is read or made
+    huge = bpy.data.meshes.new("huge_scan")
+    huge.vertices.add(5_000_001)
+    huge.vertices.foreach_set("co", np.random.default_rng(0).uniform(-1, 1, 3 * 5_000_001).astype(np.float32))
+    ho = bpy.data.objects.new("huge_scan", huge)
+    scene.collection.objects.link(ho)
+    bpy.context.view_layer.objects.active = ho
+    before_huge = snapshot(bpy)
+    bad["fit_huge_scan"] = refused(bpy.ops.latenthuman.fit_scan)
+    bad["unchanged_huge"] = snapshot(bpy) == before_huge
+    bpy.data.objects.remove(ho)
+    bpy.data.meshes.remove(huge)
     bad["unchanged"] = snapshot(bpy) == before
     out["bad"] = bad
     # -- fit to a scan: an unseen identity, as a scaled (cm) and rotated object ---------------------

@@ -63,10 +63,12 @@ def test_fit_to_a_scaled_rotated_scan_of_an_unseen_identity(scenario):
 
 def test_bad_input_reports_and_changes_nothing(scenario):
     bad = scenario["bad"]
-    for key in ("fit_nothing_selected", "motion_wrong_shape", "codes_corrupt", "swap_wrong_type", "fit_empty_scan"):
+    for key in ("fit_nothing_selected", "motion_wrong_shape", "codes_corrupt", "swap_wrong_type", "fit_empty_scan",
+                "fit_huge_scan"):
         assert bad[key].startswith("ERROR: "), (key, bad[key])
         assert "Traceback" not in bad[key], (key, bad[key][:300])
-    assert bad["unchanged"] and bad["unchanged_empty"]
+    assert "5,000,001 vertices" in bad["fit_huge_scan"] and "decimate" in bad["fit_huge_scan"]
+    assert bad["unchanged"] and bad["unchanged_empty"] and bad["unchanged_huge"]
 
 
 def test_scene_changing_operators_are_undoable_and_refine_works(scenario):
