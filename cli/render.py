@@ -71,13 +71,9 @@ def _sha256(path: str) -> str:
 
 
 def _writable(folder: Path) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / ".latenthuman_write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise CommandError(f"cannot write to {folder}: {exc.strerror or exc}") from None
+    from ..core.dataset import ensure_writable_dir
+
+    ensure_writable_dir(folder)
 
 
 def _write_json(path: Path, data: dict) -> None:

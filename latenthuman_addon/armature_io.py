@@ -226,6 +226,8 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
     from bpy_extras.anim_utils import action_ensure_channelbag_for_slot
     from scipy.spatial.transform import Rotation
 
+    from .bodies import add_curve
+
     basis = result.basis
     T = basis.shape[0]
     frames = np.arange(frame_start, frame_start + T, dtype=np.float64)
@@ -234,11 +236,7 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
     bag = action_ensure_channelbag_for_slot(action, slot)
 
     def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
-        fc = bag.fcurves.new(path, index=index, group_name=group)
-        fc.keyframe_points.add(T)
-        fc.keyframe_points.foreach_set("co", np.stack([frames, values], axis=1).reshape(-1))
-        fc.keyframe_points.foreach_set("interpolation", np.full(T, 2, dtype=np.int32))  # LINEAR
-        fc.update()
+        add_curve(bag, frames, path, index, values, group)
 
     modes = {}
     for i in sorted(set(result.keyed) | {result.root_bone}):

@@ -200,11 +200,7 @@ def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame
     bag = action_ensure_channelbag_for_slot(action, slot)
 
     def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
-        fc = bag.fcurves.new(path, index=index, group_name=group)
-        fc.keyframe_points.add(T)
-        fc.keyframe_points.foreach_set("co", np.stack([frames, values], axis=1).reshape(-1))
-        fc.keyframe_points.foreach_set("interpolation", np.full(T, 2, dtype=np.int32))  # LINEAR
-        fc.update()
+        add_curve(bag, frames, path, index, values, group)
 
     for j, bone in enumerate(JOINT_NAMES):
         pb = arm.pose.bones[bone]
@@ -214,6 +210,15 @@ def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame
     for i in range(3):
         curve(f'pose.bones["{JOINT_NAMES[0]}"].location', i, loc[:, i], JOINT_NAMES[0])
     return action
+
+
+def add_curve(bag, frames: np.ndarray, path: str, index: int, values: np.ndarray, group: str) -> None:
+    """One F-curve in a channelbag, keyed at ``frames`` with ``values`` in bulk (linear keys)."""
+    fc = bag.fcurves.new(path, index=index, group_name=group)
+    fc.keyframe_points.add(len(frames))
+    fc.keyframe_points.foreach_set("co", np.stack([frames, values], axis=1).reshape(-1))
+    fc.keyframe_points.foreach_set("interpolation", np.full(len(frames), 2, dtype=np.int32))  # LINEAR
+    fc.update()
 
 
 def _continuous(q: np.ndarray) -> np.ndarray:

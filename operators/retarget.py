@@ -39,6 +39,13 @@ def store_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> None:
         item.bone = mapping.get(joint, "")
 
 
+def _active_armature(context) -> bpy.types.Object:
+    obj = context.active_object
+    if obj is None or obj.type != "ARMATURE":
+        raise UserInputError("make an armature active")
+    return obj
+
+
 def _armature(context, name: str, role: str) -> bpy.types.Object:
     obj = bpy.data.objects.get(name)
     if obj is None:
@@ -121,9 +128,7 @@ class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):
 
     @guarded
     def execute(self, context):
-        obj = context.active_object
-        if obj is None or obj.type != "ARMATURE":
-            raise UserInputError("make an armature active")
+        obj = _active_armature(context)
         rig = armature_io.read_target_rig(obj)
         mapping = auto_map(rig.names, rig.parents, heads=rig.world_rest()[:, :3, 3])
         store_bone_map(obj, mapping)
@@ -151,9 +156,7 @@ class LATENTHUMAN_OT_save_bone_map(_JsonFile, bpy.types.Operator):
 
     @guarded
     def execute(self, context):
-        obj = context.active_object
-        if obj is None or obj.type != "ARMATURE":
-            raise UserInputError("make an armature active")
+        obj = _active_armature(context)
         if not self.filepath:
             raise UserInputError("choose a file to write")
         path = bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".json")
@@ -172,9 +175,7 @@ class LATENTHUMAN_OT_load_bone_map(_JsonFile, bpy.types.Operator):
 
     @guarded
     def execute(self, context):
-        obj = context.active_object
-        if obj is None or obj.type != "ARMATURE":
-            raise UserInputError("make an armature active")
+        obj = _active_armature(context)
         mapping = load_preset(bpy.path.abspath(self.filepath))
         absent = [b for b in mapping.values() if b not in obj.data.bones]
         if absent:

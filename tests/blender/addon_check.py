@@ -8,20 +8,7 @@ import sys
 import tempfile
 
 import numpy as np
-
-
-def snapshot(bpy) -> dict:
-    return {c: sorted(b.name for b in getattr(bpy.data, c)) for c in ("objects", "meshes", "armatures", "actions",
-                                                                          "collections")}
-
-
-def refused(op, **kw) -> str:
-    """Run an operator that must fail: its report becomes a RuntimeError in background mode."""
-    try:
-        result = op(**kw)
-    except RuntimeError as exc:
-        return "ERROR: " + str(exc).replace("Error: ", "").strip()
-    return "RETURNED " + ",".join(sorted(result))
+from scenario_utils import refused, snapshot
 
 
 def main() -> None:
@@ -167,10 +154,12 @@ def main() -> None:
     ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
     verts, _ = body.pose(casual_apose(np.random.default_rng(4), jitter=0.04), torch.tensor([0.0, 0.0, 0.0]).double())
-    verts = verts[0].numpy()
-    keep = np.random.default_rng(5).choice(len(verts), 3000, replace=False)
+    from latenthuman.core.sampling import sample_surface
+
+    # a 20,000-point scan (the issue's Fit to Scan size), in centimetres
+    surf = sample_surface(verts[0].numpy(), body.faces, body.weights.numpy(), 20_000, np.random.default_rng(5))
     me = bpy.data.meshes.new("scan")
-    me.from_pydata((verts[keep] * 100).tolist(), [], [])  # a point scan in centimetres
+    me.from_pydata((surf["points"] * 100).tolist(), [], [])
     scan = bpy.data.objects.new("scan", me)
     scene.collection.objects.link(scan)
     scan.scale = (0.01, 0.01, 0.01)  # ... whose object transform brings it back to metres

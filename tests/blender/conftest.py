@@ -27,5 +27,3 @@ def extension_zip(repo_root, tmp_path_factory) -> pathlib.Path:
     )
     assert b.returncode == 0, b.stdout + b.stderr
     return out
-
-

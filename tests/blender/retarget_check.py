@@ -10,18 +10,7 @@ import tempfile
 import time
 
 import numpy as np
-
-
-def snapshot(bpy) -> dict:
-    return {c: sorted(b.name for b in getattr(bpy.data, c)) for c in ("objects", "meshes", "armatures", "actions")}
-
-
-def refused(op, **kw) -> str:
-    try:
-        result = op(**kw)
-    except RuntimeError as exc:
-        return "ERROR: " + str(exc).replace("Error: ", "").strip()
-    return "RETURNED " + ",".join(sorted(result))
+from scenario_utils import refused, snapshot
 
 
 def heads(bpy, obj, frames):

@@ -1,9 +1,6 @@
 """The add-on's operators on the installed extension, headless (one Blender session,
 tests/blender/addon_check.py); each assertion is a behaviour an artist relies on."""
 
-import json
-import subprocess
-import sys
 
 import pytest
 
@@ -15,13 +12,9 @@ def scenario(extension_zip, tmp_path_factory):
     pytest.importorskip("anny")
     from pathlib import Path
 
-    work = tmp_path_factory.mktemp("addon")
-    script = Path(__file__).parent / "addon_check.py"
-    r = subprocess.run([sys.executable, str(script), str(extension_zip), str(work)], capture_output=True, text=True,
-                       timeout=1500)
-    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert r.returncode == 0 and line, r.stdout[-3000:] + r.stderr[-3000:]
-    return json.loads(line[0][len("RESULT "):])
+    from scenario_utils import run_scenario
+
+    return run_scenario(Path(__file__).parent / "addon_check.py", extension_zip, tmp_path_factory.mktemp("addon"), 1500)
 
 
 def test_add_body_builds_a_rigged_body(scenario):

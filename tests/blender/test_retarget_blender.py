@@ -1,9 +1,6 @@
 """Retargeting and tracking operators on the installed extension, headless
 (tests/blender/retarget_check.py): BVH round trip onto Rigify's meta-rig and a cartoon rig."""
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,13 +10,9 @@ pytestmark = pytest.mark.blender
 
 @pytest.fixture(scope="module")
 def scenario(extension_zip, tmp_path_factory):
-    work = tmp_path_factory.mktemp("retarget")
-    script = Path(__file__).parent / "retarget_check.py"
-    r = subprocess.run([sys.executable, str(script), str(extension_zip), str(work)], capture_output=True, text=True,
-                       timeout=900)
-    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert r.returncode == 0 and line, r.stdout[-3000:] + r.stderr[-3000:]
-    return json.loads(line[0][len("RESULT "):])
+    from scenario_utils import run_scenario
+
+    return run_scenario(Path(__file__).parent / "retarget_check.py", extension_zip, tmp_path_factory.mktemp("retarget"), 900)
 
 
 def test_rigify_metarig_is_mapped_by_name(scenario):

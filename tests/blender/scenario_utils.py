@@ -1,0 +1,32 @@
+"""Helpers of the headless scenario scripts (run as subprocesses; this folder is on their path)
+and of the tests that run them."""
+
+import pathlib
+import subprocess
+import sys
+
+
+def snapshot(bpy) -> dict:
+    """The names of the data-blocks an operator could leave behind."""
+    return {c: sorted(b.name for b in getattr(bpy.data, c)) for c in ("objects", "meshes", "armatures", "actions",
+                                                                          "collections")}
+
+
+def refused(op, **kw) -> str:
+    """Run an operator that must fail: its report becomes a RuntimeError in background mode."""
+    try:
+        result = op(**kw)
+    except RuntimeError as exc:
+        return "ERROR: " + str(exc).replace("Error: ", "").strip()
+    return "RETURNED " + ",".join(sorted(result))
+
+
+def run_scenario(script: pathlib.Path, extension_zip: pathlib.Path, work: pathlib.Path, timeout: int) -> dict:
+    """Run a scenario script on the installed extension in its own bpy process; its RESULT line."""
+    import json
+
+    r = subprocess.run([sys.executable, str(script), str(extension_zip), str(work)], capture_output=True, text=True,
+                       timeout=timeout)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and line, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(line[0][len("RESULT "):])
