@@ -19,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", default="auto", choices=("auto", "m", "cm", "mm"))
     p.add_argument("--up", default="auto", help="up axis of the scan: auto, x, y, z, -x, -y, -z")
     p.add_argument("--no-normals", action="store_true", help="ignore the file's normals")
-    p.add_argument("--pose-space", choices=("latent", "direct"), default="latent",
+    p.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="latent",
                    help="optimise the pose-prior latent (paper) or 6D rotations directly (ablation)")
     p.add_argument("--mesh", help="also write the fitted mesh here (.ply/.obj)")
     p.add_argument("--report", help="write the fit report (JSON) here")
@@ -33,7 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--checkpoint")
     t.add_argument("--fps", type=float, default=30.0, help="frame rate of the sequence")
     t.add_argument("--units", default="m", choices=("m", "cm", "mm"))
-    t.add_argument("--pose-space", choices=("latent", "direct"), default="latent")
+    t.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="latent")
     t.add_argument("--smoothing", type=float, default=0.0, help="temporal smoothing 0..1 (default none)")
     t.add_argument("--threads", type=int, default=0)
     t.set_defaults(func=run_track)

@@ -68,19 +68,23 @@ class FitConfig:
 
 @dataclass
 class TrackConfig:
-    steps_per_frame: int = 40  #: measured: 25 lags a 0.25 rad/frame knee bend, 40 follows it
+    #: measured (bench track, 1000 points, 10 frames, 2 cores): 40 steps without the constant-velocity
+    #: start below 14.5 mm at 0.55 frames/s; with it, 30 steps 13.9 mm at 0.98 frames/s, 25 steps
+    #: 13.8-16.0 mm at ~1.0-1.2 frames/s; 25 steps without it 15.3 mm
+    steps_per_frame: int = 30
     first_frame_steps: int = 80
     batch_points: int = 600
     lr: float = 0.05  #: measured: 0.02 lags a 0.25 rad/frame knee bend by half; 0.1 overshoots
     robust_scale_m: float = 0.015
     coarse_scale_m: float = 0.08
     pose_prior_weight: float = 2e-4
-    pose_space: str = "latent"
+    pose_space: str = "latent"  #: "latent" (the paper), "direct" (6D, Table 4) or "hybrid" (latent + residuals)
+    residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
     keep_optimizer: bool = True
     #: warm start: each frame starts from the previous one moved on by this fraction of the last
     #: frame-to-frame change of every parameter (constant-velocity prediction; 0 = previous frame)
-    extrapolate: float = 0.0
+    extrapolate: float = 0.5
     #: weight of the bone-coverage term (_coverage); 0 = the paper's one-sided loss only
     coverage_weight: float = 0.0
     seed: int = 0
@@ -189,13 +193,14 @@ class _Body(torch.nn.Module):
         super().__init__()
         self.bundle = bundle
         self.pose_prior, self.joint_prior = bundle.require_priors()
-        if pose_space not in ("latent", "direct"):
-            raise UserInputError(f"unknown pose space {pose_space!r}; use latent or direct")
+        if pose_space not in ("latent", "direct", "hybrid"):
+            raise UserInputError(f"unknown pose space {pose_space!r}; use latent, direct or hybrid")
         self.pose_space = pose_space
         with torch.no_grad():
             zp = self.pose_prior.encode(theta0[None])[0][0]
         self.z_pose = torch.nn.Parameter(zp.clone())
         self.rot6d = torch.nn.Parameter(matrix_to_rot6d(axis_angle_to_matrix(theta0[1:].float())))
+        self.residual = torch.nn.Parameter(torch.zeros(theta0.shape[0] - 1, 3))
         self.orient = torch.nn.Parameter(torch.as_tensor(orient, dtype=torch.float32).clone())
         self.trans = torch.nn.Parameter(torch.as_tensor(trans, dtype=torch.float32).clone())
         self.z_shape = torch.nn.Parameter(shape_code.clone().float())
@@ -205,6 +210,9 @@ class _Body(torch.nn.Module):
     def theta(self) -> torch.Tensor:
         if self.pose_space == "latent":
             body = matrix_to_axis_angle(self.pose_prior.decode_matrices(self.z_pose[None])[0])
+        elif self.pose_space == "hybrid":  # the prior's pose, corrected per joint by a small rotation
+            body = matrix_to_axis_angle(self.pose_prior.decode_matrices(self.z_pose[None])[0]
+                                        @ axis_angle_to_matrix(self.residual))
         else:
             body = matrix_to_axis_angle(rot6d_to_matrix(self.rot6d))
         return torch.cat([self.orient[None], body], dim=0)
@@ -213,7 +221,7 @@ class _Body(torch.nn.Module):
         return self.joint_prior.decode(self.z_joint[None])[0]
 
     def pose_params(self) -> list[torch.nn.Parameter]:
-        return [self.z_pose if self.pose_space == "latent" else self.rot6d]
+        return {"latent": [self.z_pose], "hybrid": [self.z_pose, self.residual], "direct": [self.rot6d]}[self.pose_space]
 
 
 def _data_loss(bundle: ModelBundle, body: _Body, pts: torch.Tensor, nrm: torch.Tensor | None, scale: float,
@@ -249,7 +257,9 @@ def annealed_scale(step: int, steps: int, fine: float, coarse: float) -> float:
 
 
 def _priors(body: _Body, cfg) -> torch.Tensor:
-    out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space == "latent" else body.z_pose.sum() * 0
+    out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space != "direct" else body.z_pose.sum() * 0
+    if body.pose_space == "hybrid":
+        out = out + getattr(cfg, "residual_weight", 0.05) * (body.residual**2).sum()
     if hasattr(cfg, "shape_prior_weight"):
         out = out + cfg.shape_prior_weight * ((body.z_shape - body.mean_code) ** 2).sum()
         out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()

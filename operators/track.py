@@ -38,7 +38,8 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
                              default=0)  # type: ignore[valid-type]
     pose_space: EnumProperty(  # type: ignore[valid-type]
         name="Pose Space", items=(("latent", "Pose Prior", "The paper's latent pose space"),
-                                  ("direct", "6D Rotations", "Rotations directly (the paper's Table 4 ablation)")),
+                                  ("direct", "6D Rotations", "Rotations directly (the paper's Table 4 ablation)"),
+                                  ("hybrid", "Prior + Corrections", "The pose prior with small per-joint corrections")),
         default="latent")
     action_name: StringProperty(name="Action", default="tracked")  # type: ignore[valid-type]
 
