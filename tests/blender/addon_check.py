@@ -11,6 +11,23 @@ import numpy as np
 from scenario_utils import refused, snapshot
 
 
+def refused_scan(bpy, scene, name: str, n: int) -> tuple[str, bool]:
+    """Fit to Scan on a point object of n random vertices: (its report, scene unchanged)."""
+    me = bpy.data.meshes.new(name)
+    me.vertices.add(n)
+    if n:
+        me.vertices.foreach_set("co", np.random.default_rng(0).uniform(-1, 1, 3 * n).astype(np.float32))
+    obj = bpy.data.objects.new(name, me)
+    scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    before = snapshot(bpy)
+    report = refused(bpy.ops.latenthuman.fit_scan)
+    unchanged = snapshot(bpy) == before
+    bpy.data.objects.remove(obj)
+    bpy.data.meshes.remove(me)
+    return report, unchanged
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
@@ -122,27 +139,9 @@ def main() -> None:
     bad["codes_corrupt"] = refused(bpy.ops.latenthuman.add_body, source="FILE", filepath=corrupt)
     bpy.context.view_layer.objects.active = bpy.data.objects["A_mesh"]
     bad["swap_wrong_type"] = refused(bpy.ops.latenthuman.swap_shape, mode="EXCHANGE")
-    empty = bpy.data.meshes.new("empty_scan")
-    eo = bpy.data.objects.new("empty_scan", empty)
-    scene.collection.objects.link(eo)
-    bpy.context.view_layer.objects.active = eo
-    before_empty = snapshot(bpy)
-    bad["fit_empty_scan"] = refused(bpy.ops.latenthuman.fit_scan)
-    bad["unchanged_empty"] = snapshot(bpy) == before_empty
-    bpy.data.objects.remove(eo)
-    bpy.data.meshes.remove(empty)
-    # a scan over the 5M-vertex limit is refused before anything is read or made
-    huge = bpy.data.meshes.new("huge_scan")
-    huge.vertices.add(5_000_001)
-    huge.vertices.foreach_set("co", np.random.default_rng(0).uniform(-1, 1, 3 * 5_000_001).astype(np.float32))
-    ho = bpy.data.objects.new("huge_scan", huge)
-    scene.collection.objects.link(ho)
-    bpy.context.view_layer.objects.active = ho
-    before_huge = snapshot(bpy)
-    bad["fit_huge_scan"] = refused(bpy.ops.latenthuman.fit_scan)
-    bad["unchanged_huge"] = snapshot(bpy) == before_huge
-    bpy.data.objects.remove(ho)
-    bpy.data.meshes.remove(huge)
+    # an empty scan, and one over the 5M-vertex limit: refused before anything is read or made
+    bad["fit_empty_scan"], bad["unchanged_empty"] = refused_scan(bpy, scene, "empty_scan", 0)
+    bad["fit_huge_scan"], bad["unchanged_huge"] = refused_scan(bpy, scene, "huge_scan", 5_000_001)
     bad["unchanged"] = snapshot(bpy) == before
     out["bad"] = bad
     # -- fit to a scan: an unseen identity, as a scaled (cm) and rotated object ---------------------

@@ -51,6 +51,15 @@ def compare(bpy, source, target, smap, tmap, frames):
     return worst, ratios
 
 
+def leg_length(aio, obj, mapping) -> float:
+    """Mean hip -> knee -> ankle length in world space, measured independently of the core."""
+    rig = aio.read_target_rig(obj)
+    w = rig.world_rest()[:, :3, 3]
+    at = {n: w[i] for i, n in enumerate(rig.names)}
+    return float(np.mean([np.linalg.norm(at[mapping[f"{s}_knee"]] - at[mapping[f"{s}_hip"]])
+                          + np.linalg.norm(at[mapping[f"{s}_ankle"]] - at[mapping[f"{s}_knee"]]) for s in ("left", "right")]))
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
@@ -121,19 +130,7 @@ def main() -> None:
         err, ratios = compare(bpy, src, tgt, smap, tmap, frames)
         out[f"{tgt.name}_direction_errors"] = err
         out[f"{tgt.name}_root_ratios"] = ratios
-        rig = aio.read_target_rig(tgt)
-        idx = {n: i for i, n in enumerate(rig.names)}
-        w = rig.world_rest()
-        leg_t = np.mean([np.linalg.norm(w[idx[tmap[f"{s}_knee"]], :3, 3] - w[idx[tmap[f"{s}_hip"]], :3, 3])
-                         + np.linalg.norm(w[idx[tmap[f"{s}_ankle"]], :3, 3] - w[idx[tmap[f"{s}_knee"]], :3, 3])
-                         for s in ("left", "right")])
-        srig = aio.read_target_rig(src)
-        sidx = {n: i for i, n in enumerate(srig.names)}
-        sw = srig.world_rest()
-        leg_s = np.mean([np.linalg.norm(sw[sidx[smap[f"{s}_knee"]], :3, 3] - sw[sidx[smap[f"{s}_hip"]], :3, 3])
-                         + np.linalg.norm(sw[sidx[smap[f"{s}_ankle"]], :3, 3] - sw[sidx[smap[f"{s}_knee"]], :3, 3])
-                         for s in ("left", "right")])
-        out[f"{tgt.name}_leg_ratio"] = float(leg_t / leg_s)
+        out[f"{tgt.name}_leg_ratio"] = leg_length(aio, tgt, tmap) / leg_length(aio, src, smap)
         out[f"{tgt.name}_action"] = tgt.animation_data.action.name
     out["constraint_kept"] = [c.type for c in cartoon.pose.bones["Hat"].constraints]
     # the body itself as a source (no BVH round trip)
