@@ -11,7 +11,6 @@ every step exists, by whichever slice completes the set; a folder without it is 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import platform
@@ -62,46 +61,22 @@ def _interpolations(args):
                           mp4=args.mp4, fps=args.fps).check()]
 
 
-def _sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _writable(folder: Path) -> None:
-    from ..core.dataset import ensure_writable_dir
-
-    ensure_writable_dir(folder)
-
-
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-    import torch
-
     from ..core.bundle import ModelBundle
     from ..core.checkpoint import DEFAULT_CHECKPOINT
-    from ..core.codes import checkpoint_id
+    from ..core.codes import checkpoint_id, write_json
+    from ..core.dataset import ensure_writable_dir
     from ..core.interpolation import interpolate, load_path_codes, parse_range, resolve_pose, step_parameters
-    from ..core.kinematics import forward_kinematics
 
     jobs = _interpolations(args)
     out = Path(args.out)
-    _writable(out)
+    ensure_writable_dir(out)
     # every input is checked before anything is rendered
     bundle = ModelBundle.load(args.checkpoint)
     ckpt = checkpoint_id(args.checkpoint or DEFAULT_CHECKPOINT)
     prepared = []
     for job in jobs:
-        codes = load_path_codes(job.codes, ckpt, bundle.sdf.cfg.shape_dim if hasattr(bundle.sdf, "cfg") else 64,
-                                args.allow_other_checkpoint)
+        codes = load_path_codes(job.codes, ckpt, bundle.sdf.cfg.shape_dim, args.allow_other_checkpoint)
         theta = resolve_pose(job.pose)
         joint_prior = bundle.require_priors()[1] if job.through == "prior" else None
         params = step_parameters(len(codes), job.steps)
@@ -110,8 +85,6 @@ def run(args: argparse.Namespace) -> int:
     units = [(j, s) for j, (job, *_) in enumerate(prepared) for s in range(job.steps)]
     a, b = parse_range(args.slice, len(units))
     todo = units[a:b]
-    import bpy
-
     from ..latenthuman_addon.render_stage import Stage
     from .progress import bar
 
@@ -123,9 +96,9 @@ def run(args: argparse.Namespace) -> int:
             if not mine:
                 continue
             folder = out / job.name if args.job else out
-            _writable(folder)
+            ensure_writable_dir(folder)
             # the framing depends on every step of the interpolation (not the slice): slices agree
-            lo, hi = _bounds(forward_kinematics, torch, np, theta, steps)
+            lo, hi = _bounds(theta, steps)
             stage = Stage(job.engine, job.width, job.height, job.samples, lo, hi)
             records = []
             for s in mine:
@@ -147,15 +120,20 @@ def run(args: argparse.Namespace) -> int:
                 pbar.update(1)
             parts = folder / "parts"
             parts.mkdir(exist_ok=True)
-            _write_json(parts / f"steps_{mine[0]:03d}-{mine[-1]:03d}.json", {"steps": records})
-            _finish_if_complete(folder, job, codes, ckpt, bpy)
+            write_json(parts / f"steps_{mine[0]:03d}-{mine[-1]:03d}.json", {"steps": records})
+            _finish_if_complete(folder, job, codes, ckpt)
     seconds = time.perf_counter() - total_t0
     print(f"rendered {done} steps in {seconds:.1f} s ({seconds / max(done, 1):.2f} s/step) into {out}")
     return 0
 
 
-def _bounds(forward_kinematics, torch, np, theta, steps):
+def _bounds(theta, steps):
     """Axis-aligned bounds of every step's posed skeleton, padded for flesh, head and feet."""
+    import numpy as np
+    import torch
+
+    from ..core.kinematics import forward_kinematics
+
     pts = []
     for _, joints in steps:
         fk = forward_kinematics(torch.from_numpy(theta)[None].double(), torch.from_numpy(joints)[None].double())
@@ -184,12 +162,14 @@ def _save_mesh(mesh, path: Path) -> str:
     return path.name
 
 
-def _finish_if_complete(folder: Path, job, codes, ckpt: str, bpy) -> None:
+def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     """Once every step's picture and record exist (from one run or many slices): the contact
     sheet, the MP4 and manifest.json, written last."""
+    import bpy
     import matplotlib.image as mpimg
 
     from .. import __version__
+    from ..core.codes import file_sha256, write_json
     from ..core.plots import contact_sheet
 
     records = {}
@@ -220,7 +200,7 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str, bpy) -> None:
         "format": "latenthuman-render/1",
         "name": job.name,
         "parameters": {k: v for k, v in job.to_dict().items() if k != "codes"},
-        "inputs": [{"path": p, "sha256": _sha256(p), "source": c.source, "checkpoint": c.checkpoint}
+        "inputs": [{"path": p, "sha256": file_sha256(p), "source": c.source, "checkpoint": c.checkpoint}
                    for p, c in zip(job.codes, codes, strict=True)],
         "checkpoint": ckpt,
         "steps": ordered,
@@ -229,5 +209,5 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str, bpy) -> None:
                      "numpy": numpy.__version__, "python": sys.version.split()[0], "platform": platform.platform()},
         "complete": True,
     }
-    _write_json(folder / "manifest.json", manifest)
+    write_json(folder / "manifest.json", manifest)
     print(f"{job.name}: complete ({job.steps} steps) -> {folder / 'manifest.json'}")

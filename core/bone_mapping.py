@@ -168,7 +168,8 @@ def _rank(i: int, names: Sequence[str], parents: Sequence[int]) -> tuple[int, in
     return ({"def-": 0, "def_": 0, "org-": 2, "org_": 2}.get(prefix, 1), _depth(i, parents), names[i])
 
 
-def _ancestors(i: int, parents: Sequence[int]) -> list[int]:
+def ancestors(i: int, parents: Sequence[int]) -> list[int]:
+    """Bone i's parent, grandparent ... up to the root (indices; parents[root] = -1)."""
     out = []
     while parents[i] >= 0:
         i = parents[i]
@@ -177,12 +178,12 @@ def _ancestors(i: int, parents: Sequence[int]) -> list[int]:
 
 
 def _is_ancestor(a: int, i: int, parents: Sequence[int]) -> bool:
-    return a in _ancestors(i, parents)
+    return a in ancestors(i, parents)
 
 
 def _common_ancestor(a: int, b: int, parents: Sequence[int]) -> int | None:
-    up = set(_ancestors(a, parents))
-    return next((i for i in _ancestors(b, parents) if i in up), None)
+    up = set(ancestors(a, parents))
+    return next((i for i in ancestors(b, parents) if i in up), None)
 
 
 def _arm_branch(found: dict[str, int], parents: Sequence[int]) -> int | None:
@@ -275,11 +276,7 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
 
 
 def _depth(i: int, parents: Sequence[int]) -> int:
-    d = 0
-    while parents[i] >= 0:
-        i = parents[i]
-        d += 1
-    return d
+    return len(ancestors(i, parents))
 
 
 def _depth_sorted(idx: list[int], parents: Sequence[int]) -> list[int]:
@@ -306,16 +303,10 @@ PRESET_FORMAT = "latenthuman-bone-map/1"
 
 def save_preset(path, mapping: dict[str, str], rig: str = "") -> None:
     """A bone mapping as a small JSON preset (written whole or not at all)."""
-    import json
-    import os
-    from pathlib import Path
+    from .codes import write_json
 
     _check_mapping(mapping)
-    path = Path(path)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps({"format": PRESET_FORMAT, "rig": rig, "mapping": {j: mapping[j] for j in JOINT_NAMES
-                                                                                 if j in mapping}}, indent=1))
-    os.replace(tmp, path)
+    write_json(path, {"format": PRESET_FORMAT, "rig": rig, "mapping": {j: mapping[j] for j in JOINT_NAMES if j in mapping}})
 
 
 def load_preset(path) -> dict[str, str]:
@@ -345,4 +336,4 @@ def _check_mapping(mapping: dict) -> None:
         raise UserInputError(f"the bone map names no bone for {bad}")
 
 
-__all__ = ["normalise", "auto_map", "structural_map", "missing_joints", "save_preset", "load_preset", "PARENTS"]
+__all__ = ["normalise", "auto_map", "ancestors", "structural_map", "missing_joints", "save_preset", "load_preset", "PARENTS"]

@@ -9,6 +9,7 @@ T-pose joints (m, project frame), optional ``joint_latent`` (32,), ``theta`` (24
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,6 +74,14 @@ def write_npz(path: str | Path, **arrays: np.ndarray) -> None:
         raise UserInputError(f"cannot write {path}: {exc.strerror}") from exc
 
 
+def write_json(path: str | Path, obj: dict) -> None:
+    """Write JSON atomically (a ``.partial`` file renamed when complete), as :func:`write_npz`."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
 def load_codes(path: str | Path, shape_dim: int = 64) -> BodyCodes:
     path = Path(path)
     if not path.is_file():
@@ -98,10 +107,15 @@ def load_codes(path: str | Path, shape_dim: int = 64) -> BodyCodes:
         raise UserInputError(f"{path.name}: {exc}") from exc
 
 
-def checkpoint_id(path: str | Path) -> str:
-    """A short identifier of a model file (first 12 hex digits of its SHA-256)."""
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file, read in 1 MiB blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
-    return h.hexdigest()[:12]
+    return h.hexdigest()
+
+
+def checkpoint_id(path: str | Path) -> str:
+    """A short identifier of a model file (first 12 hex digits of its SHA-256)."""
+    return file_sha256(path)[:12]

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from .anny_body import PHENOTYPES, AnnyRig
+from .codes import write_json
 from .errors import UserInputError
 from .poses import sample_procedural
 from .sampling import SamplingConfig, sample_body
@@ -131,9 +132,9 @@ def build(
         manifest["shards"].sort(key=lambda s: s["file"])
         manifest["samples"] = sum(s["samples"] for s in manifest["shards"])
         manifest["complete"] = len(manifest["shards"]) == len(shards)
-        _write_json(manifest_path, manifest)
+        write_json(manifest_path, manifest)
     manifest["complete"] = len(manifest["shards"]) == len(shards)
-    _write_json(manifest_path, manifest)
+    write_json(manifest_path, manifest)
     elapsed = time.perf_counter() - t0
     manifest["_stats"] = {"made": made, "seconds": elapsed, "samples_per_s": made / elapsed if elapsed else 0.0}
     return manifest
@@ -150,12 +151,6 @@ def ensure_writable_dir(path: str | Path) -> Path:
     except OSError as exc:
         raise UserInputError(f"cannot write to {out}: {exc.strerror}; choose another output folder") from exc
     return out
-
-
-def _write_json(path: Path, obj: dict) -> None:
-    tmp = path.with_suffix(".json.partial")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
 
 
 def open_dataset(path: str | Path) -> dict:

@@ -59,7 +59,8 @@ class FitConfig:
     pose_prior_weight: float = 2e-4
     shape_prior_weight: float = 1e-3
     joint_prior_weight: float = 1e-3
-    pose_space: str = "latent"  #: "latent" (the paper) or "direct" (6D rotations, Table 4)
+    pose_space: str = "latent"  #: "latent" (the paper), "direct" (6D, Table 4) or "hybrid" (latent + residuals)
+    residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     seed: int = 0
     threads: int = 0
     poor_fit_m: float = 0.01  #: D_s2m above this flags the fit as poor
@@ -174,6 +175,19 @@ def _inliers(points: np.ndarray) -> np.ndarray:
     return points[keep] if keep.sum() >= 50 else points
 
 
+def _orientations(points: np.ndarray, up_axis: str, headings: int) -> list[np.ndarray]:
+    """Root orientations (axis-angle) for every up candidate x ``headings`` turns about it."""
+    from scipy.spatial.transform import Rotation
+
+    out = []
+    for up in _up_candidates(points, up_axis):
+        r_up = _rotation_taking_z_to(up)
+        for h in range(headings):
+            r = r_up @ Rotation.from_rotvec([0, 0, 2 * math.pi * h / headings]).as_matrix()
+            out.append(Rotation.from_matrix(r).as_rotvec())
+    return out
+
+
 def _rotation_taking_z_to(up: np.ndarray) -> np.ndarray:
     z = np.array([0.0, 0.0, 1.0])
     axis = np.cross(z, up)
@@ -259,7 +273,7 @@ def annealed_scale(step: int, steps: int, fine: float, coarse: float) -> float:
 def _priors(body: _Body, cfg) -> torch.Tensor:
     out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space != "direct" else body.z_pose.sum() * 0
     if body.pose_space == "hybrid":
-        out = out + getattr(cfg, "residual_weight", 0.05) * (body.residual**2).sum()
+        out = out + cfg.residual_weight * (body.residual**2).sum()
     if hasattr(cfg, "shape_prior_weight"):
         out = out + cfg.shape_prior_weight * ((body.z_shape - body.mean_code) ** 2).sum()
         out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()
@@ -306,6 +320,28 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     return [(theta[i].numpy().astype(np.float64), shift[i].numpy().astype(np.float64)) for i in best.tolist()]
 
 
+def _capsule_radius(bundle: ModelBundle) -> torch.Tensor:
+    """(24,) the capsule radii of the skeleton scores: 0.6 x the model's culling radii."""
+    return bundle.sdf.part_radius.float() * 0.6
+
+
+def _outside(pts: torch.Tensor, start: torch.Tensor, end: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
+    """(C,) mean distance of the points outside every capsule (clamped at 0.15 m)."""
+    d = _segment_distance(pts, start, end) - radius
+    return d.min(dim=2).values.clamp(0, 0.15).mean(1)
+
+
+def _bone_samples(start: torch.Tensor, end: torch.Tensor) -> torch.Tensor:
+    """(C, 24, 3, 3): three points along every bone."""
+    return torch.stack([start * (1 - f) + end * f for f in (0.2, 0.5, 0.8)], 2)
+
+
+def _uncovered(nearest: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
+    """(C,) from (C, 24, 3) distances of the bone samples to their nearest scan point: how far
+    the bones reach beyond the cloud (clamped at 0.15 m)."""
+    return (nearest - radius[None, :, None]).clamp(0, 0.15).mean((1, 2))
+
+
 def _capsule_terms(bundle, pts, tree_pts, theta, shift, radius):
     """The two score terms (C,) for posed mean skeletons: points outside every capsule, and
     capsule samples far from every point; differentiable in theta and shift."""
@@ -314,12 +350,9 @@ def _capsule_terms(bundle, pts, tree_pts, theta, shift, radius):
     joints = bundle.mean_joints.float()[None].expand(len(theta), -1, -1)
     posed = forward_kinematics(theta, joints).joints + shift[:, None]
     start, end = bone_segments(posed)
-    d = _segment_distance(pts, start, end) - radius
-    outside = d.min(dim=2).values.clamp(0, 0.15).mean(1)
-    mids = torch.stack([start * (1 - f) + end * f for f in (0.2, 0.5, 0.8)], 2).reshape(len(theta), -1, 3)
+    mids = _bone_samples(start, end).reshape(len(theta), -1, 3)
     near = torch.cdist(mids, tree_pts[None].expand(len(theta), -1, -1)).min(dim=2).values
-    gap = near.reshape(len(theta), 24, 3) - radius[None, :, None]
-    return outside, gap.clamp(0, 0.15).mean((1, 2))
+    return _outside(pts, start, end, radius), _uncovered(near.reshape(len(theta), 24, 3), radius)
 
 
 def _refine_skeletons(bundle, points, theta, shift, steps, seed, n_points):
@@ -329,7 +362,7 @@ def _refine_skeletons(bundle, points, theta, shift, steps, seed, n_points):
     rng = np.random.default_rng(seed + 1)
     pts = torch.from_numpy(points[rng.choice(len(points), min(n_points, len(points)), replace=False)]).float()
     cover = torch.from_numpy(points[rng.choice(len(points), min(2 * n_points, len(points)), replace=False)]).float()
-    radius = bundle.sdf.part_radius.float() * 0.6
+    radius = _capsule_radius(bundle)
     with torch.no_grad():
         z = pose_prior.encode(theta)[0].clone()
     z.requires_grad_(True)
@@ -360,7 +393,7 @@ def skeleton_scores(bundle: ModelBundle, points: np.ndarray, theta: torch.Tensor
         joints = bundle.mean_joints.float()[None].expand(len(theta), -1, -1)
         posed = forward_kinematics(theta, joints).joints  # root at the origin
         start, end = bone_segments(posed)
-        radius = bundle.sdf.part_radius.float() * 0.6
+        radius = _capsule_radius(bundle)
         length = (end - start).norm(dim=-1)
         weight = length * radius**2  # a capsule's volume, roughly
         centre = (((start + end) / 2) * weight[..., None]).sum(1) / weight.sum(1, keepdim=True)
@@ -373,13 +406,10 @@ def skeleton_scores(bundle: ModelBundle, points: np.ndarray, theta: torch.Tensor
         tree = cKDTree(points)
         for c0 in range(0, len(theta), 512):
             sl = slice(c0, c0 + 512)
-            d = _segment_distance(pts, start[sl], end[sl]) - radius  # (c, N, 24)
-            outside = d.min(dim=2).values.clamp(0, 0.15).mean(1)
-            mids = torch.stack([start[sl] * (1 - f) + end[sl] * f for f in (0.2, 0.5, 0.8)], 2)  # (c, 24, 3, 3)
+            mids = _bone_samples(start[sl], end[sl])
             near, _ = tree.query(mids.reshape(-1, 3).numpy())
-            gap = torch.from_numpy(near).float().reshape(mids.shape[:3]) - radius[None, :, None]
-            uncovered = gap.clamp(0, 0.15).mean((1, 2))
-            scores[sl] = outside + 0.5 * uncovered
+            uncovered = _uncovered(torch.from_numpy(near).float().reshape(mids.shape[:3]), radius)
+            scores[sl] = _outside(pts, start[sl], end[sl], radius) + 0.5 * uncovered
     return scores, shift
 
 
@@ -436,18 +466,13 @@ def fit(
     # (1) global alignment: both up directions x several headings, A-pose, mean shape
     centroid = _inliers(pts_np).mean(0)
     best = None
-    from scipy.spatial.transform import Rotation
-
-    for up in _up_candidates(pts_np, cfg.up_axis):
-        r_up = _rotation_taking_z_to(up)
-        for h in range(cfg.headings):
-            r = r_up @ Rotation.from_rotvec([0, 0, 2 * math.pi * h / cfg.headings]).as_matrix()
-            orient = Rotation.from_matrix(r).as_rotvec()
-            body = _Body(bundle, cfg.pose_space, orient, centroid, apose, bundle.mean_code, z_joint0)
-            loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
-            if best is None or loss < best[0]:
-                best = (loss, body)
+    for orient in _orientations(pts_np, cfg.up_axis, cfg.headings):
+        body = _Body(bundle, cfg.pose_space, orient, centroid, apose, bundle.mean_code, z_joint0)
+        loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
+        if best is None or loss < best[0]:
+            best = (loss, body)
     body = aligned = best[1]
+    initial_pose = "A-pose"
     if cfg.pose_search:
         search_gen = torch.Generator().manual_seed(cfg.seed + 7919)
         # a fair race: the aligned A-pose gets the same short pose refinement as each candidate
@@ -455,12 +480,7 @@ def fit(
                     gen=search_gen), aligned)
         # (1b) arbitrary poses: skeleton-level search over prior samples x orientations, then a
         # short SDF refinement of the best few; kept only if it beats the aligned A-pose
-        orients = []
-        for up in _up_candidates(pts_np, cfg.up_axis):
-            r_up = _rotation_taking_z_to(up)
-            for h in range(cfg.search_headings):
-                r = r_up @ Rotation.from_rotvec([0, 0, 2 * math.pi * h / cfg.search_headings]).as_matrix()
-                orients.append(Rotation.from_matrix(r).as_rotvec())
+        orients = _orientations(pts_np, cfg.up_axis, cfg.search_headings)
         for theta0, root0 in pose_search(bundle, pts_np, orients, centroid, cfg.search_samples, cfg.search_keep,
                                          cfg.seed):
             cand = _Body(bundle, cfg.pose_space, theta0[0], root0, torch.from_numpy(theta0).float(), bundle.mean_code,
@@ -469,7 +489,8 @@ def fit(
                        gen=search_gen)  # its own batches: a rejected search leaves the fit as it was
             if loss < best[0] * (cfg.search_margin if best[1] is aligned else 1.0):
                 best = (loss, cand)
-        report_search = "searched pose" if best[1] is not aligned else "A-pose"
+        if best[1] is not aligned:
+            initial_pose = "searched pose"
         body = best[1]
     # (2) pose, (3) shape, (4) jointly
     run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose")
@@ -482,7 +503,7 @@ def fit(
                        scale_to_m=scale)
     fit_seconds = time.perf_counter() - t0
     report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space,
-              "initial_pose": report_search if cfg.pose_search else "A-pose"}
+              "initial_pose": initial_pose}
     if extract_mesh:
         from .extract import ExtractConfig, extract
         from .metrics import point_to_mesh_distance
@@ -535,7 +556,7 @@ def track(
     body.joints = lambda: fixed_joints  # type: ignore[method-assign]
     thetas, roots, residuals, skipped = [], [], [], []
     history: list[tuple[int, list[torch.Tensor]]] = []
-    radius = bundle.sdf.part_radius.float() * 0.6
+    radius = _capsule_radius(bundle)
     opt = None
     for fi, frame in enumerate(frames):
         pts = None if frame is None else np.asarray(frame, dtype=np.float64)
@@ -592,10 +613,9 @@ def _coverage(bundle: ModelBundle, body: _Body, joints: torch.Tensor, pts: torch
     from .kinematics import forward_kinematics
 
     posed = forward_kinematics(body.theta()[None], joints[None], body.trans[None]).joints
-    start, end = bone_segments(posed)
-    mids = torch.stack([start * (1 - f) + end * f for f in (0.2, 0.5, 0.8)], 2).reshape(-1, 3)
-    near = torch.cdist(mids, pts).min(dim=1).values.reshape(24, 3)
-    return (near - radius[:, None]).clamp(0, 0.15).mean()
+    mids = _bone_samples(*bone_segments(posed))
+    near = torch.cdist(mids.reshape(-1, 3), pts).min(dim=1).values.reshape(1, 24, 3)
+    return _uncovered(near, radius)[0]
 
 
 def _smooth(theta: np.ndarray, strength: float) -> np.ndarray:

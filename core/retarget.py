@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .bone_mapping import ancestors
 from .errors import UserInputError
 from .skeleton import BONE_TAIL_CHILD, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
 
@@ -143,6 +144,8 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
 
 
 def _leg(head) -> float:
+    """Mean hip -> knee -> ankle length over the legs whose three joints ``head(name)`` gives
+    (None: not there); 0 when no leg is complete."""
     out = []
     for side in ("left", "right"):
         h, k, a = (head(f"{side}_{n}") for n in ("hip", "knee", "ankle"))
@@ -237,7 +240,7 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     if in_place:
         disp[:, [a for a in range(3) if a != up]] = 0.0
     by_bone = {idx[target_map[j]]: r for j, r in rots.items()}
-    under = {pelvis} | {i for i in range(B) if pelvis in _ancestor_list(i, target.parents)}
+    under = {pelvis} | {i for i in range(B) if pelvis in ancestors(i, target.parents)}
     pose = np.tile(w_rest, (T, 1, 1, 1))
     for i in range(B):  # parents precede children in Blender's bone order; enforced below
         p = target.parents[i]
@@ -304,14 +307,6 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
     return out
 
 
-def _ancestor_list(i: int, parents: Sequence[int]) -> list[int]:
-    out = []
-    while parents[i] >= 0:
-        i = parents[i]
-        out.append(i)
-    return out
-
-
 def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], under: set[int], up: int = 2,
                fps: float = 30.0, height: float = 0.03, speed: float = 0.5) -> np.ndarray:
     """Foot-contact clean-up: where a foot is low and nearly still it is planted, and the
@@ -322,7 +317,8 @@ def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], 
     feet = [idx[target_map[j]] for j in ("left_ankle", "right_ankle") if j in target_map]
     if not feet or len(pose) < 2:
         return pose
-    leg = _leg(lambda n: target.world_rest()[idx[target_map[n]], :3, 3] if n in target_map else None) or 1.0
+    rest = target.world_rest()
+    leg = _leg(lambda n: rest[idx[target_map[n]], :3, 3] if n in target_map else None) or 1.0
     pos = pose[:, feet][:, :, :3, 3]  # (T, F, 3)
     flat = [a for a in range(3) if a != up]
     low = pos[:, :, up] < pos[:, :, up].min(0) + height * leg
@@ -345,25 +341,16 @@ def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], 
 
 def leg_length(joints: np.ndarray) -> float:
     """Hip -> knee -> ankle length of an SMPL-24 skeleton (mean of both legs)."""
-    out = []
-    for side in ("left", "right"):
-        h, k, a = (joints[JOINT_INDEX[f"{side}_{n}"]] for n in ("hip", "knee", "ankle"))
-        out.append(np.linalg.norm(k - h) + np.linalg.norm(a - k))
-    return float(np.mean(out))
+    return _leg(lambda n: joints[JOINT_INDEX[n]])
 
 
 def source_leg_length(motion: SkeletonMotion, mapping: dict[str, str]) -> float:
+    """The source rig's rest leg length (legs with hip, knee and ankle mapped; mean of both)."""
     heads = motion.rest[:, :3, 3]
-    out = []
-    for side in ("left", "right"):
-        names = [mapping.get(f"{side}_{n}") for n in ("hip", "knee", "ankle")]
-        if None in names:
-            continue
-        h, k, a = (heads[motion.index(n)] for n in names)
-        out.append(np.linalg.norm(k - h) + np.linalg.norm(a - k))
-    if not out:
+    length = _leg(lambda n: heads[motion.index(mapping[n])] if n in mapping else None)
+    if not length:
         raise UserInputError("the rig has no complete leg (hip, knee, ankle) to scale the root motion by")
-    return float(np.mean(out))
+    return length
 
 
 def bone_direction_errors_deg(
