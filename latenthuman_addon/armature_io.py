@@ -109,10 +109,7 @@ def read_target_rig(obj: bpy.types.Object):
     bones = list(obj.data.bones)
     if not bones:
         raise UserInputError(f"{obj.name} has no bones")
-    names = [b.name for b in bones]
-    index = {n: i for i, n in enumerate(names)}
-    order = _parents_first(bones, index)
-    bones = [bones[i] for i in order]
+    bones = _parents_first(bones)
     names = [b.name for b in bones]
     index = {n: i for i, n in enumerate(names)}
     parents = [index[b.parent.name] if b.parent else -1 for b in bones]
@@ -120,14 +117,16 @@ def read_target_rig(obj: bpy.types.Object):
     return TargetRig(names=names, parents=parents, rest=rest, matrix_world=np.array(obj.matrix_world))
 
 
-def _parents_first(bones, index) -> list[int]:
-    depth = []
-    for b in bones:
+def _parents_first(bones) -> list:
+    """The bones sorted by depth (stable), so every parent precedes its children."""
+
+    def depth(b) -> int:
         d, p = 0, b.parent
         while p is not None:
             d, p = d + 1, p.parent
-        depth.append(d)
-    return sorted(range(len(bones)), key=lambda i: depth[i])
+        return d
+
+    return sorted(bones, key=depth)
 
 
 def _channelbag(obj: bpy.types.Object):
@@ -223,22 +222,19 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
     """A new Action on ``obj`` (a new slot, Blender 5.0's layered actions) with the retarget's
     keys: rotation of every driven bone in its own rotation mode, location of the root bone.
     Keys are written in bulk; nothing on the armature changes until the action is complete."""
-    from bpy_extras.anim_utils import action_ensure_channelbag_for_slot
     from scipy.spatial.transform import Rotation
 
-    from .bodies import add_curve
+    from .bodies import add_curve, continuous_quaternions, new_action
 
     basis = result.basis
     T = basis.shape[0]
     frames = np.arange(frame_start, frame_start + T, dtype=np.float64)
-    action = bpy.data.actions.new(name)
-    slot = action.slots.new(id_type="OBJECT", name=obj.name)
-    bag = action_ensure_channelbag_for_slot(action, slot)
+    action, slot, bag = new_action(obj, name)
 
     def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
         add_curve(bag, frames, path, index, values, group)
 
-    modes = {}
+    switched = []  # axis-angle bones: keyed as quaternions
     for i in sorted(set(result.keyed) | {result.root_bone}):
         bone = rig.names[i]
         pb = obj.pose.bones[bone]
@@ -246,11 +242,9 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
         path = f'pose.bones["{bone}"].'
         mode = pb.rotation_mode
         if mode in ("QUATERNION", "AXIS_ANGLE"):
-            q = rot.as_quat()[:, [3, 0, 1, 2]]
-            for t in range(1, T):
-                if (q[t] * q[t - 1]).sum() < 0:
-                    q[t] *= -1
-            modes[bone] = "QUATERNION"
+            q = continuous_quaternions(rot.as_quat()[:, [3, 0, 1, 2]])
+            if mode == "AXIS_ANGLE":
+                switched.append(bone)
             for k in range(4):
                 curve(path + "rotation_quaternion", k, q[:, k], bone)
         else:
@@ -262,7 +256,6 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
             for k in range(3):
                 curve(path + "location", k, basis[:, i, k, 3], bone)
     # everything computed: now assign (axis-angle bones switch to quaternions, said in the report)
-    switched = [b for b, m in modes.items() if obj.pose.bones[b].rotation_mode == "AXIS_ANGLE"]
     for b in switched:
         obj.pose.bones[b].rotation_mode = "QUATERNION"
     ad = obj.animation_data_create()

@@ -180,7 +180,6 @@ def write_theta(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray | Non
 def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame_start: int, name: str) -> bpy.types.Action:
     """Key a motion (T, 24, 3) + (T, 3) as quaternions and root location into a new Action,
     written in bulk (``keyframe_points.add`` + ``foreach_set``) through a slot's channelbag."""
-    from bpy_extras.anim_utils import action_ensure_channelbag_for_slot
     from scipy.spatial.transform import Rotation
 
     rest = rest_rotations(arm)
@@ -189,15 +188,12 @@ def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame
     T = local.shape[0]
     quat = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(T, NUM_JOINTS, 4)  # x y z w
     quat = quat[..., [3, 0, 1, 2]]
-    quat = _continuous(quat)
+    quat = continuous_quaternions(quat)
     loc = root_location(rest[0], joints[0], np.asarray(root, dtype=np.float64))
     frames = np.arange(frame_start, frame_start + T, dtype=np.float64)
-    arm.animation_data_create()
-    action = bpy.data.actions.new(name)
-    arm.animation_data.action = action
-    slot = arm.animation_data.action_slot or action.slots.new(id_type="OBJECT", name=arm.name)
-    arm.animation_data.action_slot = slot
-    bag = action_ensure_channelbag_for_slot(action, slot)
+    action, slot, bag = new_action(arm, name)
+    ad = arm.animation_data_create()
+    ad.action, ad.action_slot = action, slot
 
     def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
         add_curve(bag, frames, path, index, values, group)
@@ -212,6 +208,16 @@ def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame
     return action
 
 
+def new_action(obj: bpy.types.Object, name: str):
+    """A new Action with one slot for ``obj`` and that slot's channelbag, not yet assigned:
+    (action, slot, channelbag) (Blender 5.0's layered actions)."""
+    from bpy_extras.anim_utils import action_ensure_channelbag_for_slot
+
+    action = bpy.data.actions.new(name)
+    slot = action.slots.new(id_type="OBJECT", name=obj.name)
+    return action, slot, action_ensure_channelbag_for_slot(action, slot)
+
+
 def add_curve(bag, frames: np.ndarray, path: str, index: int, values: np.ndarray, group: str) -> None:
     """One F-curve in a channelbag, keyed at ``frames`` with ``values`` in bulk (linear keys)."""
     fc = bag.fcurves.new(path, index=index, group_name=group)
@@ -221,12 +227,13 @@ def add_curve(bag, frames: np.ndarray, path: str, index: int, values: np.ndarray
     fc.update()
 
 
-def _continuous(q: np.ndarray) -> np.ndarray:
-    """Flip quaternion signs so consecutive keys interpolate the short way."""
-    q = q.copy()
-    for t in range(1, len(q)):
-        flip = (q[t] * q[t - 1]).sum(-1) < 0
-        q[t, flip] *= -1
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """Flip quaternion signs along the first (time) axis so consecutive keys interpolate the
+    short way; ``q`` is (T, ..., 4)."""
+    q = np.array(q, copy=True)
+    flat = q.reshape(len(q), -1, 4)  # a view of the copy
+    for t in range(1, len(flat)):
+        flat[t, (flat[t] * flat[t - 1]).sum(-1) < 0] *= -1
     return q
 
 

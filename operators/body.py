@@ -13,7 +13,7 @@ from ..core.errors import UserInputError
 from ..core.extract import ExtractConfig, extract
 from ..latenthuman_addon import bodies
 from ..latenthuman_addon.model_cache import get_bundle
-from .common import NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
+from .common import Cancelled, NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
 
 
 def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
@@ -129,10 +129,6 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class RefineCancelled(Exception):
-    pass
-
-
 class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
     """Re-extract the body's SDF at its current pose (pose-dependent shape); over a frame range, bake a mesh sequence"""
 
@@ -140,7 +136,6 @@ class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
     bl_label = "Refine Pose"
     bl_options = {"REGISTER", "UNDO"}
     busy_label = "refining"
-    cancelled_error = RefineCancelled
 
     resolution: IntProperty(name="Resolution", default=96, min=16, max=1024)  # type: ignore[valid-type]
     frame_start: IntProperty(name="Start", default=-1, description="-1: the current frame only")  # type: ignore[valid-type]
@@ -172,7 +167,7 @@ class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
                 results.append((f, extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
                                            root.astype(np.float32), cfg=cfg)))
                 if progress((i + 1) / len(poses), f"frame {f}"):
-                    raise RefineCancelled()
+                    raise Cancelled()
             return results
 
         return work

@@ -91,6 +91,10 @@ def begin_progress(context) -> None:
         wm.progress_begin(0, 1000)
 
 
+class Cancelled(Exception):
+    """Raised by a worker's ``work`` when its progress callback says "cancel"."""
+
+
 class WorkerOperator:
     """Long operators: in the UI the pure-core work runs in a worker thread while a modal
     handler shows progress in the status bar and Esc cancels; the scene is touched only on the
@@ -99,11 +103,12 @@ class WorkerOperator:
 
     Subclasses implement ``prepare(context) -> work`` (reads Blender data, returns a callable
     ``work(progress) -> result`` where ``progress(fraction, stage) -> bool`` says "cancel"),
-    ``finish(context, result) -> set`` and set ``cancelled_error`` (the core's cancel exception).
+    ``finish(context, result) -> set``; ``work`` raises :class:`Cancelled` (or, for core code
+    with its own, the class's ``cancelled_error``) when told to stop.
     """
 
     busy_label = "working"
-    cancelled_error: type[BaseException] = KeyboardInterrupt
+    cancelled_error: type[BaseException] = Cancelled
 
     def invoke(self, context, event):
         if bpy.app.background:
@@ -146,7 +151,7 @@ class WorkerOperator:
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         context.workspace.status_text_set(None)
-        if isinstance(state["error"], self.cancelled_error):
+        if isinstance(state["error"], (Cancelled, self.cancelled_error)):
             self.report({"WARNING"}, "Cancelled; nothing was changed")
             return {"CANCELLED"}
         if state["error"] is not None:

@@ -13,7 +13,7 @@ from bpy.props import StringProperty
 
 from ..core.dependencies import dependency_report, install_command, missing
 from ..core.errors import UserInputError
-from .common import WorkerOperator
+from .common import Cancelled, WorkerOperator
 
 
 class LATENTHUMAN_OT_check_dependencies(bpy.types.Operator):
@@ -35,10 +35,6 @@ class LATENTHUMAN_OT_check_dependencies(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class InstallCancelled(Exception):
-    pass
-
-
 class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
     """Install the Python packages LatentHuman needs (torch CPU, scipy, scikit-image, trimesh, roma, safetensors)
     into the extension's own folder"""
@@ -47,7 +43,6 @@ class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
     bl_label = "Install Dependencies"
     bl_options = {"REGISTER"}
     busy_label = "installing dependencies"
-    cancelled_error = InstallCancelled
 
     requirements: StringProperty(  # type: ignore[valid-type]
         name="Requirements", description="Space-separated requirements (default: the pinned set)", options={"HIDDEN"})
@@ -81,7 +76,7 @@ class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
                     seen += 1
                 if progress(min(0.95, 0.05 + 0.9 * seen / (3 * n)), line.strip()[:60]):
                     proc.kill()
-                    raise InstallCancelled()
+                    raise Cancelled()
             if proc.wait() != 0:
                 last = next((t for t in reversed(tail) if "ERROR" in t), tail[-1] if tail else "no output")
                 raise UserInputError(f"pip failed: {last.strip()}")

@@ -17,16 +17,21 @@ from ..latenthuman_addon import armature_io
 from .common import guarded
 
 
-def bone_map(obj: bpy.types.Object) -> dict[str, str]:
+def bone_map(obj: bpy.types.Object, rig=None) -> dict[str, str]:
     """The armature's bone map: the one edited in the UI (stored on the object) if any, else
-    the automatic one (names, then the hierarchy's shape)."""
+    the automatic one (names, then the hierarchy's shape). ``rig``: its TargetRig, if read."""
     stored = {item.joint: item.bone for item in obj.latenthuman.bone_map if item.bone}
     if stored:
         bad = [b for b in stored.values() if b not in obj.data.bones]
         if bad:
             raise UserInputError(f"{obj.name}'s bone map names bones it does not have: {bad}; run Auto Map again")
         return stored
-    rig = armature_io.read_target_rig(obj)
+    return automatic_bone_map(obj, rig)
+
+
+def automatic_bone_map(obj: bpy.types.Object, rig=None) -> dict[str, str]:
+    """The bone map from the armature's names, then its hierarchy's shape."""
+    rig = armature_io.read_target_rig(obj) if rig is None else rig
     return auto_map(rig.names, rig.parents, heads=rig.world_rest()[:, :3, 3])
 
 
@@ -95,7 +100,7 @@ class LATENTHUMAN_OT_retarget(bpy.types.Operator):
             raise UserInputError(f"empty frame range {start}..{end}")
         motion = armature_io.read_source_motion(source, start, end)
         rig = armature_io.read_target_rig(target)
-        smap, tmap = bone_map(source), bone_map(target)
+        smap, tmap = bone_map(source), bone_map(target, rig)
         lacking = [j for j in ("pelvis", "left_hip", "right_hip") if j not in tmap]
         if lacking:
             raise UserInputError(f"{target.name} does not look humanoid: no bones found for {', '.join(lacking)} "
@@ -129,8 +134,7 @@ class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):
     @guarded
     def execute(self, context):
         obj = _active_armature(context)
-        rig = armature_io.read_target_rig(obj)
-        mapping = auto_map(rig.names, rig.parents, heads=rig.world_rest()[:, :3, 3])
+        mapping = automatic_bone_map(obj)
         store_bone_map(obj, mapping)
         lacking = missing_joints(mapping)
         self.report({"WARNING" if lacking else "INFO"}, f"Mapped {len(mapping)} of 24 joints on {obj.name}"

@@ -21,12 +21,12 @@ def refused(op, **kw) -> str:
     return "RETURNED " + ",".join(sorted(result))
 
 
-def run_scenario(script: pathlib.Path, extension_zip: pathlib.Path, work: pathlib.Path, timeout: int) -> dict:
-    """Run a scenario script on the installed extension in its own bpy process; its RESULT line."""
+def run_scenario(script: pathlib.Path, *args, timeout: int) -> tuple[dict, str]:
+    """Run a scenario script (``script ARGS...``) in its own bpy process: (its RESULT line as a
+    dict, everything it printed)."""
     import json
 
-    r = subprocess.run([sys.executable, str(script), str(extension_zip), str(work)], capture_output=True, text=True,
-                       timeout=timeout)
+    r = subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True, timeout=timeout)
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     assert r.returncode == 0 and line, r.stdout[-3000:] + r.stderr[-3000:]
-    return json.loads(line[0][len("RESULT "):])
+    return json.loads(line[0][len("RESULT "):]), r.stdout + r.stderr

@@ -14,7 +14,8 @@ def scenario(extension_zip, tmp_path_factory):
 
     from scenario_utils import run_scenario
 
-    return run_scenario(Path(__file__).parent / "addon_check.py", extension_zip, tmp_path_factory.mktemp("addon"), 1500)
+    return run_scenario(Path(__file__).parent / "addon_check.py", extension_zip, tmp_path_factory.mktemp("addon"),
+                        timeout=1500)[0]
 
 
 def test_add_body_builds_a_rigged_body(scenario):

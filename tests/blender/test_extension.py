@@ -1,12 +1,10 @@
 """The built extension validates with Blender's own tool, installs into headless bpy, registers
 its operators, panels, properties and handlers, and unregisters all of them when disabled."""
 
-import json
 import pathlib
-import subprocess
-import sys
 
 import pytest
+from scenario_utils import run_scenario
 
 pytestmark = pytest.mark.blender
 
@@ -23,11 +21,7 @@ def test_zip_excludes_tests_and_caches(extension_zip):
 
 
 def test_install_enable_disable_leaves_nothing(extension_zip):
-    proc = subprocess.run([sys.executable, str(HERE / "install_check.py"), str(extension_zip)],
-                          capture_output=True, text=True, timeout=300)
-    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert proc.returncode == 0 and line, proc.stdout[-2000:] + proc.stderr[-2000:]
-    r = json.loads(line[0][len("RESULT "):])
+    r, _ = run_scenario(HERE / "install_check.py", extension_zip, timeout=300)
     assert r["install_result"] == ["FINISHED"]
     assert r["enabled"], "the extension did not enable on install"
     during = r["during"]
@@ -44,18 +38,14 @@ def test_install_enable_disable_leaves_nothing(extension_zip):
 
 
 def test_without_torch_the_addon_loads_and_says_what_is_missing(extension_zip):
-    proc = subprocess.run([sys.executable, str(HERE / "no_torch_check.py"), str(extension_zip)],
-                          capture_output=True, text=True, timeout=300)
-    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert proc.returncode == 0 and line, proc.stdout[-2000:] + proc.stderr[-2000:]
-    r = json.loads(line[0][len("RESULT "):])
+    r, output = run_scenario(HERE / "no_torch_check.py", extension_zip, timeout=300)
     assert r["install"] == ["FINISHED"] and r["enabled"]
     assert "LATENTHUMAN_PT_main" in r["panels"]
     # only the dependency check is registered; model operators refuse by not existing
     assert r["operators"] == ["check_dependencies", "install_dependencies"], r["operators"]
     assert not r["torch_imported"]
     # the dependency check reports (a warning in the status bar; printed in background mode)
-    assert "Missing: torch (torch==2.13.0)" in proc.stdout + proc.stderr
+    assert "Missing: torch (torch==2.13.0)" in output
     # Install Dependencies: refused without online access or a wheels folder ...
     assert "online access" in r["offline"], r["offline"]
     # ... and from a folder of wheels it installs into the extension's own user folder

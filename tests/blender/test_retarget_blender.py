@@ -12,7 +12,8 @@ pytestmark = pytest.mark.blender
 def scenario(extension_zip, tmp_path_factory):
     from scenario_utils import run_scenario
 
-    return run_scenario(Path(__file__).parent / "retarget_check.py", extension_zip, tmp_path_factory.mktemp("retarget"), 900)
+    return run_scenario(Path(__file__).parent / "retarget_check.py", extension_zip, tmp_path_factory.mktemp("retarget"),
+                        timeout=900)[0]
 
 
 def test_rigify_metarig_is_mapped_by_name(scenario):
