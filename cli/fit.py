@@ -8,8 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import CommandError
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud")
@@ -77,24 +75,13 @@ def run_track(args: argparse.Namespace) -> int:
     from ..core.codes import load_codes
     from ..core.fit import UNIT_SCALE, TrackConfig, track
     from ..core.frames import project_pose_to_smpl, root_to_amass_trans
-    from ..core.scan_io import SUFFIXES, read_cloud
+    from ..core.scan_io import read_cloud_folder
     from .progress import bar
 
-    folder = Path(args.folder)
-    if not folder.is_dir():
-        raise CommandError(f"{folder} is not a folder")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES)
-    if not files:
-        raise CommandError(f"no {', '.join(SUFFIXES)} files in {folder}")
+    clouds = read_cloud_folder(args.folder)
     codes = load_codes(args.shape)
     bundle = ModelBundle.load(args.checkpoint)
-    frames = []
-    for f in files:
-        try:
-            pts, _ = read_cloud(f)
-            frames.append(pts * UNIT_SCALE[args.units])
-        except Exception:  # an unreadable frame is reported as skipped, not fatal
-            frames.append(None)
+    frames = [None if c is None else c * UNIT_SCALE[args.units] for c in clouds]
     with bar(len(frames), "tracking", unit="frame") as pbar:
         def progress(done: int, total: int) -> None:
             pbar.n = done

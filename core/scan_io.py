@@ -100,3 +100,21 @@ def write_pcd(path: str | Path, points: np.ndarray, normals: np.ndarray | None =
     with open(path, "w") as fh:
         fh.write(head)
         np.savetxt(fh, data, fmt="%.6f")
+
+
+def read_cloud_folder(folder: str | Path) -> list[np.ndarray | None]:
+    """A sequence: every PLY/OBJ/PCD/NPY file of ``folder`` in name order, as points; a file that
+    cannot be read becomes None (a frame for the tracker to skip and report, not a failure)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserInputError(f"{folder} is not a folder")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES)
+    if not files:
+        raise UserInputError(f"no {', '.join(SUFFIXES)} files in {folder}")
+    clouds: list[np.ndarray | None] = []
+    for f in files:
+        try:
+            clouds.append(read_cloud(f)[0])
+        except Exception:  # any damage to one frame's file
+            clouds.append(None)
+    return clouds

@@ -11,7 +11,7 @@ from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from ..core.errors import UserInputError
 from ..core.fit import FitCancelled, TrackConfig, track
-from ..core.scan_io import SUFFIXES, read_cloud
+from ..core.scan_io import read_cloud_folder
 from ..latenthuman_addon import bodies
 from ..latenthuman_addon.model_cache import get_bundle
 from .common import WorkerOperator
@@ -49,16 +49,7 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
             folder = Path(bpy.path.abspath(self.directory)) if self.directory else None
             if folder is None or not folder.is_dir():
                 raise UserInputError(f"choose a folder of per-frame clouds ({self.directory or 'none chosen'})")
-            files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES)
-            if not files:
-                raise UserInputError(f"no {', '.join(SUFFIXES)} files in {folder}")
-            clouds = []
-            for f in files:
-                try:
-                    clouds.append(read_cloud(f)[0])
-                except Exception:  # an unreadable frame is skipped and reported, not fatal
-                    clouds.append(None)
-            return clouds  # file coordinates are world coordinates
+            return read_cloud_folder(folder)  # file coordinates are world coordinates
         others = sorted((o for o in context.selected_objects if o is not arm and o.type in ("MESH", "POINTCLOUD")),
                         key=lambda o: o.name)
         if not others:
