@@ -12,24 +12,34 @@ from bpy.props import StringProperty
 from ..core.errors import LatentHumanError
 
 
-class NpzFileOperator:
-    """Mixin of the operators that read or write a .npz file: the file browser in the UI, a
+class _FileOperator:
+    """Mixin of the operators that read or write a file: the file browser in the UI, a
     ``filepath`` property when scripted (as Blender's importers and exporters)."""
 
+    extension = ""
     filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
     def output_path(self) -> str:
-        """The absolute .npz path to write (an error when none was chosen)."""
+        """The absolute path to write, with the extension (an error when none was chosen)."""
         from ..core.errors import UserInputError
 
         if not self.filepath:
             raise UserInputError("choose a file to write")
-        return bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".npz")
+        return bpy.path.ensure_ext(bpy.path.abspath(self.filepath), self.extension)
+
+
+class NpzFileOperator(_FileOperator):
+    extension = ".npz"
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})  # type: ignore[valid-type]
+
+
+class JsonFileOperator(_FileOperator):
+    extension = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})  # type: ignore[valid-type]
 
 
 class Transaction:

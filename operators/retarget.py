@@ -14,7 +14,7 @@ from ..core.errors import UserInputError
 from ..core.retarget import direction_errors_deg, retarget
 from ..core.skeleton import JOINT_NAMES
 from ..latenthuman_addon import armature_io
-from .common import guarded
+from .common import JsonFileOperator, guarded
 
 
 def bone_map(obj: bpy.types.Object, rig=None) -> dict[str, str]:
@@ -142,16 +142,7 @@ class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class _JsonFile:
-    filepath: StringProperty(subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})  # type: ignore[valid-type]
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
-
-
-class LATENTHUMAN_OT_save_bone_map(_JsonFile, bpy.types.Operator):
+class LATENTHUMAN_OT_save_bone_map(JsonFileOperator, bpy.types.Operator):
     """Save the active armature's bone map as a JSON preset"""
 
     bl_idname = "latenthuman.save_bone_map"
@@ -161,16 +152,14 @@ class LATENTHUMAN_OT_save_bone_map(_JsonFile, bpy.types.Operator):
     @guarded
     def execute(self, context):
         obj = _active_armature(context)
-        if not self.filepath:
-            raise UserInputError("choose a file to write")
-        path = bpy.path.ensure_ext(bpy.path.abspath(self.filepath), ".json")
+        path = self.output_path()
         mapping = bone_map(obj)
         save_preset(path, mapping, rig=obj.name)
         self.report({"INFO"}, f"Saved {len(mapping)} mapped joints of {obj.name} to {path}")
         return {"FINISHED"}
 
 
-class LATENTHUMAN_OT_load_bone_map(_JsonFile, bpy.types.Operator):
+class LATENTHUMAN_OT_load_bone_map(JsonFileOperator, bpy.types.Operator):
     """Load a JSON bone-map preset onto the active armature"""
 
     bl_idname = "latenthuman.load_bone_map"
