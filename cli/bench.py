@@ -1,7 +1,9 @@
 """``latenthuman bench ...``: benchmarks that print figures (speed, evaluations, memory).
 
 ``bench extract``: mesh extraction at 128^3 and 256^3 for (a) multiresolution with every part
-(``mise_all``), (b) ours, and with ``--dense`` (c) dense with every part at 128^3. Each run is a
+(``mise_all``: Occupancy Networks' MISE refinement rule, every part at every point), (b) ours (the
+grown narrow band and part culling), and with ``--dense`` (c) dense with every part at 128^3. ``grow_all``
+(our narrow band, every part) splits the factor between the band and the culling. Each run is a
 fresh subprocess so that its peak resident memory is its own.
 """
 
@@ -21,7 +23,8 @@ from . import CommandError
 
 MODES = {
     "ours": {},
-    "mise_all": {"candidates": 24},
+    "mise_all": {"candidates": 24, "narrow_band": "mise"},
+    "grow_all": {"candidates": 24},
     "dense_all": {"candidates": 24, "dense": True},
 }
 
@@ -48,6 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--steps-per-frame", type=int, help="optimisation steps per frame (default: TrackConfig's)")
     t.add_argument("--extrapolate", type=float, help="constant-velocity warm start (default: TrackConfig's)")
     t.add_argument("--coverage", type=float, help="bone-coverage weight (default: TrackConfig's)")
+    t.add_argument("--lr-final", type=float, help="per-frame learning-rate decay factor (default: TrackConfig's)")
     t.add_argument("--shape-source", choices=("fit", "train"), default="fit",
                    help="fit: an unseen person, shape fitted on the first frame; train: a training identity "
                         "with its learnt code (the paper's Table 2 setting: known subjects, unseen motion)")
@@ -109,7 +113,7 @@ def run_extract_one(args: argparse.Namespace) -> int:
 
 
 def run_extract(args: argparse.Namespace) -> int:
-    plan = [("128", "ours"), ("128", "mise_all"), ("256", "ours"), ("256", "mise_all")]
+    plan = [(res, mode) for res in ("128", "256") for mode in ("ours", "mise_all", "grow_all")]
     if args.dense:
         plan.append(("128", "dense_all"))
     results: dict = {}
@@ -128,7 +132,9 @@ def run_extract(args: argparse.Namespace) -> int:
     for res in ("128", "256"):
         r = results[res]
         print(f"{res}^3: ours uses {r['mise_all']['evaluations'] / r['ours']['evaluations']:.1f}x fewer evaluations "
-              f"than multiresolution with every part, {r['mise_all']['seconds'] / r['ours']['seconds']:.1f}x faster")
+              f"than multiresolution with every part, {r['mise_all']['seconds'] / r['ours']['seconds']:.1f}x faster "
+              f"(narrow band {r['mise_all']['evaluations'] / r['grow_all']['evaluations']:.1f}x, part culling "
+              f"{r['grow_all']['evaluations'] / r['ours']['evaluations']:.1f}x)")
     results["machine"] = {"platform": platform.platform(), "processor": platform.processor(),
                           "cpus": __import__("os").cpu_count()}
     if args.json_out:
@@ -222,7 +228,11 @@ def run_track(args: argparse.Namespace) -> int:
         gt_verts.append(v[0].numpy())
         gt_joints.append(skel.joints[0].numpy())
     out: dict = {}
-    runs = [(str(p), p, "latent") for p in args.points] + [("direct_1000", 1000, "direct")]
+    # the point-count rows use the default tracker (TrackConfig: direct 6D rotations); the two
+    # pose-space rows are the paper's Table 4 comparison at 1000 points
+    default_space = TrackConfig().pose_space
+    runs = [(str(p), p, default_space) for p in args.points] + [("direct_1000", 1000, "direct"),
+                                                                ("latent_1000", 1000, "latent")]
     for name, n_points, space in runs:
         frames = []
         for t in range(args.frames):
@@ -235,6 +245,8 @@ def run_track(args: argparse.Namespace) -> int:
             tcfg.extrapolate = args.extrapolate
         if args.coverage is not None:
             tcfg.coverage_weight = args.coverage
+        if args.lr_final is not None:
+            tcfg.lr_final = args.lr_final
         res = track(bundle, frames, shape.shape_code, shape.joints, tcfg,
                     init_theta=shape.theta, init_root=shape.root)
         fk = forward_kinematics(torch.from_numpy(res["theta"]).float(),

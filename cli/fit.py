@@ -31,7 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--checkpoint")
     t.add_argument("--fps", type=float, default=30.0, help="frame rate of the sequence")
     t.add_argument("--units", default="m", choices=("m", "cm", "mm"))
-    t.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="latent")
+    t.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="direct",
+                   help="6D rotations per joint (default, measured best here), the pose-prior latent (the "
+                        "paper's section 4.5) or the prior with per-joint corrections")
     t.add_argument("--smoothing", type=float, default=0.0, help="temporal smoothing 0..1 (default none)")
     t.add_argument("--threads", type=int, default=0)
     t.set_defaults(func=run_track)

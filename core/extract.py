@@ -2,22 +2,27 @@
 
 Coarse-to-fine narrow-band evaluation, as Occupancy Networks' MISE but with the SDF's own
 distance bound: start on a ``start_resolution`` grid over the posed body's capsule box; at each
-level, upsample the values trilinearly, and evaluate the network only at the grid points of
-cells that may hold the surface (|s| at a corner below ``band`` cell diagonals); repeat until the
-target resolution. Points never evaluated keep their interpolated value, which lies far from
-the zero level, so only the sign matters there. Each point is evaluated on its K nearest parts
-(:class:`~latenthuman.core.evaluator.BodyEvaluator`). scikit-image's marching cubes then runs
-on the masked narrow band only. Deterministic: no randomness anywhere.
+level, upsample the values trilinearly and evaluate the network only where the surface can be.
+Our rule ("grow"): seed the cells whose every corner is within ``band`` cell diagonals of the
+zero level (a 1-Lipschitz SDF that crosses a cell is within one diagonal of all its corners),
+evaluate their corners, then grow along the sign changes of the new values until every cell
+the surface crosses has all eight corners evaluated (a flood fill along the surface). MISE's
+looser rule (any corner near) stays available as the benchmark's baseline. Points never
+evaluated keep their interpolated value, which lies far from the zero level, so only the sign
+matters there. scikit-image's marching cubes then runs on the masked narrow band only, and the
+per-vertex part weights are interpolated from the finest grid's evaluated corners (no second
+evaluation). Deterministic: no randomness anywhere.
 
 Part culling is hierarchical: the coarsest grid evaluates each point on its K nearest parts (by
-capsule distance); a point of a finer level inherits the parts of an evaluated point of the
-level above (a corner of its parent cell) and keeps those whose value there is within
-``cull_margin_m`` + 2 x (the distance between the two points) of the smallest (SDFs are ~1-Lipschitz,
-so a part cannot come closer than that). A dropped part lies at least ``cull_margin_m`` above
-the minimum, so it would change the SoftMin by at most (1/lambda) exp(-lambda * margin) each
-(0.37 mm at lambda = 50 and 0.08 m; measured against every part: < 0.3 mm Chamfer). The
-default margin is therefore 4 / lambda: the same bound for a model trained with a sharper SoftMin,
-which needs fewer parts per point.
+capsule distance; points > ``far_m`` from every capsule on their nearest part only); a point of
+a finer level inherits the parts of the evaluated corners of its parent cell one level up, and
+drops every part that some parent corner c proves distant: a value there above c's minimum by
+more than ``cull_margin_m`` + 2 x (the distance from c) (SDFs are ~1-Lipschitz, so the part
+cannot come closer than the margin). A dropped part lies at least ``cull_margin_m`` above the
+minimum, so it would change the SoftMin by at most (1/lambda) exp(-lambda * margin) each (0.37 mm
+at lambda = 50 and 0.08 m; measured against every part: 0.15 mm Chamfer at 256^3). The default
+margin is therefore 4 / lambda: the same bound for a model trained with a sharper SoftMin, which
+needs fewer parts per point.
 """
 
 from __future__ import annotations
@@ -37,12 +42,25 @@ from .model import LatentHumanSDF, candidate_parts
 class ExtractConfig:
     resolution: int = 128  #: cells along the longest side of the box
     start_resolution: int = 32
-    band: float = 1.0  #: refine cells whose corner |s| < band * cell diagonal
+    #: refine cells whose corners' |s| < band * cell diagonal (see narrow_band); None: 0.5 for
+    #: "grow" (its seeds only: the growth finds the rest; measured at 256^3, 0 / 0.25 / 0.5 give the
+    #: same mesh) and 1.0 for "mise"
+    band: float | None = None
+    #: "grow" (ours): a cell is refined when *every* corner's upsampled |s| is below the band (a
+    #: 1-Lipschitz SDF crossing the cell is within one diagonal of all its corners), then the band
+    #: grows along sign changes of the new values until every cell the surface crosses has all its
+    #: corners evaluated. "mise": when *any* corner is below the band, Occupancy Networks' MISE
+    #: refinement rule (the benchmark's baseline; looser, about 3x the points at the finest level).
+    narrow_band: str = "grow"
     candidates: int | None = None  #: parts per point (None: the model's K; 24: every part)
     dense: bool = False  #: evaluate every grid point (reference, slow)
     hierarchical_culling: bool = True  #: inherit candidate parts from the coarser level
     cull_margin_m: float | None = None  #: None: 4 / the model's SoftMin lambda (0.08 m at the paper's 50)
     coarse_candidates: int = 6  #: K on the coarsest grid
+    #: coarsest-grid points farther than this from every part's capsule are evaluated on their nearest
+    #: part only: they lie outside the body and only their sign and rough distance are used (to keep
+    #: their cells out of the band); None evaluates them on coarse_candidates parts like the rest
+    far_m: float | None = 0.1
     largest_component: bool = True
     #: with largest_component False: drop components with fewer faces than this fraction of the
     #: largest (floaters); 0 keeps everything. A body in an extreme pose can come out in pieces
@@ -67,20 +85,27 @@ def _grid_shape(lo: np.ndarray, hi: np.ndarray, resolution: int) -> tuple[float,
     return h, cells
 
 
-def _cell_mask(values: torch.Tensor, threshold: float) -> torch.Tensor:
-    """Cells (n-1)^3 with any corner |value| < threshold (or a sign change)."""
+def _cell_mask(values: torch.Tensor, threshold: float, every_corner: bool = False) -> torch.Tensor:
+    """Cells (n-1)^3 with a sign change, or with any (``every_corner``: every) corner's
+    |value| < threshold. ``threshold`` 0 gives the sign changes only."""
     v = values
-    mn = torch.full([s - 1 for s in v.shape], float("inf"))
-    sgn_pos = torch.zeros(mn.shape, dtype=torch.bool)
-    sgn_neg = torch.zeros(mn.shape, dtype=torch.bool)
+    shape = [s - 1 for s in v.shape]
+    mn = torch.full(shape, float("inf"))
+    mx = torch.zeros(shape)
+    sgn_pos = torch.zeros(shape, dtype=torch.bool)
+    sgn_neg = torch.zeros(shape, dtype=torch.bool)
     for dx in (0, 1):
         for dy in (0, 1):
             for dz in (0, 1):
                 c = v[dx : v.shape[0] - 1 + dx, dy : v.shape[1] - 1 + dy, dz : v.shape[2] - 1 + dz]
-                mn = torch.minimum(mn, c.abs())
+                if every_corner:
+                    mx = torch.maximum(mx, c.abs())
+                else:
+                    mn = torch.minimum(mn, c.abs())
                 sgn_pos |= c > 0
                 sgn_neg |= c <= 0
-    return (mn < threshold) | (sgn_pos & sgn_neg)
+    near = (mx < threshold) if every_corner else (mn < threshold)
+    return near | (sgn_pos & sgn_neg)
 
 
 def _corners_of(cells: torch.Tensor) -> torch.Tensor:
@@ -103,6 +128,8 @@ def extract(
 ) -> Mesh:
     """Extract the body surface as a mesh with normals and per-vertex 24-part weights."""
     cfg = cfg or ExtractConfig()
+    if cfg.narrow_band not in ("grow", "mise"):
+        raise UserInputError(f"unknown narrow band rule {cfg.narrow_band!r}; use grow or mise")
     if not 16 <= cfg.resolution <= 1024:
         raise UserInputError(f"resolution {cfg.resolution} is out of range; use 16 to 1024")
     t0 = time.perf_counter()
@@ -127,6 +154,11 @@ def extract(
     parts0 = None
     if cull:
         parts0 = candidate_parts(pts, ev.seg_start, ev.seg_end, model.part_radius, k0)
+        if cfg.far_m is not None:
+            from .model import _point_segment_distance
+
+            gap = (_point_segment_distance(pts, ev.seg_start, ev.seg_end) - model.part_radius[None]).min(1).values
+            parts0[gap > cfg.far_m, 1:] = -1
     flat, parts_prev, vals_prev = _evaluate(ev, model, pts, parts0)
     values = flat.reshape([int(c) + 1 for c in coarse_cells])
     rows_prev = torch.arange(values.numel(), dtype=torch.int64).reshape(values.shape)
@@ -136,19 +168,43 @@ def extract(
         values = torch.nn.functional.interpolate(
             values[None, None], size=[2 * s - 1 for s in values.shape], mode="trilinear", align_corners=True
         )[0, 0]
-        near = _cell_mask(values, cfg.band * step * np.sqrt(3))
-        todo = _corners_of(near)
-        idx = todo.nonzero()
+        grow = cfg.narrow_band == "grow"
+        band = cfg.band if cfg.band is not None else (0.5 if grow else 1.0)
+        todo = _corners_of(_cell_mask(values, band * step * np.sqrt(3), every_corner=grow))
         rows = torch.full(values.shape, -1, dtype=torch.int64)
-        if len(idx):
+        done = torch.zeros(values.shape, dtype=torch.bool)
+        level_parts, level_vals = [], []
+        while True:
+            new = todo & ~done
+            idx = new.nonzero()
+            if not len(idx):
+                break
             p = (idx.to(torch.float64) * step + torch.from_numpy(lo)).to(torch.float32)
             parts = None
             if cull:
                 margin = cfg.cull_margin_m if cfg.cull_margin_m is not None else 4.0 / model.cfg.softmin_lambda
-                parts = _inherit_parts(idx, rows_prev, parts_prev, vals_prev, margin, step)
-            new_vals, parts_prev, vals_prev = _evaluate(ev, model, p, parts)
-            values[todo] = new_vals
-            rows[todo] = torch.arange(len(idx))
+                parts, missing = _inherit_parts(idx, rows_prev, parts_prev, vals_prev, margin, step,
+                                                model.cfg.num_parts)
+                if missing.any():  # no evaluated parent (grown past the band above): nearest capsules
+                    near_parts = candidate_parts(p[missing], ev.seg_start, ev.seg_end, model.part_radius,
+                                                 min(k0, parts.shape[1]))
+                    parts[missing] = torch.nn.functional.pad(near_parts, (0, parts.shape[1] - near_parts.shape[1]),
+                                                             value=-1)
+            new_vals, pp, pv = _evaluate(ev, model, p, parts)
+            values[new] = new_vals  # boolean indexing and nonzero() share the row-major order
+            rows[new] = torch.arange(len(idx)) + sum(len(x) for x in level_parts)
+            level_parts.append(pp)
+            level_vals.append(pv)
+            done |= new
+            if not grow:
+                break
+            # every cell the evaluated values say the surface crosses gets all its corners evaluated
+            todo = _corners_of(_cell_mask(values, 0.0))
+        if level_parts:
+            width = max(x.shape[1] for x in level_parts)
+            parts_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=-1) for x in level_parts])
+            vals_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=float("inf"))
+                                   for x in level_vals])
         rows_prev = rows
     vol = values.numpy()
     if not (vol < 0).any() or not (vol > 0).any():
@@ -170,11 +226,12 @@ def extract(
     if len(faces) and (cfg.largest_component or cfg.min_component_fraction > 0):
         verts, faces, normals = _components(verts, faces, normals, 1.0 if cfg.largest_component
                                             else cfg.min_component_fraction)
-    # part weights from the K0 nearest parts (as the coarse level): the labels then agree with
-    # evaluating every part, also where several torso parts meet
-    wk = ev if ev.k >= k0 else BodyEvaluator(model, shape_code, joints, theta, root, candidates=k0)
-    weights = wk.part_weights(torch.from_numpy(verts.astype(np.float32))).numpy()
-    ev.evaluations += wk.evaluations if wk is not ev else 0
+    weights = _grid_weights(model, verts, faces, lo, step, rows_prev, parts_prev, vals_prev)
+    missing = np.flatnonzero(weights.sum(1) == 0)
+    if len(missing):  # a vertex with no evaluated grid corner (MISE rule only): evaluate it
+        wk = BodyEvaluator(model, shape_code, joints, theta, root, candidates=k0)
+        weights[missing] = wk.part_weights(torch.from_numpy(verts[missing].astype(np.float32))).numpy()
+        ev.evaluations += wk.evaluations
     stats = {"seconds": time.perf_counter() - t0, "evaluations": int(ev.evaluations), "grid": cells.tolist(),
              "voxel_m": step, "vertices": len(verts), "faces": len(faces)}
     return Mesh(vertices=verts.astype(np.float32), faces=faces.astype(np.int64), normals=normals.astype(np.float32),
@@ -194,26 +251,71 @@ def _evaluate(ev: BodyEvaluator, model: LatentHumanSDF, points: torch.Tensor, pa
     return torch.cat(vals), torch.cat(part_out), torch.cat(part_vals)
 
 
+def _grid_weights(model: LatentHumanSDF, verts: np.ndarray, faces: np.ndarray, lo: np.ndarray, step: float,
+                  rows: torch.Tensor, parts: torch.Tensor, vals: torch.Tensor) -> np.ndarray:
+    """Per-vertex 24-part SoftMin weights (Eq. 3), interpolated from the finest grid's evaluated
+    corners instead of evaluating the network again: a marching-cubes vertex lies on a grid edge,
+    between two corners of a cell the surface crosses. Rows with no evaluated corner are 0."""
+    per_point = torch.zeros(len(parts), model.cfg.num_parts)
+    w = model.blend(vals)[1]
+    w = torch.where(parts >= 0, w, torch.zeros_like(w))
+    per_point.scatter_add_(1, parts.clamp_min(0), w)
+    f = (verts - lo) / step
+    base = np.floor(f + 1e-6).astype(np.int64)
+    frac = np.clip(f - base, 0.0, 1.0)
+    shape = np.array(rows.shape)
+    rows_np = rows.numpy()
+    out = np.zeros((len(verts), model.cfg.num_parts))
+    total = np.zeros(len(verts))
+    pp = per_point.numpy()
+    for off in np.ndindex(2, 2, 2):
+        o = np.array(off)
+        tri = np.prod(np.where(o, frac, 1.0 - frac), axis=1)
+        idx = np.minimum(base + o, shape - 1)
+        r = rows_np[idx[:, 0], idx[:, 1], idx[:, 2]]
+        use = (r >= 0) & (tri > 0)
+        out[use] += tri[use, None] * pp[r[use]]
+        total[use] += tri[use]
+    ok = total > 0
+    out[ok] /= total[ok, None]
+    return out.astype(np.float32)
+
+
 def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch.Tensor, vals_prev: torch.Tensor,
-                   margin: float, step: float) -> torch.Tensor:
-    """Candidate parts (M, K) of fine grid points ``idx`` (M, 3) from an evaluated corner of their
-    parent cell one level up (-1 where a part is dropped)."""
-    row = torch.full((len(idx),), -1, dtype=torch.int64)
-    dist = torch.zeros(len(idx))
+                   margin: float, step: float, num_parts: int = 24) -> tuple[torch.Tensor, torch.Tensor]:
+    """Candidate parts (M, K) of fine grid points ``idx`` (M, 3) from the evaluated corners of
+    their parent cell one level up (-1 where a part is dropped). Every evaluated parent corner c at
+    distance d is a proof (SDFs are ~1-Lipschitz): a part above c's minimum by more than
+    margin + 2 d there, or already dropped at c, cannot come within ``margin`` of the minimum at the
+    fine point. A part survives only if it is in the first evaluated parent's list and no parent
+    drops it. Points with no evaluated parent are returned in ``missing`` (for capsule candidates)."""
+    first = torch.full((len(idx),), -1, dtype=torch.int64)
+    dropped = torch.zeros(len(idx), num_parts + 1, dtype=torch.bool)
+    seen = torch.zeros(len(idx), dtype=torch.bool)
     shape = torch.tensor(rows_prev.shape)
     for off in ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)):
         parent = torch.minimum((idx + torch.tensor(off)) // 2, shape - 1)
         r = rows_prev[parent[:, 0], parent[:, 1], parent[:, 2]]
-        take = (row < 0) & (r >= 0)
-        row[take] = r[take]
-        dist[take] = ((parent[take] * 2 - idx[take]).double().norm(dim=1) * step).float()
-    missing = row < 0
-    row = row.clamp_min(0)
-    pp, pv = parts_prev[row], vals_prev[row]
-    best = pv.min(dim=1, keepdim=True).values
-    keep = (pv <= best + margin + 2 * dist[:, None]) & (pp >= 0)
-    keep[missing] = True  # no evaluated parent: keep the parent's full list (conservative)
-    return torch.where(keep, pp, torch.full_like(pp, -1))
+        has = r >= 0
+        if not has.any():
+            continue
+        sel = has.nonzero()[:, 0]
+        pp, pv = parts_prev[r[sel]], vals_prev[r[sel]]
+        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()
+        slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
+        vals = torch.full((len(sel), num_parts + 1), float("inf")).scatter_(1, slot, pv)
+        best = vals[:, :num_parts].min(dim=1, keepdim=True).values
+        # only evaluated values prove (an absent part was dropped at c with no slack left for d)
+        dropped[sel] |= torch.isfinite(vals) & (vals > best + margin + 2 * dist[:, None])
+        take = sel[first[sel] < 0]
+        first[take] = r[take]
+        seen[sel] = True
+    missing = ~seen
+    row = first.clamp_min(0)
+    pp = parts_prev[row]
+    slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
+    keep = ~dropped.gather(1, slot) & (pp >= 0)
+    return torch.where(keep, pp, torch.full_like(pp, -1)), missing
 
 
 def _components(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray, fraction: float):

@@ -71,15 +71,24 @@ class FitConfig:
 class TrackConfig:
     #: measured (bench track, 1000 points, 10 frames, 2 cores): 40 steps without the constant-velocity
     #: start below 14.5 mm at 0.55 frames/s; with it, 30 steps 13.9 mm at 0.98 frames/s, 25 steps
-    #: 13.8-16.0 mm at ~1.0-1.2 frames/s; 25 steps without it 15.3 mm
+    #: 13.8-16.0 mm at ~1.0-1.2 frames/s; 25 steps without it 15.3 mm (all latent, constant lr)
     steps_per_frame: int = 30
     first_frame_steps: int = 80
     batch_points: int = 600
     lr: float = 0.05  #: measured: 0.02 lags a 0.25 rad/frame knee bend by half; 0.1 overshoots
+    #: each frame's learning rate decays geometrically from lr to lr * lr_final over its steps: a large
+    #: step follows the motion, a small one settles in the noise (measured, direct, learnt shape,
+    #: 1000 points: constant lr 91.2 % IoU / 7.8 mm; decay to 0.1 x 94.6 % / 4.3 mm, same speed)
+    lr_final: float = 0.1
     robust_scale_m: float = 0.015
     coarse_scale_m: float = 0.08
     pose_prior_weight: float = 2e-4
-    pose_space: str = "latent"  #: "latent" (the paper), "direct" (6D, Table 4) or "hybrid" (latent + residuals)
+    #: "direct" (6D per joint, the default), "latent" (the paper's section 4.5) or "hybrid" (latent +
+    #: per-joint residuals). Measured on 30 unseen frames, fitted shape: direct 93.8 % / 7.3 mm,
+    #: hybrid 93.7 % / 7.6 mm, latent drifts from 92 % to 80 % as the motion leaves the pose prior's
+    #: support (our VAE reconstructs held-out poses to 7-10 degrees) - the opposite of the paper's
+    #: Table 4, whose prior was trained on AMASS
+    pose_space: str = "direct"
     residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
     keep_optimizer: bool = True
@@ -580,6 +589,8 @@ def track(
                 for p_, a, b in zip(params, history[-2][1], history[-1][1], strict=True):
                     p_.copy_(b + cfg.extrapolate * (b - a))
         for k in range(steps):
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr * cfg.lr_final ** (k / max(1, steps - 1))
             i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
             scale = annealed_scale(k, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
             loss, _ = _data_loss(bundle, body, p_all[i], None, scale, 0.0)

@@ -37,10 +37,11 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
     frame_start: IntProperty(name="First Frame", description="Frame of the first key (0: the scene's start)",
                              default=0)  # type: ignore[valid-type]
     pose_space: EnumProperty(  # type: ignore[valid-type]
-        name="Pose Space", items=(("latent", "Pose Prior", "The paper's latent pose space"),
-                                  ("direct", "6D Rotations", "Rotations directly (the paper's Table 4 ablation)"),
+        name="Pose Space", items=(("direct", "6D Rotations", "Rotations per joint (measured most accurate)"),
+                                  ("latent", "Pose Prior", "The paper's latent pose space (drifts on poses far "
+                                   "from the prior's training motions)"),
                                   ("hybrid", "Prior + Corrections", "The pose prior with small per-joint corrections")),
-        default="latent")
+        default="direct")
     action_name: StringProperty(name="Action", default="tracked")  # type: ignore[valid-type]
 
     def _clouds(self, context, arm) -> list[np.ndarray | None]:
