@@ -42,6 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--limit", type=int, default=3, help="bodies per condition")
     f.add_argument("--json", dest="json_out")
     f.add_argument("--checkpoint")
+    f.add_argument("--conditions", nargs="+", help="only these conditions (default: all)")
+    f.add_argument("--config", default="{}", help="FitConfig fields as JSON, e.g. '{\"lr_final\": 1.0}'")
     f.set_defaults(func=run_fit)
     t = bsub.add_parser("track", help="tracking unseen motions at several point counts (paper Table 2)")
     t.add_argument("--frames", type=int, default=10)
@@ -169,8 +171,18 @@ def run_fit(args: argparse.Namespace) -> int:
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
     ids = test_identities(args.limit)
+    unknown = set(args.conditions or ()) - set(FIT_CONDITIONS)
+    if unknown:
+        raise CommandError(f"unknown conditions {sorted(unknown)}; use {sorted(FIT_CONDITIONS)}")
+    try:
+        overrides = json.loads(args.config)
+        FitConfig(**overrides)
+    except (ValueError, TypeError) as exc:
+        raise CommandError(f"--config is not a JSON object of FitConfig fields: {exc}") from exc
     out: dict = {}
     for name, (pose_kind, scan_cfg) in FIT_CONDITIONS.items():
+        if args.conditions and name not in args.conditions:
+            continue
         rows = []
         for n, k in enumerate(ids):
             ident = sample_identity(k, 0, rig.local_change_labels)
@@ -181,7 +193,7 @@ def run_fit(args: argparse.Namespace) -> int:
             root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
             verts, _ = body.pose(theta, root)
             pts, nrm = simulate_scan(verts[0].numpy(), body.faces, scan_cfg, rng)
-            res = fit(bundle, pts, None, FitConfig(seed=n))
+            res = fit(bundle, pts, None, FitConfig(**{"seed": n, **overrides}))
             rows.append({"d_s2m_m": res.report["d_s2m_m"], "seconds": res.report["seconds"],
                          "iou": _iou_against(bundle, res.shape_code, res.joints, res.theta, res.root, verts[0].numpy(),
                                              body.faces, rng)})

@@ -17,8 +17,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", default="auto", choices=("auto", "m", "cm", "mm"))
     p.add_argument("--up", default="auto", help="up axis of the scan: auto, x, y, z, -x, -y, -z")
     p.add_argument("--no-normals", action="store_true", help="ignore the file's normals")
-    p.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="latent",
-                   help="optimise the pose-prior latent (paper) or 6D rotations directly (ablation)")
+    p.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="hybrid",
+                   help="the pose prior with per-joint corrections (default), the prior's latent alone "
+                        "(the paper) or 6D rotations directly (its Table 4 ablation)")
     p.add_argument("--mesh", help="also write the fitted mesh here (.ply/.obj)")
     p.add_argument("--report", help="write the fit report (JSON) here")
     p.add_argument("--seed", type=int, default=0)

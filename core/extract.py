@@ -284,13 +284,15 @@ def _grid_weights(model: LatentHumanSDF, verts: np.ndarray, faces: np.ndarray, l
 def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch.Tensor, vals_prev: torch.Tensor,
                    margin: float, step: float, num_parts: int = 24) -> tuple[torch.Tensor, torch.Tensor]:
     """Candidate parts (M, K) of fine grid points ``idx`` (M, 3) from the evaluated corners of
-    their parent cell one level up (-1 where a part is dropped). Every evaluated parent corner c at
-    distance d is a proof (SDFs are ~1-Lipschitz): a part above c's minimum by more than
-    margin + 2 d there, or already dropped at c, cannot come within ``margin`` of the minimum at the
-    fine point. A part survives only if it is in the first evaluated parent's list and no parent
-    drops it. Points with no evaluated parent are returned in ``missing`` (for capsule candidates)."""
+    their parent cell one level up (-1 where a part is dropped). SDFs are ~1-Lipschitz, so every
+    evaluated parent corner c at distance d bounds the fine point x: f_j(x) >= f_j(c) - d and
+    min_i f_i(x) <= min_i f_i(c) + d. A part whose best lower bound exceeds the best upper bound
+    of the minimum by ``margin`` cannot come within the margin of the minimum at x. A part
+    survives only if it is in the first evaluated parent's list and is not dropped. Points with no evaluated parent are returned in ``missing`` (for capsule candidates)."""
     first = torch.full((len(idx),), -1, dtype=torch.int64)
-    dropped = torch.zeros(len(idx), num_parts + 1, dtype=torch.bool)
+    lower = torch.full((len(idx), num_parts + 1), -float("inf"))  # the last column collects -1 slots
+    upper = torch.full((len(idx), 1), float("inf"))
+    first = torch.full((len(idx),), -1, dtype=torch.int64)
     seen = torch.zeros(len(idx), dtype=torch.bool)
     shape = torch.tensor(rows_prev.shape)
     for off in ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)):
@@ -301,15 +303,17 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
             continue
         sel = has.nonzero()[:, 0]
         pp, pv = parts_prev[r[sel]], vals_prev[r[sel]]
-        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()
+        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()[:, None]
         slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
-        vals = torch.full((len(sel), num_parts + 1), float("inf")).scatter_(1, slot, pv)
-        best = vals[:, :num_parts].min(dim=1, keepdim=True).values
-        # only evaluated values prove (an absent part was dropped at c with no slack left for d)
-        dropped[sel] |= torch.isfinite(vals) & (vals > best + margin + 2 * dist[:, None])
+        # only evaluated values bound a part (an absent part was dropped at c with no slack left)
+        low = torch.full((len(sel), num_parts + 1), -float("inf")).scatter_(
+            1, slot, torch.where(torch.isfinite(pv), pv - dist, torch.full_like(pv, -float("inf"))))
+        lower[sel] = torch.maximum(lower[sel], low)
+        upper[sel] = torch.minimum(upper[sel], pv.min(dim=1, keepdim=True).values + dist)
         take = sel[first[sel] < 0]
         first[take] = r[take]
         seen[sel] = True
+    dropped = lower > upper + margin
     missing = ~seen
     row = first.clamp_min(0)
     pp = parts_prev[row]

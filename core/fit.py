@@ -53,13 +53,19 @@ class FitConfig:
     shape_steps: int = 100
     joint_steps: int = 150
     lr: float = 0.03
+    #: the pose, shape and joint stages' learning rate decays geometrically to lr * lr_final
+    lr_final: float = 0.1
     robust_scale_m: float = 0.015
     coarse_scale_m: float = 0.08  #: the robust scale starts here in every stage and shrinks to robust_scale_m
     normal_weight: float = 0.02
     pose_prior_weight: float = 2e-4
     shape_prior_weight: float = 1e-3
     joint_prior_weight: float = 1e-3
-    pose_space: str = "latent"  #: "latent" (the paper), "direct" (6D, Table 4) or "hybrid" (latent + residuals)
+    #: "hybrid" (default: the pose prior's pose corrected per joint by small rotations), "latent"
+    #: (the paper's section 4.4) or "direct" (6D). Measured (bench fit, 3 unseen bodies in arbitrary
+    #: poses): latent 18.6 mm D_s2m (one body at 35 mm: the prior cannot reach the pose the search
+    #: found), hybrid 3.2 mm
+    pose_space: str = "hybrid"
     residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     seed: int = 0
     threads: int = 0
@@ -457,10 +463,12 @@ def fit(
         return pts[i], None if nrm is None else nrm[i]
 
     def run(body: _Body, params: list, steps: int, stage: str, normals_on: bool = True,
-            gen: torch.Generator | None = None) -> float:
+            gen: torch.Generator | None = None, decay: float = 1.0) -> float:
         opt = torch.optim.Adam(params, lr=cfg.lr)
         last = 0.0
         for i in range(steps):
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr * decay ** (i / max(1, steps - 1))
             p, n = batch(gen or g)
             scale = annealed_scale(i, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
             loss, _ = _data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight)
@@ -502,9 +510,10 @@ def fit(
             initial_pose = "searched pose"
         body = best[1]
     # (2) pose, (3) shape, (4) jointly
-    run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose")
-    run(body, [body.z_shape, body.z_joint, body.trans], cfg.shape_steps, "shape")
-    run(body, [*body.pose_params(), body.orient, body.trans, body.z_shape, body.z_joint], cfg.joint_steps, "joint")
+    run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose", decay=cfg.lr_final)
+    run(body, [body.z_shape, body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final)
+    run(body, [*body.pose_params(), body.orient, body.trans, body.z_shape, body.z_joint], cfg.joint_steps, "joint",
+        decay=cfg.lr_final)
     with torch.no_grad():
         theta, joints = body.theta(), body.joints()
     result = FitResult(shape_code=body.z_shape.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),

@@ -28,7 +28,8 @@ def _per_part_counts(mesh) -> np.ndarray:
 
 def _compare(model, code, joints, theta):
     ours = extract(model, code, joints, theta, cfg=ExtractConfig(resolution=128))
-    every = extract(model, code, joints, theta, cfg=ExtractConfig(resolution=128, candidates=24))
+    # the reference: every part at every point of MISE's (looser) narrow band
+    every = extract(model, code, joints, theta, cfg=ExtractConfig(resolution=128, candidates=24, narrow_band="mise"))
     chamfer = mesh_chamfer_l1(ours.vertices, ours.faces, every.vertices, every.faces, count=50_000)
     return ours, every, chamfer
 
@@ -37,7 +38,7 @@ def test_ours_matches_every_part_on_the_shipped_model(shipped, body):
     b, theta = body
     ours, every, chamfer = _compare(shipped.sdf, shipped.mean_code, b.joints.float(), theta)
     assert chamfer <= 0.5e-3, chamfer
-    assert ours.stats["evaluations"] * 4 < every.stats["evaluations"]
+    assert ours.stats["evaluations"] * 12 < every.stats["evaluations"]  # measured 18x at 128^3
     c_ours, c_all = _per_part_counts(ours), _per_part_counts(every)
     assert (np.abs(c_ours - c_all) <= np.maximum(0.02 * c_all, 3)).all()
     for part in ("left_hand", "right_hand", "left_foot", "right_foot", "head"):
@@ -59,6 +60,20 @@ def test_ours_matches_every_part_on_a_random_network(body):
     ours, every, chamfer = _compare(model, torch.zeros(64), b.joints.float(), theta)
     assert chamfer <= 0.5e-3, chamfer
     assert len(ours.faces) > 1000
+
+
+def test_the_grown_band_finds_the_same_surface_as_mise(shipped, body):
+    # every part at every point under both rules: only the choice of points differs
+    b, theta = body
+    cfg = {"resolution": 96, "candidates": 24}
+    grown = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(**cfg))
+    mise = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(**cfg, narrow_band="mise"))
+    np.testing.assert_array_equal(grown.faces, mise.faces)
+    np.testing.assert_allclose(grown.vertices, mise.vertices, atol=1e-6)
+    np.testing.assert_allclose(grown.weights, mise.weights, atol=1e-5)
+    assert grown.stats["evaluations"] * 1.5 < mise.stats["evaluations"]
+    with pytest.raises(UserInputError, match="narrow band"):
+        extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(narrow_band="dense"))
 
 
 def test_extraction_is_deterministic_and_canonical_pose_works(shipped, body):

@@ -120,3 +120,30 @@ def test_pose_search_finds_an_arbitrary_pose_better_than_the_apose(shipped, unse
     a = casual_apose().numpy().reshape(24, 3).copy()
     a[0] = theta[0].numpy()  # even given the true heading and root, the A-pose is far off
     assert mpjpe(*found[0]) < 0.6 * mpjpe(a, true_joints[0]), (mpjpe(*found[0]), mpjpe(a, true_joints[0]))
+
+
+@pytest.mark.slow
+def test_fit_an_arbitrary_pose_scan(shipped):
+    # bench fit's hardest any-pose body, built as the bench builds it (test identity 19, seed
+    # [19, 1, 7]): the pose prior's latent alone cannot reach the pose the search finds (35 mm
+    # measured); with per-joint corrections (the default) it fits (1.9 mm)
+    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.poses import sample_procedural
+    from latenthuman.core.scan_sim import FIT_CONDITIONS, simulate_scan
+    from latenthuman.core.shapes import sample_identity, test_identities
+
+    rig = AnnyRig()
+    k = test_identities(3)[1]
+    ident = sample_identity(k, 0, rig.local_change_labels)
+    body = rig.canonical(ident.phenotype, ident.local_changes)
+    rng = np.random.default_rng([k, 1, 7])
+    theta = sample_procedural(1, rng, 0.4)[0]
+    theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
+    root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
+    verts, _ = body.pose(theta, root)
+    pts, _ = simulate_scan(verts[0].numpy(), body.faces, FIT_CONDITIONS["any_pose"][1], rng)
+    hybrid = fit(shipped, pts, None, FitConfig(seed=1))
+    assert hybrid.report["pose_space"] == "hybrid"
+    assert hybrid.report["d_s2m_m"] < 0.006, hybrid.report
+    latent = fit(shipped, pts, None, FitConfig(seed=1, pose_space="latent"))
+    assert latent.report["d_s2m_m"] > 2 * hybrid.report["d_s2m_m"], (latent.report, hybrid.report)

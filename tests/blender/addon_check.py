@@ -28,6 +28,44 @@ def refused_scan(bpy, scene, name: str, n: int) -> tuple[str, bool]:
     return report, unchanged
 
 
+def undo_checks(bpy) -> dict:
+    """Undo and redo through Blender's own stack: operators called from Python push an undo step
+    when asked to (the call's third positional argument), as the UI does for UNDO operators.
+    Objects are looked up again after every undo (memfile undo replaces the data-blocks)."""
+    out: dict = {}
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.ed.undo_push(message="empty scene")
+    empty = snapshot(bpy)
+    bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="MEAN", name="U", resolution=32)
+    one = snapshot(bpy)
+    bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="RANDOM", seed=3, name="V", resolution=32)
+    two = snapshot(bpy)
+
+    def code(name: str) -> list[float]:
+        return [round(float(x), 6) for x in bpy.data.objects[name]["latenthuman_shape_code"]]
+
+    def vertex_count(name: str) -> int:
+        return len(next(c for c in bpy.data.objects[name].children if c.type == "MESH").data.vertices)
+
+    code_u, code_v, verts_u = code("U"), code("V"), vertex_count("U")
+    bpy.ops.object.select_all(action="DESELECT")
+    for name in ("U", "V"):
+        bpy.data.objects[name].select_set(True)
+    bpy.context.view_layer.objects.active = bpy.data.objects["U"]
+    bpy.ops.latenthuman.swap_shape("EXEC_DEFAULT", True)
+    out["swap_changed"] = code("U") == code_v and code("V") == code_u and vertex_count("U") != verts_u
+    bpy.ops.ed.undo()
+    out["swap_undone"] = code("U") == code_u and code("V") == code_v and vertex_count("U") == verts_u
+    bpy.ops.ed.undo()
+    out["second_add_undone"] = snapshot(bpy) == one and "V" not in bpy.data.objects
+    bpy.ops.ed.undo()
+    out["first_add_undone"] = snapshot(bpy) == empty
+    bpy.ops.ed.redo()
+    out["redo_restores"] = snapshot(bpy) == one and code("U") == code_u
+    out["two_bodies_differ"] = two != one
+    return out
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
@@ -181,9 +219,8 @@ def main() -> None:
 
     out["fit_world_nn_m"] = float(cKDTree(fv).query(world)[0].mean())
     out["heat_map"] = "LatentHuman distance" in scan.data.color_attributes
-    # -- undo: Blender's undo stack needs a window, which background mode has none of
-    # (ed.undo's poll fails headless); what can be checked is that scene-changing operators are
-    # registered with UNDO so the UI pushes an undo step for them.
+    # -- every scene-changing operator is registered with UNDO (the UI pushes a step for it);
+    # undo itself is exercised on a fresh scene at the end (undo_checks)
     out["undo_flags"] = {name: sorted(getattr(bpy.types, cls).bl_options) for name, cls in (
         ("add_body", "LATENTHUMAN_OT_add_body"), ("fit_scan", "LATENTHUMAN_OT_fit_scan"),
         ("swap_shape", "LATENTHUMAN_OT_swap_shape"), ("refine_pose", "LATENTHUMAN_OT_refine_pose"),
@@ -193,6 +230,7 @@ def main() -> None:
     t0 = time.perf_counter()
     out["refine"] = sorted(bpy.ops.latenthuman.refine_pose())
     out["refine_seconds"] = time.perf_counter() - t0
+    out["undo"] = undo_checks(bpy)
     print("RESULT " + json.dumps(out))
 
 
