@@ -288,7 +288,8 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
     evaluated parent corner c at distance d bounds the fine point x: f_j(x) >= f_j(c) - d and
     min_i f_i(x) <= min_i f_i(c) + d. A part whose best lower bound exceeds the best upper bound
     of the minimum by ``margin`` cannot come within the margin of the minimum at x. A part
-    survives only if it is in the first evaluated parent's list and is not dropped. Points with no evaluated parent are returned in ``missing`` (for capsule candidates)."""
+    survives only if it is in the first evaluated parent's list and is not dropped. Points with
+    no evaluated parent are returned in ``missing`` (for capsule candidates)."""
     first = torch.full((len(idx),), -1, dtype=torch.int64)
     lower = torch.full((len(idx), num_parts + 1), -float("inf"))  # the last column collects -1 slots
     upper = torch.full((len(idx), 1), float("inf"))
