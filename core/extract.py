@@ -16,11 +16,13 @@ evaluation). Deterministic: no randomness anywhere.
 Part culling is hierarchical: the coarsest grid evaluates each point on its K nearest parts (by
 capsule distance; points > ``far_m`` from every capsule on their nearest part only); a point of
 a finer level inherits the parts of the evaluated corners of its parent cell one level up, and
-drops every part that some parent corner c proves distant: a value there above c's minimum by
-more than ``cull_margin_m`` + 2 x (the distance from c) (SDFs are ~1-Lipschitz, so the part
-cannot come closer than the margin). A dropped part lies at least ``cull_margin_m`` above the
-minimum, so it would change the SoftMin by at most (1/lambda) exp(-lambda * margin) each (0.37 mm
-at lambda = 50 and 0.08 m; measured against every part: 0.15 mm Chamfer at 256^3). The default
+drops every part that those corners prove distant: SDFs are ~1-Lipschitz, so each corner at
+distance d gives a lower bound of the part's value (its value there - d) and an upper bound of
+the minimum (the minimum there + d), and a part whose best lower bound is above the best upper
+bound by ``cull_margin_m`` cannot come within the margin (_inherit_parts). A dropped part lies
+at least ``cull_margin_m`` above the minimum, so it would change the SoftMin by at most
+(1/lambda) exp(-lambda * margin) each (0.37 mm at lambda = 50 and 0.08 m; measured against every
+part: 0.17 mm Chamfer at 256^3). The default
 margin is therefore 4 / lambda: the same bound for a model trained with a sharper SoftMin, which
 needs fewer parts per point.
 """
@@ -163,13 +165,13 @@ def extract(
     values = flat.reshape([int(c) + 1 for c in coarse_cells])
     rows_prev = torch.arange(values.numel(), dtype=torch.int64).reshape(values.shape)
     step = hc
+    grow = cfg.narrow_band == "grow"
+    band = cfg.band if cfg.band is not None else (0.5 if grow else 1.0)
     for _ in range(levels):
         step /= 2
         values = torch.nn.functional.interpolate(
             values[None, None], size=[2 * s - 1 for s in values.shape], mode="trilinear", align_corners=True
         )[0, 0]
-        grow = cfg.narrow_band == "grow"
-        band = cfg.band if cfg.band is not None else (0.5 if grow else 1.0)
         todo = _corners_of(_cell_mask(values, band * step * np.sqrt(3), every_corner=grow))
         rows = torch.full(values.shape, -1, dtype=torch.int64)
         done = torch.zeros(values.shape, dtype=torch.bool)
@@ -226,7 +228,7 @@ def extract(
     if len(faces) and (cfg.largest_component or cfg.min_component_fraction > 0):
         verts, faces, normals = _components(verts, faces, normals, 1.0 if cfg.largest_component
                                             else cfg.min_component_fraction)
-    weights = _grid_weights(model, verts, faces, lo, step, rows_prev, parts_prev, vals_prev)
+    weights = _grid_weights(model, verts, lo, step, rows_prev, parts_prev, vals_prev)
     missing = np.flatnonzero(weights.sum(1) == 0)
     if len(missing):  # a vertex with no evaluated grid corner (MISE rule only): evaluate it
         wk = BodyEvaluator(model, shape_code, joints, theta, root, candidates=k0)
@@ -251,7 +253,7 @@ def _evaluate(ev: BodyEvaluator, model: LatentHumanSDF, points: torch.Tensor, pa
     return torch.cat(vals), torch.cat(part_out), torch.cat(part_vals)
 
 
-def _grid_weights(model: LatentHumanSDF, verts: np.ndarray, faces: np.ndarray, lo: np.ndarray, step: float,
+def _grid_weights(model: LatentHumanSDF, verts: np.ndarray, lo: np.ndarray, step: float,
                   rows: torch.Tensor, parts: torch.Tensor, vals: torch.Tensor) -> np.ndarray:
     """Per-vertex 24-part SoftMin weights (Eq. 3), interpolated from the finest grid's evaluated
     corners instead of evaluating the network again: a marching-cubes vertex lies on a grid edge,

@@ -65,13 +65,13 @@ def test_ours_matches_every_part_on_a_random_network(body):
 def test_the_grown_band_finds_the_same_surface_as_mise(shipped, body):
     # every part at every point under both rules: only the choice of points differs
     b, theta = body
-    cfg = {"resolution": 96, "candidates": 24}
+    cfg = {"resolution": 128, "candidates": 24}
     grown = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(**cfg))
     mise = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(**cfg, narrow_band="mise"))
     np.testing.assert_array_equal(grown.faces, mise.faces)
     np.testing.assert_allclose(grown.vertices, mise.vertices, atol=1e-6)
     np.testing.assert_allclose(grown.weights, mise.weights, atol=1e-5)
-    assert grown.stats["evaluations"] * 1.5 < mise.stats["evaluations"]
+    assert grown.stats["evaluations"] * 1.5 < mise.stats["evaluations"]  # measured 1.75x at 128^3
     with pytest.raises(UserInputError, match="narrow band"):
         extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta, cfg=ExtractConfig(narrow_band="dense"))
 
