@@ -22,7 +22,7 @@ the minimum (the minimum there + d), and a part whose best lower bound is above 
 bound by ``cull_margin_m`` cannot come within the margin (_inherit_parts). A dropped part lies
 at least ``cull_margin_m`` above the minimum, so it would change the SoftMin by at most
 (1/lambda) exp(-lambda * margin) each (0.37 mm at lambda = 50 and 0.08 m; measured against every
-part: 0.17 mm Chamfer at 256^3). The default
+part: 0.15 mm Chamfer at 256^3). The default
 margin is therefore 4 / lambda: the same bound for a model trained with a sharper SoftMin, which
 needs fewer parts per point.
 """
@@ -174,8 +174,14 @@ def extract(
         )[0, 0]
         todo = _corners_of(_cell_mask(values, band * step * np.sqrt(3), every_corner=grow))
         rows = torch.full(values.shape, -1, dtype=torch.int64)
+        # grid points shared with the level above keep what was evaluated there (upsampling
+        # reproduces those values exactly; their part lists are supersets of what they would
+        # inherit): no point is evaluated twice, as in Occupancy Networks' MISE
         done = torch.zeros(values.shape, dtype=torch.bool)
-        level_parts, level_vals = [], []
+        done[::2, ::2, ::2] = rows_prev >= 0
+        shared = rows_prev[rows_prev >= 0]  # row-major on both grids: the same order
+        rows[done] = torch.arange(len(shared))
+        level_parts, level_vals = [parts_prev[shared]], [vals_prev[shared]]
         while True:
             new = todo & ~done
             idx = new.nonzero()
