@@ -93,7 +93,7 @@ def test_track_a_short_sequence(shipped, unseen_body):
                             unseen_body.joints.float()[None].expand(T, -1, -1),
                             torch.from_numpy(res["root"][kept]).float())
     mpjpe = np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean()
-    assert mpjpe < 0.04, mpjpe
+    assert mpjpe < 0.025, mpjpe  # measured 11.8 mm (the mean shape on an unseen body)
     # the knee bend is followed: the left ankle rises (by 9 cm in the truth)
     rise = float(fk.joints[-1, 7, 2] - fk.joints[0, 7, 2])
     truth = float(gt_joints[-1][7, 2] - gt_joints[0][7, 2])
