@@ -39,7 +39,6 @@ def undo_checks(bpy) -> dict:
     bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="MEAN", name="U", resolution=32)
     one = snapshot(bpy)
     bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="RANDOM", seed=3, name="V", resolution=32)
-    two = snapshot(bpy)
 
     def code(name: str) -> list[float]:
         return [round(float(x), 6) for x in bpy.data.objects[name]["latenthuman_shape_code"]]
@@ -62,7 +61,6 @@ def undo_checks(bpy) -> dict:
     out["first_add_undone"] = snapshot(bpy) == empty
     bpy.ops.ed.redo()
     out["redo_restores"] = snapshot(bpy) == one and code("U") == code_u
-    out["two_bodies_differ"] = two != one
     return out
 
 

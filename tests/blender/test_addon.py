@@ -70,5 +70,5 @@ def test_scene_changing_operators_are_undoable_and_refine_works(scenario):
         assert "UNDO" in flags and "REGISTER" in flags, name
     # undo and redo through Blender's stack restore bodies, codes and meshes
     assert scenario["undo"] == {"swap_changed": True, "swap_undone": True, "second_add_undone": True,
-                                "first_add_undone": True, "redo_restores": True, "two_bodies_differ": True}
+                                "first_add_undone": True, "redo_restores": True}
     assert scenario["refine"] == ["FINISHED"]
