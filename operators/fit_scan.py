@@ -81,9 +81,16 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
     heat_map: BoolProperty(name="Distance Heat-map", default=True)  # type: ignore[valid-type]
     resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
     seed: IntProperty(name="Seed", default=0, min=0)  # type: ignore[valid-type]
+    pose_space: EnumProperty(  # type: ignore[valid-type]
+        name="Pose Space", items=(("hybrid", "Prior + Corrections", "The pose prior with small per-joint corrections "
+                                   "(measured most accurate)"),
+                                  ("latent", "Pose Prior", "The paper's latent pose space (cannot reach every pose)"),
+                                  ("direct", "6D Rotations", "Rotations per joint, no prior")),
+        default="hybrid")
 
     def _config(self) -> FitConfig:
-        return FitConfig(units=self.units, up_axis=self.up_axis, seed=self.seed, mesh_resolution=self.resolution)
+        return FitConfig(units=self.units, up_axis=self.up_axis, seed=self.seed, mesh_resolution=self.resolution,
+                         pose_space=self.pose_space)
 
     def prepare(self, context):
         self._scan = context.active_object
