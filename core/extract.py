@@ -37,7 +37,7 @@ import torch
 
 from .errors import UserInputError
 from .evaluator import BodyEvaluator
-from .model import LatentHumanSDF, candidate_parts
+from .model import LatentHumanSDF, candidate_parts, capsule_gaps, nearest_parts
 
 
 @dataclass
@@ -155,12 +155,10 @@ def extract(
     k0 = min(cfg.coarse_candidates if cull else ev.k, model.cfg.num_parts)
     parts0 = None
     if cull:
-        parts0 = candidate_parts(pts, ev.seg_start, ev.seg_end, model.part_radius, k0)
+        gaps = capsule_gaps(pts, ev.seg_start, ev.seg_end, model.part_radius)
+        parts0 = nearest_parts(gaps, k0)
         if cfg.far_m is not None:
-            from .model import _point_segment_distance
-
-            gap = (_point_segment_distance(pts, ev.seg_start, ev.seg_end) - model.part_radius[None]).min(1).values
-            parts0[gap > cfg.far_m, 1:] = -1
+            parts0[gaps.min(1).values > cfg.far_m, 1:] = -1
     flat, parts_prev, vals_prev = _evaluate(ev, model, pts, parts0)
     values = flat.reshape([int(c) + 1 for c in coarse_cells])
     rows_prev = torch.arange(values.numel(), dtype=torch.int64).reshape(values.shape)

@@ -285,6 +285,12 @@ def annealed_scale(step: int, steps: int, fine: float, coarse: float) -> float:
     return float(coarse * (fine / coarse) ** t)
 
 
+def decay_lr(opt: torch.optim.Optimizer, lr: float, final: float, step: int, steps: int) -> None:
+    """Set the learning rate of ``step`` of ``steps``: geometric from ``lr`` to ``lr * final``."""
+    for group in opt.param_groups:
+        group["lr"] = lr * final ** (step / max(1, steps - 1))
+
+
 def _priors(body: _Body, cfg) -> torch.Tensor:
     out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space != "direct" else body.z_pose.sum() * 0
     if body.pose_space == "hybrid":
@@ -467,8 +473,7 @@ def fit(
         opt = torch.optim.Adam(params, lr=cfg.lr)
         last = 0.0
         for i in range(steps):
-            for group in opt.param_groups:
-                group["lr"] = cfg.lr * decay ** (i / max(1, steps - 1))
+            decay_lr(opt, cfg.lr, decay, i, steps)
             p, n = batch(gen or g)
             scale = annealed_scale(i, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
             loss, _ = _data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight)
@@ -587,19 +592,18 @@ def track(
             residuals.append(float("nan"))
             continue
         p_all = torch.from_numpy(pts).float()
+        params = [*body.pose_params(), body.orient, body.trans]
         if opt is None or not cfg.keep_optimizer:
             # one optimiser for the whole sequence: Adam's moments carry the motion's direction
             # from frame to frame (measured: twice the knee-bend tracking of a fresh one per frame)
-            opt = torch.optim.Adam([*body.pose_params(), body.orient, body.trans], lr=cfg.lr)
+            opt = torch.optim.Adam(params, lr=cfg.lr)
         steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
-        params = [*body.pose_params(), body.orient, body.trans]
         if cfg.extrapolate and len(history) >= 2 and history[-1][0] == fi - 1 and history[-2][0] == fi - 2:
             with torch.no_grad():
                 for p_, a, b in zip(params, history[-2][1], history[-1][1], strict=True):
                     p_.copy_(b + cfg.extrapolate * (b - a))
         for k in range(steps):
-            for group in opt.param_groups:
-                group["lr"] = cfg.lr * cfg.lr_final ** (k / max(1, steps - 1))
+            decay_lr(opt, cfg.lr, cfg.lr_final, k, steps)
             i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
             scale = annealed_scale(k, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
             loss, _ = _data_loss(bundle, body, p_all[i], None, scale, 0.0)

@@ -67,12 +67,22 @@ def _point_segment_distance(x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -
     return (x[:, None, :] - closest).norm(dim=-1)
 
 
+def capsule_gaps(points: torch.Tensor, posed_start: torch.Tensor, posed_end: torch.Tensor,
+                 radius: torch.Tensor) -> torch.Tensor:
+    """(N, 3) posed points -> (N, P) distances to every part's capsule surface (< 0 inside)."""
+    return _point_segment_distance(points, posed_start, posed_end) - radius[None]
+
+
+def nearest_parts(gaps: torch.Tensor, k: int) -> torch.Tensor:
+    """(N, P) capsule gaps -> (N, k) part indices, nearest capsule first."""
+    return gaps.topk(k, dim=1, largest=False).indices
+
+
 def candidate_parts(
     points: torch.Tensor, posed_start: torch.Tensor, posed_end: torch.Tensor, radius: torch.Tensor, k: int
 ) -> torch.Tensor:
     """(N, 3) posed points -> (N, k) part indices, nearest capsule first."""
-    d = _point_segment_distance(points, posed_start, posed_end) - radius[None]
-    return d.topk(k, dim=1, largest=False).indices
+    return nearest_parts(capsule_gaps(points, posed_start, posed_end, radius), k)
 
 
 class PartMLPs(nn.Module):
