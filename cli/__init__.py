@@ -1,7 +1,10 @@
 """The ``latenthuman`` command line (also ``python -m latenthuman``).
 
-Exit codes: 0 success, 1 a user error (one line on stderr saying what to do), 2 bad arguments
-(argparse). Each subcommand lives in its own module of this package and exposes
+Exit codes: 0 success, 1 a user error (one line on stderr saying what to do), 2 bad
+arguments (argparse), 3 an unexpected failure (one line on stderr naming it and the log
+file that holds its traceback; ``LATENTHUMAN_DEBUG=1`` prints the traceback instead).
+Commands write their outputs last and atomically, so a failure leaves the files as they
+were. Each subcommand lives in its own module of this package and exposes
 ``add_parser(subparsers)``; heavy imports happen inside the command, so ``--help`` is instant.
 """
 
@@ -9,8 +12,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import tempfile
+import time
+import traceback
 from collections.abc import Sequence
+from pathlib import Path
 
 from .. import __version__
 from ..core.errors import LatentHumanError
@@ -47,4 +55,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"latenthuman {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug or an environment problem: one line here, the traceback in a log
+        if os.environ.get("LATENTHUMAN_DEBUG"):
+            raise
+        log = _write_traceback(args.command, exc)
+        detail = str(exc).splitlines()[0][:200] if str(exc) else ""
+        print(f"latenthuman {args.command}: unexpected error ({type(exc).__name__}{': ' + detail if detail else ''}); "
+              f"nothing was written. Try other options (--units, --up, a lower resolution) or report it with the "
+              f"traceback in {log}", file=sys.stderr)
+        return 3
     return int(result or 0)
+
+
+def _write_traceback(command: str, exc: BaseException) -> Path:
+    folder = Path(tempfile.gettempdir()) / "latenthuman-logs"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+    path.write_text("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    return path

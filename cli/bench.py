@@ -44,6 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--checkpoint")
     f.add_argument("--conditions", nargs="+", help="only these conditions (default: all)")
     f.add_argument("--config", default="{}", help="FitConfig fields as JSON, e.g. '{\"lr_final\": 1.0}'")
+    f.add_argument("--no-peer", dest="peer", action="store_false",
+                   help="skip the Anny parametric fit beside ours on the realistic conditions")
     f.set_defaults(func=run_fit)
     t = bsub.add_parser("track", help="tracking unseen motions at several point counts (paper Table 2)")
     t.add_argument("--frames", type=int, default=10)
@@ -157,50 +159,136 @@ def _iou_against(bundle, codes, joints, theta, root, verts, faces, rng, n=100_00
     return iou(pred, gt["uniform_inside"])
 
 
+def _fit_row(name: str, res, scene, peer_vertices=None) -> dict:
+    """The figures of one fitted body against the truth of a realistic scan (scene_scan)."""
+    import numpy as np
+
+    from ..core.metrics import point_to_mesh_distance
+    from ..core.sampling import inside
+    from ..core.skeleton import JOINT_INDEX
+
+    scale = scene.scale
+    fitted = (res.mesh.vertices.astype(np.float64) / res.scale_to_m) if peer_vertices is None else peer_vertices
+    faces = res.mesh.faces if peer_vertices is None else scene.peer_faces
+    to_m = 1.0 / scale
+    row: dict = {}
+    truth_v, truth_f = scene.body_vertices, scene.body_faces
+    if scene.viewpoint is not None:  # observed points: scan -> body, occlusion, up
+        s2m = point_to_mesh_distance(scene.vertices, fitted, faces) * to_m
+        row["s2m_median_mm"] = float(np.median(s2m) * 1000)
+    if name in ("dress", "skirt", "coat"):
+        gv, gf = scene.vertices, scene.faces
+        outside = ~inside(fitted, gv, gf) & (point_to_mesh_distance(fitted, gv, gf) * to_m > 0.01)
+        row["body_inside_pct"] = float(100 * (1 - outside.mean()))
+        # where the garment is tight: scan points within 2 cm of the true head, arms or upper body
+        tight_parts = [JOINT_INDEX[n] for n in ("head", "neck", "spine3", "left_collar", "right_collar",
+                                                 "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
+                                                 "left_wrist", "right_wrist", "left_hand", "right_hand")]
+        from scipy.spatial import cKDTree
+
+        d, idx = cKDTree(truth_v).query(gv)
+        tight = np.isin(scene.body_parts[idx], tight_parts) & (d * to_m < 0.02)
+        row["tight_s2m_median_mm"] = float(np.median(point_to_mesh_distance(gv[tight], fitted, faces)) * to_m * 1000)
+    elif scene.viewpoint is None:  # two-sided against the true body
+        a = point_to_mesh_distance(truth_v, fitted, faces) * to_m
+        b = point_to_mesh_distance(fitted, truth_v, truth_f) * to_m
+        row["two_sided_median_mm"] = float(max(np.median(a), np.median(b)) * 1000)
+    return row
+
+
 def run_fit(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
     from ..core.anny_body import AnnyRig
     from ..core.bundle import ModelBundle
-    from ..core.fit import FitConfig, fit
-    from ..core.poses import casual_apose, sample_procedural
-    from ..core.scan_sim import FIT_CONDITIONS, simulate_scan
+    from ..core.fit import FitConfig, _up_candidates, fit
+    from ..core.poses import casual_apose, key_poses, sample_procedural
+    from ..core.scan_sim import FIT_CONDITIONS, REAL_CONDITIONS, scene_scan, simulate_scan
     from ..core.shapes import sample_identity, test_identities
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
     ids = test_identities(args.limit)
-    unknown = set(args.conditions or ()) - set(FIT_CONDITIONS)
+    real = [*REAL_CONDITIONS, "depth_view", "fbx_scale"]
+    every = [*FIT_CONDITIONS, *real]
+    unknown = set(args.conditions or ()) - set(every)
     if unknown:
-        raise CommandError(f"unknown conditions {sorted(unknown)}; use {sorted(FIT_CONDITIONS)}")
+        raise CommandError(f"unknown conditions {sorted(unknown)}; use {every}")
     try:
         overrides = json.loads(args.config)
         FitConfig(**overrides)
     except (ValueError, TypeError) as exc:
         raise CommandError(f"--config is not a JSON object of FitConfig fields: {exc}") from exc
     out: dict = {}
-    for name, (pose_kind, scan_cfg) in FIT_CONDITIONS.items():
+    for name in every:
         if args.conditions and name not in args.conditions:
             continue
-        rows = []
+        rows, peers = [], []
         for n, k in enumerate(ids):
             ident = sample_identity(k, 0, rig.local_change_labels)
             body = rig.canonical(ident.phenotype, ident.local_changes)
             rng = np.random.default_rng([k, n, 7])
-            theta = casual_apose(rng, jitter=0.05) if pose_kind == "apose" else sample_procedural(1, rng, 0.4)[0]
+            if name in FIT_CONDITIONS:
+                pose_kind, scan_cfg = FIT_CONDITIONS[name]
+                theta = casual_apose(rng, jitter=0.05) if pose_kind == "apose" else sample_procedural(1, rng, 0.4)[0]
+                theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
+                root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
+                verts, _ = body.pose(theta, root)
+                pts, nrm = simulate_scan(verts[0].numpy(), body.faces, scan_cfg, rng)
+                res = fit(bundle, pts, None, FitConfig(**{"seed": n, **overrides}))
+                rows.append({"d_s2m_m": res.report["d_s2m_m"], "seconds": res.report["seconds"],
+                             "iou": _iou_against(bundle, res.shape_code, res.joints, res.theta, res.root,
+                                                 verts[0].numpy(), body.faces, rng)})
+                print(f"{name} identity {k}: D_s2m {rows[-1]['d_s2m_m'] * 1000:.2f} mm, IoU {rows[-1]['iou']:.1f} %, "
+                      f"{rows[-1]['seconds']:.0f} s", flush=True)
+                continue
+            # a realistic scan: garments, props, a seated body, a depth view in camera coordinates, FBX scale
+            theta = key_poses()[0].clone() if name == "seated" else casual_apose(rng, jitter=0.05)
             theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
-            root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
-            verts, _ = body.pose(theta, root)
-            pts, nrm = simulate_scan(verts[0].numpy(), body.faces, scan_cfg, rng)
-            res = fit(bundle, pts, None, FitConfig(**{"seed": n, **overrides}))
-            rows.append({"d_s2m_m": res.report["d_s2m_m"], "seconds": res.report["seconds"],
-                         "iou": _iou_against(bundle, res.shape_code, res.joints, res.theta, res.root, verts[0].numpy(),
-                                             body.faces, rng)})
-            print(f"{name} identity {k}: D_s2m {rows[-1]['d_s2m_m'] * 1000:.2f} mm, IoU {rows[-1]['iou']:.1f} %, "
-                  f"{rows[-1]['seconds']:.0f} s", flush=True)
-        out[name] = {key: float(np.mean([r[key] for r in rows])) for key in ("d_s2m_m", "iou", "seconds")}
+            verts, _ = body.pose(theta, torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0],
+                                                      dtype=torch.float64))
+            v = verts[0].numpy()
+            v[:, 2] -= v[:, 2].min()  # standing (or seated) on the floor z = 0
+            scene = scene_scan(v, body.faces, body.part_labels, name, rng)
+            res = fit(bundle, scene.vertices, None, FitConfig(**{"seed": n, **overrides}), faces=scene.faces)
+            row = _fit_row(name, res, scene)
+            fitted_up = res.report["up_axis"]
+            row["up_error_deg"] = float(np.degrees(np.arccos(np.clip(np.dot(fitted_up, scene.up), -1, 1))))
+            row.update(seconds=res.report["seconds"], plausible=res.report["plausible"],
+                       bone_asymmetry_pct=100 * res.report["bone_asymmetry"], poor_fit=res.report["poor_fit"],
+                       occluded_pct=100 * res.report.get("occluded_fraction", 0.0), scale=res.scale_to_m)
+            rows.append(row)
+            print(f"{name} identity {k}: " + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}"
+                                                      for a, b in row.items()), flush=True)
+            if args.peer:
+                from ..core.anny_fit import fit_anny
+                from ..core.fit import prepare_scan
+
+                prep = prepare_scan(scene.vertices, None, FitConfig(seed=n), scene.faces)
+                ups = _up_candidates(prep.points, "auto", prep.up_hint)
+                peer = fit_anny(rig, prep.points, res.report["seconds"], ups, seed=n)
+                scene.peer_faces = peer.faces
+                prow = _fit_row(name, res, scene, peer_vertices=peer.vertices / prep.scale_to_m)
+                pj = peer.joints
+                up_vec = (pj[12] - pj[0]) / np.linalg.norm(pj[12] - pj[0])
+                from ..core.shape_space import bone_asymmetry
+
+                prow.update(seconds=peer.seconds, steps=peer.steps,
+                            bone_asymmetry_pct=100 * float(bone_asymmetry(torch.from_numpy(pj)).max()),
+                            up_error_deg=float(np.degrees(np.arccos(np.clip(up_vec @ scene.up, -1, 1)))))
+                peers.append(prow)
+                print(f"{name} identity {k} (Anny parametric peer): "
+                      + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}" for a, b in prow.items()),
+                      flush=True)
+        keys = [key for key in rows[0] if isinstance(rows[0][key], (int, float)) and not isinstance(rows[0][key], bool)]
+        out[name] = {key: float(np.mean([r[key] for r in rows])) for key in keys}
         out[name]["bodies"] = len(rows)
+        if rows and "plausible" in rows[0]:
+            out[name]["plausible"] = all(r["plausible"] for r in rows)
+        if peers:
+            pk = [key for key in peers[0] if isinstance(peers[0][key], (int, float))]
+            out[name]["anny_peer"] = {key: float(np.mean([r[key] for r in peers])) for key in pk}
     print(json.dumps(out))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))

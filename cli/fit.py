@@ -11,11 +11,19 @@ import numpy as np
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud")
-    p.add_argument("scan", help="PLY, OBJ, PCD or NPY (N x 3, or N x 6 with normals)")
+    p.add_argument("scan", help="PLY, OBJ (a mesh or points), PCD (a VIEWPOINT is used) or NPY (N x 3, or N x 6 with normals)")
     p.add_argument("--out", required=True, help="code file (.npz) to write")
     p.add_argument("--checkpoint", help="model file (default: the shipped one)")
-    p.add_argument("--units", default="auto", choices=("auto", "m", "cm", "mm"))
-    p.add_argument("--up", default="auto", help="up axis of the scan: auto, x, y, z, -x, -y, -z")
+    p.add_argument("--units", default="auto",
+                   help="auto (by a person's size: m, cm, mm or x100 for FBX files at 0.01), m, cm, mm, or a factor "
+                        "to metres (e.g. 0.0254 for inches)")
+    p.add_argument("--up", default="auto", help="up axis of the scan: auto, x, y, z, -x, -y, -z "
+                                                "(auto: -y for a depth-sensor cloud in camera coordinates)")
+    p.add_argument("--viewpoint", default="auto",
+                   help="camera of a one-view scan: auto (a PCD VIEWPOINT, or the origin of a cloud in camera "
+                        "coordinates), none, or x,y,z in scan units")
+    p.add_argument("--keep-props", action="store_true",
+                   help="do not look for floors, pedestals, chairs and stray objects (the scan is only the person)")
     p.add_argument("--no-normals", action="store_true", help="ignore the file's normals")
     p.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="hybrid",
                    help="the pose prior with per-joint corrections (default), the prior's latent alone "
@@ -44,19 +52,21 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..core.bundle import ModelBundle
     from ..core.codes import BodyCodes, save_codes
     from ..core.fit import FitConfig, fit
-    from ..core.scan_io import read_cloud
+    from ..core.scan_io import read_scan
     from .progress import bar
 
-    points, normals = read_cloud(args.scan)
+    scan = read_scan(args.scan)
     bundle = ModelBundle.load(args.checkpoint)
-    cfg = FitConfig(units=args.units, up_axis=args.up, pose_space=args.pose_space, seed=args.seed, threads=args.threads)
+    cfg = FitConfig(units=args.units, up_axis=args.up, pose_space=args.pose_space, seed=args.seed, threads=args.threads,
+                    viewpoint=args.viewpoint, remove_supports=not args.keep_props)
     with bar(100, "fitting", unit="%") as pbar:
         def progress(fraction: float, stage: str) -> None:
             pbar.n = int(100 * fraction)
             pbar.set_postfix(stage=stage, refresh=False)
             pbar.refresh()
 
-        res = fit(bundle, points, None if args.no_normals else normals, cfg, progress)
+        res = fit(bundle, scan.points, None if args.no_normals else scan.normals, cfg, progress, faces=scan.faces,
+                  viewpoint=scan.viewpoint)
     save_codes(args.out, BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent,
                                    theta=res.theta, root=res.root, source=f"fit:{Path(args.scan).name}"))
     if args.mesh:
@@ -66,19 +76,44 @@ def run_fit(args: argparse.Namespace) -> int:
     r = res.report
     if args.report:
         Path(args.report).write_text(json.dumps(r, indent=1))
-    flag = "  POOR FIT: check units, up axis and that the scan is one person" if r.get("poor_fit") else ""
-    print(f"D_s2m {r['d_s2m_m'] * 1000:.2f} mm (median {r['d_s2m_median_m'] * 1000:.2f} mm) over "
-          f"{r['input_points'] - r['dropped_nonfinite']} points ({r['dropped_nonfinite']} non-finite dropped, "
-          f"units {r['units']}), {r['seconds']:.1f} s; wrote {args.out}{flag}")
+    print(fit_text(r) + f"; wrote {args.out}")
     return 0
+
+
+def fit_text(r: dict) -> str:
+    """The fit report in a few lines: both distances, free space, plausibility, what was found."""
+    lines = [f"scan -> body: median {r['d_s2m_median_m'] * 1000:.1f} mm, mean {r['d_s2m_m'] * 1000:.1f} mm, "
+             f"90 % within {r['d_s2m_p90_m'] * 1000:.1f} mm ({r['used_points']} of {r['input_points']} points used, "
+             f"{r['dropped_nonfinite']} non-finite dropped)"]
+    if r.get("d_m2s_median_m") is not None:
+        where = "visible to the camera" if r["depth_view"] else "inside the scan's extent"
+        lines.append(f"body -> scan: median {r['d_m2s_median_m'] * 1000:.1f} mm, 90 % within "
+                     f"{r['d_m2s_p90_m'] * 1000:.1f} mm (body vertices {where})")
+    if "occluded_fraction" in r:
+        lines.append(f"free space: the body hides {100 * r['occluded_fraction']:.1f} % of the observed points")
+    if "outside_fraction" in r:
+        lines.append(f"free space: {100 * r['outside_fraction']:.1f} % of the body is outside the closed scan")
+    lines.append(f"plausibility: shape at {r['shape_radius_relative']:.2f} x the training bodies' radius, bones "
+                 f"symmetric within {100 * r['bone_asymmetry']:.1f} % - "
+                 + ("plausible" if r["plausible"] else "NOT plausible"))
+    found = [f"units {r['units']} (x{r['scale_to_m']:g} to metres)"]
+    if r["depth_view"]:
+        found.append("a depth view")
+    if r["supports"]["planes"]:
+        found.append(f"{len(r['supports']['planes'])} flat props ignored ({r['supports']['removed_points']} points)")
+    lines.append("found: " + ", ".join(found) + f"; {r['seconds']:.1f} s")
+    if r["poor_fit"]:
+        lines.append("POOR FIT: " + "; ".join(r["poor_fit_reasons"]) + ". Check --units, --up and that the scan is one person")
+    return "\n".join(lines)
 
 
 def run_track(args: argparse.Namespace) -> int:
     from ..core.bundle import ModelBundle
     from ..core.codes import load_codes
-    from ..core.fit import UNIT_SCALE, TrackConfig, track
+    from ..core.fit import TrackConfig, track
     from ..core.frames import project_pose_to_smpl, root_to_amass_trans
     from ..core.scan_io import read_cloud_folder
+    from ..core.scan_prep import UNIT_SCALE
     from .progress import bar
 
     clouds = read_cloud_folder(args.folder)

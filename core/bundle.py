@@ -88,6 +88,15 @@ class ModelBundle:
             joints = self.mean_joints
         return code, joints
 
+    def shape_space(self, components: int = 32):
+        """The PCA space of the training codes (:class:`~latenthuman.core.shape_space.ShapeSpace`), cached."""
+        from .shape_space import ShapeSpace
+
+        cache = self.__dict__.setdefault("_shape_spaces", {})
+        if components not in cache:
+            cache[components] = ShapeSpace(self.train_codes, components)
+        return cache[components]
+
     @property
     def mean_code(self) -> torch.Tensor:
         return self.train_codes.mean(0)

@@ -58,7 +58,9 @@ class ExtractConfig:
     dense: bool = False  #: evaluate every grid point (reference, slow)
     hierarchical_culling: bool = True  #: inherit candidate parts from the coarser level
     cull_margin_m: float | None = None  #: None: 4 / the model's SoftMin lambda (0.08 m at the paper's 50)
-    coarse_candidates: int = 6  #: K on the coarsest grid
+    #: K on the coarsest grid. Measured (tests/test_extract_bodies.py, codes 2-3x outside the training
+    #: ones): 6 lost a swollen part (0.84 mm Chamfer to every part), 10 gives 0.24 mm, at +12 % evaluations
+    coarse_candidates: int = 10
     #: coarsest-grid points farther than this from every part's capsule are evaluated on their nearest
     #: part only: they lie outside the body and only their sign and rough distance are used (to keep
     #: their cells out of the band); None evaluates them on coarse_candidates parts like the rest
@@ -293,40 +295,49 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
     their parent cell one level up (-1 where a part is dropped). SDFs are ~1-Lipschitz, so every
     evaluated parent corner c at distance d bounds the fine point x: f_j(x) >= f_j(c) - d and
     min_i f_i(x) <= min_i f_i(c) + d. A part whose best lower bound exceeds the best upper bound
-    of the minimum by ``margin`` cannot come within the margin of the minimum at x. A part
-    survives only if it is in the first evaluated parent's list and is not dropped. Points with
-    no evaluated parent are returned in ``missing`` (for capsule candidates)."""
-    first = torch.full((len(idx),), -1, dtype=torch.int64)
-    lower = torch.full((len(idx), num_parts + 1), -float("inf"))  # the last column collects -1 slots
-    upper = torch.full((len(idx), 1), float("inf"))
-    first = torch.full((len(idx),), -1, dtype=torch.int64)
-    seen = torch.zeros(len(idx), dtype=torch.bool)
+    of the minimum by ``margin`` cannot come within the margin of the minimum at x.
+
+    The candidates are the *union* of the evaluated parents' lists less the dropped parts, nearest
+    (lowest bound) first, and always include the part that gives the best upper bound. (Taking
+    only the first parent's list, as before, let a point keep no part at all when the parts that
+    prove its list distant were evaluated at another parent: its value became +inf and marching
+    cubes returned NaN vertices, for bodies far from the training shapes.) Points with no
+    evaluated parent are returned in ``missing`` (for capsule candidates)."""
+    m = len(idx)
+    lower = torch.full((m, num_parts + 1), -float("inf"))  # the last column collects -1 slots
+    upper = torch.full((m,), float("inf"))
+    best = torch.zeros(m, dtype=torch.int64)  # the part whose value gives ``upper``
+    member = torch.zeros(m, num_parts + 1, dtype=torch.bool)
+    seen = torch.zeros(m, dtype=torch.bool)
     shape = torch.tensor(rows_prev.shape)
-    for off in ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)):
+    for off in np.ndindex(2, 2, 2):
         parent = torch.minimum((idx + torch.tensor(off)) // 2, shape - 1)
         r = rows_prev[parent[:, 0], parent[:, 1], parent[:, 2]]
-        has = r >= 0
-        if not has.any():
+        sel = (r >= 0).nonzero()[:, 0]
+        if not len(sel):
             continue
-        sel = has.nonzero()[:, 0]
         pp, pv = parts_prev[r[sel]], vals_prev[r[sel]]
-        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()[:, None]
+        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()
         slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
+        finite = torch.isfinite(pv)
         # only evaluated values bound a part (an absent part was dropped at c with no slack left)
         low = torch.full((len(sel), num_parts + 1), -float("inf")).scatter_(
-            1, slot, torch.where(torch.isfinite(pv), pv - dist, torch.full_like(pv, -float("inf"))))
+            1, slot, torch.where(finite, pv - dist[:, None], torch.full_like(pv, -float("inf"))))
         lower[sel] = torch.maximum(lower[sel], low)
-        upper[sel] = torch.minimum(upper[sel], pv.min(dim=1, keepdim=True).values + dist)
-        take = sel[first[sel] < 0]
-        first[take] = r[take]
+        vmin, arg = pv.min(dim=1)
+        up = vmin + dist
+        better = up < upper[sel]
+        upper[sel] = torch.where(better, up, upper[sel])
+        best[sel] = torch.where(better, pp.gather(1, arg[:, None])[:, 0], best[sel])
+        member[sel] |= torch.zeros(len(sel), num_parts + 1, dtype=torch.bool).scatter_(1, slot, finite)
         seen[sel] = True
-    dropped = lower > upper + margin
-    missing = ~seen
-    row = first.clamp_min(0)
-    pp = parts_prev[row]
-    slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
-    keep = ~dropped.gather(1, slot) & (pp >= 0)
-    return torch.where(keep, pp, torch.full_like(pp, -1)), missing
+    keep = member[:, :num_parts] & ~(lower[:, :num_parts] > upper[:, None] + margin)
+    keep[seen.nonzero()[:, 0], best[seen]] = True
+    width = max(int(keep.sum(1).max()), 1) if m else 1
+    key = torch.where(keep, lower[:, :num_parts], torch.full_like(lower[:, :num_parts], float("inf")))
+    order = key.topk(width, dim=1, largest=False).indices
+    parts = torch.where(keep.gather(1, order), order, torch.full_like(order, -1))
+    return parts, ~seen
 
 
 def _components(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray, fraction: float):

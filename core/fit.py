@@ -28,6 +28,16 @@ from .errors import LatentHumanError, UserInputError
 from .model import bone_segments, candidate_parts
 from .poses import casual_apose
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
+from .scan_prep import (
+    PreparedScan,
+    detect_scale,
+    free_space_points,
+    remove_supports,
+    robust_extent,
+    sensor_viewpoint,
+    surface_samples,
+)
+from .shape_space import bone_asymmetry, plausibility
 
 
 class FitCancelled(LatentHumanError):
@@ -67,9 +77,37 @@ class FitConfig:
     #: found), hybrid 3.2 mm
     pose_space: str = "hybrid"
     residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
+    #: "pca" (default): the shape code moves in the PCA space of the training codes (core.shape_space)
+    #: under a Gaussian prior and a Mahalanobis bound; "free": the 64-d code itself (the paper's L2 only)
+    shape_space: str = "pca"
+    shape_components: int = 32
+    shape_lr_scale: float = 5.0  #: the PCA coordinates' learning rate relative to lr (they are in std units)
+    #: the fitted shape may reach this multiple of the training codes' largest Mahalanobis radius
+    shape_bound: float = 1.25
+    symmetry_weight: float = 1.0  #: left/right bone lengths kept equal (squared relative difference)
+    #: scan points *outside* the body (clothing, hair, noise) pull with this weight through a
+    #: redescending (Geman-McClure) loss; points inside the body push with 1 (Cauchy): the body
+    #: settles inside loose clothes instead of swelling to fill them
+    outside_weight: float = 1.0
+    #: free space (core.scan_prep.free_space_points: camera rays of a depth view, the outside of a
+    #: closed scan) where the body's SDF must be positive
+    #: measured on upper-body depth views: weight 1 left 5.1 % of the observed points hidden by the body, 4 passes 5 %
+    free_space_weight: float = 4.0
+    free_space_points: int = 4000
+    #: when the up direction is known (given, or a depth camera's), the body's root may lean this far
+    #: from it freely; beyond, a penalty (measured on upper-body depth views: 30 degrees and weight 1 let
+    #: the body lean 34 degrees, 15 and 1 roll 20)
+    upright_deg: float = 10.0
+    upright_weight: float = 10.0
+    remove_supports: bool = True  #: find and ignore floors, pedestals, chairs (core.scan_prep.remove_supports)
+    viewpoint: str = "auto"  #: "auto" (a PCD VIEWPOINT or a sensor-space cloud), "none", or "x,y,z" in scan units
     seed: int = 0
     threads: int = 0
-    poor_fit_m: float = 0.01  #: D_s2m above this flags the fit as poor
+    poor_fit_m: float = 0.01  #: a median scan-to-body distance above this flags the fit as poor
+    #: a depth view whose observed points the body hides (more than 1 cm in front of them) beyond this fraction is poor
+    poor_occluded_fraction: float = 0.05
+    #: a closed scan with more than this fraction of the body surface outside it (by 1 cm) is poor
+    poor_outside_fraction: float = 0.05
     mesh_resolution: int = 128
 
 
@@ -120,11 +158,11 @@ class FitResult:
     residuals_m: np.ndarray | None = None  #: per input point (after NaN removal), scan -> model
 
 
-UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
-
-
-def prepare_points(points: np.ndarray, normals: np.ndarray | None, units: str, max_points: int, seed: int):
-    """Drop NaN/inf points, detect or apply units, subsample. Returns (points_m, normals, info)."""
+def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig, faces: np.ndarray | None = None,
+                 viewpoint: np.ndarray | None = None) -> PreparedScan:
+    """The fit's view of a scan (core.scan_prep): finite points, scaled to metres by human size,
+    mesh scans sampled by area, the camera of a depth view, floors and props removed,
+    subsampled to ``cfg.max_points``. ``faces`` (F, 3) when ``points`` are a mesh's vertices."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise UserInputError(f"points must be (N, 3), got {pts.shape}")
@@ -135,39 +173,66 @@ def prepare_points(points: np.ndarray, normals: np.ndarray | None, units: str, m
             raise UserInputError("normals must have the shape of the points")
         finite &= np.isfinite(normals).all(1)
     dropped = int((~finite).sum())
-    pts = pts[finite]
-    normals = None if normals is None else normals[finite]
-    if len(pts) < 100:
-        raise UserInputError(f"the cloud has {len(pts)} valid points; at least 100 are needed")
-    lo, hi = np.percentile(pts, [5, 95], axis=0)  # robust to outliers
-    extent = float((hi - lo).max()) * 1.15
-    if units == "auto":
-        units = "mm" if extent > 300 else "cm" if extent > 3.5 else "m"
-    if units not in UNIT_SCALE:
-        raise UserInputError(f"unknown units {units!r}; use auto, m, cm or mm")
-    scale = UNIT_SCALE[units]
-    pts = pts * scale
-    lo, hi = np.percentile(pts, [5, 95], axis=0)
-    ext_sorted = np.sort((hi - lo) * 1.15)
-    if ext_sorted[-1] < 0.15 or ext_sorted[-1] > 3.0:
-        raise UserInputError(f"the cloud is {ext_sorted[-1]:.2f} m across in {units}; a body is 0.5-2.5 m. "
-                             "Set the units explicitly")
-    if ext_sorted[0] < 0.01 * ext_sorted[-1]:
+    if finite.sum() < 100:
+        raise UserInputError(f"the cloud has {int(finite.sum())} valid points; at least 100 are needed")
+    scale, units = detect_scale(pts[finite], cfg.units)
+    vertices = np.where(finite[:, None], pts, np.nan) * scale  # every input row, for the per-vertex residuals
+    extent = np.sort(robust_extent(vertices[finite]))
+    if extent[-1] < 0.15 or extent[-1] > 3.0:
+        raise UserInputError(f"the cloud is {extent[-1]:.2f} m across in {units}; a body is 0.3-2.5 m. "
+                             "Set the units (or a factor to metres) explicitly")
+    if extent[0] < 0.01 * extent[-1]:
         raise UserInputError("the cloud is flat or degenerate (all points on a line or plane)")
-    rng = np.random.default_rng(seed)
-    if len(pts) > max_points:
-        keep = rng.choice(len(pts), max_points, replace=False)
-        pts_s = pts[keep]
-        normals_s = None if normals is None else normals[keep]
+    closed_mesh = None
+    if faces is not None and len(faces):
+        faces = np.asarray(faces, dtype=np.int64)
+        if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(pts):
+            raise UserInputError("faces must be (F, 3) indices of the points")
+        good = finite[faces].all(1)
+        cloud, cloud_n, closed = surface_samples(np.nan_to_num(vertices), faces[good], max(2 * cfg.max_points, 20_000),
+                                                 cfg.seed)
+        closed_mesh = (np.nan_to_num(vertices), faces[good]) if closed and good.all() else None
     else:
-        pts_s, normals_s = pts, normals
-    if normals_s is not None:
-        normals_s = normals_s / np.linalg.norm(normals_s, axis=1, keepdims=True).clip(1e-12)
-    info = {"input_points": int(len(finite)), "dropped_nonfinite": dropped, "units": units, "used_points": len(pts_s)}
-    return pts_s, pts, normals_s, scale, info
+        cloud, cloud_n = vertices[finite], None if normals is None else normals[finite]
+    vp_given = None
+    if viewpoint is not None:
+        vp_given = np.asarray(viewpoint, dtype=np.float64).copy()
+        vp_given[:3] *= scale
+    cam, up_hint = (None, None) if cfg.viewpoint == "none" else sensor_viewpoint(cloud, vp_given)
+    if cfg.viewpoint not in ("auto", "none"):
+        try:
+            cam = np.array([float(v) for v in cfg.viewpoint.split(",")]) * scale
+            assert cam.shape == (3,)
+        except (ValueError, AssertionError):
+            raise UserInputError(f"viewpoint {cfg.viewpoint!r}: give auto, none or x,y,z") from None
+    removal = {"planes": [], "removed_points": 0, "removed_clusters": 0}
+    if cfg.remove_supports:
+        keep, removal = remove_supports(cloud, cfg.seed)
+        if keep.sum() < 100:
+            raise UserInputError("after removing the floor and props fewer than 100 points are left; "
+                                 "turn off prop removal if the scan is only the person")
+        cloud = cloud[keep]
+        cloud_n = None if cloud_n is None else cloud_n[keep]
+    rng = np.random.default_rng(cfg.seed)
+    if len(cloud) > cfg.max_points:
+        sel = rng.choice(len(cloud), cfg.max_points, replace=False)
+        pts_s, nrm_s = cloud[sel], None if cloud_n is None else cloud_n[sel]
+    else:
+        pts_s, nrm_s = cloud, cloud_n
+    if nrm_s is not None:
+        nrm_s = nrm_s / np.linalg.norm(nrm_s, axis=1, keepdims=True).clip(1e-12)
+    info = {"input_points": int(len(finite)), "dropped_nonfinite": dropped, "units": units, "scale_to_m": scale,
+            "used_points": len(pts_s), "mesh_scan": faces is not None and len(faces) > 0,
+            "closed_scan": closed_mesh is not None, "depth_view": cam is not None, "supports": removal}
+    return PreparedScan(points=pts_s, all_points=cloud, normals=nrm_s, scale_to_m=scale, units=units, viewpoint=cam,
+                        up_hint=up_hint, closed_mesh=closed_mesh,
+                        info={**info, "_vertices": vertices, "planes": removal["planes"]})
 
 
-def _up_candidates(points: np.ndarray, up_axis: str) -> list[np.ndarray]:
+def _up_candidates(points: np.ndarray, up_axis: str, up_hint: np.ndarray | None = None) -> list[np.ndarray]:
+    """Up directions to try: the given axis; else the camera's up of a depth view; else both
+    ways along the cloud's major axis, or along each principal axis when the cloud is compact
+    (a bust or a crouch: its longest side need not be its height)."""
     axes = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}
     if up_axis != "auto":
         sign = -1.0 if up_axis.startswith("-") else 1.0
@@ -175,11 +240,14 @@ def _up_candidates(points: np.ndarray, up_axis: str) -> list[np.ndarray]:
         if key not in axes:
             raise UserInputError(f"unknown up axis {up_axis!r}; use auto, x, y, z, -x, -y or -z")
         return [sign * np.array(axes[key], dtype=np.float64)]
+    if up_hint is not None:
+        return [np.asarray(up_hint, dtype=np.float64) / np.linalg.norm(up_hint)]
     c = _inliers(points)
     c = c - c.mean(0)
-    _, _, vt = np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)
-    major = vt[0]
-    return [major, -major]
+    _, sv, vt = np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)
+    if sv[0] >= 1.5 * sv[1]:
+        return [vt[0], -vt[0]]
+    return [sign * vt[i] for i in range(3) for sign in (1.0, -1.0)]
 
 
 def _inliers(points: np.ndarray) -> np.ndarray:
@@ -190,12 +258,12 @@ def _inliers(points: np.ndarray) -> np.ndarray:
     return points[keep] if keep.sum() >= 50 else points
 
 
-def _orientations(points: np.ndarray, up_axis: str, headings: int) -> list[np.ndarray]:
+def _orientations(points: np.ndarray, up_axis: str, headings: int, up_hint: np.ndarray | None = None) -> list[np.ndarray]:
     """Root orientations (axis-angle) for every up candidate x ``headings`` turns about it."""
     from scipy.spatial.transform import Rotation
 
     out = []
-    for up in _up_candidates(points, up_axis):
+    for up in _up_candidates(points, up_axis, up_hint):
         r_up = _rotation_taking_z_to(up)
         for h in range(headings):
             r = r_up @ Rotation.from_rotvec([0, 0, 2 * math.pi * h / headings]).as_matrix()
@@ -218,8 +286,10 @@ class _Body(torch.nn.Module):
     """The optimisable body: latents (or 6D rotations), orientation, translation."""
 
     def __init__(self, bundle: ModelBundle, pose_space: str, orient: np.ndarray, trans: np.ndarray,
-                 theta0: torch.Tensor, shape_code: torch.Tensor, joint_latent: torch.Tensor) -> None:
+                 theta0: torch.Tensor, shape_code: torch.Tensor, joint_latent: torch.Tensor, space=None) -> None:
         super().__init__()
+        self.space = space  #: a ShapeSpace: the shape moves by its PCA coordinates (None: the code itself)
+        self.up: torch.Tensor | None = None  #: the known up direction (the upright prior), if any
         self.bundle = bundle
         self.pose_prior, self.joint_prior = bundle.require_priors()
         if pose_space not in ("latent", "direct", "hybrid"):
@@ -233,8 +303,16 @@ class _Body(torch.nn.Module):
         self.orient = torch.nn.Parameter(torch.as_tensor(orient, dtype=torch.float32).clone())
         self.trans = torch.nn.Parameter(torch.as_tensor(trans, dtype=torch.float32).clone())
         self.z_shape = torch.nn.Parameter(shape_code.clone().float())
+        self.shape_coeffs = torch.nn.Parameter(
+            space.coefficients(shape_code).float() if space is not None else torch.zeros(0))
         self.z_joint = torch.nn.Parameter(joint_latent.clone().float())
         self.mean_code = bundle.mean_code.float()
+
+    def shape_code(self) -> torch.Tensor:
+        return self.space.code(self.shape_coeffs) if self.space is not None else self.z_shape
+
+    def shape_params(self) -> list[torch.nn.Parameter]:
+        return [self.shape_coeffs] if self.space is not None else [self.z_shape]
 
     def theta(self) -> torch.Tensor:
         if self.pose_space == "latent":
@@ -253,8 +331,8 @@ class _Body(torch.nn.Module):
         return {"latent": [self.z_pose], "hybrid": [self.z_pose, self.residual], "direct": [self.rot6d]}[self.pose_space]
 
 
-def _data_loss(bundle: ModelBundle, body: _Body, pts: torch.Tensor, nrm: torch.Tensor | None, scale: float,
-               normal_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+def _posed(bundle: ModelBundle, body: _Body):
+    """(theta, joints, skeleton, pose features, posed capsule segments) of the body as it is now."""
     model = bundle.sdf
     theta, joints = body.theta(), body.joints()
     skel, feat = model.pose(theta[None], joints[None], body.trans[None])
@@ -263,17 +341,43 @@ def _data_loss(bundle: ModelBundle, body: _Body, pts: torch.Tensor, nrm: torch.T
         rot, tr = skel.bone_transforms[0, :, :3, :3], skel.bone_transforms[0, :, :3, 3]
         ps = (rot @ start[0, :, :, None]).squeeze(-1) + tr
         pe = (rot @ end[0, :, :, None]).squeeze(-1) + tr
+    return joints, skel, feat, ps, pe
+
+
+def _body_sdf(bundle: ModelBundle, body: _Body, posed, pts: torch.Tensor, need_grad: bool = False):
+    model = bundle.sdf
+    joints, skel, feat, ps, pe = posed
+    with torch.no_grad():
         parts = candidate_parts(pts, ps, pe, model.part_radius, model.cfg.candidates)
-    need_grad = nrm is not None and normal_weight > 0
-    s, g = model.part_sdf(pts, torch.zeros(len(pts), dtype=torch.long), parts, body.z_shape[None], joints[None],
+    s, g = model.part_sdf(pts, torch.zeros(len(pts), dtype=torch.long), parts, body.shape_code()[None], joints[None],
                           skel.bone_transforms, feat, need_grad=need_grad)
     blend, w = model.blend(s)
-    loss = torch.log1p((blend / scale) ** 2).mean()
+    return blend, w, g
+
+
+def _data_loss(bundle: ModelBundle, body: _Body, pts: torch.Tensor, nrm: torch.Tensor | None, scale: float,
+               normal_weight: float, outside_weight: float = 1.0, free: torch.Tensor | None = None,
+               free_weight: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The paper's manifold term made robust at ``scale``, on the scan points: points inside the
+    body push (Cauchy), points outside pull with ``outside_weight`` through a redescending loss. With
+    ``free`` points (known free space), the body's SDF there must be positive (a hinge through
+    the same robust loss). With normals, the normal term aligns the SDF gradient with them."""
+    posed = _posed(bundle, body)
+    need_grad = nrm is not None and normal_weight > 0
+    blend, w, g = _body_sdf(bundle, body, posed, pts, need_grad)
+    x2 = (blend / scale) ** 2
+    # inside the body (the body bulges out of the scan): Cauchy; outside (clothing, hair, a loose
+    # dress): Geman-McClure, whose pull vanishes with distance (~ 1/r^3), so a skirt 20 cm away
+    # does not drag the legs out while a tight sleeve still holds the arm
+    loss = torch.where(blend.detach() > 0, outside_weight * x2 / (1 + x2), torch.log1p(x2)).mean()
     if need_grad:
         grad = (w[..., None] * g).sum(1)
         cos = torch.nn.functional.cosine_similarity(grad, nrm, dim=-1)
         near = (blend.detach().abs() < 2 * scale).float()
         loss = loss + normal_weight * ((1 - cos) * near).mean() / scale * 0.01
+    if free is not None and len(free) and free_weight > 0:
+        s_free, _, _ = _body_sdf(bundle, body, posed, free)
+        loss = loss + free_weight * torch.log1p((torch.relu(0.002 - s_free) / scale) ** 2).mean()
     return loss, blend.detach()
 
 
@@ -286,18 +390,32 @@ def annealed_scale(step: int, steps: int, fine: float, coarse: float) -> float:
 
 
 def decay_lr(opt: torch.optim.Optimizer, lr: float, final: float, step: int, steps: int) -> None:
-    """Set the learning rate of ``step`` of ``steps``: geometric from ``lr`` to ``lr * final``."""
+    """Set the learning rate of ``step`` of ``steps``: geometric from ``lr`` to ``lr * final``
+    (times a parameter group's own ``scale``, when it has one)."""
     for group in opt.param_groups:
-        group["lr"] = lr * final ** (step / max(1, steps - 1))
+        group["lr"] = group.get("scale", 1.0) * lr * final ** (step / max(1, steps - 1))
 
 
 def _priors(body: _Body, cfg) -> torch.Tensor:
     out = cfg.pose_prior_weight * (body.z_pose**2).sum() if body.pose_space != "direct" else body.z_pose.sum() * 0
     if body.pose_space == "hybrid":
         out = out + cfg.residual_weight * (body.residual**2).sum()
-    if hasattr(cfg, "shape_prior_weight"):
-        out = out + cfg.shape_prior_weight * ((body.z_shape - body.mean_code) ** 2).sum()
+    if isinstance(cfg, FitConfig):
+        if body.space is not None:
+            # the Gaussian prior of the PCA coordinates (||c||^2 ~ components for a training body) and
+            # a wall at the Mahalanobis bound
+            c = body.shape_coeffs
+            bound = cfg.shape_bound * body.space.train_radius
+            out = out + cfg.shape_prior_weight * (c**2).sum() + 10.0 * torch.relu(c.norm() - bound) ** 2
+        else:
+            out = out + cfg.shape_prior_weight * ((body.z_shape - body.mean_code) ** 2).sum()
         out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()
+        if cfg.symmetry_weight:
+            out = out + cfg.symmetry_weight * (bone_asymmetry(body.joints()) ** 2).sum()
+        if body.up is not None and cfg.upright_weight:
+            body_up = axis_angle_to_matrix(body.orient)[:, 2]
+            angle = torch.acos((body_up @ body.up).clamp(-1 + 1e-6, 1 - 1e-6))
+            out = out + cfg.upright_weight * torch.relu(angle - math.radians(cfg.upright_deg)) ** 2
     return out
 
 
@@ -315,20 +433,21 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     """Initial poses for bodies in arbitrary poses (FitConfig.pose_search; the paper starts every
     fit from the casual A-pose, section 4.4, which fails for a crouch or a raised leg).
 
-    Candidates: the casual A-pose plus ``samples`` poses drawn from the pose prior (section 3.3),
+    Candidates: the casual A-pose, the key poses (seated, crouching: core.poses.key_poses) and
+    ``samples`` poses drawn from the pose prior (section 3.3),
     under every given root orientation, each translated so that its skeleton's volume centre sits
     on the cloud's centroid. Score (cheap: the mean skeleton's bone capsules, no network):
     scan points outside every capsule (a robust one-sided distance) plus capsules with no scan
     point near them (what is not covered). Returns the ``keep`` best (theta (24, 3), root (3,)),
     best first, for a short SDF refinement each."""
-    from .poses import casual_apose
+    from .poses import casual_apose, key_poses
 
     pose_prior, _ = bundle.require_priors()
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         z = torch.randn(samples, pose_prior.cfg.latent, generator=g)
         bank = pose_prior.decode(z).float()  # (P, 24, 3), root orientation zero
-        bank = torch.cat([casual_apose().float().reshape(1, 24, 3), bank])
+        bank = torch.cat([casual_apose().float().reshape(1, 24, 3), key_poses().float(), bank])
         R = torch.from_numpy(np.stack(orients)).float()  # (O, 3)
         theta = bank[None].repeat(len(R), 1, 1, 1)
         theta[:, :, 0] = R[:, None]
@@ -441,21 +560,37 @@ def fit(
     cfg: FitConfig | None = None,
     progress: Callable[[float, str], bool | None] | None = None,
     extract_mesh: bool = True,
+    faces: np.ndarray | None = None,
+    viewpoint: np.ndarray | None = None,
 ) -> FitResult:
-    """Fit a body to a point cloud. ``progress(fraction, stage)`` may return True to cancel."""
+    """Fit a body to a scan: a point cloud, or a mesh's vertices with its ``faces`` (sampled by
+    area; a closed mesh also gives free space). ``viewpoint``: a depth camera's pose (a PCD
+    VIEWPOINT, in scan units). ``progress(fraction, stage)`` may return True to cancel."""
     cfg = cfg or FitConfig()
+    if cfg.shape_space not in ("pca", "free"):
+        raise UserInputError(f"unknown shape space {cfg.shape_space!r}; use pca or free")
     t0 = time.perf_counter()
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    pts_np, pts_all, nrm_np, scale, info = prepare_points(points, normals, cfg.units, cfg.max_points, cfg.seed)
+    prep = prepare_scan(points, normals, cfg, faces, viewpoint)
+    vertices = prep.info.pop("_vertices")
+    info = {k: v for k, v in prep.info.items() if k != "planes"}
+    pts_np, scale = prep.points, prep.scale_to_m
     pts = torch.from_numpy(pts_np).float()
-    nrm = None if nrm_np is None else torch.from_numpy(nrm_np).float()
+    # the normal term uses the file's own normals; a mesh's area samples carry face normals only for
+    # the free space (measured: the normal term costs 50 % more per step for no gain in D_s2m there)
+    nrm = None if prep.normals is None or info["mesh_scan"] else torch.from_numpy(prep.normals).float()
+    free_np = free_space_points(prep, cfg.free_space_points, np.random.default_rng(cfg.seed + 3))
+    free = torch.from_numpy(free_np).float() if len(free_np) and cfg.free_space_weight > 0 else None
+    info["free_space_points"] = 0 if free is None else len(free)
     g = torch.Generator().manual_seed(cfg.seed)
     pose_prior, joint_prior = bundle.require_priors()
+    space = bundle.shape_space(cfg.shape_components) if cfg.shape_space == "pca" else None
     with torch.no_grad():
         z_joint0 = joint_prior.encode(bundle.mean_joints[None].float())[0][0]
     apose = casual_apose().float()
-    total = len(_up_candidates(pts_np, cfg.up_axis)) * cfg.headings * cfg.align_steps + cfg.pose_steps + \
+    ups = _up_candidates(pts_np, cfg.up_axis, prep.up_hint)
+    total = len(ups) * cfg.headings * cfg.align_steps + cfg.pose_steps + \
         cfg.shape_steps + cfg.joint_steps + ((cfg.search_keep + 1) * cfg.search_steps if cfg.pose_search else 0)
     done = [0]
 
@@ -464,19 +599,24 @@ def fit(
         if progress and done[0] % 5 == 0 and progress(done[0] / total, stage):
             raise FitCancelled("fitting cancelled")
 
-    def batch(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def batch(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         i = torch.randint(len(pts), (min(cfg.batch_points, len(pts)),), generator=gen)
-        return pts[i], None if nrm is None else nrm[i]
+        f = None if free is None else free[torch.randint(len(free), (min(cfg.batch_points // 2, len(free)),),
+                                                         generator=gen)]
+        return pts[i], None if nrm is None else nrm[i], f
 
     def run(body: _Body, params: list, steps: int, stage: str, normals_on: bool = True,
             gen: torch.Generator | None = None, decay: float = 1.0) -> float:
-        opt = torch.optim.Adam(params, lr=cfg.lr)
+        shape = {id(p) for p in body.shape_params()} if body.space is not None else set()
+        groups = [{"params": [p], "scale": cfg.shape_lr_scale if id(p) in shape else 1.0} for p in params]
+        opt = torch.optim.Adam(groups, lr=cfg.lr)
         last = 0.0
         for i in range(steps):
             decay_lr(opt, cfg.lr, decay, i, steps)
-            p, n = batch(gen or g)
+            p, n, f = batch(gen or g)
             scale = annealed_scale(i, steps, cfg.robust_scale_m, cfg.coarse_scale_m)
-            loss, _ = _data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight)
+            loss, _ = _data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight,
+                                 cfg.outside_weight, f, cfg.free_space_weight)
             loss = loss + _priors(body, cfg)
             opt.zero_grad()
             loss.backward()
@@ -485,28 +625,46 @@ def fit(
             tick(stage)
         return last
 
-    # (1) global alignment: both up directions x several headings, A-pose, mean shape
+    known_up = None
+    if cfg.up_axis != "auto" or prep.up_hint is not None:
+        known_up = torch.from_numpy(ups[0]).float()
+
+    def new_body(orient, trans, theta0) -> _Body:
+        b = _Body(bundle, cfg.pose_space, orient, trans, theta0, bundle.mean_code, z_joint0, space)
+        b.up = known_up
+        return b
+
+    # (1) global alignment: the up candidates x several headings, A-pose, mean shape; a partial scan
+    # (shorter than 1.1 m: a bust, an upper-body view) is also tried with the body's head at its top
     centroid = _inliers(pts_np).mean(0)
+    partial = float(robust_extent(pts_np).max()) < 1.1
+    if partial:
+        total += len(ups) * cfg.headings * cfg.align_steps
     best = None
-    for orient in _orientations(pts_np, cfg.up_axis, cfg.headings):
-        body = _Body(bundle, cfg.pose_space, orient, centroid, apose, bundle.mean_code, z_joint0)
-        loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
-        if best is None or loss < best[0]:
-            best = (loss, body)
+    for orient in _orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
+        starts = [centroid]
+        if partial:
+            up = axis_angle_to_matrix(torch.as_tensor(orient, dtype=torch.float32)).numpy()[:, 2]
+            starts.append(_head_at_top(bundle, pts_np, up, centroid))
+        for start in starts:
+            body = new_body(orient, start, apose)
+            loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
+            if best is None or loss < best[0]:
+                best = (loss, body)
     body = aligned = best[1]
     initial_pose = "A-pose"
-    if cfg.pose_search:
+    # the search places whole skeletons by the cloud's centroid: meaningless for a bust or an upper body
+    if cfg.pose_search and not partial:
         search_gen = torch.Generator().manual_seed(cfg.seed + 7919)
         # a fair race: the aligned A-pose gets the same short pose refinement as each candidate
         best = (run(aligned, [*aligned.pose_params(), aligned.orient, aligned.trans], cfg.search_steps, "pose search",
                     gen=search_gen), aligned)
         # (1b) arbitrary poses: skeleton-level search over prior samples x orientations, then a
         # short SDF refinement of the best few; kept only if it beats the aligned A-pose
-        orients = _orientations(pts_np, cfg.up_axis, cfg.search_headings)
+        orients = _orientations(pts_np, cfg.up_axis, cfg.search_headings, prep.up_hint)
         for theta0, root0 in pose_search(bundle, pts_np, orients, centroid, cfg.search_samples, cfg.search_keep,
                                          cfg.seed):
-            cand = _Body(bundle, cfg.pose_space, theta0[0], root0, torch.from_numpy(theta0).float(), bundle.mean_code,
-                         z_joint0)
+            cand = new_body(theta0[0], root0, torch.from_numpy(theta0).float())
             loss = run(cand, [*cand.pose_params(), cand.orient, cand.trans], cfg.search_steps, "pose search",
                        gen=search_gen)  # its own batches: a rejected search leaves the fit as it was
             if loss < best[0] * (cfg.search_margin if best[1] is aligned else 1.0):
@@ -516,32 +674,62 @@ def fit(
         body = best[1]
     # (2) pose, (3) shape, (4) jointly
     run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose", decay=cfg.lr_final)
-    run(body, [body.z_shape, body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final)
-    run(body, [*body.pose_params(), body.orient, body.trans, body.z_shape, body.z_joint], cfg.joint_steps, "joint",
-        decay=cfg.lr_final)
+    run(body, [*body.shape_params(), body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final)
+    run(body, [*body.pose_params(), body.orient, body.trans, *body.shape_params(), body.z_joint], cfg.joint_steps,
+        "joint", decay=cfg.lr_final)
     with torch.no_grad():
-        theta, joints = body.theta(), body.joints()
-    result = FitResult(shape_code=body.z_shape.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),
+        theta, joints, code = body.theta(), body.joints(), body.shape_code()
+    result = FitResult(shape_code=code.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),
                        joints=joints.numpy().copy(), theta=theta.numpy().copy(), root=body.trans.detach().numpy().copy(),
                        scale_to_m=scale)
     fit_seconds = time.perf_counter() - t0
-    report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space,
+    report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space, "shape_space": cfg.shape_space,
               "initial_pose": initial_pose}
+    report.update(plausibility(bundle.shape_space(cfg.shape_components), result.shape_code, result.joints,
+                               cfg.shape_bound * 1.02))
     if extract_mesh:
         from .extract import ExtractConfig, extract
-        from .metrics import point_to_mesh_distance
+        from .fit_quality import fit_quality
 
         mesh = extract(bundle.sdf, result.shape_code, result.joints, result.theta, result.root,
                        cfg=ExtractConfig(resolution=cfg.mesh_resolution, largest_component=False,
                                          min_component_fraction=0.02))
-        res = point_to_mesh_distance(pts_all, mesh.vertices, mesh.faces)
-        result.mesh, result.residuals_m = mesh, res
-        report.update(d_s2m_m=float(res.mean()), d_s2m_median_m=float(np.median(res)),
-                      d_s2m_p90_m=float(np.quantile(res, 0.9)))
-        report["poor_fit"] = bool(report["d_s2m_m"] > cfg.poor_fit_m)
+        result.mesh = mesh
+        quality, result.residuals_m = fit_quality(bundle, result, prep, vertices)
+        report.update(quality)
+        report["up_axis"] = (_up_of(result.theta)).round(3).tolist()
+        reasons = []
+        if report["d_s2m_median_m"] > cfg.poor_fit_m:
+            reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
+        if report.get("occluded_fraction", 0.0) > cfg.poor_occluded_fraction:
+            reasons.append(f"the body hides {100 * report['occluded_fraction']:.0f} % of what the camera saw")
+        if report.get("outside_fraction", 0.0) > cfg.poor_outside_fraction:
+            reasons.append(f"{100 * report['outside_fraction']:.0f} % of the body is outside the scan")
+        if not report["plausible"]:
+            reasons.append("the body is not a plausible person (shape outside the learnt space or asymmetric bones)")
+        report["poor_fit"] = bool(reasons)
+        report["poor_fit_reasons"] = reasons
     report["seconds"] = time.perf_counter() - t0
     result.report = report
     return result
+
+
+def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:
+    """The root position that puts the mean A-pose body's head top at the cloud's top along ``up``
+    (horizontally at the centroid)."""
+    from .kinematics import forward_kinematics
+
+    with torch.no_grad():
+        joints = forward_kinematics(casual_apose().float()[None], bundle.mean_joints.float()[None]).joints[0]
+    head_above_root = float(joints[15, 2] - joints[0, 2]) + 0.12  # the head joint to the crown, roughly
+    top = float(np.quantile(points @ up, 0.995))
+    return centroid + up * (top - head_above_root - float(centroid @ up))
+
+
+def _up_of(theta: np.ndarray) -> np.ndarray:
+    """The fitted body's up direction in the scan's frame (its root rotation applied to +Z)."""
+    r = axis_angle_to_matrix(torch.as_tensor(theta[0], dtype=torch.float64)).numpy()
+    return r @ np.array([0.0, 0.0, 1.0])
 
 
 def track(

@@ -88,6 +88,22 @@ def casual_apose(rng: np.random.Generator | None = None, jitter: float = 0.0) ->
     return torch.from_numpy(Rotation.from_euler("XYZ", euler).as_rotvec())
 
 
+def key_poses() -> torch.Tensor:
+    """(K, 24, 3) poses a scan often shows that random prior samples rarely give: seated on a
+    chair (hands on the thighs or in the lap), seated on a low stool, and a deep crouch. The
+    fit's pose search (core.fit.pose_search) tries them beside the A-pose and the prior's samples."""
+    out = []
+    for hip, knee, shoulder, elbow in ((1.45, 1.5, 0.6, 0.9), (1.5, 1.6, 0.9, 1.6), (1.9, 2.2, 0.5, 0.4)):
+        euler = np.zeros((NUM_JOINTS, 3))
+        for side, s in (("left", 1.0), ("right", -1.0)):
+            euler[JOINT_INDEX[f"{side}_hip"]] = (-hip, -s * 0.1, 0.0)
+            euler[JOINT_INDEX[f"{side}_knee"]] = (knee, 0.0, 0.0)
+            euler[JOINT_INDEX[f"{side}_shoulder"]] = (0.0, s * 1.2, -s * shoulder)
+            euler[JOINT_INDEX[f"{side}_elbow"]] = (0.0, 0.0, -s * elbow)
+        out.append(Rotation.from_euler("XYZ", euler).as_rotvec())
+    return torch.from_numpy(np.stack(out))
+
+
 def smooth_motion(frames: int, seed: int, key_every: int = 15) -> np.ndarray:
     """A smooth motion (T, 24, 3): an A-pose then procedural key poses ``key_every`` frames
     apart, slerped per joint (the demo's driving motion and the tracking benchmark's unseen one)."""
@@ -114,4 +130,5 @@ def clip_to_limits(theta: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(out).reshape(shape).to(theta.dtype)
 
 
-__all__ = ["JOINT_LIMITS", "LIMITS", "JOINT_NAMES", "sample_procedural", "casual_apose", "smooth_motion", "clip_to_limits"]
+__all__ = ["JOINT_LIMITS", "LIMITS", "JOINT_NAMES", "sample_procedural", "casual_apose", "key_poses", "smooth_motion",
+           "clip_to_limits"]

@@ -6,6 +6,7 @@ the file has them). Nothing is unpickled (``numpy.load(allow_pickle=False)``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,41 @@ import numpy as np
 from .errors import UserInputError
 
 SUFFIXES = (".ply", ".obj", ".pcd", ".npy")
+
+
+@dataclass
+class Scan:
+    points: np.ndarray  #: (N, 3) points, or a mesh's vertices
+    normals: np.ndarray | None = None
+    faces: np.ndarray | None = None  #: (F, 3) when the file is a mesh
+    viewpoint: np.ndarray | None = None  #: a PCD's VIEWPOINT (tx ty tz qw qx qy qz)
+
+
+def read_scan(path: str | Path) -> Scan:
+    """A scan file with what the fit can use: points, normals, a mesh's faces, a PCD viewpoint."""
+    path = Path(path)
+    if path.is_file() and path.suffix.lower() == ".pcd":
+        try:
+            pts, normals, viewpoint = _read_pcd(path, with_viewpoint=True)
+        except UserInputError:
+            raise
+        except Exception as exc:
+            raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
+        return Scan(pts, normals, None, viewpoint)
+    if path.is_file() and path.suffix.lower() in (".ply", ".obj"):
+        try:
+            import trimesh
+
+            geom = trimesh.load(path, process=False)
+            if isinstance(geom, trimesh.Scene):
+                geom = geom.to_geometry() if hasattr(geom, "to_geometry") else geom.dump(concatenate=True)
+            if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
+                return Scan(np.asarray(geom.vertices, dtype=np.float64), np.asarray(geom.vertex_normals),
+                            np.asarray(geom.faces, dtype=np.int64))
+        except Exception as exc:
+            raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
+    points, normals = read_cloud(path)
+    return Scan(points, normals)
 
 
 def read_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
@@ -49,7 +85,7 @@ def read_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
 
 
-def _read_pcd(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+def _read_pcd(path: Path, with_viewpoint: bool = False):
     raw = path.read_bytes()
     header: dict[str, list[str]] = {}
     pos = 0
@@ -86,17 +122,27 @@ def _read_pcd(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     normals = None
     if {"normal_x", "normal_y", "normal_z"} <= col.keys():
         normals = data[:, [col["normal_x"], col["normal_y"], col["normal_z"]]]
-    return pts, normals
+    if not with_viewpoint:
+        return pts, normals
+    viewpoint = None
+    if "VIEWPOINT" in header:
+        vp = np.array([float(x) for x in header["VIEWPOINT"]])
+        # PCL writes "0 0 0 1 0 0 0" when nothing is known: the sensor origin, which is still a camera
+        viewpoint = vp if len(vp) == 7 else None
+    return pts, normals, viewpoint
 
 
-def write_pcd(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None) -> None:
-    """ASCII PCD (for tests and the demo)."""
+def write_pcd(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None,
+              viewpoint: tuple[float, ...] | None = None) -> None:
+    """ASCII PCD (for tests and the demo); ``viewpoint``: tx ty tz qw qx qy qz."""
     points = np.asarray(points, dtype=np.float64)
     fields = "x y z" + (" normal_x normal_y normal_z" if normals is not None else "")
     k = 3 if normals is None else 6
     data = points if normals is None else np.concatenate([points, normals], axis=1)
     head = (f"VERSION .7\nFIELDS {fields}\nSIZE {' '.join(['4'] * k)}\nTYPE {' '.join(['F'] * k)}\n"
-            f"COUNT {' '.join(['1'] * k)}\nWIDTH {len(points)}\nHEIGHT 1\nPOINTS {len(points)}\nDATA ascii\n")
+            f"COUNT {' '.join(['1'] * k)}\nWIDTH {len(points)}\nHEIGHT 1\n"
+            + (f"VIEWPOINT {' '.join(f'{x:g}' for x in viewpoint)}\n" if viewpoint is not None else "")
+            + f"POINTS {len(points)}\nDATA ascii\n")
     with open(path, "w") as fh:
         fh.write(head)
         np.savetxt(fh, data, fmt="%.6f")

@@ -68,8 +68,11 @@ class LATENTHUMAN_PT_body(_SubPanel, bpy.types.Panel):
         body = _active_body(context)
         if body is not None:
             col.label(text=f"Shape: {body.latenthuman.source or 'unknown'}")
-            if "latenthuman_fit_d_s2m_m" in body:
-                col.label(text=f"Fit D_s2m: {1000 * body['latenthuman_fit_d_s2m_m']:.1f} mm")
+            if "latenthuman_fit_d_s2m_median_m" in body:
+                text = f"Fit: scan to body {1000 * body['latenthuman_fit_d_s2m_median_m']:.1f} mm"
+                if "latenthuman_fit_d_m2s_median_m" in body:
+                    text += f", body to scan {1000 * body['latenthuman_fit_d_m2s_median_m']:.1f} mm"
+                col.label(text=text, icon="ERROR" if body.get("latenthuman_fit_poor") else "CHECKMARK")
 
 
 class LATENTHUMAN_PT_fit(_SubPanel, bpy.types.Panel):

@@ -4,7 +4,9 @@ leaving the scene unchanged when something fails half-way."""
 from __future__ import annotations
 
 import functools
+import sys
 import time
+import traceback
 
 import bpy
 from bpy.props import StringProperty
@@ -61,9 +63,23 @@ class Transaction:
                     data.remove(block)
 
 
+def unexpected_error_message(label: str, exc: BaseException) -> str:
+    """One line for the status bar about a failure nobody planned for; the traceback goes to the
+    system console (stderr) only (Window > Toggle System Console on Windows)."""
+    traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
+    detail = str(exc).splitlines()[0][:160] if str(exc) else ""
+    return (f"{label} failed unexpectedly ({type(exc).__name__}{': ' + detail if detail else ''}); nothing was "
+            "changed. Try other settings (units, up axis, a lower resolution); the details are in the system console")
+
+
+def user_error_message(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
 def guarded(execute):
     """Wrap ``execute``: core errors -> ``self.report({'ERROR'}, ...)`` and CANCELLED, with every
-    data-block created meanwhile removed; success reports the time taken."""
+    data-block created meanwhile removed; any other exception the same, as one line naming it
+    (its traceback on the console, never in front of the user); success reports the time taken."""
 
     @functools.wraps(execute)
     def wrapper(self, context):
@@ -74,11 +90,12 @@ def guarded(execute):
             result = execute(self, context)
         except (LatentHumanError, OSError, ValueError) as exc:
             tx.rollback()
-            self.report({"ERROR"}, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            self.report({"ERROR"}, user_error_message(exc))
             return {"CANCELLED"}
-        except Exception:
+        except Exception as exc:
             tx.rollback()
-            raise
+            self.report({"ERROR"}, unexpected_error_message(self.bl_label, exc))
+            return {"CANCELLED"}
         finally:
             wm = context.window_manager
             if wm is not None:
@@ -128,7 +145,10 @@ class WorkerOperator:
         try:
             work = self.prepare(context)
         except (LatentHumanError, OSError, ValueError) as exc:
-            self.report({"ERROR"}, str(exc).splitlines()[0])
+            self.report({"ERROR"}, user_error_message(exc))
+            return {"CANCELLED"}
+        except Exception as exc:
+            self.report({"ERROR"}, unexpected_error_message(self.bl_label, exc))
             return {"CANCELLED"}
         self._state = state = {"fraction": 0.0, "stage": "starting", "cancel": False, "result": None, "error": None}
 
@@ -164,16 +184,22 @@ class WorkerOperator:
         if isinstance(state["error"], (Cancelled, self.cancelled_error)):
             self.report({"WARNING"}, "Cancelled; nothing was changed")
             return {"CANCELLED"}
-        if state["error"] is not None:
-            self.report({"ERROR"}, str(state["error"]).splitlines()[0])
+        err = state["error"]
+        if err is not None:
+            expected = isinstance(err, (LatentHumanError, OSError, ValueError))
+            self.report({"ERROR"}, user_error_message(err) if expected else unexpected_error_message(self.bl_label, err))
             return {"CANCELLED"}
         tx = Transaction()
         tx.track_new()
         try:
             return self.finish(context, state["result"])
-        except Exception as exc:  # leave nothing half-made behind
+        except (LatentHumanError, OSError, ValueError) as exc:  # leave nothing half-made behind
             tx.rollback()
-            self.report({"ERROR"}, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            self.report({"ERROR"}, user_error_message(exc))
+            return {"CANCELLED"}
+        except Exception as exc:
+            tx.rollback()
+            self.report({"ERROR"}, unexpected_error_message(self.bl_label, exc))
             return {"CANCELLED"}
 
     @guarded

@@ -13,7 +13,7 @@ from bpy.props import StringProperty
 
 from ..core.dependencies import dependency_report, install_command, missing
 from ..core.errors import UserInputError
-from .common import Cancelled, WorkerOperator
+from .common import Cancelled, WorkerOperator, guarded
 
 
 class LATENTHUMAN_OT_check_dependencies(bpy.types.Operator):
@@ -23,6 +23,7 @@ class LATENTHUMAN_OT_check_dependencies(bpy.types.Operator):
     bl_label = "Check Dependencies"
     bl_options = {"REGISTER"}
 
+    @guarded
     def execute(self, context: bpy.types.Context) -> set[str]:
         importlib.invalidate_caches()
         report = dependency_report()

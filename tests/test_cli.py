@@ -47,3 +47,28 @@ def test_core_imports_without_bpy():
     code = "import latenthuman.core, latenthuman.core.kinematics, latenthuman.cli, sys; assert 'bpy' not in sys.modules"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_an_unexpected_failure_is_one_line_exit_3_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    import numpy as np
+    from latenthuman.core import fit as fit_module
+
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.random.default_rng(0).normal(size=(500, 3)))
+
+    def broken(*args, **kwargs):
+        raise IndexError("index -9223372036854775808 is out of bounds (injected)")
+
+    monkeypatch.setattr(fit_module, "fit", broken)
+    monkeypatch.delenv("LATENTHUMAN_DEBUG", raising=False)
+    out = tmp_path / "codes.npz"
+    assert main(["fit", str(scan), "--out", str(out)]) == 3
+    stderr = capsys.readouterr().err
+    assert "Traceback" not in stderr, stderr
+    lines = [ln for ln in stderr.splitlines() if ln.startswith("latenthuman fit:")]  # beside the progress bar
+    assert len(lines) == 1, stderr
+    err = lines[0]
+    assert "unexpected error (IndexError" in err and "latenthuman-logs" in err
+    log = err.rsplit(" in ", 1)[1]
+    assert "Traceback" in open(log).read() and "broken" in open(log).read()
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]

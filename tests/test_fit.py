@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.fit import FitCancelled, FitConfig, TrackConfig, fit, prepare_points, track
+from latenthuman.core.fit import FitCancelled, FitConfig, TrackConfig, fit, prepare_scan, track
 from scipy.spatial.transform import Rotation
 
 pytest.importorskip("anny")
@@ -42,21 +42,24 @@ def test_fit_a_casual_apose_scan_of_an_unseen_identity(shipped, unseen_body):
     assert r["units"] == "mm" and r["dropped_nonfinite"] == 30
     assert r["d_s2m_median_m"] < 0.005, r
     assert np.linalg.norm(res.root - [0.5, 0.2, 0.95]) < 0.05
-    assert not r["poor_fit"] or r["d_s2m_m"] > 0.01
+    assert not r["poor_fit"], r["poor_fit_reasons"]  # a good fit is not flagged
+    assert r["plausible"] and r["d_m2s_median_m"] < 0.01, r  # and it is good from both sides
     assert res.residuals_m.shape == (1020,)
 
 
 def test_bad_clouds_are_refused(shipped):
     with pytest.raises(UserInputError, match="at least 100"):
-        prepare_points(_RNG.random((50, 3)), None, "auto", 1000, 0)
+        prepare_scan(_RNG.random((50, 3)), None, FitConfig(max_points=1000))
     with pytest.raises(UserInputError, match="flat or degenerate"):
         flat = _RNG.random((500, 3))
         flat[:, 2] = 0
-        prepare_points(flat, None, "m", 1000, 0)
+        prepare_scan(flat, None, FitConfig(units="m"))
     with pytest.raises(UserInputError, match="across"):
-        prepare_points(_RNG.random((500, 3)) * 0.05, None, "m", 1000, 0)
-    pts, _, _, _, info = prepare_points(_RNG.random((6_000_000 // 100, 3)) * 170, None, "auto", 2000, 0)
-    assert info["units"] == "cm" and len(pts) == 2000
+        prepare_scan(_RNG.random((500, 3)) * 0.05, None, FitConfig(units="m"))
+    with pytest.raises(UserInputError, match="no unit"):  # 8 units across: neither metres nor centimetres
+        prepare_scan(_RNG.random((500, 3)) * 8, None, FitConfig())
+    prep = prepare_scan(_RNG.random((6_000_000 // 100, 3)) * 170, None, FitConfig(max_points=2000, remove_supports=False))
+    assert prep.info["units"] == "cm" and len(prep.points) == 2000
 
 
 def test_fit_can_be_cancelled(shipped, unseen_body):

@@ -64,6 +64,32 @@ def undo_checks(bpy) -> dict:
     return out
 
 
+def injected_failures(bpy, scan) -> dict:
+    """A bug inside the core call (an exception nobody planned for) reaches the artist as one
+    line, with the scene unchanged, for a worker operator (Fit to Scan) and a plain one (Add Body)."""
+    import importlib
+
+    out = {}
+    for op, module, name, call in (
+            ("fit_scan", "operators.fit_scan", "fit", lambda: bpy.ops.latenthuman.fit_scan()),
+            ("add_body", "operators.body", "canonical_mesh", lambda: bpy.ops.latenthuman.add_body(source="MEAN"))):
+        mod = importlib.import_module(f"bl_ext.user_default.latenthuman.{module}")
+        original = getattr(mod, name)
+
+        def broken(*args, **kwargs):
+            raise IndexError("index -9223372036854775808 is out of bounds (injected)")
+
+        setattr(mod, name, broken)
+        bpy.context.view_layer.objects.active = scan
+        before = snapshot(bpy)
+        try:
+            report = refused(call)
+        finally:
+            setattr(mod, name, original)
+        out[op] = {"report": report, "unchanged": snapshot(bpy) == before}
+    return out
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
@@ -217,6 +243,7 @@ def main() -> None:
 
     out["fit_world_nn_m"] = float(cKDTree(fv).query(world)[0].mean())
     out["heat_map"] = "LatentHuman distance" in scan.data.color_attributes
+    out["injected"] = injected_failures(bpy, scan)
     # -- every scene-changing operator is registered with UNDO (the UI pushes a step for it);
     # undo itself is exercised on a fresh scene at the end (undo_checks)
     out["undo_flags"] = {name: sorted(getattr(bpy.types, cls).bl_options) for name, cls in (

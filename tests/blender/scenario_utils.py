@@ -17,7 +17,8 @@ def refused(op, **kw) -> str:
     try:
         result = op(**kw)
     except RuntimeError as exc:
-        return "ERROR: " + str(exc).replace("Error: ", "").strip()
+        message = str(exc).strip()
+        return "ERROR: " + (message[len("Error: "):] if message.startswith("Error: ") else message)
     return "RETURNED " + ",".join(sorted(result))
 
 

@@ -65,6 +65,13 @@ def test_bad_input_reports_and_changes_nothing(scenario):
     assert bad["unchanged"] and bad["unchanged_empty"] and bad["unchanged_huge"]
 
 
+def test_an_unexpected_failure_is_one_line_and_changes_nothing(scenario):
+    for op, got in scenario["injected"].items():
+        assert got["report"].startswith("ERROR: ") and "failed unexpectedly (IndexError" in got["report"], (op, got)
+        assert "Traceback" not in got["report"] and "\n" not in got["report"].strip(), (op, got)
+        assert got["unchanged"], op
+
+
 def test_scene_changing_operators_are_undoable_and_refine_works(scenario):
     for name, flags in scenario["undo_flags"].items():
         assert "UNDO" in flags and "REGISTER" in flags, name

@@ -1,0 +1,136 @@
+"""Preparing real scans (core.scan_prep, core.shape_space): scale by human size, depth-sensor
+clouds, floors and props, free space, plausibility. Fast and bpy-free."""
+
+import numpy as np
+import pytest
+import torch
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.scan_io import read_scan, write_pcd
+from latenthuman.core.scan_prep import (
+    PreparedScan,
+    detect_scale,
+    free_space_points,
+    remove_supports,
+    sensor_viewpoint,
+    surface_samples,
+)
+
+
+def _capsule_person(rng: np.random.Generator, n: int = 6000) -> np.ndarray:
+    """Points on a crude standing person 1.75 m tall (trunk, head, legs, arms as capsules), feet at z = 0."""
+    segs = [((0, 0, 0.9), (0, 0, 1.45), 0.15), ((0, 0, 1.55), (0, 0, 1.72), 0.1),
+            ((-0.1, 0, 0.05), (-0.1, 0, 0.9), 0.07), ((0.1, 0, 0.05), (0.1, 0, 0.9), 0.07),
+            ((-0.2, 0, 1.4), (-0.45, 0, 0.95), 0.045), ((0.2, 0, 1.4), (0.45, 0, 0.95), 0.045)]
+    out = []
+    for a, b, r in segs:
+        a, b = np.array(a), np.array(b)
+        t = rng.random(n // len(segs))[:, None]
+        d = rng.normal(size=(len(t), 3))
+        axis = (b - a) / np.linalg.norm(b - a)
+        d -= (d @ axis)[:, None] * axis
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        out.append(a + t * (b - a) + r * d)
+    return np.concatenate(out)
+
+
+def _box_surface(lo, hi, rng, per_m2: float = 8000) -> np.ndarray:
+    lo, hi = np.array(lo, float), np.array(hi, float)
+    out = []
+    for axis in range(3):
+        for side in (lo[axis], hi[axis]):
+            other = [i for i in range(3) if i != axis]
+            area = np.prod(hi[other] - lo[other])
+            p = rng.uniform(lo, hi, size=(int(area * per_m2), 3))
+            p[:, axis] = side
+            out.append(p)
+    return np.concatenate(out)
+
+
+def test_scale_is_found_by_human_size():
+    body = _capsule_person(np.random.default_rng(0))
+    assert detect_scale(body) == (1.0, "m")
+    assert detect_scale(body * 100) == (0.01, "cm")
+    assert detect_scale(body * 1000) == (0.001, "mm")
+    assert detect_scale(body * 0.01)[0] == 100.0  # an FBX imported at 0.01: the 1.75 m body is 0.0175 units
+    assert detect_scale(body * 0.01, "0.5")[0] == 0.5  # an explicit factor wins
+    with pytest.raises(UserInputError, match=r"--units 0\.(099|1)"):  # 17 units: neither m nor cm; says the factor
+        detect_scale(body * 10)
+
+
+def test_floor_and_pedestal_are_removed_and_the_person_kept():
+    rng = np.random.default_rng(1)
+    person = _capsule_person(rng) + [0, 0, 0.4]  # standing on the pedestal's top
+    pedestal = _box_surface((-0.35, -0.35, 0.0), (0.35, 0.35, 0.4), rng)
+    floor = np.c_[rng.uniform(-1, 1, (16000, 2)), np.zeros(16000)]
+    stray = rng.normal(size=(60, 3)) * 0.02 + [1.5, 1.5, 1.0]  # a small object far away
+    cloud = np.concatenate([person, pedestal, floor, stray])
+    keep, report = remove_supports(cloud)
+    n = len(person)
+    assert keep[:n].mean() > 0.97, keep[:n].mean()  # only the soles touching the top may go
+    assert keep[n:].mean() < 0.05, keep[n:].mean()
+    assert len(report["planes"]) >= 4 and report["removed_points"] > 0.9 * (len(cloud) - n)
+
+
+def test_a_person_alone_loses_nothing():
+    person = _capsule_person(np.random.default_rng(2))
+    keep, report = remove_supports(person)
+    assert keep.mean() > 0.99 and not report["planes"]
+
+
+def test_depth_sensor_clouds_are_recognised():
+    rng = np.random.default_rng(3)
+    body = _capsule_person(rng)
+    # the same person seen by a camera 1.2 m in front: x right, y down, z forward
+    cam = np.c_[body[:, 0], -(body[:, 2] - 1.3), body[:, 1] + 1.2]
+    centre, up = sensor_viewpoint(cam)
+    assert np.allclose(centre, 0) and np.allclose(up, [0, -1, 0])
+    assert sensor_viewpoint(body) == (None, None)  # a world-space scan around its origin
+    # PCL's default VIEWPOINT proves nothing; a real one is the camera
+    assert sensor_viewpoint(body, np.array([0, 0, 0, 1, 0, 0, 0.0])) == (None, None)
+    c, _ = sensor_viewpoint(body, np.array([0.5, -2.0, 1.0, 1, 0, 0, 0]))
+    assert np.allclose(c, [0.5, -2.0, 1.0])
+
+
+def test_free_space_of_a_view_lies_in_front_of_what_was_seen():
+    rng = np.random.default_rng(4)
+    seen = rng.uniform([-0.3, -0.4, 1.0], [0.3, 0.4, 1.2], size=(2000, 3))
+    prep = PreparedScan(points=seen, all_points=seen, normals=None, scale_to_m=1.0, units="m", viewpoint=np.zeros(3))
+    free = free_space_points(prep, 500, rng)
+    assert free.shape == (500, 3) and (free[:, 2] < 1.2 - 0.009).all() and (free[:, 2] > 0).all()
+    # a scan from all sides without a closed surface gives none
+    prep.viewpoint = None
+    assert len(free_space_points(prep, 500, rng)) == 0
+
+
+def test_mesh_scans_are_sampled_by_area_and_closedness_known(tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box((0.5, 0.4, 1.7))
+    pts, nrm, closed = surface_samples(box.vertices, box.faces, 5000)
+    assert closed and len(pts) == 5000  # 8 vertices would be no scan at all
+    assert ((pts * nrm).sum(1) > 0).mean() > 0.99  # outward normals
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])
+    assert not surface_samples(open_box.vertices, open_box.faces, 100)[2]
+    box.export(tmp_path / "box.ply")
+    scan = read_scan(tmp_path / "box.ply")
+    assert scan.faces is not None and len(scan.faces) == 12
+    write_pcd(tmp_path / "view.pcd", pts, viewpoint=(0.1, 0.2, 0.3, 1, 0, 0, 0))
+    view = read_scan(tmp_path / "view.pcd")
+    assert view.faces is None and np.allclose(view.viewpoint, [0.1, 0.2, 0.3, 1, 0, 0, 0])
+
+
+def test_shape_space_and_plausibility(shipped):
+    from latenthuman.core.shape_space import bone_asymmetry, plausibility
+
+    space = shipped.shape_space(32)
+    code = shipped.train_codes[3]
+    assert torch.allclose(space.code(space.coefficients(code).float()), code, atol=0.2)  # 32 of 64 directions
+    joints = shipped.mean_joints
+    ok = plausibility(space, space.code(space.coefficients(code).float()), joints, 1.25)
+    assert ok["plausible"] and ok["shape_radius_relative"] <= 1.0 and ok["bone_asymmetry"] < 0.05
+    far = shipped.mean_code + 3 * (code - shipped.mean_code) / (code - shipped.mean_code).norm() * space.train_radius
+    assert not plausibility(space, far, joints, 1.25)["plausible"]
+    bent = joints.clone()
+    bent[18] = joints[16] + (joints[18] - joints[16]) * 1.3  # a left upper arm 30 % longer than the right
+    assert float(bone_asymmetry(bent).max()) > 0.25
+    assert not plausibility(space, code, bent, 1.25)["plausible"]
