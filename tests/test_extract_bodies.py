@@ -76,7 +76,7 @@ def _body(bundle, i: int):
     return code, joints, _pose(bundle, POSE_KINDS[(i // 4) % 4], rng)
 
 
-def _check(bundle, i: int, resolution: int = 128) -> None:
+def _check(bundle, i: int, resolution: int = 128) -> float:
     code, joints, theta = _body(bundle, i)
     base = {"resolution": resolution, "largest_component": False}
     ours = extract(bundle.sdf, code, joints, theta, cfg=ExtractConfig(**base))
@@ -85,6 +85,7 @@ def _check(bundle, i: int, resolution: int = 128) -> None:
     assert len(ours.faces) > 1000, f"body {i}: {len(ours.faces)} faces"
     chamfer = mesh_chamfer_l1(ours.vertices, ours.faces, every.vertices, every.faces, count=30_000)
     assert chamfer <= 0.5e-3, f"body {i} ({CODE_KINDS[i % 4]} code, {POSE_KINDS[(i // 4) % 4]} pose): {chamfer * 1e3:.2f} mm"
+    return chamfer
 
 
 # one body of every code kind and every pose kind, including two that crashed before the fix
@@ -101,4 +102,6 @@ def test_extraction_agrees_with_every_part_on_200_bodies(shipped):
             _check(shipped, i)
         except AssertionError as exc:
             failures.append(str(exc))
+        print(f"body {i}: {'FAIL ' + failures[-1] if failures and failures[-1].startswith(f'body {i}') else 'ok'}",
+              flush=True)  # progress with pytest -s
     assert not failures, failures
