@@ -159,7 +159,7 @@ def _iou_against(bundle, codes, joints, theta, root, verts, faces, rng, n=100_00
     return iou(pred, gt["uniform_inside"])
 
 
-def _fit_row(name: str, res, scene, peer_vertices=None) -> dict:
+def _fit_row(name: str, res, scene, peer_vertices=None, peer_faces=None) -> dict:
     """The figures of one fitted body against the truth of a realistic scan (scene_scan)."""
     import numpy as np
 
@@ -169,7 +169,7 @@ def _fit_row(name: str, res, scene, peer_vertices=None) -> dict:
 
     scale = scene.scale
     fitted = (res.mesh.vertices.astype(np.float64) / res.scale_to_m) if peer_vertices is None else peer_vertices
-    faces = res.mesh.faces if peer_vertices is None else scene.peer_faces
+    faces = res.mesh.faces if peer_vertices is None else peer_faces
     to_m = 1.0 / scale
     row: dict = {}
     truth_v, truth_f = scene.body_vertices, scene.body_faces
@@ -268,8 +268,7 @@ def run_fit(args: argparse.Namespace) -> int:
                 prep = prepare_scan(scene.vertices, None, FitConfig(seed=n), scene.faces)
                 ups = _up_candidates(prep.points, "auto", prep.up_hint)
                 peer = fit_anny(rig, prep.points, res.report["seconds"], ups, seed=n)
-                scene.peer_faces = peer.faces
-                prow = _fit_row(name, res, scene, peer_vertices=peer.vertices / prep.scale_to_m)
+                prow = _fit_row(name, res, scene, peer_vertices=peer.vertices / prep.scale_to_m, peer_faces=peer.faces)
                 pj = peer.joints
                 up_vec = (pj[12] - pj[0]) / np.linalg.norm(pj[12] - pj[0])
                 from ..core.shape_space import bone_asymmetry
