@@ -64,8 +64,8 @@ def test_a_long_dress_on_a_pedestal_keeps_the_body_inside(shipped, person):
     out = ~inside(body, scene.vertices, scene.faces)
     out &= point_to_mesh_distance(body, scene.vertices, scene.faces) > 0.01
     # the body lies inside the dress, not swollen to fill it: before, 20 % of it was outside. The 5 %
-    # target is the benchmark's (bench fit --conditions dress: 96.5 % inside); single runs of this body
-    # measured 3.5-5.4 % (threaded CPU reductions are not bit-reproducible), hence the margin
+    # target is the benchmark's (bench fit --conditions dress: 96.5 % inside); this body measured
+    # <= 5 % in one run and 5.4 % in another (threaded CPU reductions are not bit-reproducible)
     assert out.mean() <= 0.08, out.mean()
     truth_to_fit = np.median(point_to_mesh_distance(scene.body_vertices, body, res.mesh.faces))
     assert truth_to_fit < 0.02, truth_to_fit
