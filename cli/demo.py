@@ -217,13 +217,13 @@ def run(args: argparse.Namespace) -> int:
     timings["total"] = round(time.perf_counter() - t_all, 1)
     report = ["# LatentHuman demo report", "", "## Metrics", ""]
     # metric -> (comparison, limit, what the target is)
-    targets = {"fit_d_s2m_mm": ("<=", 5.0, "mm (issue 6, 1000-point A-pose scans)"),
-               "track_mpjpe_mm": ("<=", 15.0, "mm (issue 6 at 1000 points)"),
-               "track_fps": (">=", 1.0, "frames/s (issue 6)"),
-               "retarget_metarig_max_direction_error_deg": ("<=", 5.0, "deg (issue 8)"),
-               "retarget_Cartoon_max_direction_error_deg": ("<=", 5.0, "deg (issue 8)"),
-               "render_seconds_per_step": ("<=", 3.0, "s at 512x512 (issue 9; here 384x384)"),
-               "total_minutes": ("<=", 15.0, "min (issue 10)")}
+    targets = {"fit_d_s2m_mm": ("<=", 5.0, "mm (the fit target for 1000-point A-pose scans)"),
+               "track_mpjpe_mm": ("<=", 15.0, "mm (the tracking target at 1000 points)"),
+               "track_fps": (">=", 1.0, "frames/s (the tracking target)"),
+               "retarget_metarig_max_direction_error_deg": ("<=", 5.0, "deg (mapped bone directions)"),
+               "retarget_Cartoon_max_direction_error_deg": ("<=", 5.0, "deg (mapped bone directions)"),
+               "render_seconds_per_step": ("<=", 3.0, "s at 512x512 (here 384x384)"),
+               "total_minutes": ("<=", 15.0, "min (the whole demo)")}
     metrics["total_minutes"] = round(timings["total"] / 60, 2)
     missed = []
     for k, v in metrics.items():

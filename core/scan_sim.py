@@ -93,7 +93,7 @@ def simulate_scan(vertices: np.ndarray, faces: np.ndarray, cfg: ScanConfig, rng:
     return pts, nrm
 
 
-#: the fitting benchmark's conditions (issue 6): name -> (pose kind, scan config)
+#: the fitting benchmark's synthetic conditions: name -> (pose kind, scan config)
 FIT_CONDITIONS: dict[str, tuple[str, ScanConfig]] = {
     "apose_1000": ("apose", ScanConfig(points=1000)),
     "any_pose": ("procedural", ScanConfig(points=1000)),
