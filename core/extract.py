@@ -1,4 +1,4 @@
-"""Mesh extraction from the body SDF (issue: fast extraction; paper section 4 meshes).
+"""Mesh extraction from the body SDF (paper section 4 meshes), fast.
 
 Coarse-to-fine narrow-band evaluation, as Occupancy Networks' MISE but with the SDF's own
 distance bound: start on a ``start_resolution`` grid over the posed body's capsule box; at each

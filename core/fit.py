@@ -689,7 +689,7 @@ def fit(
                                cfg.shape_bound * 1.02))
     if extract_mesh:
         from .extract import ExtractConfig, extract
-        from .fit_quality import fit_quality
+        from .fit_quality import body_up, fit_quality
 
         mesh = extract(bundle.sdf, result.shape_code, result.joints, result.theta, result.root,
                        cfg=ExtractConfig(resolution=cfg.mesh_resolution, largest_component=False,
@@ -697,7 +697,7 @@ def fit(
         result.mesh = mesh
         quality, result.residuals_m = fit_quality(bundle, result, prep, vertices)
         report.update(quality)
-        report["up_axis"] = (_up_of(result.theta)).round(3).tolist()
+        report["up_axis"] = body_up(result.theta).round(3).tolist()
         reasons = []
         if report["d_s2m_median_m"] > cfg.poor_fit_m:
             reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
@@ -724,12 +724,6 @@ def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centro
     head_above_root = float(joints[15, 2] - joints[0, 2]) + 0.12  # the head joint to the crown, roughly
     top = float(np.quantile(points @ up, 0.995))
     return centroid + up * (top - head_above_root - float(centroid @ up))
-
-
-def _up_of(theta: np.ndarray) -> np.ndarray:
-    """The fitted body's up direction in the scan's frame (its root rotation applied to +Z)."""
-    r = axis_angle_to_matrix(torch.as_tensor(theta[0], dtype=torch.float64)).numpy()
-    return r @ np.array([0.0, 0.0, 1.0])
 
 
 def track(

@@ -24,6 +24,13 @@ from .evaluator import BodyEvaluator
 from .metrics import point_to_mesh_distance
 
 
+def body_up(theta: np.ndarray) -> np.ndarray:
+    """The body's up direction in the scan's frame: its root rotation applied to +Z."""
+    from .rotations import axis_angle_to_matrix
+
+    return axis_angle_to_matrix(torch.as_tensor(theta[0], dtype=torch.float64)).numpy() @ np.array([0.0, 0.0, 1.0])
+
+
 def _ray_blocked(ev: BodyEvaluator, camera: np.ndarray, targets: np.ndarray, stop_m: float = 0.01,
                  step_m: float = 0.01, depth_m: float = 0.005) -> np.ndarray:
     """(N,) whether the segment camera -> each target (ending ``stop_m`` short of it) passes
@@ -92,10 +99,7 @@ def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20
         visible = cand[~_ray_blocked(ev, cam, body[cand], stop_m=0.015)] if len(cand) else cand
         covered = visible
     else:
-        up = result.theta[0]
-        from .rotations import axis_angle_to_matrix
-
-        axis = axis_angle_to_matrix(torch.as_tensor(up, dtype=torch.float64)).numpy() @ np.array([0.0, 0.0, 1.0])
+        axis = body_up(result.theta)
         h_scan, h_body = person @ axis, body @ axis
         lo, hi = np.quantile(h_scan, [0.005, 0.995])
         covered = np.flatnonzero((h_body >= lo - 0.02) & (h_body <= hi + 0.02))

@@ -76,6 +76,7 @@ def plausibility(space: ShapeSpace, shape_code, joints, bound: float) -> dict:
     radius = space.radius(code)
     asym = float(bone_asymmetry(torch.as_tensor(np.asarray(joints), dtype=torch.float64)).max())
     relative = radius / space.train_radius
+    off = space.off_space(code)
     return {"shape_radius": round(radius, 3), "shape_radius_relative": round(relative, 3),
-            "shape_off_space": round(space.off_space(code), 3), "bone_asymmetry": round(asym, 4),
-            "plausible": bool(relative <= bound and asym <= 0.10 and space.off_space(code) < 3.0)}
+            "shape_off_space": round(off, 3), "bone_asymmetry": round(asym, 4),
+            "plausible": bool(relative <= bound and asym <= 0.10 and off < 3.0)}
