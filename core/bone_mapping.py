@@ -84,7 +84,8 @@ def _role(base: str, names: set[str]) -> str | None:
     return None
 
 
-def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarray | None = None) -> dict[str, str]:
+def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarray | None = None,
+             tails: np.ndarray | None = None) -> dict[str, str]:
     """SMPL joint name -> bone name for the bones that could be matched.
 
     ``parents`` gives each bone's parent index (-1 for roots): it orders spine bones, makes the
@@ -120,6 +121,8 @@ def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarra
         if side is not None:
             candidates.setdefault(f"{side}_{role}", []).append(i)
     found = {key: min(idx, key=lambda i: _rank(i, bone_names, parents)) for key, idx in candidates.items()}
+    if heads is not None:
+        _settle_by_geometry(found, candidates, info, parents, np.asarray(heads, dtype=np.float64))
     if "pelvis" in found:  # "hips" / "pelvis" before a floor-level "root"
         found["pelvis"] = min(candidates["pelvis"], key=lambda i: (_PELVIS_WORDS.index(_pelvis_word(info[i][0])),
                                                                     _rank(i, bone_names, parents)))
@@ -148,10 +151,30 @@ def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarra
                 found[joint] = spine[k]
     if heads is not None and any(j not in found for j in JOINT_NAMES if not j.endswith(("_hand", "_foot"))):
         helpers = [i for i, (base, _) in enumerate(info) if re.search("twist|roll|bend", base)]
-        for joint, i in structural_map(parents, heads, skip=helpers).items():
+        for joint, i in structural_map(parents, heads, skip=helpers, tails=tails).items():
             if joint not in found and i not in found.values():
                 found[joint] = i
     return {j: bone_names[found[j]] for j in JOINT_NAMES if j in found}
+
+
+def _settle_by_geometry(found: dict[str, int], candidates: dict[str, list[int]], info, parents: Sequence[int],
+                        heads: np.ndarray) -> None:
+    """Where names mislead: of several "hip" bones the thigh is the one whose head is out at the
+    side (a chibi's ``hip_L`` runs from the pelvis centre to ``leg_L``); an arm's only named bone
+    hanging straight from the trunk (``hand_L`` on a one-bone arm) is its upper arm."""
+    for side in ("left", "right"):
+        hips = candidates.get(f"{side}_hip", [])
+        if len(hips) > 1:
+            lateral = np.abs(heads[hips, 0])
+            found[f"{side}_hip"] = min((i for i, lat in zip(hips, lateral, strict=True) if lat >= 0.5 * lateral.max()),
+                                      key=lambda i: _depth(i, parents))
+        if f"{side}_shoulder" in found:
+            continue
+        for role in ("collar", "elbow", "wrist"):
+            i = found.get(f"{side}_{role}")
+            if i is not None and parents[i] >= 0 and info[parents[i]][1] is None and role != "collar":
+                found[f"{side}_shoulder"] = found.pop(f"{side}_{role}")
+                break
 
 
 _MECHANISM = re.compile(r"^(mch|vis|wgt|ctrl)[-_.]", re.IGNORECASE)
@@ -195,14 +218,24 @@ def _arm_branch(found: dict[str, int], parents: Sequence[int]) -> int | None:
 
 
 def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float] = (0.0, 0.0, 1.0),
-                   skip: Sequence[int] = ()) -> dict[str, int]:
+                   skip: Sequence[int] = (), tails: np.ndarray | None = None) -> dict[str, int]:
     """SMPL joint -> bone index from the hierarchy's shape alone, for rigs whose names say nothing
     ("Bone.017"). The pelvis is the bone with two subtrees reaching the floor (legs) and one
     reaching up (the spine); along the spine the bone with two subtrees reaching out sideways
-    carries the arms; each limb is its main chain (the child whose subtree reaches farthest),
+    carries the arms (legs and arms are measured by where the pelvis and the floor are, so
+    chibis with short legs and a tall head qualify); each limb is its main chain (the child whose subtree reaches farthest),
     ended at a hand where it fans into fingers. Sides from the lateral axis (+X = left).
+    Limb chains are labelled by their geometry, not by their bone count: a leg's leading bones
+    that run sideways (hip sockets from the pelvis centre) are not the thigh; an arm's first bone
+    is a collar only when it is short beside the rest of the arm (under 35 % of the path from its
+    head to the arm's end); the elbow is the bone whose head lies nearest half-way from the
+    shoulder to the arm's end, and a hand (wrist) only a bone past 80 % of that path - so 3-bone
+    arms without hands and 2-bone arms map right. ``tails`` (rest tail positions) give the limbs'
+    ends; without them a chain ends where its last bone's children start, or at its last head plus
+    its last segment.
     In-chain helper bones (twist, roll) cannot be told from a limb segment by shape alone: pass
-    them as ``skip`` (auto_map skips bones whose names say so).
+    them as ``skip`` (auto_map skips bones whose names say so; twist bones beside the limb, as
+    Unreal and Rigify place them, are off the main chain anyway).
     Returns what it could place (nothing for a rig without that shape)."""
     heads = np.asarray(heads, dtype=np.float64)
     n = len(parents)
@@ -211,6 +244,12 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
     up = np.asarray(up, dtype=np.float64)
     h = heads @ up
     x = heads[:, 0]
+    # a bone's extent: head and tail (one-bone limbs reach the floor or the hand only with their tails)
+    lo, hi, reach = h, h, x
+    if tails is not None:
+        tails = np.asarray(tails, dtype=np.float64)
+        lo, hi = np.minimum(h, tails @ up), np.maximum(h, tails @ up)
+        reach = np.where(np.abs(tails[:, 0]) > np.abs(x), tails[:, 0], x)
     kids: list[list[int]] = [[] for _ in range(n)]
     for i, p in enumerate(parents):
         if p >= 0:
@@ -218,7 +257,7 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
     sub: list[list[int]] = [[] for _ in range(n)]
     for i in sorted(range(n), key=lambda i: -_depth(i, parents)):
         sub[i] = [i] + [k for c in kids[i] for k in sub[c]]
-    height = float(h.max() - h.min())
+    height = float(hi.max() - lo.min())
     if height <= 0:
         return {}
 
@@ -234,25 +273,40 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
         c = [b for b in c if b not in skip] or c[:1]
         return [b for k, b in enumerate(c) if k == 0 or np.linalg.norm(heads[b] - heads[c[k - 1]]) > 1e-3 * height]
 
+    floor = float(lo.min())
     for pelvis in sorted(range(n), key=lambda i: _depth(i, parents)):
-        legs = [c for c in kids[pelvis]
-                if h[sub[c]].min() < h[pelvis] - 0.3 * height and h[sub[c]].max() <= h[pelvis] + 0.05 * height]
-        ups = [c for c in kids[pelvis] if h[sub[c]].max() > h[pelvis] + 0.3 * height]
+        # a leg reaches the floor (arms hanging from the chest reach far down, but not that far)
+        legs = [c for c in kids[pelvis] if lo[sub[c]].min() < floor + 0.15 * (h[pelvis] - floor)
+                and h[pelvis] - floor > 0.1 * height and hi[sub[c]].max() <= h[pelvis] + 0.15 * height]
+        ups = [c for c in kids[pelvis] if hi[sub[c]].max() > h[pelvis] + 0.3 * height]
         if len(legs) >= 2 and ups:
             break
     else:
         return {}
     out: dict[str, int] = {"pelvis": pelvis}
-    legs = sorted(legs, key=lambda c: h[sub[c]].min())[:2]
+    legs = sorted(legs, key=lambda c: lo[sub[c]].min())[:2]
+    def end_of(c: list[int]) -> np.ndarray:
+        if tails is not None:
+            return np.asarray(tails[c[-1]], dtype=np.float64)
+        if kids[c[-1]]:  # a hand fanning into fingers ends where they start
+            return heads[kids[c[-1]]].mean(0)
+        return heads[c[-1]] + (heads[c[-1]] - heads[c[-2]] if len(c) > 1 else 0.0)
+
+    def points(c: list[int]) -> np.ndarray:
+        return np.vstack([heads[c], end_of(c)[None]])
+
     for c in legs:
         side = "left" if x[sub[c]].mean() > x[pelvis] else "right"
-        lc = distinct(chain(c, lambda k: -h[k]))[-4:]
-        if len(lc) >= 3:
-            roles = ("hip", "knee", "ankle", "foot")[: len(lc)] if len(lc) == 4 else ("hip", "knee", "ankle")
-            out.update({f"{side}_{r}": b for r, b in zip(roles, lc, strict=False)})
-    trunk = chain(max(ups, key=lambda c: h[sub[c]].max()), lambda k: h[k])
+        lc = distinct(chain(c, lambda k: -lo[k]))
+        while len(lc) > 1:  # sideways leading bones are hip sockets, not the thigh
+            seg = points(lc)[1] - points(lc)[0]
+            if abs(seg @ up) >= np.linalg.norm(seg - (seg @ up) * up):
+                break
+            lc = lc[1:]
+        out.update({f"{side}_{r}": b for r, b in zip(("hip", "knee", "ankle", "foot"), lc[:4], strict=False)})
+    trunk = chain(max(ups, key=lambda c: hi[sub[c]].max()), lambda k: h[k])
     for k, b in enumerate(trunk):  # noqa: B007 (k and b are used after the loop)
-        arms = [c for c in kids[b] if c not in trunk and np.abs(x[sub[c]] - x[b]).max() > 0.2 * height]
+        arms = [c for c in kids[b] if c not in trunk and np.abs(reach[sub[c]] - x[b]).max() > 0.2 * height]
         if len(arms) >= 2:
             break
     else:
@@ -266,12 +320,35 @@ def structural_map(parents: Sequence[int], heads: np.ndarray, up: Sequence[float
         if len(rest) > 1:
             fans = [b for b in rest[1:] if len(kids[b]) >= 2]  # a head carrying jaw, eyes ...
             out["head"] = fans[0] if fans else rest[-1]
-    for c in sorted(arms, key=lambda c: -np.abs(x[sub[c]] - x[b]).max())[:2]:
-        side = "left" if x[sub[c]].mean() > x[b] else "right"
-        outward = float(np.sign(x[sub[c]].mean() - x[b]))
-        ac = distinct(chain(c, lambda k, s=outward: s * x[k], fan_stop=True))
-        roles = ("collar", "shoulder", "elbow", "wrist") if len(ac) >= 4 else ("shoulder", "elbow", "wrist")
-        out.update({f"{side}_{r}": a for r, a in zip(roles, ac[:4], strict=False)})
+    for c in sorted(arms, key=lambda c: -np.abs(reach[sub[c]] - x[b]).max())[:2]:
+        side = "left" if reach[sub[c]].mean() > x[b] else "right"
+        outward = float(np.sign(reach[sub[c]].mean() - x[b]))
+        ac = distinct(chain(c, lambda k, s=outward: s * reach[k], fan_stop=True))
+        out.update({f"{side}_{r}": a for r, a in label_arm(ac, points(ac)).items()})
+    return out
+
+
+def label_arm(chain: Sequence[int], points: np.ndarray) -> dict[str, int]:
+    """Roles of an arm chain's bones (trunk outward) from its geometry: ``points`` are the bones'
+    heads then the arm's end (structural_map explains the rules)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    out: dict[str, int] = {}
+    k = 0
+    if len(chain) >= 2 and seg[0] < 0.35 * seg.sum():
+        out["collar"], k = chain[0], 1
+    if k >= len(chain):
+        return out
+    out["shoulder"] = chain[k]
+    path = np.concatenate([[0.0], np.cumsum(seg[k:])])  # from the shoulder's head
+    frac = path / max(path[-1], 1e-12)
+    rest = list(range(k + 1, len(chain)))
+    if rest:
+        e = min(rest, key=lambda i: abs(frac[i - k] - 0.5))
+        if 0.3 <= frac[e - k] <= 0.7:
+            out["elbow"] = chain[e]
+            after = [i for i in rest if i > e and frac[i - k] >= 0.8]
+            if after:
+                out["wrist"] = chain[after[0]]
     return out
 
 
@@ -336,4 +413,5 @@ def _check_mapping(mapping: dict) -> None:
         raise UserInputError(f"the bone map names no bone for {bad}")
 
 
-__all__ = ["normalise", "auto_map", "ancestors", "structural_map", "missing_joints", "save_preset", "load_preset", "PARENTS"]
+__all__ = ["normalise", "auto_map", "ancestors", "structural_map", "label_arm", "missing_joints", "save_preset",
+           "load_preset", "PARENTS"]

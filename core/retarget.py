@@ -100,7 +100,7 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
     both = {j: b for j, b in mapping.items() if j in t_heads}
     heads_rest = motion.rest[:, :3, 3]
     src = {j: motion.index(b) for j, b in both.items()}
-    eps = 1e-4 * source_leg_length(motion, both)
+    eps = 1e-4 * source_leg_length(motion, mapping)
     t_leg = max(_leg(lambda n: t_heads.get(n)), 1e-9)
     child = {}
     for j in range(NUM_JOINTS):
@@ -151,6 +151,8 @@ def _leg(head) -> float:
         h, k, a = (head(f"{side}_{n}") for n in ("hip", "knee", "ankle"))
         if h is not None and k is not None and a is not None:
             out.append(np.linalg.norm(k - h) + np.linalg.norm(a - k))
+        elif h is not None and a is not None:  # a leg of one bone (cartoon rigs): hip -> ankle
+            out.append(np.linalg.norm(a - h))
     return float(np.mean(out)) if out else 0.0
 
 
@@ -187,19 +189,41 @@ class TargetRig:
     parents: list[int]
     rest: np.ndarray  #: (B, 4, 4) armature space
     matrix_world: np.ndarray  #: (4, 4)
+    lengths: np.ndarray | None = None  #: (B,) bone lengths (armature space), for tails
 
     def world_rest(self) -> np.ndarray:
         return _rigid(self.matrix_world[None] @ self.rest)
+
+    def world_tails(self) -> np.ndarray | None:
+        """(B, 3) world tail positions, or None without lengths."""
+        off = self.tail_offsets()
+        return None if off is None else np.einsum("bij,bj->bi", self.world_rest(), off)[:, :3]
+
+    def tail_offsets(self) -> np.ndarray | None:
+        """(B, 4) each bone's tail in its own rigid world frame (homogeneous), or None."""
+        if self.lengths is None:
+            return None
+        local = np.zeros((len(self.names), 4))
+        local[:, 1] = self.lengths
+        local[:, 3] = 1.0
+        tails = np.einsum("ij,bjk,bk->bi", self.matrix_world, self.rest, local)
+        return np.einsum("bij,bj->bi", np.linalg.inv(self.world_rest()), tails)
 
 
 @dataclass
 class RetargetResult:
     basis: np.ndarray  #: (T, B, 4, 4) pose-bone ``matrix_basis`` per target bone
     keyed: list[int]  #: bones whose rotation the motion drives
-    root_bone: int  #: the bone (the target's pelvis) that also gets a location
+    root_bone: int  #: the bone (the target's pelvis, or its control) that also gets a location
     pose_world: np.ndarray  #: (T, B, 4, 4) the resulting world matrices (rigid)
     unmapped: list[str]  #: SMPL joints without a bone on one side, left at rest
     scale: float  #: target / source leg length, applied to the root motion
+    #: (T,) height of the source's lowest foot above its floor, in target units (x scale)
+    source_clearance: np.ndarray | None = None
+    #: (T,) height of the target's lowest foot above its rest (standing) height
+    target_clearance: np.ndarray | None = None
+    #: bones that also get location keys: the root and driven bones their parents do not carry
+    located: list[int] | None = None
 
 
 def _rigid(m: np.ndarray) -> np.ndarray:
@@ -209,70 +233,289 @@ def _rigid(m: np.ndarray) -> np.ndarray:
     return out
 
 
+#: the joints whose heights say where a foot is (its ankle and its ball/toe)
+FOOT_JOINTS = {"left": ("left_ankle", "left_foot"), "right": ("right_ankle", "right_foot")}
+
+
+def source_floor_clearance(motion: SkeletonMotion, mapping: dict[str, str], up: int = 2,
+                           joints: Sequence[str] | None = None, percentile: float = 10.0) -> np.ndarray | None:
+    """(T,) height of the source's lowest foot above the floor the clip walks on (source units).
+
+    Each foot point (ankle, ball) is measured against its own height in the rest pose, so the
+    difference between a point and the sole does not matter; the floor is a low percentile of
+    the per-frame lowest foot over the clip, not the rest pose (CMU's rest has the feet far below
+    the hips' origin) and not the single lowest frame (robust to a noisy or penetrating foot, and
+    to jumps: a clip spends far more than 10 % of its frames on the ground)."""
+    names = [n for side in ("left", "right") for n in FOOT_JOINTS[side]] if joints is None else list(joints)
+    idx = [motion.index(mapping[n]) for n in names if n in mapping]
+    if not idx:
+        return None
+    c = (motion.pose[:, idx, up, 3] - motion.rest[idx, up, 3][None]).min(1)
+    return c - np.percentile(c, percentile)
+
+
+def _pose_chain(target: TargetRig, w_rest: np.ndarray, T: int, world: dict[int, np.ndarray], root: int,
+                root_pos: np.ndarray, under: set[int], fixed: dict[int, np.ndarray] | None = None) -> np.ndarray:
+    """World matrices of every bone: ``world`` (bone -> (T, 3, 3) world rotation) for the driven
+    bones, ``root_pos`` (T, 3) for the root bone, ``fixed`` (bone -> (T, 4, 4)) for bones whose
+    whole world pose is known, the rest relative to the parent elsewhere; bones outside the
+    root's subtree ``under`` follow their parents (or stay at rest)."""
+    fixed = fixed or {}
+    B = len(target.names)
+    pose = np.tile(w_rest, (T, 1, 1, 1))
+    for i in range(B):  # parents precede children in Blender's bone order; enforced below
+        p = target.parents[i]
+        if p >= 0 and p > i:
+            raise UserInputError("the target's bones are not ordered parents first")
+        if p >= 0 and (i != root):
+            pose[:, i] = pose[:, p] @ (np.linalg.inv(w_rest[p]) @ w_rest[i])[None]
+        if i not in under:
+            continue
+        if i == root:
+            pose[:, i, :3, 3] = root_pos
+        if i in world:
+            pose[:, i, :3, :3] = world[i]
+        if i in fixed:
+            pose[:, i] = fixed[i]
+    return pose
+
+
 def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
-             in_place: bool = False, foot_cleanup: bool = False, up: int = 2) -> RetargetResult:
+             in_place: bool = False, foot_cleanup: bool = False, up: int = 2, ground: str = "feet",
+             controls: dict[str, str] | None = None, foot_ik: bool = False) -> RetargetResult:
     """Source motion (world matrices) -> ``matrix_basis`` of every target bone, per frame.
 
     Mapped target bones take the source bones' world rotation change with rest compensation
     (:func:`_role_rotations`); unmapped ones (twist, fingers, extra spine bones) keep their rest
-    relative to their parent; bones outside the pelvis' subtree stay at rest. The target pelvis
-    moves by the source pelvis' displacement from its rest position, scaled by the leg-length
-    ratio; ``in_place`` drops the horizontal part; ``foot_cleanup`` removes foot sliding while
-    a foot is planted (:func:`plant_feet`).
+    relative to their parent; bones outside the pelvis' subtree stay at rest.
+
+    Root motion lives in a floor frame. Horizontally the target pelvis travels the source
+    pelvis' displacement from its rest position times the leg-length ratio (``in_place`` drops
+    it). Vertically (``ground``):
+
+    * ``"feet"`` (default): each frame the target's lowest foot is as high above the target's
+      rest (standing) feet as the source's lowest foot is above the source's floor, times the
+      ratio - feet that touch the floor in the source touch it on the target, whatever the
+      source's rest pose and root offset (CMU's zero hips offset, 3ds Max, FBX, Blender BVH,
+      AMASS) and whatever the target's proportions; the pelvis height follows from the legs;
+    * ``"pelvis"``: the pelvis height above the floor scaled by the ratio, shifted once so that
+      the feet meet the floor at the source's contacts (the source's pelvis bob kept exactly);
+    * ``"none"``: the pelvis displacement from the rest pose scaled (only right when both rest
+      poses stand on the same floor).
+
+    ``controls`` (joint -> bone): for rigs driven by control bones (a generated Rigify rig's FK
+    controls), the bones to key instead of the mapped (deform/ORG) ones; the mapped bones give
+    the geometry and each control keeps its rest offset to its mapped bone.
+    ``foot_ik``: two-bone IK on each leg so that every foot, not only the lowest one, is as high
+    above the floor as the source's (characters with other leg proportions).
+    ``foot_cleanup`` removes foot sliding while a foot is planted (:func:`plant_feet`).
     """
+    if ground not in ("feet", "pelvis", "none"):
+        raise UserInputError(f"ground must be 'feet', 'pelvis' or 'none', not {ground!r}")
     names = target.names
     idx = {n: i for i, n in enumerate(names)}
-    bad = [b for b in target_map.values() if b not in idx]
+    bad = [b for b in [*target_map.values(), *(controls or {}).values()] if b not in idx]
     if bad:
         raise UserInputError(f"the target has no bones named {bad}")
     bad = [b for b in source_map.values() if b not in motion.names]
     if bad:
         raise UserInputError(f"the source has no bones named {bad}")
+    # the mapped (geometry) bones as their own skeleton in SMPL's tree: the transfer happens there
+    virtual, vmap, tips = _geometry_skeleton(target, target_map)
+    geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik)
+    w_rest = target.world_rest()
+    fixed = {idx[b]: geo.pose_world[:, k] for k, b in enumerate(virtual.names)}
+    pelvis = idx[target_map["pelvis"]]
+    if controls:
+        pose, keyed, root = _drive_controls(fixed, target, target_map, controls, idx)
+    else:
+        under = {pelvis} | set(_descendants(pelvis, target.parents))
+        pose = _pose_chain(target, w_rest, len(geo.pose_world), {}, pelvis, fixed[pelvis][:, :3, 3], under, fixed=fixed)
+        keyed, root = sorted(fixed), pelvis
+    carried = set(_descendants(root, target.parents))
+    located = [root] + [i for i in keyed if i != root and i not in carried]  # e.g. a foot bone parented to the rig root
+    return RetargetResult(basis=_basis(target, pose), keyed=keyed, root_bone=root, pose_world=pose,
+                          unmapped=geo.unmapped, scale=geo.scale, source_clearance=geo.source_clearance,
+                          target_clearance=geo.target_clearance, located=located)
+
+
+def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
+              tips: dict[str, tuple[str, np.ndarray]], in_place: bool, foot_cleanup: bool, up: int, ground: str,
+              foot_ik: bool) -> RetargetResult:
+    """The transfer on a skeleton whose bones are all mapped and in SMPL's tree (see :func:`retarget`).
+    ``tips``: joints without a bone of their own, at another bone's tail (a one-bone leg's ankle)."""
+    names = target.names
+    idx = {n: i for i, n in enumerate(names)}
     w_rest = target.world_rest()
     t_heads = {j: w_rest[idx[b], :3, 3] for j, b in target_map.items()}
     t_rest = {j: w_rest[idx[b], :3, :3] for j, b in target_map.items()}
+    for j, (b, off) in tips.items():
+        t_heads[j], t_rest[j] = (w_rest[idx[b]] @ off)[:3], w_rest[idx[b], :3, :3]
     rots = _role_rotations(motion, source_map, t_heads, t_rest)
-    T, B = motion.pose.shape[0], len(names)
+    T = motion.pose.shape[0]
     pelvis = idx[target_map["pelvis"]]
     s_pelvis = motion.index(source_map["pelvis"])
     scale = _leg(lambda n: t_heads.get(n)) / max(source_leg_length(motion, source_map), 1e-9)
     disp = (motion.pose[:, s_pelvis, :3, 3] - motion.rest[s_pelvis, :3, 3]) * scale
     if in_place:
         disp[:, [a for a in range(3) if a != up]] = 0.0
-    by_bone = {idx[target_map[j]]: r for j, r in rots.items()}
-    under = {pelvis} | {i for i in range(B) if pelvis in ancestors(i, target.parents)}
-    pose = np.tile(w_rest, (T, 1, 1, 1))
-    for i in range(B):  # parents precede children in Blender's bone order; enforced below
-        p = target.parents[i]
-        if p >= 0 and p > i:
-            raise UserInputError("the target's bones are not ordered parents first")
-        if i not in under:
-            if p >= 0:
-                pose[:, i] = pose[:, p] @ (np.linalg.inv(w_rest[p]) @ w_rest[i])[None]
-            continue
-        if i == pelvis:
-            pose[:, i, :3, 3] = w_rest[i, :3, 3] + disp
-        else:
-            pose[:, i] = pose[:, p] @ (np.linalg.inv(w_rest[p]) @ w_rest[i])[None]
-        if i in by_bone:
-            pose[:, i, :3, :3] = by_bone[i]
+    by_bone = {idx[target_map[j]]: r for j, r in rots.items() if j in target_map}
+    under = {pelvis} | {i for i in range(len(names)) if pelvis in ancestors(i, target.parents)}
+    pose = _pose_chain(target, w_rest, T, by_bone, pelvis, w_rest[pelvis, :3, 3] + disp, under)
+    # -- the floor frame: where the feet are ---------------------------------------------------------
+    feet = [n for side in ("left", "right") for n in FOOT_JOINTS[side]
+            if (n in target_map or n in tips) and n in source_map]
+    points = [(idx[target_map[n]], np.array([0.0, 0, 0, 1])) if n in target_map else (idx[tips[n][0]], tips[n][1])
+              for n in feet]
+
+    def heights(p: np.ndarray) -> np.ndarray:  # (T, F) height of each foot point above its rest height
+        return np.stack([(p[:, i] @ off)[:, up] - (w_rest[i] @ off)[up] for i, off in points], 1)
+
+    s_clear = t_clear = None
+    if feet:
+        s_clear = source_floor_clearance(motion, source_map, up, feet) * scale
+        t_clear = heights(pose).min(1)
+    if feet and ground != "none":
+        if ground == "feet":
+            shift = s_clear - t_clear
+        else:  # the pelvis' own height over the floor, scaled; one offset puts the contacts on the floor
+            contact = s_clear <= np.percentile(s_clear, 25)
+            shift = np.full(T, float(np.median((s_clear - t_clear)[contact])))
+        for i in under:
+            pose[:, i, up, 3] += shift
+        if foot_ik:
+            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under)
     if foot_cleanup:
-        pose = plant_feet(pose, target, target_map, under, up, fps=motion.fps)
-    # world -> armature space -> matrix_basis (Blender: pose = parent_pose @ parent_rest^-1 @ rest @ basis)
-    mw = target.matrix_world
-    inv_mw = np.linalg.inv(mw)
+        contacts = source_contacts(motion, source_map, up, speed=0.5) if feet else None  # a skating source is pinned
+        pose = plant_feet(pose, target, target_map, under, up, fps=motion.fps, planted=contacts or None)
+    if s_clear is not None:
+        t_clear = heights(pose).min(1)
+    unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
+    return RetargetResult(basis=_basis(target, pose), keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
+                          unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear)
+
+
+def _geometry_skeleton(target: TargetRig, target_map: dict[str, str]) -> tuple[TargetRig, dict[str, str], dict]:
+    """The mapped bones alone, each parented to the bone of its nearest mapped SMPL ancestor, and
+    the limb ends without a bone (an ankle or wrist at the tail of the limb's last bone: one-bone
+    legs, forearms without a hand bone) as tips: joint -> (bone, tail offset in its frame)."""
+    idx = {n: i for i, n in enumerate(target.names)}
+    joints = [j for j in JOINT_NAMES if j in target_map]
+    names = [target_map[j] for j in joints]
+    parents = []
+    for j in joints:
+        p = PARENTS[JOINT_INDEX[j]]
+        while p >= 0 and JOINT_NAMES[p] not in target_map:
+            p = PARENTS[p]
+        parents.append(joints.index(JOINT_NAMES[p]) if p >= 0 else -1)
+    sel = [idx[b] for b in names]
+    lengths = None if target.lengths is None else target.lengths[sel]
+    virtual = TargetRig(names, parents, target.rest[sel], target.matrix_world, lengths)
+    tips = {}
+    offsets = virtual.tail_offsets()
+    if offsets is not None:
+        for side in ("left", "right"):
+            for chain, end in ((("hip", "knee"), "ankle"), (("shoulder", "elbow"), "wrist")):
+                have = [f"{side}_{c}" for c in chain if f"{side}_{c}" in target_map]
+                if have and f"{side}_{end}" not in target_map:
+                    last = target_map[have[-1]]
+                    tips[f"{side}_{end}"] = (last, offsets[names.index(last)])
+    return virtual, {j: target_map[j] for j in joints}, tips
+
+
+def _drive_controls(fixed: dict[int, np.ndarray], target: TargetRig, target_map: dict[str, str],
+                    controls: dict[str, str], idx: dict[str, int]) -> tuple[np.ndarray, list[int], int]:
+    """Control bones that carry the mapped bones' world motion (``fixed``: bone -> (T, 4, 4)):
+    control = mapped bone's world x (mapped rest^-1 x control rest). The control hierarchy is
+    posed from them (bones between controls at their rest relation: the rig's follow switches
+    set so); the mapped bones keep the pose they reach through the rig's constraints, and bones
+    parented to them follow that."""
+    if "pelvis" not in controls or "pelvis" not in target_map:
+        raise UserInputError("a control map needs a control for the pelvis (the rig's root control)")
+    w_rest = target.world_rest()
+    driven = {}
+    for j, c in controls.items():
+        if j in target_map:
+            g = idx[target_map[j]]
+            driven[idx[c]] = fixed[g] @ (np.linalg.inv(w_rest[g]) @ w_rest[idx[c]])[None]
+    root = idx[controls["pelvis"]]
+    under = {root} | set(_descendants(root, target.parents))
+    T = len(next(iter(fixed.values())))
+    pose = _pose_chain(target, w_rest, T, {i: m[:, :3, :3] for i, m in driven.items()}, root, driven[root][:, :3, 3],
+                       under, fixed=fixed)
+    return pose, sorted(driven), root
+
+
+def _basis(target: TargetRig, pose: np.ndarray) -> np.ndarray:
+    """World -> armature space -> matrix_basis (Blender: pose = parent_pose @ parent_rest^-1 @ rest @ basis)."""
+    inv_mw = np.linalg.inv(target.matrix_world)
     arm_pose = inv_mw[None, None] @ pose
     arm_pose[..., :3, :3] = _rigid(arm_pose)[..., :3, :3]
     basis = np.empty_like(arm_pose)
-    for i in range(B):
-        p = target.parents[i]
+    for i, p in enumerate(target.parents):
         rel = np.linalg.inv(target.rest[i]) if p < 0 else np.linalg.inv(target.rest[i]) @ target.rest[p]
         parent_pose = np.eye(4)[None] if p < 0 else np.linalg.inv(arm_pose[:, p])
         basis[:, i] = rel[None] @ parent_pose @ arm_pose[:, i]
     basis[..., :3, :3] = _rigid(basis)[..., :3, :3]
-    keyed = sorted(by_bone)
-    unmapped = [j for j in JOINT_NAMES if j not in rots]
-    return RetargetResult(basis=basis, keyed=keyed, root_bone=pelvis, pose_world=pose, unmapped=unmapped, scale=scale)
+    return basis
+
+
+def _descendants(i: int, parents: Sequence[int]) -> list[int]:
+    return [k for k in range(len(parents)) if i in ancestors(k, parents)]
+
+
+def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig,
+             target_map: dict[str, str], scale: float, up: int, under: set[int]) -> np.ndarray:
+    """Two-bone IK per leg: the ankle moves vertically so that the foot's clearance (lowest of
+    ankle and ball above their rest heights) is the source foot's clearance x scale; the knee
+    stays in the leg's current bending plane; the foot keeps its world rotation."""
+    idx = {n: i for i, n in enumerate(target.names)}
+    w_rest = target.world_rest()
+    out = pose.copy()
+    floor_c = source_floor_clearance(motion, source_map, up)
+    s_all = [n for side in ("left", "right") for n in FOOT_JOINTS[side] if n in source_map]
+    c_all = (motion.pose[:, [motion.index(source_map[n]) for n in s_all], up, 3]
+             - motion.rest[[motion.index(source_map[n]) for n in s_all], up, 3][None]).min(1)
+    floor = float(np.median(c_all - floor_c))  # the source floor, as an offset of the clearances
+    for side in ("left", "right"):
+        chain = [f"{side}_{n}" for n in ("hip", "knee", "ankle")]
+        if not all(n in target_map for n in chain) or not all(n in source_map for n in FOOT_JOINTS[side]):
+            continue
+        h, k, a = (idx[target_map[n]] for n in chain)
+        pts = [n for n in FOOT_JOINTS[side] if n in target_map]
+        sp = [motion.index(source_map[n]) for n in FOOT_JOINTS[side]]
+        want = ((motion.pose[:, sp, up, 3] - motion.rest[sp, up, 3][None]).min(1) - floor) * scale
+        ti = [idx[target_map[n]] for n in pts]
+        have = (out[:, ti, up, 3] - w_rest[ti, up, 3][None]).min(1)
+        hip, knee, ankle = out[:, h, :3, 3], out[:, k, :3, 3], out[:, a, :3, 3]
+        l1 = np.linalg.norm(w_rest[k, :3, 3] - w_rest[h, :3, 3])
+        l2 = np.linalg.norm(w_rest[a, :3, 3] - w_rest[k, :3, 3])
+        goal = ankle.copy()
+        goal[:, up] += want - have
+        d = goal - hip
+        dist = np.clip(np.linalg.norm(d, axis=1), abs(l1 - l2) + 1e-6, (l1 + l2) * 0.9999)
+        d_hat = d / np.linalg.norm(d, axis=1, keepdims=True).clip(1e-12)
+        goal = hip + d_hat * dist[:, None]
+        bend = knee - hip - ((knee - hip) * d_hat).sum(1, keepdims=True) * d_hat  # the knee's side of the hip-ankle line
+        bend /= np.linalg.norm(bend, axis=1, keepdims=True).clip(1e-12)
+        along = (l1 ** 2 - l2 ** 2 + dist ** 2) / (2 * dist)
+        new_knee = hip + d_hat * along[:, None] + bend * np.sqrt(np.clip(l1 ** 2 - along ** 2, 0, None))[:, None]
+        r_thigh = _smallest_rotations(knee - hip, new_knee - hip)
+        r_shin = _smallest_rotations(ankle - knee, goal - new_knee)
+        new = {h: out[:, h].copy(), k: out[:, k].copy(), a: out[:, a].copy()}
+        new[h][:, :3, :3] = r_thigh @ out[:, h, :3, :3]
+        new[k][:, :3, :3] = r_shin @ out[:, k, :3, :3]
+        new[k][:, :3, 3] = new_knee
+        new[a][:, :3, 3] = goal
+        for seg in (h, k, a):  # every bone under a segment moves with it (deeper segments take their own)
+            delta = new[seg] @ np.linalg.inv(out[:, seg])
+            deeper = set(_descendants(k, target.parents)) | {k} if seg == h else (
+                set(_descendants(a, target.parents)) | {a} if seg == k else set())
+            for i in _descendants(seg, target.parents):
+                if i not in deeper and i in under:
+                    out[:, i] = delta @ out[:, i]
+            out[:, seg] = new[seg]
+    return out
 
 
 def pose_from_basis(target: TargetRig, basis: np.ndarray) -> np.ndarray:
@@ -291,7 +534,7 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
     idx = {n: i for i, n in enumerate(target.names)}
     both = {j: b for j, b in source_map.items() if j in target_map}
     src = {j: motion.index(b) for j, b in both.items()}
-    eps = 1e-4 * source_leg_length(motion, both)
+    eps = 1e-4 * source_leg_length(motion, source_map)
     out = {}
     for j, name in enumerate(JOINT_NAMES):
         if name == "pelvis":
@@ -307,24 +550,56 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
     return out
 
 
+def source_contacts(motion: SkeletonMotion, source_map: dict[str, str], up: int = 2, height: float = 0.03,
+                    speed: float = 0.15) -> dict[str, np.ndarray]:
+    """Per side ('left', 'right'), (T,) whether the source foot is planted: within ``height`` x
+    leg length of the floor (its own lowest point, as :func:`source_floor_clearance` measures)
+    and its ankle slower than ``speed`` leg lengths per second."""
+    leg = source_leg_length(motion, source_map)
+    floor = source_floor_clearance(motion, source_map, up)
+    if floor is None:
+        return {}
+    every = [motion.index(source_map[n]) for sd in ("left", "right") for n in FOOT_JOINTS[sd] if n in source_map]
+    offset = float(np.median((motion.pose[:, every, up, 3] - motion.rest[every, up, 3][None]).min(1) - floor))
+    flat = [a for a in range(3) if a != up]
+    out = {}
+    for side in ("left", "right"):
+        pts = [motion.index(source_map[n]) for n in FOOT_JOINTS[side] if n in source_map]
+        ank = f"{side}_ankle"
+        if not pts or ank not in source_map:
+            continue
+        c = (motion.pose[:, pts, up, 3] - motion.rest[pts, up, 3][None]).min(1) - offset
+        a = motion.pose[:, motion.index(source_map[ank])][:, flat, 3]
+        v = np.zeros(len(a))
+        v[1:] = np.linalg.norm(np.diff(a, axis=0), axis=1) * motion.fps
+        out[side] = (c < height * leg) & (v < speed * leg)
+    return out
+
+
 def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], under: set[int], up: int = 2,
-               fps: float = 30.0, height: float = 0.03, speed: float = 0.5) -> np.ndarray:
-    """Foot-contact clean-up: where a foot is low and nearly still it is planted, and the
-    horizontal drift of planted feet is taken out of the whole body's translation (the root
-    moves so the planted foot stays put), so feet stop skating. Thresholds are fractions of
-    the leg length (per second for the speed)."""
+               fps: float = 30.0, height: float = 0.03, speed: float = 0.5,
+               planted: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """Foot-contact clean-up: while a foot is planted the horizontal drift of planted feet is
+    taken out of the whole body's translation (the root moves so the planted foot stays put), so
+    feet stop skating. ``planted`` (side -> (T,) bool, from the source: :func:`source_contacts`)
+    says when; without it a target foot is planted where it is low and nearly still (thresholds
+    are fractions of the leg length, per second for the speed)."""
     idx = {n: i for i, n in enumerate(target.names)}
-    feet = [idx[target_map[j]] for j in ("left_ankle", "right_ankle") if j in target_map]
+    sides = [s for s in ("left", "right") if f"{s}_ankle" in target_map and (planted is None or s in planted)]
+    feet = [idx[target_map[f"{s}_ankle"]] for s in sides]
     if not feet or len(pose) < 2:
         return pose
     rest = target.world_rest()
     leg = _leg(lambda n: rest[idx[target_map[n]], :3, 3] if n in target_map else None) or 1.0
     pos = pose[:, feet][:, :, :3, 3]  # (T, F, 3)
     flat = [a for a in range(3) if a != up]
-    low = pos[:, :, up] < pos[:, :, up].min(0) + height * leg
-    vel = np.zeros(pos.shape[:2])
-    vel[1:] = np.linalg.norm(np.diff(pos[:, :, flat], axis=0), axis=2)
-    planted = low & (vel * fps < speed * leg)
+    if planted is not None:
+        planted = np.stack([planted[s] for s in sides], 1)
+    else:
+        low = pos[:, :, up] < pos[:, :, up].min(0) + height * leg
+        vel = np.zeros(pos.shape[:2])
+        vel[1:] = np.linalg.norm(np.diff(pos[:, :, flat], axis=0), axis=2)
+        planted = low & (vel * fps < speed * leg)
     correction = np.zeros((len(pose), 3))
     for t in range(1, len(pose)):
         step = np.zeros(3)
@@ -336,6 +611,63 @@ def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], 
     out = pose.copy()
     for i in under:
         out[:, i, :3, 3] += correction
+    return out
+
+
+def motion_quality(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
+                   result: RetargetResult, up: int = 2) -> dict[str, float]:
+    """What a user sees of a retargeted clip's root and feet, from the world poses (metres for a
+    target in metres):
+
+    * ``floor_median_m``: median over frames of the target's lowest foot above its rest feet;
+    * ``contact_error_m``: median |that - the source's lowest foot above its floor x ratio|;
+    * ``feet_error_m``: the same per foot (each foot's own clearance, both feet, all frames): what
+      foot IK improves for characters with other leg proportions;
+    * ``travel_ratio``: the target pelvis' horizontal path over ratio x the source's (1 = exact);
+    * ``sliding_mps`` / ``source_sliding_mps``: median horizontal speed of the target's feet
+      (of the source's, x ratio) over the frames where the source foot is planted (low and
+      slow: within 3 % of the leg length of its floor, below 15 % of a leg length per second).
+    """
+    idx = {n: i for i, n in enumerate(target.names)}
+    T = len(result.pose_world)
+    flat = [a for a in range(3) if a != up]
+    out: dict[str, float] = {}
+    if result.target_clearance is not None:
+        out["floor_median_m"] = float(np.median(result.target_clearance))
+        out["contact_error_m"] = float(np.median(np.abs(result.target_clearance - result.source_clearance)))
+    step = max(1, int(round(motion.fps / 4)))  # the pelvis path at 4 samples per second
+    sp = motion.pose[::step, motion.index(source_map["pelvis"])][:, flat, 3]
+    tp = result.pose_world[::step, idx[target_map["pelvis"]]][:, flat, 3]
+    s_path = float(np.linalg.norm(np.diff(sp, axis=0), axis=1).sum()) * result.scale
+    out["travel_ratio"] = float(np.linalg.norm(np.diff(tp, axis=0), axis=1).sum() / s_path) if s_path > 1e-9 else 1.0
+    contacts = source_contacts(motion, source_map, up)
+    floor = source_floor_clearance(motion, source_map, up)
+    every = [motion.index(source_map[n]) for sd in ("left", "right") for n in FOOT_JOINTS[sd] if n in source_map]
+    offset = float(np.median((motion.pose[:, every, up, 3] - motion.rest[every, up, 3][None]).min(1) - floor)) \
+        if floor is not None else 0.0
+    w_rest = target.world_rest()
+    speeds, s_speeds, feet_err = [], [], []
+    for side, planted in contacts.items():
+        ank = f"{side}_ankle"
+        if ank not in target_map or T < 2:
+            continue
+        si = [motion.index(source_map[n]) for n in FOOT_JOINTS[side] if n in source_map]
+        c = (motion.pose[:, si, up, 3] - motion.rest[si, up, 3][None]).min(1) - offset
+        ti = [idx[target_map[n]] for n in FOOT_JOINTS[side] if n in target_map]
+        tc = (result.pose_world[:, ti, up, 3] - w_rest[ti, up, 3][None]).min(1)
+        feet_err.append(np.abs(tc - c * result.scale))
+        sa = motion.pose[:, motion.index(source_map[ank])][:, flat, 3]
+        s_v = np.linalg.norm(np.diff(sa, axis=0), axis=1) * motion.fps
+        ta = result.pose_world[:, idx[target_map[ank]]][:, flat, 3]
+        t_v = np.linalg.norm(np.diff(ta, axis=0), axis=1) * motion.fps
+        speeds.append(t_v[planted[1:]])
+        s_speeds.append(s_v[planted[1:]] * result.scale)
+    if feet_err:
+        out["feet_error_m"] = float(np.median(np.concatenate(feet_err)))
+    if speeds and sum(len(v) for v in speeds):
+        out["sliding_mps"] = float(np.median(np.concatenate(speeds)))
+        out["source_sliding_mps"] = float(np.median(np.concatenate(s_speeds)))
+        out["planted_fraction"] = float(sum(len(v) for v in speeds) / (2 * (T - 1)))
     return out
 
 
@@ -393,4 +725,5 @@ def resample(values: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
 
 
 __all__: Sequence[str] = ("SkeletonMotion", "TargetRig", "RetargetResult", "retarget", "plant_feet", "pose_from_basis",
+                         "source_floor_clearance", "FOOT_JOINTS", "motion_quality", "source_contacts",
                          "direction_errors_deg", "to_smpl", "bone_direction_errors_deg", "resample", "leg_length")

@@ -82,6 +82,104 @@ def cartoon_rig(height: float = 1.2, arm_down_deg: float = 40.0, seed: int = 0) 
     return bones
 
 
+def random_humanoid(seed: int) -> tuple[list[BoneSpec], dict[str, str]]:
+    """A humanoid rig of random build and layout, with meaningless bone names ("Bone.017"), and
+    the SMPL joint -> bone labels it truly has (what structural mapping must recover).
+
+    Varies: height 0.8-2.2 m and proportions, 1-6 spine bones, 1-2 neck bones, arms of 2-4
+    bones (with or without a collar, with or without a hand), fingers, toes, hip-socket bones
+    from the pelvis centre to each hip, Unreal-style twist bones (leaves beside the limb), a
+    floor-level root or the hips as the root, an arms-down angle of 0-60 degrees, random rolls."""
+    rng = np.random.default_rng(seed)
+    h = rng.uniform(0.8, 2.2)
+    leg = rng.uniform(0.38, 0.52) * h
+    pelvis = np.array([0.0, 0.0, leg + 0.04 * h])
+    bones: list[BoneSpec] = []
+    truth: dict[str, str] = {}
+    order = rng.permutation(400)
+    count = [0]
+
+    def add(parent, head, tail, joint=None) -> str:
+        name = f"Bone.{order[count[0]]:03d}"
+        count[0] += 1
+        bones.append(BoneSpec(name, parent, tuple(float(v) for v in head), tuple(float(v) for v in tail),
+                              float(rng.uniform(-np.pi, np.pi))))
+        if joint:
+            truth[joint] = name
+        return name
+
+    root = None
+    if rng.random() < 0.5:
+        root = add(None, [0, 0, 0], [0, 0.15 * h, 0])
+    n_spine = int(rng.integers(1, 7))
+    top = pelvis + [0, 0.01 * h, rng.uniform(0.24, 0.32) * h]
+    hips = add(root, pelvis, pelvis + (top - pelvis) / (n_spine + 1), "pelvis")
+    pts = [pelvis + (top - pelvis) * (k + 1) / (n_spine + 1) for k in range(n_spine + 1)]
+    spine, prev = [], hips
+    for k in range(n_spine):
+        prev = add(prev, pts[k], pts[k + 1])
+        spine.append(prev)
+    for joint, k in zip(("spine1", "spine2", "spine3"), _spread3(n_spine), strict=True):
+        if k is not None:
+            truth[joint] = spine[k]
+    n_neck = int(rng.integers(1, 3))
+    neck_top = top + [0, 0, rng.uniform(0.06, 0.1) * h]
+    p = spine[-1]
+    for k in range(n_neck):
+        p = add(p, top + (neck_top - top) * k / n_neck, top + (neck_top - top) * (k + 1) / n_neck,
+                "neck" if k == 0 else None)
+    head = add(p, neck_top, neck_top + [0, 0, 0.12 * h], "head")
+    if rng.random() < 0.5:  # jaw and eyes make the head fan out
+        add(head, neck_top + [0, -0.03 * h, 0.02 * h], neck_top + [0, -0.08 * h, 0])
+        for s in (-1, 1):
+            add(head, neck_top + [s * 0.03 * h, -0.06 * h, 0.07 * h], neck_top + [s * 0.03 * h, -0.09 * h, 0.07 * h])
+    collar, hand, fingers = rng.random() < 0.6, rng.random() < 0.6, rng.random() < 0.5
+    down = np.radians(rng.uniform(0, 60))
+    arm_len = rng.uniform(0.3, 0.45) * h
+    twist, sockets, toes = rng.random() < 0.4, rng.random() < 0.4, rng.random() < 0.6
+    for side, sgn in (("left", 1.0), ("right", -1.0)):
+        out = np.array([sgn * np.cos(down), 0.0, -np.sin(down)])
+        base = top + [sgn * 0.02 * h, 0, -0.02 * h]
+        shoulder = top + [sgn * rng.uniform(0.09, 0.14) * h, 0, -0.03 * h]
+        elbow = shoulder + out * arm_len * 0.5
+        wrist = shoulder + out * arm_len
+        parent = spine[-1]
+        if collar:
+            parent = add(parent, base, shoulder, f"{side}_collar")
+        upper = add(parent, shoulder, elbow, f"{side}_shoulder")
+        fore = add(upper, elbow, wrist, f"{side}_elbow")
+        if twist:
+            add(upper, (shoulder + elbow) / 2, (shoulder + elbow) / 2 + out * 0.05 * h)
+        if hand:
+            hb = add(fore, wrist, wrist + out * 0.07 * h, f"{side}_wrist")
+            if fingers:
+                for f in range(int(rng.integers(3, 6))):
+                    f0 = wrist + out * 0.07 * h + [0, (f - 2) * 0.015 * h, 0]
+                    fb = add(hb, f0, f0 + out * 0.03 * h)
+                    add(fb, f0 + out * 0.03 * h, f0 + out * 0.06 * h)
+        hip = pelvis + [sgn * rng.uniform(0.07, 0.11) * h, 0, -0.03 * h]
+        knee = hip + [0, -0.01 * h, -(hip[2] - 0.05 * h) / 2]
+        ankle = np.array([hip[0], 0.0, 0.05 * h])
+        parent = hips
+        if sockets:
+            parent = add(parent, pelvis, hip)
+        thigh = add(parent, hip, knee, f"{side}_hip")
+        if twist:
+            add(thigh, (hip + knee) / 2, (hip + knee) / 2 + [0, 0, -0.05 * h])
+        shin = add(thigh, knee, ankle, f"{side}_knee")
+        foot = add(shin, ankle, ankle + [0, -0.1 * h, -0.04 * h], f"{side}_ankle")
+        if toes:
+            add(foot, ankle + [0, -0.1 * h, -0.04 * h], ankle + [0, -0.15 * h, -0.04 * h], f"{side}_foot")
+    return bones, truth
+
+
+def _spread3(n: int) -> tuple[int | None, int | None, int | None]:
+    """Which of n spine bones (bottom to top) are spine1, spine2, spine3 (as bone_mapping spreads them)."""
+    from .bone_mapping import _spread
+
+    return _spread(n)
+
+
 def rest_matrix(spec: BoneSpec) -> np.ndarray:
     """The bone's rest matrix as Blender builds it: Y along head -> tail, then the roll about Y."""
     head, tail = np.asarray(spec.head), np.asarray(spec.tail)
@@ -104,3 +202,12 @@ def as_arrays(specs: list[BoneSpec]) -> tuple[list[str], list[int], np.ndarray]:
     names = [b.name for b in specs]
     parents = [names.index(b.parent) if b.parent else -1 for b in specs]
     return names, parents, np.stack([rest_matrix(b) for b in specs])
+
+
+def as_target(specs: list[BoneSpec], matrix_world: np.ndarray | None = None):
+    """The rig as a retargeting target (rest matrices, lengths, the object's world matrix)."""
+    from .retarget import TargetRig
+
+    names, parents, rest = as_arrays(specs)
+    lengths = np.array([np.linalg.norm(np.subtract(b.tail, b.head)) for b in specs])
+    return TargetRig(names, parents, rest, np.eye(4) if matrix_world is None else matrix_world, lengths)

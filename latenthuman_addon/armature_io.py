@@ -114,7 +114,8 @@ def read_target_rig(obj: bpy.types.Object):
     index = {n: i for i, n in enumerate(names)}
     parents = [index[b.parent.name] if b.parent else -1 for b in bones]
     rest = np.stack([np.array(b.matrix_local) for b in bones])
-    return TargetRig(names=names, parents=parents, rest=rest, matrix_world=np.array(obj.matrix_world))
+    return TargetRig(names=names, parents=parents, rest=rest, matrix_world=np.array(obj.matrix_world),
+                     lengths=np.array([b.length for b in bones]))
 
 
 def _parents_first(bones) -> list:
@@ -218,10 +219,13 @@ def read_source_motion(obj: bpy.types.Object, frame_start: int, frame_end: int) 
     return read_motion_fast(obj, frame_start, frame_end)
 
 
-def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str) -> bpy.types.Action:
+def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str,
+                switches: dict[str, dict[str, float]] | None = None) -> bpy.types.Action:
     """A new Action on ``obj`` (a new slot, Blender 5.0's layered actions) with the retarget's
-    keys: rotation of every driven bone in its own rotation mode, location of the root bone.
-    Keys are written in bulk; nothing on the armature changes until the action is complete."""
+    keys: rotation of every driven bone in its own rotation mode, location of the root bone, and
+    the rig's ``switches`` (pose bone -> {custom property: value}, e.g. Rigify's IK/FK) set and
+    keyed constant, so the action plays the same wherever the switches are later moved. Keys
+    are written in bulk; nothing on the armature changes until the action is complete."""
     from scipy.spatial.transform import Rotation
 
     from .bodies import add_curve, continuous_quaternions, new_action
@@ -235,7 +239,8 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
         add_curve(bag, frames, path, index, values, group)
 
     switched = []  # axis-angle bones: keyed as quaternions
-    for i in sorted(set(result.keyed) | {result.root_bone}):
+    located = set(result.located or [result.root_bone])
+    for i in sorted(set(result.keyed) | located):
         bone = rig.names[i]
         pb = obj.pose.bones[bone]
         rot = Rotation.from_matrix(basis[:, i, :3, :3])
@@ -252,12 +257,21 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str)
             e = np.unwrap(seq[:, [mode.lower().index(a) for a in "xyz"]], axis=0)
             for k in range(3):
                 curve(path + "rotation_euler", k, e[:, k], bone)
-        if i == result.root_bone:
+        if i in located:
             for k in range(3):
                 curve(path + "location", k, basis[:, i, k, 3], bone)
+    ends = frames[[0, -1]]
+    for bone, props in (switches or {}).items():
+        for prop, value in props.items():
+            if bone in obj.pose.bones and prop in obj.pose.bones[bone]:
+                add_curve(bag, ends, f'pose.bones["{bone}"]["{prop}"]', 0, np.full(2, value), bone)
     # everything computed: now assign (axis-angle bones switch to quaternions, said in the report)
     for b in switched:
         obj.pose.bones[b].rotation_mode = "QUATERNION"
+    for bone, props in (switches or {}).items():
+        for prop, value in props.items():
+            if bone in obj.pose.bones and prop in obj.pose.bones[bone]:
+                obj.pose.bones[bone][prop] = value
     ad = obj.animation_data_create()
     if ad.action is not None:
         ad.action.use_fake_user = True  # the previous action stays in the file

@@ -18,10 +18,10 @@ def _cartoon(matrix_world=None):
     return TargetRig(names, parents, rest, np.eye(4) if matrix_world is None else matrix_world)
 
 
-def _check(motion, target, in_place=False, min_bones=15):
+def _check(motion, target, in_place=False, min_bones=15, **kw):
     smap = auto_map(motion.names, motion.parents)
     tmap = auto_map(target.names, target.parents)
-    res = retarget(motion, smap, target, tmap, in_place=in_place)
+    res = retarget(motion, smap, target, tmap, in_place=in_place, **kw)
     err = direction_errors_deg(motion, smap, target, tmap, res.pose_world)
     assert len(err) >= min_bones and max(err.values()) < 5.0, err
     # the matrix_basis values reproduce the pose under Blender's evaluation rule
@@ -50,7 +50,13 @@ def test_root_motion_scaled_by_leg_ratio_and_in_place():
     assert ratio == pytest.approx(sum(legs) / source_leg_length(motion, smap), rel=0.02)
     d_t = res.pose_world[:, i, :3, 3] - target.rest[i, :3, 3]
     d_s = motion.pose[:, s, :3, 3] - motion.rest[s, :3, 3]
-    np.testing.assert_allclose(d_t, d_s * ratio, atol=1e-9)
+    np.testing.assert_allclose(d_t[:, :2], d_s[:, :2] * ratio, atol=1e-9)  # horizontal travel x the leg ratio
+    # vertically the feet decide: the target's lowest foot is as high above its rest feet as the
+    # source's above the source's floor, times the ratio
+    np.testing.assert_allclose(res.target_clearance, res.source_clearance, atol=1e-9)
+    assert res.source_clearance.min() < 0 <= np.percentile(res.source_clearance, 10) + 1e-12
+    _, _, rest_offset = _check(motion, target, ground="none")  # the old rule: the rest displacement, scaled
+    np.testing.assert_allclose(rest_offset.pose_world[:, i, :3, 3] - target.rest[i, :3, 3], d_s * ratio, atol=1e-9)
     _, _, flat = _check(motion, target, in_place=True)
     assert np.abs(flat.pose_world[:, i, :2, 3] - target.rest[i, :2, 3]).max() < 1e-9
     assert np.abs(flat.pose_world[:, i, 2, 3] - res.pose_world[:, i, 2, 3]).max() < 1e-9
