@@ -73,9 +73,10 @@ def walk(frames: int, fps: float = 30.0, cadence_hz: float = 0.9, stride_deg: fl
         theta[:, JOINT_INDEX[f"{side}_shoulder"]] = (arm * rest_arm).as_rotvec()
         theta[:, JOINT_INDEX[f"{side}_elbow"]] = np.array([0.0, 0.0, -0.35 * s])
     heading = np.radians(turn_deg) * t / max(t[-1], 1e-9) if frames > 1 else np.zeros(frames)
-    pelvis = Rotation.from_rotvec(np.stack([np.zeros(frames), np.zeros(frames), heading + 0.08 * np.sin(phase)], 1))
+    # the pelvis turns the swinging leg's hip forward (about -Z for the left leg), the chest against it
+    pelvis = Rotation.from_rotvec(np.stack([np.zeros(frames), np.zeros(frames), heading - 0.08 * np.sin(phase)], 1))
     theta[:, 0] = pelvis.as_rotvec()
-    theta[:, JOINT_INDEX["spine3"]] = np.stack([np.zeros(frames), np.zeros(frames), -0.1 * np.sin(phase)], 1)
+    theta[:, JOINT_INDEX["spine3"]] = np.stack([np.zeros(frames), np.zeros(frames), 0.1 * np.sin(phase)], 1)
     fk = forward_kinematics(torch.from_numpy(theta), torch.from_numpy(np.broadcast_to(joints, (frames, NUM_JOINTS, 3)).copy()))
     rel = fk.joints.numpy()  # joint positions with the pelvis at its rest position
     points = [JOINT_INDEX[n] for side in ("left", "right") for n in FOOT_POINTS[side]]

@@ -237,21 +237,56 @@ def _rigid(m: np.ndarray) -> np.ndarray:
 FOOT_JOINTS = {"left": ("left_ankle", "left_foot"), "right": ("right_ankle", "right_foot")}
 
 
+def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: int = 2,
+                 tips: dict[str, tuple[int, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+    """Per side, (T, P) height of each point of the foot above that point's rest height: the ankle
+    (a bone's head, or ``tips[side]``: (bone, point in its frame) for a one-bone leg's tail), the
+    ball (the toe bone's head) and the heel - a point fixed to the ankle bone under the ankle at
+    the ball's rest height, which a heel strike puts on the floor. ``bones``: joint -> bone index;
+    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices."""
+    origin = np.array([0.0, 0, 0, 1])
+    out = {}
+    for side in ("left", "right"):
+        ankle, toe = bones.get(f"{side}_ankle"), bones.get(f"{side}_foot")
+        pts: list[tuple[int, np.ndarray]] = []
+        if ankle is not None:
+            pts.append((ankle, origin))
+            if toe is not None:
+                heel = np.append(rest[ankle, :3, 3], 1.0)
+                heel[up] = rest[toe, up, 3]
+                pts.append((ankle, np.linalg.inv(rest[ankle]) @ heel))
+        elif tips and side in tips:
+            pts.append(tips[side])
+        if toe is not None:
+            pts.append((toe, origin))
+        if pts:
+            out[side] = np.stack([(pose[:, b] @ off)[:, up] - (rest[b] @ off)[up] for b, off in pts], 1)
+    return out
+
+
+def _source_feet(motion: SkeletonMotion, mapping: dict[str, str], up: int) -> dict[str, np.ndarray]:
+    bones = {j: motion.index(b) for j, b in mapping.items() if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}
+    return foot_heights(motion.pose, motion.rest, bones, up)
+
+
+def _floor_level(feet: dict[str, np.ndarray], percentile: float = 10.0) -> float:
+    return float(np.percentile(np.concatenate([h for h in feet.values()], 1).min(1), percentile))
+
+
 def source_floor_clearance(motion: SkeletonMotion, mapping: dict[str, str], up: int = 2,
-                           joints: Sequence[str] | None = None, percentile: float = 10.0) -> np.ndarray | None:
+                           percentile: float = 10.0) -> np.ndarray | None:
     """(T,) height of the source's lowest foot above the floor the clip walks on (source units).
 
-    Each foot point (ankle, ball) is measured against its own height in the rest pose, so the
-    difference between a point and the sole does not matter; the floor is a low percentile of
-    the per-frame lowest foot over the clip, not the rest pose (CMU's rest has the feet far below
-    the hips' origin) and not the single lowest frame (robust to a noisy or penetrating foot, and
-    to jumps: a clip spends far more than 10 % of its frames on the ground)."""
-    names = [n for side in ("left", "right") for n in FOOT_JOINTS[side]] if joints is None else list(joints)
-    idx = [motion.index(mapping[n]) for n in names if n in mapping]
-    if not idx:
+    Each foot point (ankle, ball, heel: :func:`foot_heights`) is measured against its own height
+    in the rest pose, so where a joint sits in the foot does not matter; the floor is a low
+    percentile of the per-frame lowest foot over the clip, not the rest pose (CMU's rest has the
+    feet far below the hips' origin) and not the single lowest frame (robust to a noisy or
+    penetrating foot, and to jumps: a clip spends far more than 10 % of its frames on the ground)."""
+    feet = _source_feet(motion, mapping, up)
+    if not feet:
         return None
-    c = (motion.pose[:, idx, up, 3] - motion.rest[idx, up, 3][None]).min(1)
-    return c - np.percentile(c, percentile)
+    c = np.concatenate(list(feet.values()), 1).min(1)
+    return c - _floor_level(feet, percentile)
 
 
 def _pose_chain(target: TargetRig, w_rest: np.ndarray, T: int, world: dict[int, np.ndarray], root: int,
@@ -269,14 +304,15 @@ def _pose_chain(target: TargetRig, w_rest: np.ndarray, T: int, world: dict[int, 
             raise UserInputError("the target's bones are not ordered parents first")
         if p >= 0 and (i != root):
             pose[:, i] = pose[:, p] @ (np.linalg.inv(w_rest[p]) @ w_rest[i])[None]
+        if i in fixed:  # wherever it hangs (a foot bone parented to the rig's root, not the pelvis)
+            pose[:, i] = fixed[i]
+            continue
         if i not in under:
             continue
         if i == root:
             pose[:, i, :3, 3] = root_pos
         if i in world:
             pose[:, i, :3, :3] = world[i]
-        if i in fixed:
-            pose[:, i] = fixed[i]
     return pose
 
 
@@ -363,33 +399,47 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     under = {pelvis} | {i for i in range(len(names)) if pelvis in ancestors(i, target.parents)}
     pose = _pose_chain(target, w_rest, T, by_bone, pelvis, w_rest[pelvis, :3, 3] + disp, under)
     # -- the floor frame: where the feet are ---------------------------------------------------------
-    feet = [n for side in ("left", "right") for n in FOOT_JOINTS[side]
-            if (n in target_map or n in tips) and n in source_map]
-    points = [(idx[target_map[n]], np.array([0.0, 0, 0, 1])) if n in target_map else (idx[tips[n][0]], tips[n][1])
-              for n in feet]
+    foot_bones = {j: idx[b] for j, b in target_map.items() if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}
+    tip_ankles = {s: (idx[tips[f"{s}_ankle"][0]], tips[f"{s}_ankle"][1]) for s in ("left", "right")
+                  if f"{s}_ankle" in tips}
 
-    def heights(p: np.ndarray) -> np.ndarray:  # (T, F) height of each foot point above its rest height
-        return np.stack([(p[:, i] @ off)[:, up] - (w_rest[i] @ off)[up] for i, off in points], 1)
+    def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot point above its rest height
+        return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles).values()), 1).min(1)
 
+    feet = bool(foot_bones or tip_ankles) and any(j in source_map for j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"])
     s_clear = t_clear = None
     if feet:
-        s_clear = source_floor_clearance(motion, source_map, up, feet) * scale
-        t_clear = heights(pose).min(1)
+        # the source's whole feet even where the target lacks toes: its foot stays on the floor
+        # while the source rolls onto its toes
+        s_clear = source_floor_clearance(motion, source_map, up) * scale
+        t_clear = lowest(pose)
     if feet and ground != "none":
         if ground == "feet":
-            shift = s_clear - t_clear
+            # a planted source foot is put exactly on the floor (mocap's planted feet wander by a
+            # few percent of the leg: the target would copy that as float and sinking), eased in
+            # and out over a fifth of a second
+            planted = np.zeros(T, bool)
+            for c in source_contacts(motion, source_map, up, speed=0.3).values():
+                planted |= c
+            width = min(int(round(0.1 * motion.fps)), (T - 3) // 2)
+            weight = planted.astype(float)
+            if width >= 1:
+                kernel = np.hanning(2 * width + 3)
+                weight = np.clip(2 * np.convolve(weight, kernel / kernel.sum(), mode="same"), 0, 1)
+            shift = (1 - weight) * s_clear - t_clear
         else:  # the pelvis' own height over the floor, scaled; one offset puts the contacts on the floor
             contact = s_clear <= np.percentile(s_clear, 25)
             shift = np.full(T, float(np.median((s_clear - t_clear)[contact])))
         for i in under:
             pose[:, i, up, 3] += shift
         if foot_ik:
-            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under)
+            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under, foot_bones)
     if foot_cleanup:
         contacts = source_contacts(motion, source_map, up, speed=0.5) if feet else None  # a skating source is pinned
-        pose = plant_feet(pose, target, target_map, under, up, fps=motion.fps, planted=contacts or None)
+        pose = plant_feet(pose, target, target_map, under, up, fps=motion.fps, planted=contacts or None,
+                          ankles=tip_ankles)
     if s_clear is not None:
-        t_clear = heights(pose).min(1)
+        t_clear = lowest(pose)
     unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
     return RetargetResult(basis=_basis(target, pose), keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear)
@@ -465,28 +515,23 @@ def _descendants(i: int, parents: Sequence[int]) -> list[int]:
 
 
 def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig,
-             target_map: dict[str, str], scale: float, up: int, under: set[int]) -> np.ndarray:
-    """Two-bone IK per leg: the ankle moves vertically so that the foot's clearance (lowest of
-    ankle and ball above their rest heights) is the source foot's clearance x scale; the knee
-    stays in the leg's current bending plane; the foot keeps its world rotation."""
+             target_map: dict[str, str], scale: float, up: int, under: set[int],
+             foot_bones: dict[str, int]) -> np.ndarray:
+    """Two-bone IK per leg: the ankle moves vertically so that the foot's clearance (its lowest
+    point above its rest height: :func:`foot_heights`) is the source foot's clearance x scale; the
+    knee stays in the leg's current bending plane; the foot keeps its world rotation."""
     idx = {n: i for i, n in enumerate(target.names)}
     w_rest = target.world_rest()
     out = pose.copy()
-    floor_c = source_floor_clearance(motion, source_map, up)
-    s_all = [n for side in ("left", "right") for n in FOOT_JOINTS[side] if n in source_map]
-    c_all = (motion.pose[:, [motion.index(source_map[n]) for n in s_all], up, 3]
-             - motion.rest[[motion.index(source_map[n]) for n in s_all], up, 3][None]).min(1)
-    floor = float(np.median(c_all - floor_c))  # the source floor, as an offset of the clearances
+    src = _source_feet(motion, source_map, up)
+    level = _floor_level(src) if src else 0.0
     for side in ("left", "right"):
         chain = [f"{side}_{n}" for n in ("hip", "knee", "ankle")]
-        if not all(n in target_map for n in chain) or not all(n in source_map for n in FOOT_JOINTS[side]):
+        if not all(n in target_map for n in chain) or side not in src:
             continue
         h, k, a = (idx[target_map[n]] for n in chain)
-        pts = [n for n in FOOT_JOINTS[side] if n in target_map]
-        sp = [motion.index(source_map[n]) for n in FOOT_JOINTS[side]]
-        want = ((motion.pose[:, sp, up, 3] - motion.rest[sp, up, 3][None]).min(1) - floor) * scale
-        ti = [idx[target_map[n]] for n in pts]
-        have = (out[:, ti, up, 3] - w_rest[ti, up, 3][None]).min(1)
+        want = (src[side].min(1) - level) * scale
+        have = foot_heights(out, w_rest, {j: b for j, b in foot_bones.items() if j.startswith(side)}, up)[side].min(1)
         hip, knee, ankle = out[:, h, :3, 3], out[:, k, :3, 3], out[:, a, :3, 3]
         l1 = np.linalg.norm(w_rest[k, :3, 3] - w_rest[h, :3, 3])
         l2 = np.linalg.norm(w_rest[a, :3, 3] - w_rest[k, :3, 3])
@@ -552,46 +597,49 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
 
 def source_contacts(motion: SkeletonMotion, source_map: dict[str, str], up: int = 2, height: float = 0.03,
                     speed: float = 0.15) -> dict[str, np.ndarray]:
-    """Per side ('left', 'right'), (T,) whether the source foot is planted: within ``height`` x
-    leg length of the floor (its own lowest point, as :func:`source_floor_clearance` measures)
-    and its ankle slower than ``speed`` leg lengths per second."""
-    leg = source_leg_length(motion, source_map)
-    floor = source_floor_clearance(motion, source_map, up)
-    if floor is None:
+    """Per side ('left', 'right'), (T,) whether the source foot is planted: its lowest point
+    (ankle, ball or heel) within ``height`` x leg length of the floor (as
+    :func:`source_floor_clearance` finds it) and its ankle slower than ``speed`` leg lengths per
+    second."""
+    feet = _source_feet(motion, source_map, up)
+    if not feet:
         return {}
-    every = [motion.index(source_map[n]) for sd in ("left", "right") for n in FOOT_JOINTS[sd] if n in source_map]
-    offset = float(np.median((motion.pose[:, every, up, 3] - motion.rest[every, up, 3][None]).min(1) - floor))
+    leg = source_leg_length(motion, source_map)
+    level = _floor_level(feet)
     flat = [a for a in range(3) if a != up]
     out = {}
-    for side in ("left", "right"):
-        pts = [motion.index(source_map[n]) for n in FOOT_JOINTS[side] if n in source_map]
+    for side, h in feet.items():
         ank = f"{side}_ankle"
-        if not pts or ank not in source_map:
+        if ank not in source_map:
             continue
-        c = (motion.pose[:, pts, up, 3] - motion.rest[pts, up, 3][None]).min(1) - offset
         a = motion.pose[:, motion.index(source_map[ank])][:, flat, 3]
         v = np.zeros(len(a))
         v[1:] = np.linalg.norm(np.diff(a, axis=0), axis=1) * motion.fps
-        out[side] = (c < height * leg) & (v < speed * leg)
+        out[side] = (h.min(1) - level < height * leg) & (v < speed * leg)
     return out
 
 
 def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], under: set[int], up: int = 2,
                fps: float = 30.0, height: float = 0.03, speed: float = 0.5,
-               planted: dict[str, np.ndarray] | None = None) -> np.ndarray:
+               planted: dict[str, np.ndarray] | None = None,
+               ankles: dict[str, tuple[int, np.ndarray]] | None = None) -> np.ndarray:
     """Foot-contact clean-up: while a foot is planted the horizontal drift of planted feet is
     taken out of the whole body's translation (the root moves so the planted foot stays put), so
     feet stop skating. ``planted`` (side -> (T,) bool, from the source: :func:`source_contacts`)
     says when; without it a target foot is planted where it is low and nearly still (thresholds
-    are fractions of the leg length, per second for the speed)."""
+    are fractions of the leg length, per second for the speed). ``ankles`` (side -> (bone, point
+    in its frame)) where an ankle has no bone of its own (the tail of a one-bone leg)."""
     idx = {n: i for i, n in enumerate(target.names)}
-    sides = [s for s in ("left", "right") if f"{s}_ankle" in target_map and (planted is None or s in planted)]
-    feet = [idx[target_map[f"{s}_ankle"]] for s in sides]
-    if not feet or len(pose) < 2:
+    ankles = dict(ankles or {})
+    for s in ("left", "right"):
+        if f"{s}_ankle" in target_map:
+            ankles[s] = (idx[target_map[f"{s}_ankle"]], np.array([0.0, 0, 0, 1]))
+    sides = [s for s in ("left", "right") if s in ankles and (planted is None or s in planted)]
+    if not sides or len(pose) < 2:
         return pose
     rest = target.world_rest()
     leg = _leg(lambda n: rest[idx[target_map[n]], :3, 3] if n in target_map else None) or 1.0
-    pos = pose[:, feet][:, :, :3, 3]  # (T, F, 3)
+    pos = np.stack([pose[:, ankles[s][0]] @ ankles[s][1] for s in sides], 1)[..., :3]  # (T, F, 3)
     flat = [a for a in range(3) if a != up]
     if planted is not None:
         planted = np.stack([planted[s] for s in sides], 1)
@@ -641,21 +689,17 @@ def motion_quality(motion: SkeletonMotion, source_map: dict[str, str], target: T
     s_path = float(np.linalg.norm(np.diff(sp, axis=0), axis=1).sum()) * result.scale
     out["travel_ratio"] = float(np.linalg.norm(np.diff(tp, axis=0), axis=1).sum() / s_path) if s_path > 1e-9 else 1.0
     contacts = source_contacts(motion, source_map, up)
-    floor = source_floor_clearance(motion, source_map, up)
-    every = [motion.index(source_map[n]) for sd in ("left", "right") for n in FOOT_JOINTS[sd] if n in source_map]
-    offset = float(np.median((motion.pose[:, every, up, 3] - motion.rest[every, up, 3][None]).min(1) - floor)) \
-        if floor is not None else 0.0
+    src = _source_feet(motion, source_map, up)
+    level = _floor_level(src) if src else 0.0
     w_rest = target.world_rest()
+    tgt = foot_heights(result.pose_world, w_rest, {j: idx[b] for j, b in target_map.items()
+                                                   if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}, up)
     speeds, s_speeds, feet_err = [], [], []
     for side, planted in contacts.items():
         ank = f"{side}_ankle"
-        if ank not in target_map or T < 2:
+        if ank not in target_map or side not in tgt or T < 2:
             continue
-        si = [motion.index(source_map[n]) for n in FOOT_JOINTS[side] if n in source_map]
-        c = (motion.pose[:, si, up, 3] - motion.rest[si, up, 3][None]).min(1) - offset
-        ti = [idx[target_map[n]] for n in FOOT_JOINTS[side] if n in target_map]
-        tc = (result.pose_world[:, ti, up, 3] - w_rest[ti, up, 3][None]).min(1)
-        feet_err.append(np.abs(tc - c * result.scale))
+        feet_err.append(np.abs(tgt[side].min(1) - (src[side].min(1) - level) * result.scale))
         sa = motion.pose[:, motion.index(source_map[ank])][:, flat, 3]
         s_v = np.linalg.norm(np.diff(sa, axis=0), axis=1) * motion.fps
         ta = result.pose_world[:, idx[target_map[ank]]][:, flat, 3]

@@ -211,3 +211,35 @@ def as_target(specs: list[BoneSpec], matrix_world: np.ndarray | None = None):
     names, parents, rest = as_arrays(specs)
     lengths = np.array([np.linalg.norm(np.subtract(b.tail, b.head)) for b in specs])
     return TargetRig(names, parents, rest, np.eye(4) if matrix_world is None else matrix_world, lengths)
+
+
+def mixamo_rig(prefix: str = "mixamorig1:", units: float = 100.0) -> list[BoneSpec]:
+    """A Mixamo-style character skeleton as its FBX imports: ``mixamorig1:`` names, a T-pose, bones
+    in centimetres (``units`` per metre; the armature object then carries a 0.01 scale)."""
+    from .gait import TYPICAL_T_POSE as J
+
+    def p(name, dz=0.0, dy=0.0, dx=0.0):
+        x, y, z = J[name]
+        return (units * (x + dx), units * (y + dy), units * (z + dz))
+
+    bones = [BoneSpec(prefix + "Hips", None, p("pelvis"), p("spine1")),
+             BoneSpec(prefix + "Spine", prefix + "Hips", p("spine1"), p("spine2")),
+             BoneSpec(prefix + "Spine1", prefix + "Spine", p("spine2"), p("spine3")),
+             BoneSpec(prefix + "Spine2", prefix + "Spine1", p("spine3"), p("neck")),
+             BoneSpec(prefix + "Neck", prefix + "Spine2", p("neck"), p("head")),
+             BoneSpec(prefix + "Head", prefix + "Neck", p("head"), p("head", dz=0.18)),
+             BoneSpec(prefix + "HeadTop_End", prefix + "Head", p("head", dz=0.18), p("head", dz=0.22))]
+    for side, s in (("left", "Left"), ("right", "Right")):
+        sgn = 1.0 if side == "left" else -1.0
+        bones += [
+            BoneSpec(f"{prefix}{s}Shoulder", prefix + "Spine2", p(f"{side}_collar"), p(f"{side}_shoulder")),
+            BoneSpec(f"{prefix}{s}Arm", f"{prefix}{s}Shoulder", p(f"{side}_shoulder"), p(f"{side}_elbow")),
+            BoneSpec(f"{prefix}{s}ForeArm", f"{prefix}{s}Arm", p(f"{side}_elbow"), p(f"{side}_wrist")),
+            BoneSpec(f"{prefix}{s}Hand", f"{prefix}{s}ForeArm", p(f"{side}_wrist"), p(f"{side}_hand")),
+            BoneSpec(f"{prefix}{s}HandIndex1", f"{prefix}{s}Hand", p(f"{side}_hand"), p(f"{side}_hand", dx=sgn * 0.04)),
+            BoneSpec(f"{prefix}{s}UpLeg", prefix + "Hips", p(f"{side}_hip"), p(f"{side}_knee")),
+            BoneSpec(f"{prefix}{s}Leg", f"{prefix}{s}UpLeg", p(f"{side}_knee"), p(f"{side}_ankle")),
+            BoneSpec(f"{prefix}{s}Foot", f"{prefix}{s}Leg", p(f"{side}_ankle"), p(f"{side}_foot")),
+            BoneSpec(f"{prefix}{s}ToeBase", f"{prefix}{s}Foot", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
+        ]
+    return bones

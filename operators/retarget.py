@@ -9,6 +9,7 @@ frames, and the report says what that check found.
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -198,8 +199,13 @@ def import_clip(path: Path) -> tuple[bpy.types.Object, list]:
             bpy.ops.import_scene.fbx(filepath=str(path))
         else:
             raise UserInputError(f"{path.name}: not a BVH or FBX file")
+    except RuntimeError as exc:  # the importer's own failure: a damaged or foreign file
+        last = [ln.strip() for ln in str(exc).splitlines() if ln.strip()][-2:]
+        raise UserInputError(f"{path.name}: Blender's importer could not read it ({' '.join(last)[:160]})") from None
     finally:
         made = [d for c, old in before.items() for d in getattr(bpy.data, c) if d not in old]
+        if sys.exc_info()[0] is not None:
+            remove_data(made)
     arms = [d for d in made if isinstance(d, bpy.types.Object) and d.type == "ARMATURE"]
     if not arms:
         remove_data(made)

@@ -25,7 +25,7 @@ def heads(bpy, obj, frames):
 
 def compare(bpy, source, target, smap, tmap, frames):
     """Largest angle between mapped source and target bone directions (head -> next mapped
-    joint's head) over the frames, and the root displacement ratio per frame."""
+    joint's head) over the frames, and the horizontal root displacement ratio per frame."""
     hs, ht = heads(bpy, source, frames), heads(bpy, target, frames)
     worst, ratios = {}, []
     pairs = [("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "right_knee"),
@@ -43,9 +43,9 @@ def compare(bpy, source, target, smap, tmap, frames):
             e = max(e, float(np.degrees(np.arccos(np.clip(cos, -1, 1)))))
         worst[f"{a}->{b}"] = e
     f0 = frames[0]
-    for f in frames[1:]:
-        d_s = hs[f][smap["pelvis"]] - hs[f0][smap["pelvis"]]
-        d_t = ht[f][tmap["pelvis"]] - ht[f0][tmap["pelvis"]]
+    for f in frames[1:]:  # horizontal travel (the height follows the feet)
+        d_s = (hs[f][smap["pelvis"]] - hs[f0][smap["pelvis"]])[:2]
+        d_t = (ht[f][tmap["pelvis"]] - ht[f0][tmap["pelvis"]])[:2]
         if np.linalg.norm(d_s) > 0.05:
             ratios.append(float(np.linalg.norm(d_t) / np.linalg.norm(d_s)))
     return worst, ratios

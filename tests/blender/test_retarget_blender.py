@@ -26,12 +26,12 @@ def test_rigify_metarig_is_mapped_by_name(scenario):
 
 
 @pytest.mark.parametrize("target", ["metarig", "Cartoon"])
-def test_bvh_motion_retargets_with_matching_directions_and_scaled_root(scenario, target):
+def test_bvh_motion_retargets_with_matching_directions(scenario, target):
     assert scenario[f"retarget_{target}"] == ["FINISHED"]
     errors = scenario[f"{target}_direction_errors"]
     assert len(errors) >= 9 and max(errors.values()) < 5.0, errors
-    ratios = scenario[f"{target}_root_ratios"]
-    assert ratios and max(abs(r / scenario[f"{target}_leg_ratio"] - 1) for r in ratios) < 0.02, ratios
+    # root travel and the feet: tests/blender/test_rigs_blender.py (a walk that travels; this clip's root
+    # moves along the pelvis bone, which the feet-on-the-floor rule replaces by the legs' own height)
     assert scenario[f"{target}_action"] == f"BVH->{target}"
 
 
