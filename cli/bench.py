@@ -60,9 +60,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="fit: an unseen person, shape fitted on the first frame; train: a training identity "
                         "with its learnt code (the paper's Table 2 setting: known subjects, unseen motion)")
     t.set_defaults(func=run_track)
-    r = bsub.add_parser("retarget", help="retarget + bake 1000 frames onto a 60-bone rig; tracking inside Blender")
+    r = bsub.add_parser("retarget", help="walks onto the rigs people use (feet, travel, sliding, directions); bake "
+                                         "1000 frames onto a 60-bone rig; tracking inside Blender")
     r.add_argument("--frames", type=int, default=1000)
     r.add_argument("--track-frames", type=int, default=10)
+    r.add_argument("--data", help="a folder with mocap/ (CMU clips) and rigs/ (CC0 characters), e.g. ../shared/data: "
+                                  "its walks and characters join the synthetic CMU-style walk and the generated rigs")
+    r.add_argument("--no-track", action="store_true", help="skip the tracking figure")
     r.add_argument("--json", dest="json_out")
     r.set_defaults(func=run_retarget)
     rr = bsub.add_parser("render", help="seconds per interpolation step (extraction + render), Workbench 512x512")
@@ -383,6 +387,8 @@ def run_retarget(args: argparse.Namespace) -> int:
         raise CommandError("--frames must be at least 2 and --track-frames at least 1")
     bpy.ops.wm.read_homefile(use_empty=True)
     register_addon()
+    rigs = _retarget_rigs(args)
+    bpy.ops.wm.read_homefile(use_empty=True)
     ctx = bpy.context
     scene = ctx.scene
     bpy.ops.latenthuman.add_body(source="MEAN", name="Actor", resolution=32)
@@ -399,6 +405,13 @@ def run_retarget(args: argparse.Namespace) -> int:
     bpy.ops.latenthuman.retarget(source="Actor", target="Cartoon")
     bake = time.perf_counter() - t0
     print(f"retarget + bake: {T} frames onto {len(specs)} bones in {bake:.2f} s", flush=True)
+    out = {"bake_1000_frames_seconds": bake * 1000 / T, "frames": T, "bones": len(specs), "rigs": rigs,
+           "machine": f"{platform.machine()} {os.cpu_count()} CPUs", "torch_threads": _threads()}
+    if args.no_track:
+        print(json.dumps(out))
+        if args.json_out:
+            Path(args.json_out).write_text(json.dumps(out, indent=1))
+        return 0
     # tracking inside Blender: clouds of the body's own model at known poses, read from a folder
     bundle = get_bundle(ctx)
     codes = bodies.codes_of(actor)
@@ -415,14 +428,77 @@ def run_retarget(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         bpy.ops.latenthuman.track_sequence(frames_from="FOLDER", directory=folder)
         track_s = time.perf_counter() - t0
-    out = {"bake_1000_frames_seconds": bake * 1000 / T, "frames": T, "bones": len(specs),
-           "track_fps_in_blender": args.track_frames / track_s, "track_frames": args.track_frames,
-           "machine": f"{platform.machine()} {os.cpu_count()} CPUs", "torch_threads": _threads()}
+    out.update(track_fps_in_blender=args.track_frames / track_s, track_frames=args.track_frames)
     print(f"tracking in Blender: {out['track_fps_in_blender']:.2f} frames/s ({args.track_frames} frames, 1000 points)")
     print(json.dumps(out))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
     return 0
+
+
+def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
+    """A CMU-style walk (and, with --data, CMU walks) onto Rigify's generated rig and meta-rig, a
+    Mixamo character at FBX scale, the cartoon rig (and the CC0 robot and chibi): per clip and
+    target the figures a user judges a retarget by (operators/retarget.py: retarget_onto)."""
+    import tempfile
+
+    import addon_utils
+    import bpy
+
+    from ..core import gait
+    from ..core.sample_rigs import cartoon_rig, mixamo_rig
+    from ..latenthuman_addon import armature_io
+    from ..operators.retarget import import_clip, remove_data, retarget_onto
+
+    scene = bpy.context.scene
+    scene.render.fps = 30
+    addon_utils.enable("rigify", default_set=True)
+    bpy.ops.object.armature_human_metarig_add()
+    meta = bpy.context.active_object
+    meta.name = "metarig"
+    bpy.ops.object.armature_human_metarig_add()
+    before = set(bpy.data.objects)
+    bpy.ops.pose.rigify_generate()
+    rigify = next(o for o in bpy.data.objects if o not in before and o.type == "ARMATURE")
+    rigify.name = "rigify_generated"
+    mixamo = armature_io.build_armature(bpy.context, mixamo_rig(), "mixamo_fbx_scale")
+    mixamo.scale = (0.01,) * 3
+    cartoon = armature_io.build_armature(bpy.context, cartoon_rig(), "cartoon")
+    targets = [rigify, meta, mixamo, cartoon]
+    data = Path(args.data) if args.data else None
+    if data is not None and (data / "rigs").is_dir():
+        for glb in sorted((data / "rigs").glob("*.glb")):
+            before = set(bpy.data.objects)
+            bpy.ops.import_scene.gltf(filepath=str(glb))
+            arm = next(o for o in bpy.data.objects if o not in before and o.type == "ARMATURE")
+            arm.name = glb.stem
+            targets.append(arm)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        th, root, joints = gait.walk(300)
+        clips = [gait.write_bvh(Path(tmp) / "cmu_style_walk.bvh", th, root, joints)]
+        if data is not None and (data / "mocap").is_dir():
+            clips += [p for p in sorted((data / "mocap").iterdir()) if "walk" in p.name]
+        for clip in clips:
+            source, made = import_clip(clip)
+            start, end = armature_io.action_frame_range(source)
+            for tgt in targets:
+                s = retarget_onto(source, tgt, start, end, name=f"{clip.stem}->{tgt.name}")
+                q = s["quality"]
+                row = {"clip": clip.name, "target": tgt.name, "kind": s["kind"], "frames": s["frames"],
+                       "seconds": round(s["seconds"], 2), "direction_median_deg": round(s["check"]["median_deg"], 2),
+                       "direction_max_deg": round(s["check"]["max_deg"], 2),
+                       "floor_median_cm": round(100 * q.get("floor_median_m", float("nan")), 2),
+                       "travel_ratio": round(q["travel_ratio"], 3),
+                       "sliding_cm_s": round(100 * q["sliding_mps"], 2) if "sliding_mps" in q else None,
+                       "source_sliding_cm_s": round(100 * q["source_sliding_mps"], 2) if "sliding_mps" in q else None}
+                rows.append(row)
+                print(f"{clip.name:36s} -> {tgt.name:28s} lowest foot {row['floor_median_cm']:+.1f} cm, travel "
+                      f"x{row['travel_ratio']:.2f}, planted feet {row['sliding_cm_s']} cm/s (source "
+                      f"{row['source_sliding_cm_s']}), bones {row['direction_median_deg']:.1f} deg median / "
+                      f"{row['direction_max_deg']:.1f} max, {row['frames']} frames in {row['seconds']:.1f} s", flush=True)
+            remove_data(made)
+    return rows
 
 
 def _threads() -> int:

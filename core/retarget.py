@@ -269,8 +269,37 @@ def _source_feet(motion: SkeletonMotion, mapping: dict[str, str], up: int) -> di
     return foot_heights(motion.pose, motion.rest, bones, up)
 
 
-def _floor_level(feet: dict[str, np.ndarray], percentile: float = 10.0) -> float:
-    return float(np.percentile(np.concatenate([h for h in feet.values()], 1).min(1), percentile))
+def _slow_feet(motion: SkeletonMotion, mapping: dict[str, str], speed: float) -> dict[str, np.ndarray]:
+    """Per side, (T,) whether the ankle or the ball moves slower than ``speed`` leg lengths per
+    second (3D): a planted foot rolls over one of them."""
+    leg = source_leg_length(motion, mapping)
+    out = {}
+    for side in ("left", "right"):
+        pts = [motion.index(mapping[n]) for n in FOOT_JOINTS[side] if n in mapping]
+        if not pts:
+            continue
+        p = motion.pose[:, pts][:, :, :3, 3]
+        v = np.zeros(p.shape[:2])
+        v[1:] = np.linalg.norm(np.diff(p, axis=0), axis=2) * motion.fps
+        if len(v) > 1:
+            v[0] = v[1]
+        out[side] = v.min(1) < speed * leg
+    return out
+
+
+def _floor_level(motion: SkeletonMotion, mapping: dict[str, str], up: int, percentile: float = 10.0) -> float:
+    """The floor, in the units of :func:`foot_heights`: the median height of the lowest point of
+    the feet over the frames where a foot is down and still (within 8 % of a leg length of the
+    clip's low percentile and slower than a quarter leg per second) - the height the feet really
+    stand at, which in mocap is some centimetres above the lowest frames (noise, heel-toe roll)."""
+    feet = _source_feet(motion, mapping, up)
+    lows = {side: h.min(1) for side, h in feet.items()}
+    level0 = float(np.percentile(np.stack(list(lows.values()), 1).min(1), percentile))
+    leg = source_leg_length(motion, mapping)
+    slow = _slow_feet(motion, mapping, 0.25)
+    down = [lows[s][(lows[s] - level0 < 0.08 * leg) & slow[s]] for s in lows if s in slow]
+    down = np.concatenate(down) if down else np.zeros(0)
+    return float(np.median(down)) if len(down) >= max(3, 0.05 * len(motion.pose)) else level0
 
 
 def source_floor_clearance(motion: SkeletonMotion, mapping: dict[str, str], up: int = 2,
@@ -286,7 +315,7 @@ def source_floor_clearance(motion: SkeletonMotion, mapping: dict[str, str], up: 
     if not feet:
         return None
     c = np.concatenate(list(feet.values()), 1).min(1)
-    return c - _floor_level(feet, percentile)
+    return c - _floor_level(motion, mapping, up, percentile)
 
 
 def _pose_chain(target: TargetRig, w_rest: np.ndarray, T: int, world: dict[int, np.ndarray], root: int,
@@ -524,7 +553,7 @@ def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str
     w_rest = target.world_rest()
     out = pose.copy()
     src = _source_feet(motion, source_map, up)
-    level = _floor_level(src) if src else 0.0
+    level = _floor_level(motion, source_map, up) if src else 0.0
     for side in ("left", "right"):
         chain = [f"{side}_{n}" for n in ("hip", "knee", "ankle")]
         if not all(n in target_map for n in chain) or side not in src:
@@ -598,25 +627,16 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
 def source_contacts(motion: SkeletonMotion, source_map: dict[str, str], up: int = 2, height: float = 0.03,
                     speed: float = 0.15) -> dict[str, np.ndarray]:
     """Per side ('left', 'right'), (T,) whether the source foot is planted: its lowest point
-    (ankle, ball or heel) within ``height`` x leg length of the floor (as
-    :func:`source_floor_clearance` finds it) and its ankle slower than ``speed`` leg lengths per
-    second."""
+    (ankle, ball or heel) at most ``height`` x leg length above the floor (as
+    :func:`source_floor_clearance` finds it) and its ankle or ball slower than ``speed`` leg
+    lengths per second."""
     feet = _source_feet(motion, source_map, up)
     if not feet:
         return {}
     leg = source_leg_length(motion, source_map)
-    level = _floor_level(feet)
-    flat = [a for a in range(3) if a != up]
-    out = {}
-    for side, h in feet.items():
-        ank = f"{side}_ankle"
-        if ank not in source_map:
-            continue
-        a = motion.pose[:, motion.index(source_map[ank])][:, flat, 3]
-        v = np.zeros(len(a))
-        v[1:] = np.linalg.norm(np.diff(a, axis=0), axis=1) * motion.fps
-        out[side] = (h.min(1) - level < height * leg) & (v < speed * leg)
-    return out
+    level = _floor_level(motion, source_map, up)
+    slow = _slow_feet(motion, source_map, speed)
+    return {side: (h.min(1) - level < height * leg) & slow[side] for side, h in feet.items() if side in slow}
 
 
 def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], under: set[int], up: int = 2,
@@ -639,22 +659,30 @@ def plant_feet(pose: np.ndarray, target: TargetRig, target_map: dict[str, str], 
         return pose
     rest = target.world_rest()
     leg = _leg(lambda n: rest[idx[target_map[n]], :3, 3] if n in target_map else None) or 1.0
-    pos = np.stack([pose[:, ankles[s][0]] @ ankles[s][1] for s in sides], 1)[..., :3]  # (T, F, 3)
+    origin = np.array([0.0, 0, 0, 1])
+    # each foot's points (ankle, ball): a planted foot rolls about the one that stays put
+    points = {s: [ankles[s]] + ([(idx[target_map[f"{s}_foot"]], origin)] if f"{s}_foot" in target_map else [])
+              for s in sides}
+    pos = [np.stack([pose[:, b] @ off for b, off in points[s]], 1)[..., :3] for s in sides]  # per side (T, P, 3)
     flat = [a for a in range(3) if a != up]
     if planted is not None:
         planted = np.stack([planted[s] for s in sides], 1)
     else:
-        low = pos[:, :, up] < pos[:, :, up].min(0) + height * leg
-        vel = np.zeros(pos.shape[:2])
-        vel[1:] = np.linalg.norm(np.diff(pos[:, :, flat], axis=0), axis=2)
+        ank = np.stack([p[:, 0] for p in pos], 1)
+        low = ank[:, :, up] < ank[:, :, up].min(0) + height * leg
+        vel = np.zeros(ank.shape[:2])
+        vel[1:] = np.linalg.norm(np.diff(ank[:, :, flat], axis=0), axis=2)
         planted = low & (vel * fps < speed * leg)
     correction = np.zeros((len(pose), 3))
     for t in range(1, len(pose)):
         step = np.zeros(3)
         both = planted[t] & planted[t - 1]
         if both.any():
-            moved = (pos[t] + correction[t - 1]) - (pos[t - 1] + correction[t - 1])
-            step[flat] = -moved[both][:, flat].mean(0)
+            drifts = []
+            for f in np.flatnonzero(both):
+                moved = pos[f][t, :, flat].T - pos[f][t - 1, :, flat].T  # (P, 2): each point's drift
+                drifts.append(moved[np.argmin(np.linalg.norm(moved, axis=1))])  # the pivot's
+            step[flat] = -np.mean(drifts, axis=0)
         correction[t] = correction[t - 1] + step
     out = pose.copy()
     for i in under:
@@ -690,7 +718,7 @@ def motion_quality(motion: SkeletonMotion, source_map: dict[str, str], target: T
     out["travel_ratio"] = float(np.linalg.norm(np.diff(tp, axis=0), axis=1).sum() / s_path) if s_path > 1e-9 else 1.0
     contacts = source_contacts(motion, source_map, up)
     src = _source_feet(motion, source_map, up)
-    level = _floor_level(src) if src else 0.0
+    level = _floor_level(motion, source_map, up) if src else 0.0
     w_rest = target.world_rest()
     tgt = foot_heights(result.pose_world, w_rest, {j: idx[b] for j, b in target_map.items()
                                                    if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}, up)
@@ -700,10 +728,11 @@ def motion_quality(motion: SkeletonMotion, source_map: dict[str, str], target: T
         if ank not in target_map or side not in tgt or T < 2:
             continue
         feet_err.append(np.abs(tgt[side].min(1) - (src[side].min(1) - level) * result.scale))
-        sa = motion.pose[:, motion.index(source_map[ank])][:, flat, 3]
-        s_v = np.linalg.norm(np.diff(sa, axis=0), axis=1) * motion.fps
-        ta = result.pose_world[:, idx[target_map[ank]]][:, flat, 3]
-        t_v = np.linalg.norm(np.diff(ta, axis=0), axis=1) * motion.fps
+        # a planted foot's speed: its slowest point's (it rolls over the heel, the ankle or the ball)
+        sp = [motion.index(source_map[n]) for n in FOOT_JOINTS[side] if n in source_map]
+        tp_ = [idx[target_map[n]] for n in FOOT_JOINTS[side] if n in target_map]
+        s_v = np.linalg.norm(np.diff(motion.pose[:, sp][:, :, flat, 3], axis=0), axis=2).min(1) * motion.fps
+        t_v = np.linalg.norm(np.diff(result.pose_world[:, tp_][:, :, flat, 3], axis=0), axis=2).min(1) * motion.fps
         speeds.append(t_v[planted[1:]])
         s_speeds.append(s_v[planted[1:]] * result.scale)
     if feet_err:

@@ -19,7 +19,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from ..core.bone_mapping import auto_map, load_preset, missing_joints, save_preset
 from ..core.errors import UserInputError
-from ..core.retarget import FOOT_JOINTS, direction_errors_deg, retarget
+from ..core.retarget import FOOT_JOINTS, direction_errors_deg, motion_quality, retarget, source_leg_length
 from ..core.rig_presets import RigKind, detect
 from ..core.skeleton import JOINT_NAMES
 from ..latenthuman_addon import armature_io
@@ -110,6 +110,7 @@ def check_in_blender(source_motion, smap: dict[str, str], target: bpy.types.Obje
     mw = target.matrix_world
     rest_h = {n: (mw @ target.data.bones[_deform_name(target, tmap[n])].head_local)[2] for n in feet}
     angles, feet_dev = [], []
+    tiny = 1e-3 * source_leg_length(source_motion, smap)  # zero-length source segments point nowhere
     current = scene.frame_current
     try:
         for k in frames:
@@ -120,7 +121,7 @@ def check_in_blender(source_motion, smap: dict[str, str], target: bpy.types.Obje
                 ds = source_motion.pose[k, src[smap[b]], :3, 3] - source_motion.pose[k, src[smap[a]], :3, 3]
                 dt = head[b] - head[a]
                 n = np.linalg.norm(ds) * np.linalg.norm(dt)
-                if n > 1e-12:
+                if np.linalg.norm(ds) > tiny and n > 1e-12:
                     angles.append(float(np.degrees(np.arccos(np.clip(ds @ dt / n, -1, 1)))))
             if feet and result.target_clearance is not None:
                 low = min(head[n][2] - rest_h[n] for n in feet)
@@ -157,6 +158,7 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
                "worst_deg": worst, "scale": res.scale, "seconds": time.perf_counter() - t0,
                "unmapped": missing_joints({j: b for j, b in tmap.items() if j in smap}),
                "switched": list(action["latenthuman_switched_to_quaternion"])}
+    summary["quality"] = motion_quality(motion, smap, rig, tmap, res)
     if res.target_clearance is not None:
         summary["floor_error_m"] = float(np.median(np.abs(res.target_clearance - res.source_clearance)))
     if check:

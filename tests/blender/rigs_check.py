@@ -61,6 +61,8 @@ def measure(bpy, core, source, smap, target, tmap, motion, frames):
         for a, b in zip(have, have[1:]):
             for s, t in zip(src, tgt):
                 ds, dt = s[b] - s[a], t[b] - t[a]
+                if np.linalg.norm(ds) < 1e-3 * np.linalg.norm(s["left_hip"] - s["left_ankle"]):
+                    continue  # a zero-length source bone (FBX clips' Spine1 -> Neck) points nowhere
                 angles.append(float(np.degrees(np.arccos(np.clip(ds @ dt / np.linalg.norm(ds) / np.linalg.norm(dt), -1, 1)))))
                 worst[f"{a}->{b}"] = max(worst.get(f"{a}->{b}", 0.0), angles[-1])
     rest = joint_points(target, tmap, posed=False)
@@ -80,9 +82,10 @@ def measure(bpy, core, source, smap, target, tmap, motion, frames):
     contacts = core.source_contacts(motion, smap)
     fps = bpy.context.scene.render.fps
     slide = []
-    for side, planted in contacts.items():
-        a = np.array([t[f"{side}_ankle"][:2] for t in tgt])
-        v = np.linalg.norm(np.diff(a, axis=0), axis=1) * fps
+    for side, planted in contacts.items():  # a planted foot's slowest point (it rolls over heel, ankle or ball)
+        pts = [j for j in (f"{side}_ankle", f"{side}_foot") if j in tgt[0]]
+        a = np.array([[t[j][:2] for j in pts] for t in tgt])  # (T, P, 2)
+        v = np.linalg.norm(np.diff(a, axis=0), axis=2).min(1) * fps
         slide += list(v[planted[1:len(a)]])
     return {"direction_median_deg": float(np.median(angles)), "direction_max_deg": float(np.max(angles)), "worst": worst,
             "pairs": len(angles) // len(frames), "floor_median_m": float(np.median(clearance)),
@@ -163,18 +166,18 @@ def main() -> None:
                    keyed=sorted({fc.data_path.split('"')[1] for fc in ops.armature_io._channelbag(tgt).fcurves}))
         out["targets"][tgt.name] = row
     out["rigify_switches"] = {b: rig.pose.bones[b]["IK_FK"] for b in ("thigh_parent.L", "upper_arm_parent.R")}
-    # a real CMU clip onto the robot, when the shared data is there
+    # a real CMU walk (MotionBuilder FBX) onto the robot, when the shared data is there
     if shared is not None and (shared / "mocap").is_dir() and "Robot" in bpy.data.objects:
-        clip, made = ops.import_clip(shared / "mocap" / "cmu_131_01_mj_start_walk_stop.bvh")
-        clip.name = "CMU131"
+        clip, made = ops.import_clip(shared / "mocap" / "cmu_07_01_walk.fbx")
+        clip.name = "CMU0701"
         start, end = aio.action_frame_range(clip)
-        res = sorted(bpy.ops.latenthuman.retarget(source="CMU131", target="Robot", use_scene_range=False,
+        res = sorted(bpy.ops.latenthuman.retarget(source="CMU0701", target="Robot", use_scene_range=False,
                                                   frame_start=start, frame_end=end))
         m = aio.read_source_motion(clip, start, end)
         row = measure(bpy, core, clip, ops.bone_map(clip), bpy.data.objects["Robot"],
                       ops.bone_map(bpy.data.objects["Robot"]), m, list(range(start, end + 1)))
         row["result"] = res
-        out["cmu131_robot"] = row
+        out["cmu_walk_robot"] = row
         ops.remove_data(made)
     # -- a folder of clips onto one character, as NLA strips; a broken file is skipped -----------------
     folder = Path(work) / "clips"

@@ -50,10 +50,10 @@ def test_walk_keeps_the_feet_on_the_floor(scenario, target):
     assert row["checked_median_deg"] < 1.0  # the operator's own check in Blender agrees
 
 
-def test_real_cmu_clip_onto_the_robot(scenario):
-    if "cmu131_robot" not in scenario:
+def test_real_cmu_walk_onto_the_robot(scenario):
+    if "cmu_walk_robot" not in scenario:
         pytest.skip("the CMU clips and CC0 rigs are in ../shared/data")
-    row = scenario["cmu131_robot"]
+    row = scenario["cmu_walk_robot"]
     assert row["result"] == ["FINISHED"] and row["direction_median_deg"] < 10.0
     assert abs(row["floor_median_m"]) < 0.03 and abs(row["travel_ratio"] - 1) < 0.15, row
 
