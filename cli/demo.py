@@ -4,7 +4,8 @@ Synthesises a held-out scan (an unseen Anny identity in a casual A-pose, with no
 body to it in Blender through the add-on's operators, swaps shapes with a second body, drives the
 fitted body with a generated motion (AMASS-style .npz import), tracks a short point-cloud
 sequence of the same person, retargets the tracked motion onto Rigify's human meta-rig and onto
-a cartoon rig, renders a picture, and renders a shape-interpolation strip with
+a skinned character (the CC0 robot where the development data folder - $LATENTHUMAN_DATA or
+../shared/data - is there, the cartoon rig otherwise), renders a picture, and renders a shape-interpolation strip with
 ``render-interpolation`` (batch rendering); writes ``demo.blend``, the images and ``report.md``
 (metrics and timings).
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -56,6 +58,30 @@ def _camera(scene, objects, name: str = "Camera", aspect: float = 1.0):
     cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
     scene.camera = cam
     return cam
+
+
+def _data_folder() -> Path | None:
+    """The development data folder (CC0 characters, CMU clips): $LATENTHUMAN_DATA or ../shared/data."""
+    for p in (os.environ.get("LATENTHUMAN_DATA"), Path(__file__).resolve().parents[2] / "shared" / "data"):
+        if p and Path(p, "rigs").is_dir():
+            return Path(p)
+    return None
+
+
+def _skinned_character(bpy):
+    """The CC0 Quaternius robot (glTF, skinned), scaled to about 1.7 m, or None without the data."""
+    data = _data_folder()
+    glb = data / "rigs" / "quaternius_robot_raylib.glb" if data else None
+    if glb is None or not glb.is_file():
+        return None
+    before = set(bpy.data.objects)
+    bpy.ops.import_scene.gltf(filepath=str(glb))
+    arm = next((o for o in bpy.data.objects if o not in before and o.type == "ARMATURE"), None)
+    if arm is None:
+        return None
+    arm.name = "Robot"
+    arm.scale = (0.5, 0.5, 0.5)  # 3.4 m as modelled
+    return arm
 
 
 def run(args: argparse.Namespace) -> int:
@@ -168,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights)
     bodies.key_motion(tracked, res["theta"], res["root"], scene.frame_start, "tracked")
     tracked.location = (-1.2, 0.0, 0.0)
-    # -- retarget the tracked motion onto Rigify's meta-rig and a cartoon rig -------------------------
+    # -- retarget the tracked motion onto Rigify's meta-rig and a skinned character ---------------------
     import addon_utils
 
     from ..core.sample_rigs import cartoon_rig
@@ -180,16 +206,21 @@ def run(args: argparse.Namespace) -> int:
     meta = bpy.context.active_object
     meta.name = "metarig"
     meta.location = (-2.6, 0.0, 0.0)
-    cartoon = armature_io.build_armature(bpy.context, cartoon_rig(), "Cartoon")
-    cartoon.location = (2.6, 0.0, 0.0)
-    for rig_obj in (meta, cartoon):
-        armature_io.bone_mesh(bpy.context, rig_obj, radius=0.03)
+    armature_io.bone_mesh(bpy.context, meta, radius=0.03)
+    character = _skinned_character(bpy)  # the CC0 robot with its own mesh, when the data folder is there
+    if character is None:
+        character = armature_io.build_armature(bpy.context, cartoon_rig(), "Cartoon")
+        armature_io.bone_mesh(bpy.context, character, radius=0.03)
+    character.location = (2.6, 0.0, 0.0)
     t0 = time.perf_counter()
-    for target in (meta, cartoon):
+    for target in (meta, character):
         bpy.ops.latenthuman.retarget(source="Tracked", target=target.name)
         metrics[f"retarget_{target.name}_max_direction_error_deg"] = round(
             float(target.animation_data.action["latenthuman_max_direction_error_deg"]), 2)
-    timed(f"retarget {T} frames onto the meta-rig and the cartoon rig", t0)
+        if "latenthuman_checked_median_deg" in target.animation_data.action:
+            metrics[f"retarget_{target.name}_checked_median_deg"] = round(
+                float(target.animation_data.action["latenthuman_checked_median_deg"]), 2)
+    timed(f"retarget {T} frames onto the meta-rig and {character.name}", t0)
     # -- pictures -------------------------------------------------------------------------------------
     t0 = time.perf_counter()
     scene.frame_set(T // 2)
@@ -222,6 +253,10 @@ def run(args: argparse.Namespace) -> int:
                "track_fps": (">=", 1.0, "frames/s (the tracking target)"),
                "retarget_metarig_max_direction_error_deg": ("<=", 5.0, "deg (mapped bone directions)"),
                "retarget_Cartoon_max_direction_error_deg": ("<=", 5.0, "deg (mapped bone directions)"),
+               "retarget_Robot_max_direction_error_deg": ("<=", 5.0, "deg (mapped bone directions)"),
+               "retarget_metarig_checked_median_deg": ("<=", 1.0, "deg (Blender's evaluation of the baked bones)"),
+               "retarget_Cartoon_checked_median_deg": ("<=", 1.0, "deg (Blender's evaluation of the baked bones)"),
+               "retarget_Robot_checked_median_deg": ("<=", 1.0, "deg (Blender's evaluation of the baked bones)"),
                "render_seconds_per_step": ("<=", 3.0, "s at 512x512 (here 384x384)"),
                "total_minutes": ("<=", 15.0, "min (the whole demo)")}
     metrics["total_minutes"] = round(timings["total"] / 60, 2)
@@ -234,7 +269,8 @@ def run(args: argparse.Namespace) -> int:
         report.append(f"- {k}: {v}   (target {op} {limit:g} {what}: {'met' if ok else '**NOT MET**'})")
     report += ["", "Targets not met: " + (", ".join(missed) if missed else "none")]
     report += ["", "## Timings (seconds)", ""] + [f"- {k}: {v}" for k, v in timings.items()]
-    report += ["", "Files: demo.blend (bodies, the tracked body, the meta-rig and the cartoon rig with their retargeted",
+    report += ["", "Files: demo.blend (bodies, the tracked body, the meta-rig and the CC0 robot - or the cartoon rig where",
+               "../shared/data is absent - with their retargeted",
                "actions), demo.png, interpolation/ (step PNGs, contact_sheet.png, manifest.json), generated_motion.npz,",
                "fitted_codes.npz, second_codes.npz"]
     (out / "report.md").write_text("\n".join(report) + "\n")

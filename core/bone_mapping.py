@@ -10,7 +10,8 @@ the neck are spread over spine1..spine3 by their order, so 1 to 6 spine bones al
 
 Conventions covered by name: SMPL, Mixamo (``mixamorig:``), Rigify meta-rig and generated rigs
 (``DEF-``/``ORG-``), MakeHuman/MPFB, CMU/MotionBuilder BVH and FBX, 3ds Max BVH, the Unreal
-mannequin, and generic ``.L/.R``, ``_l/_r``, ``Left/Right`` sides.
+mannequin, VRM humanoids (``J_Bip_L_UpperLeg``), Auto-Rig Pro's deform bones (``thigh.l``,
+``spine_01.x``), and generic ``.L/.R``, ``_l/_r``, ``Left/Right`` sides.
 """
 
 from __future__ import annotations
@@ -46,15 +47,23 @@ _ROLES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("head", ("head",)),
     ("neck", ("neck",)),
     ("pelvis", ("hips", "pelvis", "hip", "root")),
-    ("spine", ("spine", "chest", "back", "torso", "abdomen", "lowerback", "waist")),
+    ("spine", ("spine", "chest", "upperchest", "back", "torso", "abdomen", "lowerback", "waist")),
 )
 _IGNORE = re.compile(r"(end|twist|roll|ik|pole|target|helper|nub|finger\d|index|middle|ring|pinky|thumb|eye|jaw|"
                      r"hipjoint|breast|toe[2-9]|bend)", re.IGNORECASE)
 
 
+_VRM = re.compile(r"^(?:j_)?bip_([lrc])_", re.IGNORECASE)  # VRM humanoids: J_Bip_L_UpperLeg, J_Bip_C_Hips
+_CENTRE = re.compile(r"\.x$", re.IGNORECASE)  # Auto-Rig Pro's mid-line suffix: spine_01.x, root.x
+
+
 def normalise(name: str) -> tuple[str, str | None]:
     """(side-free lower-case base, 'left' / 'right' / None)."""
-    n = _PREFIXES.sub("", name.strip())
+    vrm = _VRM.match(name.strip())
+    if vrm:
+        base = re.sub(r"[^a-z0-9]", "", name.strip()[vrm.end():].lower())
+        return base, {"l": "left", "r": "right"}.get(vrm.group(1).lower())
+    n = _CENTRE.sub("", _PREFIXES.sub("", name.strip()))
     side = None
     for pat, s in _SIDE_PATTERNS:
         m = pat.search(n)

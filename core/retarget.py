@@ -212,7 +212,7 @@ class TargetRig:
 
 @dataclass
 class RetargetResult:
-    basis: np.ndarray  #: (T, B, 4, 4) pose-bone ``matrix_basis`` per target bone
+    basis: np.ndarray | None  #: (T, B, 4, 4) pose-bone ``matrix_basis`` per target bone
     keyed: list[int]  #: bones whose rotation the motion drives
     root_bone: int  #: the bone (the target's pelvis, or its control) that also gets a location
     pose_world: np.ndarray  #: (T, B, 4, 4) the resulting world matrices (rigid)
@@ -470,7 +470,7 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     if s_clear is not None:
         t_clear = lowest(pose)
     unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
-    return RetargetResult(basis=_basis(target, pose), keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
+    return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear)
 
 
@@ -533,10 +533,20 @@ def _basis(target: TargetRig, pose: np.ndarray) -> np.ndarray:
     basis = np.empty_like(arm_pose)
     for i, p in enumerate(target.parents):
         rel = np.linalg.inv(target.rest[i]) if p < 0 else np.linalg.inv(target.rest[i]) @ target.rest[p]
-        parent_pose = np.eye(4)[None] if p < 0 else np.linalg.inv(arm_pose[:, p])
+        parent_pose = np.eye(4)[None] if p < 0 else _inv_rigid(arm_pose[:, p])
         basis[:, i] = rel[None] @ parent_pose @ arm_pose[:, i]
     basis[..., :3, :3] = _rigid(basis)[..., :3, :3]
     return basis
+
+
+def _inv_rigid(m: np.ndarray) -> np.ndarray:
+    """Inverse of (..., 4, 4) matrices whose 3x3 part is a rotation (much faster than LAPACK's)."""
+    out = np.zeros_like(m)
+    rt = np.swapaxes(m[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -(rt @ m[..., :3, 3, None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def _descendants(i: int, parents: Sequence[int]) -> list[int]:
@@ -582,7 +592,7 @@ def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str
         new[k][:, :3, 3] = new_knee
         new[a][:, :3, 3] = goal
         for seg in (h, k, a):  # every bone under a segment moves with it (deeper segments take their own)
-            delta = new[seg] @ np.linalg.inv(out[:, seg])
+            delta = new[seg] @ _inv_rigid(out[:, seg])
             deeper = set(_descendants(k, target.parents)) | {k} if seg == h else (
                 set(_descendants(a, target.parents)) | {a} if seg == k else set())
             for i in _descendants(seg, target.parents):

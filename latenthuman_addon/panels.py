@@ -121,8 +121,9 @@ class LATENTHUMAN_PT_track_retarget(_SubPanel, bpy.types.Panel):
             op = col.operator("latenthuman.track_sequence", text="Track Selected Objects", icon="TRACKING")
             op.frames_from = "OBJECTS"
         col.separator()
-        col.label(text="Active: target rig; selected: source")
+        col.label(text="Active: target rig; selected: source(s)")
         col.operator("latenthuman.retarget", icon="ACTION_TWEAK")
+        col.operator("latenthuman.retarget_folder", text="Retarget Clips Folder...", icon="FILE_FOLDER")
 
 
 class LATENTHUMAN_PT_bone_map(_SubPanel, bpy.types.Panel):

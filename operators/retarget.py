@@ -359,6 +359,30 @@ class LATENTHUMAN_OT_retarget(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class LATENTHUMAN_OT_retarget_folder(bpy.types.Operator):
+    """Choose a folder of BVH/FBX clips and bake each onto the active armature as its own action"""
+
+    bl_idname = "latenthuman.retarget_folder"
+    bl_label = "Retarget Clips Folder"
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: StringProperty(subtype="DIR_PATH")  # type: ignore[valid-type]
+    use_nla: BoolProperty(name="NLA Strips", default=True,  # type: ignore[valid-type]
+                          description="Put each clip's action on an NLA track, one after another")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    @guarded
+    def execute(self, context):
+        target = _active_armature(context)
+        try:
+            return bpy.ops.latenthuman.retarget(target=target.name, directory=self.directory, use_nla=self.use_nla)
+        except RuntimeError as exc:  # the retarget's own report, already one line
+            raise UserInputError(str(exc).strip().removeprefix("Error: ")) from None
+
+
 class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):
     """Fill the active armature's bone map from its bone names (and hierarchy), for editing"""
 
@@ -413,5 +437,5 @@ class LATENTHUMAN_OT_load_bone_map(JsonFileOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (LATENTHUMAN_OT_retarget, LATENTHUMAN_OT_auto_map_bones, LATENTHUMAN_OT_save_bone_map,
-           LATENTHUMAN_OT_load_bone_map)
+CLASSES = (LATENTHUMAN_OT_retarget, LATENTHUMAN_OT_retarget_folder, LATENTHUMAN_OT_auto_map_bones,
+           LATENTHUMAN_OT_save_bone_map, LATENTHUMAN_OT_load_bone_map)

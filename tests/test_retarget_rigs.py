@@ -141,7 +141,8 @@ def _deformed(pairs):
     return names, parents
 
 
-@pytest.mark.parametrize("convention", ["rigify_meta", "rigify_def", "mixamo", "mpfb", "cmu", "max", "unreal", "generic"])
+@pytest.mark.parametrize("convention", ["rigify_meta", "rigify_def", "mixamo", "mpfb", "cmu", "max", "unreal", "generic",
+                                        "vrm", "auto_rig_pro"])
 def test_auto_mapping_per_convention(convention):
     if convention == "rigify_meta":
         names, parents = _tree(RIGIFY_META)
@@ -169,6 +170,12 @@ def test_auto_mapping_per_convention(convention):
                        "thigh_{S} thigh_twist_01_{S} calf_{S} foot_{S} ball_{S}", {"Left": "l", "Right": "r"}),
             "generic": ("Hips", ["Spine", "Chest", "Neck", "Head"], "Shoulder_{S} UpperArm_{S} LowerArm_{S} Hand_{S}",
                         "UpperLeg_{S} LowerLeg_{S} Foot_{S} Toes_{S}", {"Left": "L", "Right": "R"}),
+            "vrm": ("J_Bip_C_Hips", ["J_Bip_C_Spine", "J_Bip_C_Chest", "J_Bip_C_UpperChest", "J_Bip_C_Neck",
+                                     "J_Bip_C_Head"], "J_Bip_{S}_Shoulder J_Bip_{S}_UpperArm J_Bip_{S}_LowerArm J_Bip_{S}_Hand",
+                    "J_Bip_{S}_UpperLeg J_Bip_{S}_LowerLeg J_Bip_{S}_Foot J_Bip_{S}_ToeBase", {"Left": "L", "Right": "R"}),
+            "auto_rig_pro": ("root.x", ["spine_01.x", "spine_02.x", "spine_03.x", "neck.x", "head.x"],
+                             "shoulder.{S} arm.{S} forearm.{S} hand.{S}", "thigh.{S} leg.{S} foot.{S} toes_01.{S}",
+                             {"Left": "l", "Right": "r"}),
         }[convention]
         pelvis, spine, arm, leg, sides = chains
         pairs = [("root", None)] if convention == "unreal" else []
@@ -204,6 +211,15 @@ def test_auto_mapping_per_convention(convention):
             "generic": {"pelvis": "Hips", "spine1": "Spine", "spine3": "Chest", "left_collar": "Shoulder_L",
                         "left_shoulder": "UpperArm_L", "left_hip": "UpperLeg_L", "left_knee": "LowerLeg_L",
                         "left_ankle": "Foot_L", "right_foot": "Toes_R"},
+            "vrm": {"pelvis": "J_Bip_C_Hips", "spine1": "J_Bip_C_Spine", "spine3": "J_Bip_C_UpperChest",
+                    "neck": "J_Bip_C_Neck", "head": "J_Bip_C_Head", "left_collar": "J_Bip_L_Shoulder",
+                    "left_shoulder": "J_Bip_L_UpperArm", "right_elbow": "J_Bip_R_LowerArm", "left_wrist": "J_Bip_L_Hand",
+                    "left_hip": "J_Bip_L_UpperLeg", "right_knee": "J_Bip_R_LowerLeg", "left_ankle": "J_Bip_L_Foot",
+                    "right_foot": "J_Bip_R_ToeBase"},
+            "auto_rig_pro": {"pelvis": "root.x", "spine1": "spine_01.x", "spine3": "spine_03.x", "neck": "neck.x",
+                             "head": "head.x", "left_collar": "shoulder.l", "left_shoulder": "arm.l",
+                             "left_elbow": "forearm.l", "left_hip": "thigh.l", "left_knee": "leg.l",
+                             "right_ankle": "foot.r", "right_foot": "toes_01.r"},
         }[convention]
     mapping = auto_map(names, parents)
     for joint, bone in expected.items():

@@ -58,8 +58,8 @@ def measure(bpy, core, source, smap, target, tmap, motion, frames):
     angles, worst = [], {}
     for chain in CHAINS:
         have = [j for j in chain if j in src[0] and j in tgt[0]]
-        for a, b in zip(have, have[1:]):
-            for s, t in zip(src, tgt):
+        for a, b in zip(have, have[1:], strict=False):
+            for s, t in zip(src, tgt, strict=True):
                 ds, dt = s[b] - s[a], t[b] - t[a]
                 if np.linalg.norm(ds) < 1e-3 * np.linalg.norm(s["left_hip"] - s["left_ankle"]):
                     continue  # a zero-length source bone (FBX clips' Spine1 -> Neck) points nowhere
@@ -70,7 +70,7 @@ def measure(bpy, core, source, smap, target, tmap, motion, frames):
     clearance = [min(t[j][2] - rest[j][2] for j in feet) for t in tgt]
 
     def leg(p):
-        return float(np.mean([sum(np.linalg.norm(p[b] - p[a]) for a, b in zip(c, c[1:]))
+        return float(np.mean([sum(np.linalg.norm(p[b] - p[a]) for a, b in zip(c, c[1:], strict=False))
                               for c in ([j for j in (f"{s}_hip", f"{s}_knee", f"{s}_ankle") if j in p]
                                         for s in ("left", "right"))]))
 
