@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 
-.PHONY: setup test test-all lint extension extension-platforms validate clean demo doc-images
+.PHONY: setup test test-all test-versions lint extension extension-platforms validate clean demo doc-images
 
 setup: $(VENV)/.installed
 
@@ -21,6 +21,22 @@ test: setup
 
 test-all: setup
 	$(PY) -m pytest -q -m ''
+
+# the Blender tests (tests/blender) on every supported Blender: one cached venv per LTS bpy wheel
+# (major.minor:exact), then 5.0 in the main venv
+BPY_LTS ?= 4.2:4.2.23 4.5:4.5.17
+DEPS := torch==2.13.0 "numpy>=1.26,<2" scipy scikit-image trimesh roma safetensors tqdm matplotlib libigl anny==0.6.2 pytest
+test-versions: setup
+	@for pair in $(BPY_LTS); do \
+	  mm=$${pair%%:*}; v=$${pair##*:}; venv=.venv-bpy$$mm; \
+	  if [ ! -f $$venv/.installed-$$v ]; then \
+	    rm -rf $$venv && $(PYTHON) -m venv $$venv && \
+	    $$venv/bin/pip install --quiet --disable-pip-version-check "bpy==$$v" $(DEPS) && \
+	    $$venv/bin/pip install --quiet --disable-pip-version-check --no-deps -e . && touch $$venv/.installed-$$v || exit 1; \
+	  fi; \
+	  echo "== Blender $$v (bpy wheel) =="; $$venv/bin/python -m pytest -q tests/blender || exit 1; \
+	done
+	@echo "== Blender 5.0.1 (bpy wheel) =="; $(PY) -m pytest -q tests/blender
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -212,6 +212,10 @@ def run(args: argparse.Namespace) -> int:
         character = armature_io.build_armature(bpy.context, cartoon_rig(), "Cartoon")
         armature_io.bone_mesh(bpy.context, character, radius=0.03)
     character.location = (2.6, 0.0, 0.0)
+    # the rigs stand on the floor the bodies stand on (a body's origin is its pelvis)
+    mesh = next(c for c in tracked.children if c.type == "MESH")
+    floor = min((mesh.matrix_world @ v.co)[2] for v in mesh.data.vertices)
+    meta.location.z = character.location.z = floor
     t0 = time.perf_counter()
     for target in (meta, character):
         bpy.ops.latenthuman.retarget(source="Tracked", target=target.name)

@@ -95,7 +95,15 @@ def _role(base: str, names: set[str]) -> str | None:
 
 def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarray | None = None,
              tails: np.ndarray | None = None) -> dict[str, str]:
-    """SMPL joint name -> bone name for the bones that could be matched.
+    """SMPL joint name -> bone name (see :func:`auto_map_detail`, which also says how each joint
+    was found)."""
+    return auto_map_detail(bone_names, parents, heads, tails)[0]
+
+
+def auto_map_detail(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarray | None = None,
+                    tails: np.ndarray | None = None) -> tuple[dict[str, str], dict[str, str]]:
+    """(SMPL joint name -> bone name for the bones that could be matched, joint -> how it was
+    found: "name" or "shape" - the hierarchy's geometry, a guess worth checking in the Bone Map).
 
     ``parents`` gives each bone's parent index (-1 for roots): it orders spine bones, makes the
     pelvis the common ancestor of both thighs, and splits a numbered spine chain (Rigify's
@@ -158,12 +166,14 @@ def auto_map(bone_names: Sequence[str], parents: Sequence[int], heads: np.ndarra
         for joint, k in zip(("spine1", "spine2", "spine3"), _spread(len(spine)), strict=True):
             if k is not None:
                 found[joint] = spine[k]
+    how = {j: "name" for j in found}
     if heads is not None and any(j not in found for j in JOINT_NAMES if not j.endswith(("_hand", "_foot"))):
         helpers = [i for i, (base, _) in enumerate(info) if re.search("twist|roll|bend", base)]
         for joint, i in structural_map(parents, heads, skip=helpers, tails=tails).items():
             if joint not in found and i not in found.values():
                 found[joint] = i
-    return {j: bone_names[found[j]] for j in JOINT_NAMES if j in found}
+                how[joint] = "shape"
+    return {j: bone_names[found[j]] for j in JOINT_NAMES if j in found}, {j: how.get(j, "name") for j in found}
 
 
 def _settle_by_geometry(found: dict[str, int], candidates: dict[str, list[int]], info, parents: Sequence[int],
@@ -422,5 +432,5 @@ def _check_mapping(mapping: dict) -> None:
         raise UserInputError(f"the bone map names no bone for {bad}")
 
 
-__all__ = ["normalise", "auto_map", "ancestors", "structural_map", "label_arm", "missing_joints", "save_preset",
-           "load_preset", "PARENTS"]
+__all__ = ["normalise", "auto_map", "auto_map_detail", "ancestors", "structural_map", "label_arm", "missing_joints",
+           "save_preset", "load_preset", "PARENTS"]

@@ -385,6 +385,9 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     bad = [b for b in source_map.values() if b not in motion.names]
     if bad:
         raise UserInputError(f"the source has no bones named {bad}")
+    w = target.world_rest()
+    _require_upright({j: w[idx[b], :3, 3] for j, b in target_map.items()}, up, "target")
+    _require_upright({j: motion.rest[motion.index(b), :3, 3] for j, b in source_map.items()}, up, "source")
     # the mapped (geometry) bones as their own skeleton in SMPL's tree: the transfer happens there
     virtual, vmap, tips = _geometry_skeleton(target, target_map)
     geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik)
@@ -472,6 +475,25 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
     return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear)
+
+
+def _require_upright(heads: dict[str, np.ndarray], up: int, role: str) -> None:
+    """A humanoid stands: in its rest pose the spine rises from the pelvis and the legs hang from
+    the hips. A four-legged or lying rig whose bone names look human is refused here."""
+    top = next((j for j in ("neck", "spine3", "head", "spine2", "spine1") if j in heads), None)
+    if top is None or "pelvis" not in heads:
+        return
+    # from between the hips (a pelvis bone's head may be anywhere: the chibi's is a foot behind the body)
+    base = 0.5 * (heads["left_hip"] + heads["right_hip"]) if "left_hip" in heads and "right_hip" in heads else heads["pelvis"]
+    v = heads[top] - base
+    n = float(np.linalg.norm(v))
+    angle = float(np.degrees(np.arccos(np.clip(v[up] / n, -1, 1)))) if n > 0 else 0.0
+    legs = [heads[f"{s}_hip"] - heads[f"{s}_ankle"] for s in ("left", "right") if f"{s}_hip" in heads and f"{s}_ankle" in heads]
+    hanging = all(d[up] > 0.5 * np.linalg.norm(d) for d in legs)
+    if angle > 50 or not hanging:
+        raise UserInputError(f"the {role} does not stand like a person: its spine runs {angle:.0f} deg from upright"
+                             f"{'' if hanging else ' and its legs do not hang from the hips'} (a four-legged or lying rig?);"
+                             " retargeting needs humanoid rigs with an upright rest pose")
 
 
 def _geometry_skeleton(target: TargetRig, target_map: dict[str, str]) -> tuple[TargetRig, dict[str, str], dict]:

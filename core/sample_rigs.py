@@ -243,3 +243,31 @@ def mixamo_rig(prefix: str = "mixamorig1:", units: float = 100.0) -> list[BoneSp
             BoneSpec(f"{prefix}{s}ToeBase", f"{prefix}{s}Foot", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
         ]
     return bones
+
+
+def quadruped_rig(named: bool = True) -> list[BoneSpec]:
+    """A four-legged animal (a dog's layout: horizontal spine, four legs to the floor, neck and
+    head forward and up, a tail): what retargeting must refuse. ``named``: humanoid-looking names
+    (Hips, Spine, LeftUpLeg ...) that would fool a name-only check; else meaningless ones."""
+    def n(name: str, k: int) -> str:
+        return name if named else f"Bone.{k:03d}"
+
+    hip, shoulder = np.array([0.0, 0.35, 0.55]), np.array([0.0, -0.35, 0.58])
+    bones = [BoneSpec(n("Hips", 0), None, tuple(hip), tuple(hip + [0, -0.2, 0.01])),
+             BoneSpec(n("Spine", 1), n("Hips", 0), tuple(hip + [0, -0.2, 0.01]), tuple(hip + [0, -0.45, 0.02])),
+             BoneSpec(n("Chest", 2), n("Spine", 1), tuple(hip + [0, -0.45, 0.02]), tuple(shoulder)),
+             BoneSpec(n("Neck", 3), n("Chest", 2), tuple(shoulder), tuple(shoulder + [0, -0.15, 0.2])),
+             BoneSpec(n("Head", 4), n("Neck", 3), tuple(shoulder + [0, -0.15, 0.2]), tuple(shoulder + [0, -0.35, 0.22])),
+             BoneSpec(n("Tail", 5), n("Hips", 0), tuple(hip), tuple(hip + [0, 0.3, 0.1]))]
+    k = 6
+    for side, s in (("Left", 1.0), ("Right", -1.0)):
+        for root, parent, names in ((hip, "Hips", ("UpLeg", "Leg", "Foot")), (shoulder, "Chest", ("Arm", "ForeArm", "Hand"))):
+            top = root + [s * 0.1, 0, -0.02]
+            pts = [top, top + [0, 0.02, -0.25], top + [0, -0.02, -0.48], top + [0, -0.08, -0.53]]
+            prev = n(parent, 0 if parent == "Hips" else 2)
+            for a, (name, p0, p1) in enumerate(zip(names, pts, pts[1:], strict=False)):
+                bones.append(BoneSpec(n(side + name, k), prev, tuple(p0), tuple(p1)))
+                prev = n(side + name, k)
+                k += 1
+                del a
+    return bones

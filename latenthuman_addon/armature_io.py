@@ -131,12 +131,9 @@ def _parents_first(bones) -> list:
 
 
 def _channelbag(obj: bpy.types.Object):
-    from bpy_extras.anim_utils import action_get_channelbag_for_slot
+    from . import anim
 
-    ad = obj.animation_data
-    if ad is None or ad.action is None:
-        return None
-    return action_get_channelbag_for_slot(ad.action, ad.action_slot)
+    return anim.curves_of(obj)
 
 
 def action_frame_range(obj: bpy.types.Object) -> tuple[int, int] | None:
@@ -275,8 +272,9 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str,
     ad = obj.animation_data_create()
     if ad.action is not None:
         ad.action.use_fake_user = True  # the previous action stays in the file
-    ad.action = action
-    ad.action_slot = slot
+    from . import anim
+
+    anim.assign(obj, action, slot)
     action["latenthuman_switched_to_quaternion"] = switched
     return action
 

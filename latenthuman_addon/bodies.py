@@ -16,6 +16,7 @@ from mathutils import Matrix
 from ..core.codes import BodyCodes
 from ..core.rig import bone_tails, local_from_theta, root_from_location, root_location, sparse_weights, theta_from_local
 from ..core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from . import anim
 
 CODE_KEYS = ("latenthuman_shape_code", "latenthuman_joints", "latenthuman_joint_latent")
 
@@ -192,8 +193,7 @@ def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame
     loc = root_location(rest[0], joints[0], np.asarray(root, dtype=np.float64))
     frames = np.arange(frame_start, frame_start + T, dtype=np.float64)
     action, slot, bag = new_action(arm, name)
-    ad = arm.animation_data_create()
-    ad.action, ad.action_slot = action, slot
+    anim.assign(arm, action, slot)
 
     def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
         add_curve(bag, frames, path, index, values, group)
@@ -209,13 +209,9 @@ def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame
 
 
 def new_action(obj: bpy.types.Object, name: str):
-    """A new Action with one slot for ``obj`` and that slot's channelbag, not yet assigned:
-    (action, slot, channelbag) (Blender 5.0's layered actions)."""
-    from bpy_extras.anim_utils import action_ensure_channelbag_for_slot
-
-    action = bpy.data.actions.new(name)
-    slot = action.slots.new(id_type="OBJECT", name=obj.name)
-    return action, slot, action_ensure_channelbag_for_slot(action, slot)
+    """A new Action for ``obj``, not yet assigned: (action, slot or None, channelbag-like), on
+    every supported Blender (:mod:`.anim`)."""
+    return anim.new_action(obj, name)
 
 
 def add_curve(bag, frames: np.ndarray, path: str, index: int, values: np.ndarray, group: str) -> None:

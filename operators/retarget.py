@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from ..core.bone_mapping import auto_map, load_preset, missing_joints, save_preset
+from ..core.bone_mapping import auto_map_detail, load_preset, missing_joints, save_preset
 from ..core.errors import UserInputError
 from ..core.retarget import FOOT_JOINTS, direction_errors_deg, motion_quality, retarget, source_leg_length
 from ..core.rig_presets import RigKind, detect
@@ -57,11 +57,16 @@ def bone_map(obj: bpy.types.Object, rig=None) -> dict[str, str]:
 def automatic_bone_map(obj: bpy.types.Object, rig=None) -> dict[str, str]:
     """The bone map from the rig kind (a generated Rigify rig: its ORG bones), else from the
     armature's names, then its hierarchy's shape."""
+    return automatic_bone_map_detail(obj, rig)[0]
+
+
+def automatic_bone_map_detail(obj: bpy.types.Object, rig=None) -> tuple[dict[str, str], dict[str, str]]:
+    """(the automatic bone map, joint -> "kind" / "name" / "shape": how each joint was found)."""
     rig = armature_io.read_target_rig(obj) if rig is None else rig
     kind = detect(rig.names)
     if kind.geometry:
-        return dict(kind.geometry)
-    return auto_map(rig.names, rig.parents, heads=rig.world_rest()[:, :3, 3], tails=rig.world_tails())
+        return dict(kind.geometry), {j: "kind" for j in kind.geometry}
+    return auto_map_detail(rig.names, rig.parents, heads=rig.world_rest()[:, :3, 3], tails=rig.world_tails())
 
 
 def store_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> None:
@@ -154,7 +159,10 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     action = armature_io.bake_action(target, rig, res, frame_start, name, switches=kind.switches)
     worst = max(errors.values()) if errors else float("nan")
     action["latenthuman_max_direction_error_deg"] = worst
+    stored = any(item.bone for item in target.latenthuman.bone_map)
+    by_shape = [] if stored else [j for j, h in automatic_bone_map_detail(target, rig)[1].items() if h == "shape"]
     summary = {"action": action.name, "frames": len(res.basis), "keyed": len(res.keyed), "kind": kind.label,
+               "by_shape": by_shape,
                "worst_deg": worst, "scale": res.scale, "seconds": time.perf_counter() - t0,
                "unmapped": missing_joints({j: b for j, b in tmap.items() if j in smap}),
                "switched": list(action["latenthuman_switched_to_quaternion"])}
@@ -180,6 +188,8 @@ def summary_text(s: dict, source: str, target: str) -> str:
         msg += f"; feet on the floor (median {100 * s['floor_error_m']:.1f} cm off the source's contact)"
     if s["switched"]:
         msg += f"; {len(s['switched'])} axis-angle bones switched to quaternions"
+    if s.get("by_shape"):
+        msg += f"; {len(s['by_shape'])} joints mapped from the rig's shape, not its names (check the Bone Map)"
     if s["unmapped"]:
         msg += f"; not mapped (left at rest): {', '.join(s['unmapped'])}"
     return msg
@@ -393,10 +403,12 @@ class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):
     @guarded
     def execute(self, context):
         obj = _active_armature(context)
-        mapping = automatic_bone_map(obj)
+        mapping, how = automatic_bone_map_detail(obj)
         store_bone_map(obj, mapping)
         lacking = missing_joints(mapping)
-        self.report({"WARNING" if lacking else "INFO"}, f"Mapped {len(mapping)} of 24 joints on {obj.name}"
+        shape = [j for j in JOINT_NAMES if how.get(j) == "shape"]
+        self.report({"WARNING" if lacking or shape else "INFO"}, f"Mapped {len(mapping)} of 24 joints on {obj.name}"
+                    + (f"; from the hierarchy's shape, not names (check them): {', '.join(shape)}" if shape else "")
                     + (f"; not found: {', '.join(lacking)}" if lacking else ""))
         return {"FINISHED"}
 

@@ -6,9 +6,10 @@ feet on the floor, the travel scaled by the leg ratio and planted feet that do n
 import numpy as np
 import pytest
 from latenthuman.core import gait
-from latenthuman.core.bone_mapping import auto_map
+from latenthuman.core.bone_mapping import auto_map, auto_map_detail
+from latenthuman.core.errors import UserInputError
 from latenthuman.core.retarget import direction_errors_deg, motion_quality, retarget
-from latenthuman.core.sample_rigs import BoneSpec, as_target, cartoon_rig, random_humanoid
+from latenthuman.core.sample_rigs import BoneSpec, as_target, cartoon_rig, quadruped_rig, random_humanoid
 from scipy.spatial.transform import Rotation
 
 
@@ -108,8 +109,17 @@ def test_random_humanoids_are_mapped_by_their_shape(walk):
         target = as_target(specs)
         tmap = auto_map(target.names, target.parents, heads=target.world_rest()[:, :3, 3], tails=target.world_tails())
         wrong = {j: (tmap.get(j), b) for j, b in truth.items() if tmap.get(j) != b}
+        how = auto_map_detail(target.names, target.parents, heads=target.world_rest()[:, :3, 3],
+                              tails=target.world_tails())[1]
+        assert set(how.values()) == {"shape"}  # nothing came from the meaningless names: reported as guesses
         extra = sorted(j for j in tmap if j not in truth and not j.endswith("_hand"))
         assert not wrong and not extra, (seed, wrong, extra)
         if seed < 8:
             _, _, q, err = _retarget(walk, target)
             assert max(err.values()) < 5.0 and abs(q["floor_median_m"]) < 0.03, (seed, err, q)
+
+
+@pytest.mark.parametrize("named", [True, False])
+def test_a_four_legged_rig_is_refused_even_with_human_names(walk, named):
+    with pytest.raises(UserInputError, match="does not stand like a person|no spine or head bone"):
+        _retarget(walk, as_target(quadruped_rig(named)))

@@ -10,9 +10,10 @@ import pytest
 def _blender_ext() -> pathlib.Path:
     import sysconfig
 
-    path = pathlib.Path(sysconfig.get_paths()["platlib"]) / "bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py"
-    assert path.exists(), path
-    return path
+    bpy_dir = pathlib.Path(sysconfig.get_paths()["platlib"]) / "bpy"
+    found = sorted(bpy_dir.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+    assert found, "Blender's extension tool is not in this bpy"
+    return found[-1]
 
 
 @pytest.fixture(scope="module")

@@ -76,6 +76,7 @@ def main() -> None:
     poses = importlib.import_module(pkg + ".core.poses")
     skeleton = importlib.import_module(pkg + ".core.skeleton")
     retarget_ops = importlib.import_module(pkg + ".operators.retarget")
+    anim = importlib.import_module(pkg + ".latenthuman_addon.anim")
     out: dict = {}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -160,7 +161,7 @@ def main() -> None:
     out["track_seconds"] = time.perf_counter() - t0
     act = tracked.animation_data.action
     out["track_residual_mm"] = list(act["latenthuman_residual_mm"])
-    out["track_keys"] = len(act.layers[0].strips[0].channelbag(act.slots[0]).fcurves[0].keyframe_points)
+    out["track_keys"] = len(anim.curves_of(tracked).fcurves[0].keyframe_points)
     out["retarget_tracked"] = sorted(bpy.ops.latenthuman.retarget(source="Tracked", target="metarig",
                                                                   use_scene_range=False, frame_start=1, frame_end=3))
     # -- bone-map presets -------------------------------------------------------------------------
@@ -178,9 +179,8 @@ def main() -> None:
     blob = aio.build_armature(bpy.context, [rigs.BoneSpec("Bone", None, (0, 0, 0), (0, 0, 1)),
                                             rigs.BoneSpec("Bone.001", "Bone", (0, 0, 1), (0, 0, 2))], "Tentacle")
     aio.build_armature(bpy.context, [rigs.BoneSpec("Bone", None, (0, 0, 0), (0, 0, 1))], "Plain")
-    blob.animation_data_create().action = bpy.data.actions.new("empty")
-    bpy.data.actions["empty"].slots.new(id_type="OBJECT", name="Tentacle")
-    blob.animation_data.action_slot = bpy.data.actions["empty"].slots[0]
+    empty_action = bpy.data.actions.new("empty")
+    anim.assign(blob, empty_action, anim.add_slot(empty_action, blob))
     snap = snapshot(bpy)
     cartoon_action = cartoon.animation_data.action.name
     bpy.context.view_layer.objects.active = tracked

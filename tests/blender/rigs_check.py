@@ -202,7 +202,11 @@ def main() -> None:
                   "empty_folder": refused(bpy.ops.latenthuman.retarget, target="metarig", directory=str(empty)),
                   "only_broken": refused(bpy.ops.latenthuman.retarget, target="metarig", directory=str(folder / "x"))}
     out["bad_unchanged"] = snapshot(bpy) == snap
-    print("RESULT " + json.dumps(out))
+    print("RESULT " + json.dumps(out), flush=True)
+    # Blender 4.2's bpy module crashes at interpreter teardown once Rigify has generated a rig (a
+    # segfault in Blender itself: the same with Rigify alone, without this extension); the result
+    # is out, so leave without that teardown
+    os._exit(0)
 
 
 if __name__ == "__main__":
