@@ -17,7 +17,7 @@ from __future__ import annotations
 import bpy
 
 #: slotted actions exist (Blender 4.4+)
-SLOTTED = hasattr(bpy.types.Action, "slots")
+SLOTTED = "slots" in bpy.types.Action.bl_rna.properties
 
 
 class _Legacy:
