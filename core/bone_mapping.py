@@ -114,7 +114,8 @@ def auto_map_detail(bone_names: Sequence[str], parents: Sequence[int], heads: np
     """
     exact = {n.lower(): n for n in bone_names}
     if sum(j in exact for j in JOINT_NAMES) >= len(JOINT_NAMES) - 4:  # SMPL's own names
-        return {j: exact[j] for j in JOINT_NAMES if j in exact}
+        smpl = {j: exact[j] for j in JOINT_NAMES if j in exact}
+        return smpl, {j: "name" for j in smpl}
     info = [normalise(n) for n in bone_names]
     sided: dict[str, set[str]] = {"left": set(), "right": set(), None: set()}
     for base, side in info:
