@@ -492,8 +492,9 @@ def _require_upright(heads: dict[str, np.ndarray], up: int, role: str) -> None:
     hanging = all(d[up] > 0.5 * np.linalg.norm(d) for d in legs)
     if angle > 50 or not hanging:
         raise UserInputError(f"the {role} does not stand like a person: its spine runs {angle:.0f} deg from upright"
-                             f"{'' if hanging else ' and its legs do not hang from the hips'} (a four-legged or lying rig?);"
-                             " retargeting needs humanoid rigs with an upright rest pose")
+                             f"{'' if hanging else ' and its legs do not hang from the hips'} (a four-legged or lying rig?)."
+                             " Retargeting needs humanoid rigs standing upright (Z up) in their rest pose: rotate the"
+                             " armature object upright, or re-import a BVH written by Blender with Up: Z, Forward: Y")
 
 
 def _geometry_skeleton(target: TargetRig, target_map: dict[str, str]) -> tuple[TargetRig, dict[str, str], dict]:

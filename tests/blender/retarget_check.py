@@ -97,7 +97,9 @@ def main() -> None:
     bvh = os.path.join(work, "walk.bvh")
     bpy.ops.export_anim.bvh(filepath=bvh, frame_start=1, frame_end=T, root_transform_only=True)
     before = set(bpy.data.objects)
-    bpy.ops.import_anim.bvh(filepath=bvh, update_scene_fps=False)
+    # Blender's BVH exporter writes its own Z-up axes: read them back as such (the default Y-up import
+    # would lay the armature on its back, which retargeting refuses as not standing like a person)
+    bpy.ops.import_anim.bvh(filepath=bvh, update_scene_fps=False, axis_forward="Y", axis_up="Z")
     src = next(o for o in bpy.data.objects if o not in before and o.type == "ARMATURE")
     src.name = "BVH"
     # -- targets: Rigify's human meta-rig and a cartoon rig, scaled and rotated ----------------------
