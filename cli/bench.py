@@ -376,7 +376,7 @@ def run_retarget(args: argparse.Namespace) -> int:
     import numpy as np
     import trimesh
 
-    from .. import register as register_addon
+    from .. import register_for_script as register_addon
     from ..core.extract import ExtractConfig, extract
     from ..core.poses import smooth_motion
     from ..core.sample_rigs import cartoon_rig

@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     import bpy
     import torch
 
-    from .. import register as register_addon
+    from .. import register_for_script as register_addon
     from ..core.anny_body import AnnyRig
     from ..core.bundle import ModelBundle
     from ..core.extract import ExtractConfig, extract

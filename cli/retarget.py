@@ -87,7 +87,7 @@ def _load_target(path: Path, armature: str | None):
 def run(args: argparse.Namespace) -> int:
     import bpy
 
-    from .. import register as register_addon
+    from .. import register_for_script as register_addon
     from .progress import bar
 
     clips = _clips(args.sources)

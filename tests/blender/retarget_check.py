@@ -200,7 +200,8 @@ def main() -> None:
     }
     out["bad"] = bad
     out["bad_unchanged"] = snapshot(bpy) == snap and cartoon.animation_data.action.name == cartoon_action
-    print("RESULT " + json.dumps(out))
+    print("RESULT " + json.dumps(out), flush=True)
+    os._exit(0)  # Blender 4.2's bpy module can crash at teardown with Rigify enabled (rigs_check.py says more)
 
 
 if __name__ == "__main__":
