@@ -3,20 +3,12 @@ import math
 import numpy as np
 import torch
 from latenthuman.core import kinematics as kin
+from latenthuman.core.gait import TYPICAL_T_POSE
 from latenthuman.core.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, children, mirror_index
 from scipy.spatial.transform import Rotation
 
-# A hand-made T-pose skeleton in the project frame (Z up, facing -Y, +X = body's left).
-T_POSE = {
-    "pelvis": (0, 0, 1.0), "left_hip": (0.09, 0, 0.92), "right_hip": (-0.09, 0, 0.92),
-    "spine1": (0, 0, 1.1), "left_knee": (0.1, 0, 0.5), "right_knee": (-0.1, 0, 0.5),
-    "spine2": (0, 0, 1.23), "left_ankle": (0.1, 0, 0.08), "right_ankle": (-0.1, 0, 0.08),
-    "spine3": (0, 0, 1.29), "left_foot": (0.11, -0.12, 0.02), "right_foot": (-0.11, -0.12, 0.02),
-    "neck": (0, 0, 1.5), "left_collar": (0.07, 0, 1.42), "right_collar": (-0.07, 0, 1.42),
-    "head": (0, -0.02, 1.58), "left_shoulder": (0.18, 0, 1.42), "right_shoulder": (-0.18, 0, 1.42),
-    "left_elbow": (0.44, 0, 1.42), "right_elbow": (-0.44, 0, 1.42), "left_wrist": (0.69, 0, 1.42),
-    "right_wrist": (-0.69, 0, 1.42), "left_hand": (0.77, 0, 1.42), "right_hand": (-0.77, 0, 1.42),
-}
+# A hand-made T-pose skeleton in the project frame (Z up, facing -Y, +X = body's left): core/gait.py's.
+T_POSE = TYPICAL_T_POSE
 JOINTS = torch.tensor([T_POSE[n] for n in JOINT_NAMES], dtype=torch.float64).unsqueeze(0)
 
 
