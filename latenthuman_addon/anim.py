@@ -95,9 +95,22 @@ def curves_of(obj: bpy.types.Object):
         return None
 
 
+def new_fcurve(curves, path: str, index: int, group: str):
+    """An F-curve in ``curves`` (what :func:`new_action` returned), in the channel group ``group``:
+    Blender 5.0's ``fcurves.new(..., group_name=)``, 4.4-4.5's ``fcurves.new`` then the group set
+    from ``groups``, 4.2-4.3's ``Action.fcurves.new(..., action_group=)``."""
+    try:
+        return curves.fcurves.new(path, index=index, group_name=group)
+    except TypeError:  # 4.4-4.5 channelbags: no group argument
+        fc = curves.fcurves.new(path, index=index)
+        grp = curves.groups.get(group) or curves.groups.new(group)
+        fc.group = grp
+        return fc
+
+
 def add_slot(action: bpy.types.Action, obj: bpy.types.Object):
     """A slot for ``obj`` on an existing action (None where actions have no slots)."""
     return action.slots.new(id_type="OBJECT", name=obj.name) if SLOTTED else None
 
 
-__all__ = ["SLOTTED", "new_action", "assign", "curves_of", "add_slot"]
+__all__ = ["SLOTTED", "new_action", "assign", "curves_of", "add_slot", "new_fcurve"]

@@ -216,7 +216,7 @@ def new_action(obj: bpy.types.Object, name: str):
 
 def add_curve(bag, frames: np.ndarray, path: str, index: int, values: np.ndarray, group: str) -> None:
     """One F-curve in a channelbag, keyed at ``frames`` with ``values`` in bulk (linear keys)."""
-    fc = bag.fcurves.new(path, index=index, group_name=group)
+    fc = anim.new_fcurve(bag, path, index, group)
     fc.keyframe_points.add(len(frames))
     fc.keyframe_points.foreach_set("co", np.stack([frames, values], axis=1).reshape(-1))
     fc.keyframe_points.foreach_set("interpolation", np.full(len(frames), 2, dtype=np.int32))  # LINEAR
