@@ -211,11 +211,12 @@ def run(args: argparse.Namespace) -> int:
     if character is None:
         character = armature_io.build_armature(bpy.context, cartoon_rig(), "Cartoon")
         armature_io.bone_mesh(bpy.context, character, radius=0.03)
-    character.location = (2.6, 0.0, 0.0)
+    character.location = (3.4 if character.name == "Robot" else 2.6, 0.0, 0.0)  # the robot's arms reach far
     # the rigs stand on the floor the bodies stand on (a body's origin is its pelvis)
-    mesh = next(c for c in tracked.children if c.type == "MESH")
-    floor = min((mesh.matrix_world @ v.co)[2] for v in mesh.data.vertices)
-    meta.location.z = character.location.z = floor
+    mesh = bodies.body_mesh(tracked)
+    if mesh is not None:
+        floor = min((mesh.matrix_world @ v.co)[2] for v in mesh.data.vertices)
+        meta.location.z = character.location.z = floor
     t0 = time.perf_counter()
     for target in (meta, character):
         bpy.ops.latenthuman.retarget(source="Tracked", target=target.name)

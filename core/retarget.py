@@ -649,6 +649,12 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
         c = _direction_child(j, both, motion.rest[:, :3, 3], src, eps)
         if c is None:
             continue
+        skipped, k = [], BONE_TAIL_CHILD[j]
+        while k >= 0 and k != c:
+            skipped.append(JOINT_NAMES[k])
+            k = BONE_TAIL_CHILD[k]
+        if any(s in source_map for s in skipped):
+            continue  # the segment would span a joint the target lacks (a robot's forearm to its palm)
         cn = JOINT_NAMES[c]
         ds = motion.pose[:, src[cn], :3, 3] - motion.pose[:, src[name], :3, 3]
         dt = pose_world[:, idx[target_map[cn]], :3, 3] - pose_world[:, idx[target_map[name]], :3, 3]
