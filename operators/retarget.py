@@ -147,7 +147,9 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     motion = armature_io.read_source_motion(source, frame_start, frame_end)
     rig = armature_io.read_target_rig(target)
     kind: RigKind = detect(rig.names)
-    smap, tmap = bone_map(source), bone_map(target, rig)
+    smap = bone_map(source)
+    stored = any(item.bone for item in target.latenthuman.bone_map)
+    tmap, how = (bone_map(target, rig), {}) if stored else automatic_bone_map_detail(target, rig)
     lacking = [j for j in ("pelvis", "left_hip", "right_hip") if j not in tmap]
     if lacking:
         raise UserInputError(f"{target.name} does not look humanoid: no bones found for {', '.join(lacking)} "
@@ -159,8 +161,7 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     action = armature_io.bake_action(target, rig, res, frame_start, name, switches=kind.switches)
     worst = max(errors.values()) if errors else float("nan")
     action["latenthuman_max_direction_error_deg"] = worst
-    stored = any(item.bone for item in target.latenthuman.bone_map)
-    by_shape = [] if stored else [j for j, h in automatic_bone_map_detail(target, rig)[1].items() if h == "shape"]
+    by_shape = [j for j, h in how.items() if h == "shape"]
     summary = {"action": action.name, "frames": len(res.basis), "keyed": len(res.keyed), "kind": kind.label,
                "by_shape": by_shape,
                "worst_deg": worst, "scale": res.scale, "seconds": time.perf_counter() - t0,
