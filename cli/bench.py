@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -87,9 +86,9 @@ def _bench_body():
     """A held-out identity (the first test identity) in a fixed procedural pose."""
     import numpy as np
 
-    from ..core.anny_body import AnnyRig
-    from ..core.poses import sample_procedural
-    from ..core.shapes import sample_identity, test_identities
+    from ..core.model.poses import sample_procedural
+    from ..core.training.anny import AnnyRig
+    from ..core.training.identities import sample_identity, test_identities
 
     rig = AnnyRig()
     ident = sample_identity(test_identities(1)[0], 0, rig.local_change_labels)
@@ -97,11 +96,21 @@ def _bench_body():
     return body.joints.float(), sample_procedural(1, np.random.default_rng(2024))[0].float()
 
 
+def _peak_rss_kb() -> float | None:
+    """The process' peak resident memory in KiB (POSIX ``getrusage``; None on Windows, where the
+    module does not exist: the benchmark then reports no memory figure)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
 def run_extract_one(args: argparse.Namespace) -> int:
     import torch
 
-    from ..core.bundle import ModelBundle
-    from ..core.extract import ExtractConfig, extract
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.extract import ExtractConfig, extract
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -109,13 +118,14 @@ def run_extract_one(args: argparse.Namespace) -> int:
     joints, theta = _bench_body()
     cfg = ExtractConfig(resolution=args.resolution, **MODES[args.mode])
     extract(bundle.sdf, bundle.mean_code, joints, theta, cfg=ExtractConfig(resolution=32))  # warm-up
-    base_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    base_kb = _peak_rss_kb()
     t0 = time.perf_counter()
     mesh = extract(bundle.sdf, bundle.mean_code, joints, theta, cfg=cfg)
     seconds = time.perf_counter() - t0
-    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"seconds": round(seconds, 3), "evaluations": mesh.stats["evaluations"],
-                      "peak_mb": round(peak_kb / 1024, 1), "extraction_peak_increase_mb": round((peak_kb - base_kb) / 1024, 1),
+    peak_kb = _peak_rss_kb()
+    memory = {} if peak_kb is None else {"peak_mb": round(peak_kb / 1024, 1),
+                                         "extraction_peak_increase_mb": round((peak_kb - base_kb) / 1024, 1)}
+    print(json.dumps({"seconds": round(seconds, 3), "evaluations": mesh.stats["evaluations"], **memory,
                       "vertices": mesh.stats["vertices"]}))
     return 0
 
@@ -136,7 +146,7 @@ def run_extract(args: argparse.Namespace) -> int:
         results.setdefault(res, {})[mode] = json.loads(r.stdout.strip().splitlines()[-1])
         fig = results[res][mode]
         print(f"{res}^3 {mode:9s} {fig['seconds']:7.2f} s  {fig['evaluations']:>10,d} point-part evaluations  "
-              f"peak {fig['peak_mb']:7.1f} MB")
+              f"peak {fig.get('peak_mb', float('nan')):7.1f} MB")
     for res in ("128", "256"):
         r = results[res]
         print(f"{res}^3: ours uses {r['mise_all']['evaluations'] / r['ours']['evaluations']:.1f}x fewer evaluations "
@@ -153,9 +163,9 @@ def run_extract(args: argparse.Namespace) -> int:
 def _iou_against(bundle, codes, joints, theta, root, verts, faces, rng, n=100_000) -> float:
     import torch
 
-    from ..core.evaluator import BodyEvaluator
-    from ..core.metrics import iou
-    from ..core.sampling import evaluation_ground_truth
+    from ..core.evaluation.metrics import iou
+    from ..core.model.posed_sdf import BodyEvaluator
+    from ..core.training.sdf_samples import evaluation_ground_truth
 
     gt = evaluation_ground_truth(verts, faces, rng, count=n)
     ev = BodyEvaluator(bundle.sdf, codes, joints, theta, root)
@@ -167,9 +177,9 @@ def _fit_row(name: str, res, scene, peer_vertices=None, peer_faces=None) -> dict
     """The figures of one fitted body against the truth of a realistic scan (scene_scan)."""
     import numpy as np
 
-    from ..core.metrics import point_to_mesh_distance
-    from ..core.sampling import inside
-    from ..core.skeleton import JOINT_INDEX
+    from ..core.evaluation.metrics import point_to_mesh_distance
+    from ..core.model.skeleton import JOINT_INDEX
+    from ..core.training.sdf_samples import inside
 
     scale = scene.scale
     fitted = (res.mesh.vertices.astype(np.float64) / res.scale_to_m) if peer_vertices is None else peer_vertices
@@ -204,12 +214,19 @@ def run_fit(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from ..core.anny_body import AnnyRig
-    from ..core.bundle import ModelBundle
-    from ..core.fit import FitConfig, _up_candidates, fit
-    from ..core.poses import casual_apose, key_poses, sample_procedural
-    from ..core.scan_sim import FIT_CONDITIONS, REAL_CONDITIONS, scene_scan, simulate_scan
-    from ..core.shapes import sample_identity, test_identities
+    from ..core.evaluation.synthetic_scans import (
+        FIT_CONDITIONS,
+        REAL_CONDITIONS,
+        held_out_body,
+        scene_scan,
+        simulate_scan,
+    )
+    from ..core.fitting.config import FitConfig
+    from ..core.fitting.fit import fit
+    from ..core.fitting.scan_prep import prepare_scan, up_candidates
+    from ..core.model.bundle import ModelBundle
+    from ..core.training.anny import AnnyRig
+    from ..core.training.identities import test_identities
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
@@ -230,30 +247,21 @@ def run_fit(args: argparse.Namespace) -> int:
             continue
         rows, peers = [], []
         for n, k in enumerate(ids):
-            ident = sample_identity(k, 0, rig.local_change_labels)
-            body = rig.canonical(ident.phenotype, ident.local_changes)
-            rng = np.random.default_rng([k, n, 7])
             if name in FIT_CONDITIONS:
                 pose_kind, scan_cfg = FIT_CONDITIONS[name]
-                theta = casual_apose(rng, jitter=0.05) if pose_kind == "apose" else sample_procedural(1, rng, 0.4)[0]
-                theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
-                root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
-                verts, _ = body.pose(theta, root)
-                pts, nrm = simulate_scan(verts[0].numpy(), body.faces, scan_cfg, rng)
+                held = held_out_body(rig, k, n, "apose" if pose_kind == "apose" else "any")
+                body, rng = held.body, held.rng
+                pts, nrm = simulate_scan(held.vertices, body.faces, scan_cfg, rng)
                 res = fit(bundle, pts, None, FitConfig(**{"seed": n, **overrides}))
                 rows.append({"d_s2m_m": res.report["d_s2m_m"], "seconds": res.report["seconds"],
                              "iou": _iou_against(bundle, res.shape_code, res.joints, res.theta, res.root,
-                                                 verts[0].numpy(), body.faces, rng)})
+                                                 held.vertices, body.faces, rng)})
                 print(f"{name} identity {k}: D_s2m {rows[-1]['d_s2m_m'] * 1000:.2f} mm, IoU {rows[-1]['iou']:.1f} %, "
                       f"{rows[-1]['seconds']:.0f} s", flush=True)
                 continue
             # a realistic scan: garments, props, a seated body, a depth view in camera coordinates, FBX scale
-            theta = key_poses()[0].clone() if name == "seated" else casual_apose(rng, jitter=0.05)
-            theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
-            verts, _ = body.pose(theta, torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0],
-                                                      dtype=torch.float64))
-            v = verts[0].numpy()
-            v[:, 2] -= v[:, 2].min()  # standing (or seated) on the floor z = 0
+            held = held_out_body(rig, k, n, "seated" if name == "seated" else "apose", on_floor=True)
+            body, rng, v = held.body, held.rng, held.vertices
             scene = scene_scan(v, body.faces, body.part_labels, name, rng)
             res = fit(bundle, scene.vertices, None, FitConfig(**{"seed": n, **overrides}), faces=scene.faces)
             row = _fit_row(name, res, scene)
@@ -266,16 +274,15 @@ def run_fit(args: argparse.Namespace) -> int:
             print(f"{name} identity {k}: " + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}"
                                                       for a, b in row.items()), flush=True)
             if args.peer:
-                from ..core.anny_fit import fit_anny
-                from ..core.fit import prepare_scan
+                from ..core.fitting.anny_peer import fit_anny
 
                 prep = prepare_scan(scene.vertices, None, FitConfig(seed=n), scene.faces)
-                ups = _up_candidates(prep.points, "auto", prep.up_hint)
+                ups = up_candidates(prep.points, "auto", prep.up_hint)
                 peer = fit_anny(rig, prep.points, res.report["seconds"], ups, seed=n)
                 prow = _fit_row(name, res, scene, peer_vertices=peer.vertices / prep.scale_to_m, peer_faces=peer.faces)
                 pj = peer.joints
                 up_vec = (pj[12] - pj[0]) / np.linalg.norm(pj[12] - pj[0])
-                from ..core.shape_space import bone_asymmetry
+                from ..core.model.shape_space import bone_asymmetry
 
                 prow.update(seconds=peer.seconds, steps=peer.steps,
                             bone_asymmetry_pct=100 * float(bone_asymmetry(torch.from_numpy(pj)).max()),
@@ -302,13 +309,15 @@ def run_track(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from ..core.anny_body import AnnyRig
-    from ..core.bundle import ModelBundle
-    from ..core.fit import FitConfig, TrackConfig, fit, track
-    from ..core.kinematics import forward_kinematics
-    from ..core.poses import smooth_motion
-    from ..core.sampling import sample_surface
-    from ..core.shapes import sample_identity, test_identities
+    from ..core.fitting.config import FitConfig, TrackConfig
+    from ..core.fitting.fit import fit
+    from ..core.fitting.track import track
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.kinematics import forward_kinematics
+    from ..core.model.poses import smooth_motion
+    from ..core.training.anny import AnnyRig
+    from ..core.training.identities import sample_identity, test_identities
+    from ..core.training.sdf_samples import sample_surface
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
@@ -352,14 +361,14 @@ def run_track(args: argparse.Namespace) -> int:
             tcfg.lr_final = args.lr_final
         res = track(bundle, frames, shape.shape_code, shape.joints, tcfg,
                     init_theta=shape.theta, init_root=shape.root)
-        fk = forward_kinematics(torch.from_numpy(res["theta"]).float(),
+        fk = forward_kinematics(torch.from_numpy(res.theta).float(),
                                 torch.from_numpy(shape.joints)[None].expand(args.frames, -1, -1),
-                                torch.from_numpy(res["root"]).float())
+                                torch.from_numpy(res.root).float())
         mpjpe = float(np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean())
-        ious = [_iou_against(bundle, shape.shape_code, shape.joints, res["theta"][t], res["root"][t], gt_verts[t],
+        ious = [_iou_against(bundle, shape.shape_code, shape.joints, res.theta[t], res.root[t], gt_verts[t],
                              body.faces, rng, n=20_000) for t in range(args.frames)]
-        out[name] = {"iou": float(np.mean(ious)), "mpjpe_m": mpjpe, "fps": res["fps"]}
-        print(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res['fps']:.2f} frames/s", flush=True)
+        out[name] = {"iou": float(np.mean(ious)), "mpjpe_m": mpjpe, "fps": res.fps}
+        print(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res.fps:.2f} frames/s", flush=True)
     print(json.dumps(out))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
@@ -377,11 +386,11 @@ def run_retarget(args: argparse.Namespace) -> int:
     import trimesh
 
     from .. import register_for_script as register_addon
-    from ..core.extract import ExtractConfig, extract
-    from ..core.poses import smooth_motion
-    from ..core.sample_rigs import cartoon_rig
-    from ..latenthuman_addon import armature_io, bodies
-    from ..latenthuman_addon.model_cache import get_bundle
+    from ..blender import armature_io, bodies
+    from ..blender.model_cache import get_bundle
+    from ..core.model.extract import ExtractConfig, extract
+    from ..core.model.poses import smooth_motion
+    from ..core.retarget.synthetic_rigs import cartoon_rig
 
     if args.frames < 2 or args.track_frames < 1:
         raise CommandError("--frames must be at least 2 and --track-frames at least 1")
@@ -439,16 +448,16 @@ def run_retarget(args: argparse.Namespace) -> int:
 def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
     """A CMU-style walk (and, with --data, CMU walks) onto Rigify's generated rig and meta-rig, a
     Mixamo character at FBX scale, the cartoon rig (and the CC0 robot and chibi): per clip and
-    target the figures a user judges a retarget by (operators/retarget.py: retarget_onto)."""
+    target the figures a user judges a retarget by (blender/retarget.py: retarget_onto)."""
     import tempfile
 
     import addon_utils
     import bpy
 
-    from ..core import gait
-    from ..core.sample_rigs import cartoon_rig, mixamo_rig
-    from ..latenthuman_addon import armature_io
-    from ..operators.retarget import import_clip, remove_data, retarget_onto
+    from ..blender import armature_io
+    from ..blender.retarget import import_clip, remove_data, retarget_onto
+    from ..core.retarget import gait
+    from ..core.retarget.synthetic_rigs import cartoon_rig, mixamo_rig
 
     scene = bpy.context.scene
     scene.render.fps = 30

@@ -20,9 +20,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.bundle import ModelBundle
-    from ..core.checkpoint import DEFAULT_CHECKPOINT
-    from ..core.codes import BodyCodes, checkpoint_id, save_codes
+    from ..core.io.codes import BodyCodes, checkpoint_id, save_codes
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.checkpoint import DEFAULT_CHECKPOINT
 
     if not args.out.endswith(".npz"):
         raise CommandError("--out must be a .npz file")

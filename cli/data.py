@@ -38,8 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ..core.dataset import BuildConfig, build, ensure_writable_dir
-    from ..core.sampling import SamplingConfig
+    from ..core.training.dataset import BuildConfig, build, ensure_writable_dir
+    from ..core.training.sdf_samples import SamplingConfig
     from .progress import bar
 
     for name in ("identities", "poses_per_identity", "surface_points", "samples_per_shard"):
@@ -56,8 +56,8 @@ def run_build(args: argparse.Namespace) -> int:
     ensure_writable_dir(args.out)
     mocap = None
     if args.mocap_dir:
-        from ..core.anny_body import AnnyRig
-        from ..latenthuman_addon.armature_io import mocap_corpus
+        from ..blender.armature_io import mocap_corpus
+        from ..core.training.anny import AnnyRig
 
         if not Path(args.mocap_dir).is_dir():
             raise CommandError(f"--mocap-dir {args.mocap_dir} is not a folder")
@@ -67,7 +67,7 @@ def run_build(args: argparse.Namespace) -> int:
                   f"bone directions within {c['max_direction_error_deg']:.2f} deg")
     total = args.identities * args.poses_per_identity
     with bar(total, "posed bodies", unit="body") as pbar:
-        def progress(done: int, _total: int) -> None:
+        def progress(done: int, _total: int, _what: str = "") -> None:
             pbar.n = done
             pbar.refresh()
 
@@ -80,9 +80,9 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from ..core.anny_body import PHENOTYPES
-    from ..core.dataset import open_dataset
     from ..core.plots import show_sample
+    from ..core.training.anny import PHENOTYPES
+    from ..core.training.dataset import open_dataset
 
     path = Path(args.file)
     if path.is_dir():

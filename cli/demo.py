@@ -89,16 +89,18 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from .. import register_for_script as register_addon
-    from ..core.anny_body import AnnyRig
-    from ..core.bundle import ModelBundle
-    from ..core.extract import ExtractConfig, extract
-    from ..core.fit import TrackConfig, track
-    from ..core.frames import project_pose_to_smpl, root_to_amass_trans
-    from ..core.kinematics import forward_kinematics
-    from ..core.poses import casual_apose, smooth_motion
-    from ..core.sampling import sample_surface
-    from ..core.shapes import sample_identity, test_identities
-    from ..latenthuman_addon import bodies
+    from ..blender import bodies
+    from ..core.evaluation.synthetic_scans import held_out_body
+    from ..core.fitting.config import TrackConfig
+    from ..core.fitting.track import track
+    from ..core.io.amass import write_amass
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.extract import ExtractConfig, extract
+    from ..core.model.kinematics import forward_kinematics
+    from ..core.model.poses import smooth_motion
+    from ..core.training.anny import AnnyRig
+    from ..core.training.identities import test_identities
+    from ..core.training.sdf_samples import sample_surface
 
     out = Path(args.out)
     try:
@@ -117,14 +119,11 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     bundle = ModelBundle.load()
     rig = AnnyRig()
-    ident = sample_identity(test_identities(1)[0], 0, rig.local_change_labels)
-    person = rig.canonical(ident.phenotype, ident.local_changes)
+    held = held_out_body(rig, test_identities(1)[0], rng=np.random.default_rng(args.seed), jitter=0.04, placed=False)
+    person, rng = held.body, held.rng
     timed("load model and Anny", t0)
     # -- a held-out scan: unseen identity, casual A-pose, 5000 points with 3 mm noise ---------------
-    rng = np.random.default_rng(args.seed)
-    theta_scan = casual_apose(rng, jitter=0.04)
-    verts, _ = person.pose(theta_scan, torch.tensor([0.0, 0.0, 0.0], dtype=torch.float64))
-    scan = sample_surface(verts[0].numpy(), person.faces, person.weights.numpy(), 5000, rng)
+    scan = sample_surface(held.vertices, person.faces, person.weights.numpy(), 5000, rng)
     scan_pts = scan["points"] + rng.normal(scale=0.003, size=scan["points"].shape)
     # -- Blender scene ------------------------------------------------------------------------------
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -160,10 +159,8 @@ def run(args: argparse.Namespace) -> int:
     motion = smooth_motion(60, args.seed)
     root = np.tile([0.0, 0.0, float(fitted.pose.bones["pelvis"].head[2])], (60, 1))
     root[:, 1] = -np.linspace(0, 0.6, 60)
-    smpl = project_pose_to_smpl(torch.from_numpy(motion), world="amass")
-    trans = root_to_amass_trans(torch.from_numpy(root), smpl).numpy()
     npz = out / "generated_motion.npz"
-    np.savez(npz, poses=smpl.numpy().reshape(60, 72), trans=trans, mocap_framerate=np.float64(30))
+    write_amass(npz, motion, root, 30.0)
     bpy.context.view_layer.objects.active = fitted
     t0 = time.perf_counter()
     bpy.ops.latenthuman.import_smpl_motion(filepath=str(npz))
@@ -179,26 +176,26 @@ def run(args: argparse.Namespace) -> int:
     codes = bodies.codes_of(fitted)
     t0 = time.perf_counter()
     res = track(bundle, frames, codes.shape_code, codes.joints, TrackConfig(),
-                init_theta=theta_scan.numpy(), init_root=root[0])
+                init_theta=held.theta.numpy(), init_root=root[0])
     timed(f"track {T} frames", t0)
-    fk = forward_kinematics(torch.from_numpy(res["theta"]).float(), torch.from_numpy(codes.joints)[None].expand(T, -1, -1),
-                            torch.from_numpy(res["root"]).float())
+    fk = forward_kinematics(torch.from_numpy(res.theta).float(), torch.from_numpy(codes.joints)[None].expand(T, -1, -1),
+                            torch.from_numpy(res.root).float())
     # MPJPE against the person's true joints; the fitted skeleton differs slightly from the truth
     metrics["track_mpjpe_mm"] = round(float(np.linalg.norm(fk.joints.numpy() - np.stack(gt), axis=-1).mean()) * 1000, 1)
-    metrics["track_fps"] = round(res["fps"], 2)
+    metrics["track_fps"] = round(res.fps, 2)
     bpy.ops.latenthuman.add_body(source="MEAN", name="Tracked", resolution=32)
     tracked = bpy.data.objects["Tracked"]
     fitted_codes = bodies.codes_of(fitted)
     mesh = extract(bundle.sdf, fitted_codes.shape_code, fitted_codes.joints, np.zeros((24, 3), np.float32),
                    cfg=ExtractConfig(resolution=96))
     bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights)
-    bodies.key_motion(tracked, res["theta"], res["root"], scene.frame_start, "tracked")
+    bodies.key_motion(tracked, res.theta, res.root, scene.frame_start, "tracked")
     tracked.location = (-1.2, 0.0, 0.0)
     # -- retarget the tracked motion onto Rigify's meta-rig and a skinned character ---------------------
     import addon_utils
 
-    from ..core.sample_rigs import cartoon_rig
-    from ..latenthuman_addon import armature_io
+    from ..blender import armature_io
+    from ..core.retarget.synthetic_rigs import cartoon_rig
 
     addon_utils.enable("rigify", default_set=True)
     scene.frame_start, scene.frame_end = 1, T
@@ -235,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     timed("render the scene", t0)
     bpy.ops.wm.save_as_mainfile(filepath=str((out / "demo.blend").resolve()))
     # -- batch rendering: the fitted shape to the second body's, through render-interpolation --------
-    from ..core.codes import BodyCodes, save_codes
+    from ..core.io.codes import BodyCodes, save_codes
     from . import main as cli_main
 
     for name, arm in (("fitted", fitted), ("second", second)):

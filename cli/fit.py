@@ -49,10 +49,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    from ..core.bundle import ModelBundle
-    from ..core.codes import BodyCodes, save_codes
-    from ..core.fit import FitConfig, fit
-    from ..core.scan_io import read_scan
+    from ..core.fitting.config import FitConfig
+    from ..core.fitting.fit import fit
+    from ..core.io.codes import BodyCodes, save_codes
+    from ..core.io.scans import read_scan
+    from ..core.model.bundle import ModelBundle
     from .progress import bar
 
     scan = read_scan(args.scan)
@@ -60,8 +61,8 @@ def run_fit(args: argparse.Namespace) -> int:
     cfg = FitConfig(units=args.units, up_axis=args.up, pose_space=args.pose_space, seed=args.seed, threads=args.threads,
                     viewpoint=args.viewpoint, remove_supports=not args.keep_props)
     with bar(100, "fitting", unit="%") as pbar:
-        def progress(fraction: float, stage: str) -> None:
-            pbar.n = int(100 * fraction)
+        def progress(done: int, total: int, stage: str) -> None:
+            pbar.n = int(100 * done / max(total, 1))
             pbar.set_postfix(stage=stage, refresh=False)
             pbar.refresh()
 
@@ -108,12 +109,13 @@ def fit_text(r: dict) -> str:
 
 
 def run_track(args: argparse.Namespace) -> int:
-    from ..core.bundle import ModelBundle
-    from ..core.codes import load_codes
-    from ..core.fit import TrackConfig, track
-    from ..core.frames import project_pose_to_smpl, root_to_amass_trans
-    from ..core.scan_io import read_cloud_folder
-    from ..core.scan_prep import UNIT_SCALE
+    from ..core.fitting.config import TrackConfig
+    from ..core.fitting.scan_prep import UNIT_SCALE
+    from ..core.fitting.track import track
+    from ..core.io.amass import write_amass
+    from ..core.io.codes import load_codes
+    from ..core.io.scans import read_cloud_folder
+    from ..core.model.bundle import ModelBundle
     from .progress import bar
 
     clouds = read_cloud_folder(args.folder)
@@ -121,24 +123,16 @@ def run_track(args: argparse.Namespace) -> int:
     bundle = ModelBundle.load(args.checkpoint)
     frames = [None if c is None else c * UNIT_SCALE[args.units] for c in clouds]
     with bar(len(frames), "tracking", unit="frame") as pbar:
-        def progress(done: int, total: int) -> None:
+        def progress(done: int, total: int, _what: str = "") -> None:
             pbar.n = done
             pbar.refresh()
 
         res = track(bundle, frames, codes.shape_code, codes.joints,
                     TrackConfig(pose_space=args.pose_space, smoothing=args.smoothing, threads=args.threads),
                     init_theta=codes.theta, init_root=codes.root, progress=progress)
-    import torch
-
-    poses_t = project_pose_to_smpl(torch.from_numpy(res["theta"]).double(), world="amass")
-    trans = root_to_amass_trans(torch.from_numpy(res["root"]).double(), poses_t).numpy()
-    poses = poses_t.numpy()
-    from ..core.codes import write_npz
-
-    write_npz(args.out, poses=poses.reshape(len(poses), 72).astype(np.float32), trans=trans.astype(np.float32),
-             mocap_framerate=np.float32(args.fps), residual_m=res["residual_m"].astype(np.float32),
-             skipped=np.asarray(res["skipped"], dtype=np.int32))
-    skipped = f", skipped frames {res['skipped']}" if res["skipped"] else ""
-    print(f"tracked {len(frames)} frames at {res['fps']:.2f} frames/s, mean residual "
-          f"{np.nanmean(res['residual_m']) * 1000:.2f} mm{skipped}; wrote {args.out}")
+    write_amass(args.out, res.theta, res.root, args.fps, residual_m=res.residual_m.astype(np.float32),
+                skipped=np.asarray(res.skipped, dtype=np.int32))
+    skipped = f", skipped frames {res.skipped}" if res.skipped else ""
+    print(f"tracked {len(frames)} frames at {res.fps:.2f} frames/s, mean residual "
+          f"{np.nanmean(res.residual_m) * 1000:.2f} mm{skipped}; wrote {args.out}")
     return 0

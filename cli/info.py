@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
         report["bpy"] = md.version("bpy")
     except md.PackageNotFoundError:
         report["bpy"] = None
-    from ..core.checkpoint import DEFAULT_CHECKPOINT
+    from ..core.model.checkpoint import DEFAULT_CHECKPOINT
 
     report["checkpoint"] = {"path": str(DEFAULT_CHECKPOINT), "exists": DEFAULT_CHECKPOINT.exists()}
     if DEFAULT_CHECKPOINT.exists():

@@ -32,10 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_priors(args: argparse.Namespace) -> int:
-    from ..core.anny_body import AnnyRig
-    from ..core.checkpoint import save_checkpoint
-    from ..core.poses import sample_procedural
-    from ..core.priors import (
+    from ..core.model.checkpoint import save_checkpoint
+    from ..core.model.poses import sample_procedural
+    from ..core.model.priors import (
         PriorConfig,
         joint_reconstruction_error_m,
         pose_reconstruction_error_deg,
@@ -43,7 +42,8 @@ def run_priors(args: argparse.Namespace) -> int:
         train_pose_vae,
         train_vjointer,
     )
-    from ..core.shapes import sample_identity, test_identities, train_identities
+    from ..core.training.anny import AnnyRig
+    from ..core.training.identities import sample_identity, test_identities, train_identities
     from .progress import bar
 
     out = Path(args.out)
@@ -54,7 +54,7 @@ def run_priors(args: argparse.Namespace) -> int:
     # -- pose corpus: mocap (held-out: every 10th second) + procedural --------------------------
     mocap_train = mocap_test = np.zeros((0, 24, 3), np.float32)
     if args.mocap_dir:
-        from ..latenthuman_addon.armature_io import mocap_corpus
+        from ..blender.armature_io import mocap_corpus
 
         mocap, clips = mocap_corpus(args.mocap_dir, rig.canonical({}).joints.numpy())
         block = (np.arange(len(mocap)) // 30) % 10 == 9  # whole seconds held out, not single frames
@@ -69,7 +69,7 @@ def run_priors(args: argparse.Namespace) -> int:
     with bar(args.steps, "pose prior", unit="step") as pbar:
         def prog(step, total, loss):
             pbar.n = step
-            pbar.set_postfix(loss=f"{loss:.3g}", refresh=False)
+            pbar.set_postfix_str(loss, refresh=False)
             pbar.refresh()
 
         pose_cfg = PriorConfig(steps=args.steps, seed=args.seed, kl_weight=args.kl_weight)
@@ -97,7 +97,7 @@ def run_priors(args: argparse.Namespace) -> int:
     with bar(args.steps, "VJointer", unit="step") as pbar:
         def prog2(step, total, loss):
             pbar.n = step
-            pbar.set_postfix(loss=f"{loss:.3g}", refresh=False)
+            pbar.set_postfix_str(loss, refresh=False)
             pbar.refresh()
 
         vj_cfg = PriorConfig(hidden=256, kl_weight=1e-3, steps=args.steps, seed=args.seed)
@@ -115,10 +115,10 @@ def run_priors(args: argparse.Namespace) -> int:
 
 
 def run_ship(args: argparse.Namespace) -> int:
-    from ..core.anny_body import AnnyRig
-    from ..core.checkpoint import load_checkpoint, save_checkpoint
-    from ..core.priors import load_priors
-    from ..core.shapes import sample_identity
+    from ..core.model.checkpoint import load_checkpoint, save_checkpoint
+    from ..core.model.priors import load_priors
+    from ..core.training.anny import AnnyRig
+    from ..core.training.identities import sample_identity
 
     sdf_t, sdf_h = load_checkpoint(args.sdf)
     pr_t, pr_h = load_checkpoint(args.priors)

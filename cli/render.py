@@ -2,7 +2,7 @@
 ``blender -b -c latenthuman render-interpolation ...``).
 
 One interpolation from the command line (``--codes A.npz B.npz ... --steps N``) or many from a
-job file (``--job FILE.json``, see :mod:`latenthuman.core.interpolation`); ``--range a:b``
+job file (``--job FILE.json``, see :mod:`latenthuman.core.model.interpolation`); ``--range a:b``
 renders a slice of the job's steps for render farms. Per interpolation folder: ``step_NNN.png``,
 ``contact_sheet.png``, optional ``steps.mp4`` and meshes, ``manifest.json`` (written last, once
 every step exists, by whichever slice completes the set; a folder without it is unfinished).
@@ -47,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _interpolations(args):
-    from ..core.interpolation import Interpolation, load_job
+    from ..core.model.interpolation import Interpolation, load_job
 
     if bool(args.codes) == bool(args.job):
         raise CommandError("give either --codes A.npz B.npz ... or --job FILE.json")
@@ -62,11 +62,11 @@ def _interpolations(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.bundle import ModelBundle
-    from ..core.checkpoint import DEFAULT_CHECKPOINT
-    from ..core.codes import checkpoint_id, write_json
-    from ..core.dataset import ensure_writable_dir
-    from ..core.interpolation import interpolate, load_path_codes, parse_range, resolve_pose, step_parameters
+    from ..core.io.codes import checkpoint_id, write_json
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.checkpoint import DEFAULT_CHECKPOINT
+    from ..core.model.interpolation import interpolate, load_path_codes, parse_range, resolve_pose, step_parameters
+    from ..core.training.dataset import ensure_writable_dir
 
     jobs = _interpolations(args)
     out = Path(args.out)
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     units = [(j, s) for j, (job, *_) in enumerate(prepared) for s in range(job.steps)]
     a, b = parse_range(args.slice, len(units))
     todo = units[a:b]
-    from ..latenthuman_addon.render_stage import Stage
+    from ..blender.render_stage import Stage
     from .progress import bar
 
     total_t0 = time.perf_counter()
@@ -132,7 +132,7 @@ def _bounds(theta, steps):
     import numpy as np
     import torch
 
-    from ..core.kinematics import forward_kinematics
+    from ..core.model.kinematics import forward_kinematics
 
     pts = []
     for _, joints in steps:
@@ -148,7 +148,7 @@ def _bounds(theta, steps):
 def _extract(bundle, z, joints, theta, resolution):
     import numpy as np
 
-    from ..core.extract import ExtractConfig, extract
+    from ..core.model.extract import ExtractConfig, extract
 
     return extract(bundle.sdf, z, joints, theta.astype(np.float32), cfg=ExtractConfig(resolution=resolution))
 
@@ -169,7 +169,7 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     import matplotlib.image as mpimg
 
     from .. import __version__
-    from ..core.codes import file_sha256, write_json
+    from ..core.io.codes import file_sha256, write_json
     from ..core.plots import contact_sheet
 
     records = {}
@@ -189,7 +189,7 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     outputs = {"pictures": [p.name for p in pictures], "contact_sheet": sheet_path.name,
                "contact_sheet_size": [w, h]}
     if job.mp4:
-        from ..latenthuman_addon.render_stage import encode_mp4
+        from ..blender.render_stage import encode_mp4
 
         encode_mp4(pictures, job.fps, folder / "steps.mp4", job.width, job.height)
         outputs["mp4"] = "steps.mp4"

@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.train import TrainConfig, Trainer, init_distributed
+    from ..core.training.trainer import TrainConfig, Trainer, init_distributed
     from .progress import bar
 
     cfg = TrainConfig.load(args.config)
@@ -41,11 +41,10 @@ def run(args: argparse.Namespace) -> int:
         pbar.n = start
         pbar.refresh()
 
-    def progress(step: int, _total: int, terms: dict) -> None:
+    def progress(step: int, _total: int, terms: str) -> None:
         if pbar:
             pbar.n = step
-            pbar.set_postfix({k: f"{terms[k]:.3g}" for k in ("total", "manifold", "normal", "sdf", "step_s")},
-                             refresh=False)
+            pbar.set_postfix_str(terms, refresh=False)
             pbar.refresh()
 
     result = trainer.run(progress)

@@ -5,16 +5,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import IntProperty, StringProperty
 
+from ..blender.extension import ADDON_PACKAGE
 from ..core.dependencies import dependency_report
-
-#: the extension's package name ("bl_ext.<repo>.latenthuman" inside Blender)
-ADDON_PACKAGE = __name__.rpartition(".latenthuman_addon")[0]
-
-
-def get_preferences(context: bpy.types.Context | None = None):
-    context = context or bpy.context
-    addon = context.preferences.addons.get(ADDON_PACKAGE)
-    return addon.preferences if addon else None
 
 
 class LatentHumanPreferences(bpy.types.AddonPreferences):

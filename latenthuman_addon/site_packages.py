@@ -6,25 +6,16 @@ from __future__ import annotations
 
 import sys
 
-import bpy
-
-from .preferences import ADDON_PACKAGE
-
-
-def folder(create: bool = False) -> str | None:
-    try:
-        return bpy.utils.extension_path_user(ADDON_PACKAGE, path="site-packages", create=create)
-    except ValueError:  # not running as an extension (the package imported from a source tree)
-        return None
+from ..blender.extension import user_folder
 
 
 def activate() -> None:
-    path = folder()
+    path = user_folder()
     if path and path not in sys.path:
         sys.path.append(path)  # after Blender's own packages: never shadow its numpy
 
 
 def deactivate() -> None:
-    path = folder()
+    path = user_folder()
     if path in sys.path:
         sys.path.remove(path)

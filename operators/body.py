@@ -8,18 +8,14 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
-from ..core.codes import BodyCodes, load_codes, save_codes
+from ..blender import bodies
+from ..blender.bodies import canonical_mesh
+from ..blender.model_cache import get_bundle
 from ..core.errors import UserInputError
-from ..core.extract import ExtractConfig, extract
-from ..latenthuman_addon import bodies
-from ..latenthuman_addon.model_cache import get_bundle
-from .common import Cancelled, NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
-
-
-def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
-    """The body's mesh in the canonical T-pose (the rigged preview mesh)."""
-    return extract(bundle.sdf, codes.shape_code, codes.joints, np.zeros((24, 3), np.float32),
-                   cfg=ExtractConfig(resolution=resolution))
+from ..core.io.codes import BodyCodes, load_codes, save_codes
+from ..core.model.extract import ExtractConfig, extract
+from ..core.progress import report
+from .common import NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
 
 
 def codes_from_source(bundle, source: str, seed: int, identity: int, filepath: str) -> BodyCodes:
@@ -166,8 +162,7 @@ class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
             for i, (f, theta, root) in enumerate(poses):
                 results.append((f, extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
                                            root.astype(np.float32), cfg=cfg)))
-                if progress((i + 1) / len(poses), f"frame {f}"):
-                    raise Cancelled()
+                report(progress, i + 1, len(poses), f"frame {f}")
             return results
 
         return work

@@ -12,6 +12,7 @@ import bpy
 from bpy.props import StringProperty
 
 from ..core.errors import LatentHumanError
+from ..core.progress import Cancelled
 
 
 class _FileOperator:
@@ -118,10 +119,6 @@ def begin_progress(context) -> None:
         wm.progress_begin(0, 1000)
 
 
-class Cancelled(Exception):
-    """Raised by a worker's ``work`` when its progress callback says "cancel"."""
-
-
 class WorkerOperator:
     """Long operators: in the UI the pure-core work runs in a worker thread while a modal
     handler shows progress in the status bar and Esc cancels; the scene is touched only on the
@@ -129,13 +126,12 @@ class WorkerOperator:
     mode ``execute`` runs the same work synchronously.
 
     Subclasses implement ``prepare(context) -> work`` (reads Blender data, returns a callable
-    ``work(progress) -> result`` where ``progress(fraction, stage) -> bool`` says "cancel"),
-    ``finish(context, result) -> set``; ``work`` raises :class:`Cancelled` (or, for core code
-    with its own, the class's ``cancelled_error``) when told to stop.
+    ``work(progress) -> result`` where ``progress(done, total, stage) -> bool`` says "cancel": the
+    core's :data:`~latenthuman.core.progress.Progress`), ``finish(context, result) -> set``; ``work``
+    (the core code it calls) raises :class:`~latenthuman.core.progress.Cancelled` when told to stop.
     """
 
     busy_label = "working"
-    cancelled_error: type[BaseException] = Cancelled
 
     def invoke(self, context, event):
         if bpy.app.background:
@@ -154,7 +150,8 @@ class WorkerOperator:
 
         def run() -> None:
             try:
-                state["result"] = work(lambda f, stage="": state.update(fraction=f, stage=stage) or state["cancel"])
+                state["result"] = work(lambda done, total, stage="": state.update(
+                    fraction=done / max(total, 1), stage=stage) or state["cancel"])
             except BaseException as exc:  # reported by the modal handler in the main thread
                 state["error"] = exc
 
@@ -181,7 +178,7 @@ class WorkerOperator:
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         context.workspace.status_text_set(None)
-        if isinstance(state["error"], (Cancelled, self.cancelled_error)):
+        if isinstance(state["error"], Cancelled):
             self.report({"WARNING"}, "Cancelled; nothing was changed")
             return {"CANCELLED"}
         err = state["error"]
@@ -207,8 +204,8 @@ class WorkerOperator:
         work = self.prepare(context)
         begin_progress(context)
 
-        def report_progress(fraction: float, stage: str = "") -> bool:
-            progress(context, 0.9 * fraction)
+        def report_progress(done: int, total: int, stage: str = "") -> bool:
+            progress(context, 0.9 * done / max(total, 1))
             return False
 
         return self.finish(context, work(report_progress))

@@ -13,7 +13,8 @@ from bpy.props import StringProperty
 
 from ..core.dependencies import dependency_report, install_command, missing
 from ..core.errors import UserInputError
-from .common import Cancelled, WorkerOperator, guarded
+from ..core.progress import Cancelled, report
+from .common import WorkerOperator, guarded
 
 
 class LATENTHUMAN_OT_check_dependencies(bpy.types.Operator):
@@ -51,15 +52,14 @@ class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
         name="Wheels Folder", description="Install from this folder of wheels, without network", subtype="DIR_PATH")
 
     def prepare(self, context):
-        from ..latenthuman_addon import site_packages
-        from ..latenthuman_addon.preferences import get_preferences
+        from ..blender.extension import get_preferences, user_folder
 
         prefs = get_preferences(context)
         wheels = bpy.path.abspath(self.wheels_dir or (prefs.wheels_dir if prefs else ""))
         if not wheels and not bpy.app.online_access:
             raise UserInputError("Blender does not allow online access: enable it in Preferences > System > Network, "
                                  "or give a folder of wheels")
-        target = site_packages.folder(create=True)
+        target = user_folder(create=True)
         if target is None:
             raise UserInputError("installing needs LatentHuman installed as an extension")
         reqs = self.requirements.split() if self.requirements else None
@@ -68,16 +68,16 @@ class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
         n = max(1, len(reqs) if reqs else len(missing()))
 
         def work(progress):
-            progress(0.02, "starting pip")
+            report(progress, 2, 100, "starting pip")
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             seen, tail = 0, []
             for line in proc.stdout:
                 tail = (tail + [line.rstrip()])[-20:]
                 if line.startswith(("Collecting", "Processing", "Downloading")):
                     seen += 1
-                if progress(min(0.95, 0.05 + 0.9 * seen / (3 * n)), line.strip()[:60]):
+                if progress(int(1000 * min(0.95, 0.05 + 0.9 * seen / (3 * n))), 1000, line.strip()[:60]):
                     proc.kill()
-                    raise Cancelled()
+                    raise Cancelled("installing cancelled")
             if proc.wait() != 0:
                 last = next((t for t in reversed(tail) if "ERROR" in t), tail[-1] if tail else "no output")
                 raise UserInputError(f"pip failed: {last.strip()}")
@@ -86,17 +86,13 @@ class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
         return work
 
     def finish(self, context, target):
-        from .. import latenthuman_addon, operators
+        from ..blender.extension import dependencies_installed
 
-        importlib.invalidate_caches()
-        if target not in sys.path:
-            sys.path.append(target)
-        lacking = [m for m in missing() if m in operators.MODEL_NEEDS]
-        added = [] if lacking else latenthuman_addon.register_late(operators.model_classes())
+        added, lacking = dependencies_installed()
         if lacking:
             self.report({"WARNING"}, f"Installed into {target}, but still missing: {', '.join(lacking)}")
         else:
-            self.report({"INFO"}, f"Dependencies installed into {target}; {len(added)} tools enabled")
+            self.report({"INFO"}, f"Dependencies installed into {target}; {added} tools enabled")
         return {"FINISHED"}
 
 

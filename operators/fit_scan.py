@@ -3,73 +3,16 @@
 from __future__ import annotations
 
 import bpy
-import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty
 
-from ..core.codes import BodyCodes
+from ..blender import bodies
+from ..blender.bodies import canonical_mesh
+from ..blender.model_cache import get_bundle
+from ..blender.scene_clouds import body_to_scan, heat_map, scan_points
 from ..core.errors import UserInputError
-from ..core.fit import FitCancelled, FitConfig, fit
-from ..latenthuman_addon import bodies
-from ..latenthuman_addon.model_cache import get_bundle
-from .body import canonical_mesh
+from ..core.fitting.fit import FitConfig, fit
+from ..core.io.codes import BodyCodes
 from .common import WorkerOperator
-
-MAX_SCAN_VERTICES = 5_000_000
-
-
-def scan_points(context, obj, with_faces: bool = False):
-    """World-space points (and normals when the object has faces) of a mesh or point cloud;
-    with ``with_faces`` also its triangles (indices into the points) or None."""
-    if obj is None:
-        raise UserInputError("select the scan (a mesh or point-cloud object) and make it active")
-    depsgraph = context.evaluated_depsgraph_get()
-    ev = obj.evaluated_get(depsgraph)
-    mw = np.array(obj.matrix_world)
-    faces = None
-    if obj.type == "MESH":
-        me = ev.data
-        n = len(me.vertices)
-        if n == 0:
-            raise UserInputError(f"{obj.name} has no vertices")
-        if n > MAX_SCAN_VERTICES:
-            raise UserInputError(f"{obj.name} has {n:,} vertices; decimate it below {MAX_SCAN_VERTICES:,} first")
-        co = np.empty(n * 3, dtype=np.float32)
-        me.vertices.foreach_get("co", co)
-        pts = co.reshape(-1, 3).astype(np.float64)
-        normals = None
-        if len(me.polygons):
-            nrm = np.empty(n * 3, dtype=np.float32)
-            me.vertex_normals.foreach_get("vector", nrm)
-            normals = nrm.reshape(-1, 3) @ np.linalg.inv(mw[:3, :3])  # inverse transpose, row vectors
-            if with_faces:
-                me.calc_loop_triangles()
-                tri = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
-                me.loop_triangles.foreach_get("vertices", tri)
-                faces = tri.reshape(-1, 3).astype(np.int64)
-                if np.linalg.det(mw[:3, :3]) < 0:  # a mirrored object: keep the faces' outward winding
-                    faces = faces[:, ::-1]
-    elif obj.type == "POINTCLOUD":
-        n = len(ev.data.points)
-        if n == 0:
-            raise UserInputError(f"{obj.name} has no points")
-        co = np.empty(n * 3, dtype=np.float32)
-        ev.data.attributes["position"].data.foreach_get("vector", co)
-        pts, normals = co.reshape(-1, 3).astype(np.float64), None
-    else:
-        raise UserInputError(f"{obj.name} is a {obj.type.lower()}; Fit to Scan needs a mesh or point cloud")
-    world = pts @ mw[:3, :3].T + mw[:3, 3]
-    return (world, normals, faces) if with_faces else (world, normals)
-
-
-def _heat_map(obj, residuals: np.ndarray, limit_m: float = 0.02) -> None:
-    """Per-vertex colour: blue (on the other surface) to red (``limit_m`` or farther)."""
-    me = obj.data
-    t = np.clip(residuals / limit_m, 0, 1)
-    colour = np.stack([t, 1 - np.abs(2 * t - 1), 1 - t, np.ones_like(t)], axis=1).astype(np.float32)
-    attr = me.color_attributes.get("LatentHuman distance") or me.color_attributes.new(
-        "LatentHuman distance", "FLOAT_COLOR", "POINT")
-    attr.data.foreach_set("color", colour.reshape(-1))
-    me.color_attributes.active_color = attr
 
 
 class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
@@ -79,7 +22,6 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
     bl_label = "Fit to Scan"
     bl_options = {"REGISTER", "UNDO"}
     busy_label = "fitting"
-    cancelled_error = FitCancelled
 
     units: EnumProperty(  # type: ignore[valid-type]
         name="Units", items=(("auto", "Auto", "From the scan's size"), ("m", "Metres", ""), ("cm", "Centimetres", ""),
@@ -140,15 +82,15 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
             arm.scale = (1 / res.scale_to_m,) * 3
         bodies.write_theta(arm, res.theta, res.root)
         if self.heat_map and scan.type == "MESH" and len(scan.data.vertices) == len(res.residuals_m):
-            _heat_map(scan, res.residuals_m)
+            heat_map(scan, res.residuals_m)
         for o in context.selected_objects:
             o.select_set(False)
         arm.select_set(True)
         context.view_layer.objects.active = arm
         r = res.report
         if self.heat_map:  # the other side: how far each body vertex is from the scan
-            dist = _body_to_scan(context, bodies.body_mesh(arm), self._scan_world) * res.scale_to_m  # metres
-            _heat_map(bodies.body_mesh(arm), dist)
+            dist = body_to_scan(context, bodies.body_mesh(arm), self._scan_world) * res.scale_to_m  # metres
+            heat_map(bodies.body_mesh(arm), dist)
         for key in ("d_s2m_m", "d_s2m_median_m", "d_m2s_median_m", "shape_radius_relative", "bone_asymmetry"):
             if r.get(key) is not None:
                 arm[f"latenthuman_fit_{key}"] = float(r[key])
@@ -156,20 +98,6 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
         level = {"WARNING"} if r["poor_fit"] else {"INFO"}
         self.report(level, fit_summary(arm.name, r))
         return {"FINISHED"}
-
-
-def _body_to_scan(context, mesh_obj, scan_world: np.ndarray) -> np.ndarray:
-    """Per body-mesh vertex: distance (world units) of the posed, evaluated body to the nearest scan point."""
-    from scipy.spatial import cKDTree
-
-    ev = mesh_obj.evaluated_get(context.evaluated_depsgraph_get())
-    n = len(ev.data.vertices)
-    co = np.empty(n * 3, dtype=np.float32)
-    ev.data.vertices.foreach_get("co", co)
-    mw = np.array(mesh_obj.matrix_world)
-    world = co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]
-    finite = scan_world[np.isfinite(scan_world).all(1)]
-    return cKDTree(finite).query(world)[0]
 
 
 def fit_summary(name: str, r: dict) -> str:

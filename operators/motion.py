@@ -5,14 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
-import numpy as np
 import torch
 
-from ..core.codes import write_npz
+from ..blender import bodies
 from ..core.errors import UserInputError
-from ..core.frames import amass_trans_to_root, project_pose_to_smpl, root_to_amass_trans, smpl_pose_to_project
-from ..core.motion_io import read_amass
-from ..latenthuman_addon import bodies
+from ..core.io.amass import read_amass, write_amass
+from ..core.io.frames import amass_trans_to_root, smpl_pose_to_project
 from .common import NpzFileOperator, guarded
 
 
@@ -55,13 +53,9 @@ class LATENTHUMAN_OT_export_smpl_motion(NpzFileOperator, bpy.types.Operator):
         if scene.frame_end < scene.frame_start:
             raise UserInputError("the scene's frame range is empty")
         theta, root = bodies.sample_motion(arm, scene.frame_start, scene.frame_end)
-        smpl = project_pose_to_smpl(torch.from_numpy(theta), world="amass")
-        trans = root_to_amass_trans(torch.from_numpy(root), smpl).numpy()
         codes = bodies.codes_of(arm)
-        fps = scene.render.fps / scene.render.fps_base
-        write_npz(path, poses=smpl.numpy().reshape(len(theta), 72).astype(np.float32), trans=trans.astype(np.float32),
-                  mocap_framerate=np.float32(fps), latenthuman_shape_code=codes.shape_code,
-                  latenthuman_joints=codes.joints)
+        write_amass(path, theta, root, scene.render.fps / scene.render.fps_base,
+                    latenthuman_shape_code=codes.shape_code, latenthuman_joints=codes.joints)
         self.report({"INFO"}, f"Exported {len(theta)} frames of {arm.name} to {path}")
         return {"FINISHED"}
 

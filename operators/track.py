@@ -1,5 +1,5 @@
 """``latenthuman.track_sequence``: a point-cloud sequence -> an action on a body's armature
-(paper section 4.5 through :func:`latenthuman.core.fit.track`)."""
+(paper section 4.5 through :func:`latenthuman.core.fitting.fit.track`)."""
 
 from __future__ import annotations
 
@@ -9,13 +9,14 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
+from ..blender import bodies
+from ..blender.model_cache import get_bundle
+from ..blender.scene_clouds import scan_points
 from ..core.errors import UserInputError
-from ..core.fit import FitCancelled, TrackConfig, track
-from ..core.scan_io import read_cloud_folder
-from ..latenthuman_addon import bodies
-from ..latenthuman_addon.model_cache import get_bundle
+from ..core.fitting.config import TrackConfig
+from ..core.fitting.track import track
+from ..core.io.scans import read_cloud_folder
 from .common import WorkerOperator
-from .fit_scan import scan_points
 
 
 class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
@@ -25,7 +26,6 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
     bl_label = "Track Sequence"
     bl_options = {"REGISTER", "UNDO"}
     busy_label = "tracking"
-    cancelled_error = FitCancelled
 
     frames_from: EnumProperty(  # type: ignore[valid-type]
         name="Frames", items=(
@@ -81,19 +81,19 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
         cfg = TrackConfig(pose_space=self.pose_space)
         self._arm = arm
         return lambda progress: track(bundle, local, codes.shape_code, codes.joints, cfg, init_theta=theta0,
-                                      init_root=root0, progress=lambda d, n: progress(d / n, f"frame {d}/{n}"))
+                                      init_root=root0, progress=progress)
 
     def finish(self, context, res):
         arm = self._arm
         start = self.frame_start or context.scene.frame_start
-        action = bodies.key_motion(arm, res["theta"], res["root"], start, self.action_name)
-        residual_mm = np.asarray(res["residual_m"]) * 1000
+        action = bodies.key_motion(arm, res.theta, res.root, start, self.action_name)
+        residual_mm = np.asarray(res.residual_m) * 1000
         action["latenthuman_residual_mm"] = [float(v) for v in np.nan_to_num(residual_mm, nan=-1.0)]
         ok = residual_mm[np.isfinite(residual_mm)]
-        msg = (f"Tracked {len(residual_mm)} frames onto {arm.name} ('{action.name}') at {res['fps']:.2f} frames/s; "
+        msg = (f"Tracked {len(residual_mm)} frames onto {arm.name} ('{action.name}') at {res.fps:.2f} frames/s; "
                f"residual mean {ok.mean():.1f} mm, worst {ok.max():.1f} mm (frame {start + int(np.nanargmax(residual_mm))})")
-        if res["skipped"]:
-            self.report({"WARNING"}, msg + f"; skipped frames (too few points): {[start + i for i in res['skipped']]}")
+        if res.skipped:
+            self.report({"WARNING"}, msg + f"; skipped frames (too few points): {[start + i for i in res.skipped]}")
         else:
             self.report({"INFO"}, msg)
         return {"FINISHED"}

@@ -32,8 +32,8 @@ def tiny_dataset(tmp_path_factory) -> pathlib.Path:
 @pytest.fixture(scope="session")
 def shipped():
     """The checkpoint shipped in weights/ (it is part of the repository)."""
-    from latenthuman.core.bundle import ModelBundle
-    from latenthuman.core.checkpoint import DEFAULT_CHECKPOINT
+    from latenthuman.core.model.bundle import ModelBundle
+    from latenthuman.core.model.checkpoint import DEFAULT_CHECKPOINT
 
     assert DEFAULT_CHECKPOINT.exists(), f"{DEFAULT_CHECKPOINT} is missing: the shipped model is part of the repo"
     return ModelBundle.load()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-from latenthuman.core.train import TrainConfig, Trainer, init_distributed
+from latenthuman.core.training.trainer import TrainConfig, Trainer, init_distributed
 
 cfg = TrainConfig.load(sys.argv[1])
 out = Path(sys.argv[2])

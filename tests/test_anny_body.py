@@ -8,10 +8,10 @@ import pytest
 import torch
 import trimesh
 from latenthuman.core.errors import MissingDependencyError, UserInputError
-from latenthuman.core.kinematics import forward_kinematics
-from latenthuman.core.skeleton import JOINT_INDEX as J
+from latenthuman.core.model.kinematics import forward_kinematics
+from latenthuman.core.model.skeleton import JOINT_INDEX as J
 
-anny_body = pytest.importorskip("latenthuman.core.anny_body")
+anny_body = pytest.importorskip("latenthuman.core.training.anny")
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def test_elbow_bend_moves_only_the_forearm_and_hand(body):
 
 
 def test_posed_body_stays_watertight(body):
-    from latenthuman.core.poses import sample_procedural
+    from latenthuman.core.model.poses import sample_procedural
 
     theta = sample_procedural(2, np.random.default_rng(0))
     verts, _ = body.pose(theta)

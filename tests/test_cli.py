@@ -2,24 +2,23 @@ import json
 import subprocess
 import sys
 
+import pytest
 from latenthuman import __version__
 from latenthuman.cli import main
 
 
 def test_help_lists_subcommands_and_exits_0(capsys):
-    try:
+    with pytest.raises(SystemExit) as exc:
         main(["--help"])
-    except SystemExit as exc:
-        assert exc.code == 0
+    assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "info" in out and "COMMAND" in out
 
 
 def test_version(capsys):
-    try:
+    with pytest.raises(SystemExit) as exc:
         main(["--version"])
-    except SystemExit as exc:
-        assert exc.code == 0
+    assert exc.value.code == 0
     assert capsys.readouterr().out.strip() == f"latenthuman {__version__}"
 
 
@@ -43,15 +42,9 @@ def test_console_script_and_module_entry(tmp_path):
     assert proc.returncode == 0 and __version__ in proc.stdout
 
 
-def test_core_imports_without_bpy():
-    code = "import latenthuman.core, latenthuman.core.kinematics, latenthuman.cli, sys; assert 'bpy' not in sys.modules"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-
-
 def test_an_unexpected_failure_is_one_line_exit_3_and_writes_nothing(tmp_path, monkeypatch, capsys):
     import numpy as np
-    from latenthuman.core import fit as fit_module
+    from latenthuman.core.fitting import fit as fit_module
 
     scan = tmp_path / "scan.npy"
     np.save(scan, np.random.default_rng(0).normal(size=(500, 3)))

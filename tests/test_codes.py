@@ -5,8 +5,8 @@ import sys
 
 import numpy as np
 import pytest
-from latenthuman.core.codes import BodyCodes, load_codes, save_codes
 from latenthuman.core.errors import UserInputError
+from latenthuman.core.io.codes import BodyCodes, load_codes, save_codes
 
 
 def _run(*args):

@@ -7,9 +7,10 @@ import sys
 import numpy as np
 import pytest
 import torch
-from latenthuman.core import poses, shapes
-from latenthuman.core.sampling import SamplingConfig, sample_body
-from latenthuman.core.skeleton import JOINT_INDEX as J
+from latenthuman.core.model import poses
+from latenthuman.core.model.skeleton import JOINT_INDEX as J
+from latenthuman.core.training import identities as shapes
+from latenthuman.core.training.sdf_samples import SamplingConfig, sample_body
 
 pytest.importorskip("anny")
 
@@ -44,7 +45,7 @@ def test_procedural_poses_stay_in_limits_and_vary():
 
 @pytest.fixture(scope="module")
 def posed_body():
-    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.training.anny import AnnyRig
 
     body = AnnyRig().canonical({"age": 0.6})
     verts, _ = body.pose(poses.sample_procedural(1, np.random.default_rng(2))[0])
@@ -52,7 +53,7 @@ def posed_body():
 
 
 def test_supervision_sampling(posed_body):
-    from latenthuman.core.sampling import _sdf
+    from latenthuman.core.training.sdf_samples import _sdf
 
     verts, body = posed_body
     cfg = SamplingConfig(surface_points=2000, box_points=240)
@@ -121,8 +122,8 @@ def test_data_build_refuses_unwritable_output(tmp_path):
 
 
 def test_raw_scan_simulation(posed_body):
-    from latenthuman.core.sampling import _sdf
-    from latenthuman.core.scan_sim import ScanConfig, simulate_scan
+    from latenthuman.core.evaluation.synthetic_scans import ScanConfig, simulate_scan
+    from latenthuman.core.training.sdf_samples import _sdf
 
     verts, body = posed_body
     rng = np.random.default_rng(3)

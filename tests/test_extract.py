@@ -5,18 +5,18 @@ import pytest
 import torch
 import trimesh
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.extract import ExtractConfig, extract
-from latenthuman.core.metrics import mesh_chamfer_l1
-from latenthuman.core.model import LatentHumanSDF, ModelConfig
-from latenthuman.core.skeleton import JOINT_INDEX as J
+from latenthuman.core.evaluation.metrics import mesh_chamfer_l1
+from latenthuman.core.model.extract import ExtractConfig, extract
+from latenthuman.core.model.network import LatentHumanSDF, ModelConfig
+from latenthuman.core.model.skeleton import JOINT_INDEX as J
 
 pytest.importorskip("anny")
 
 
 @pytest.fixture(scope="module")
 def body():
-    from latenthuman.core.anny_body import AnnyRig
-    from latenthuman.core.poses import sample_procedural
+    from latenthuman.core.model.poses import sample_procedural
+    from latenthuman.core.training.anny import AnnyRig
 
     b = AnnyRig().canonical({"age": 0.7})
     return b, sample_procedural(1, np.random.default_rng(11))[0].float()

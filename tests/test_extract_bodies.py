@@ -10,10 +10,10 @@ subset (one body of every kind); the slow suite runs 200 bodies.
 import numpy as np
 import pytest
 import torch
-from latenthuman.core.extract import ExtractConfig, extract
-from latenthuman.core.metrics import mesh_chamfer_l1
-from latenthuman.core.poses import LIMITS, casual_apose
-from latenthuman.core.skeleton import JOINT_INDEX as J
+from latenthuman.core.evaluation.metrics import mesh_chamfer_l1
+from latenthuman.core.model.extract import ExtractConfig, extract
+from latenthuman.core.model.poses import LIMITS, casual_apose
+from latenthuman.core.model.skeleton import JOINT_INDEX as J
 from scipy.spatial.transform import Rotation
 
 CODE_KINDS = ("train", "scaled", "random_direction", "sampled")

@@ -4,7 +4,11 @@ import numpy as np
 import pytest
 import torch
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.fit import FitCancelled, FitConfig, TrackConfig, fit, prepare_scan, track
+from latenthuman.core.fitting.config import FitConfig, TrackConfig
+from latenthuman.core.fitting.fit import fit
+from latenthuman.core.fitting.scan_prep import prepare_scan
+from latenthuman.core.fitting.track import track
+from latenthuman.core.progress import Cancelled
 from scipy.spatial.transform import Rotation
 
 pytest.importorskip("anny")
@@ -13,8 +17,8 @@ _RNG = np.random.default_rng(0)
 
 @pytest.fixture(scope="module")
 def unseen_body():
-    from latenthuman.core.anny_body import AnnyRig
-    from latenthuman.core.shapes import sample_identity, test_identities
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import sample_identity, test_identities
 
     rig = AnnyRig()
     ident = sample_identity(test_identities(3)[2], 0, rig.local_change_labels)
@@ -22,7 +26,7 @@ def unseen_body():
 
 
 def _scan(body, theta, root, n, seed):
-    from latenthuman.core.sampling import sample_surface
+    from latenthuman.core.training.sdf_samples import sample_surface
 
     v, skel = body.pose(theta, torch.as_tensor(root, dtype=torch.float64))
     s = sample_surface(v[0].numpy(), body.faces, body.weights.numpy(), n, np.random.default_rng(seed))
@@ -30,7 +34,7 @@ def _scan(body, theta, root, n, seed):
 
 
 def test_fit_a_casual_apose_scan_of_an_unseen_identity(shipped, unseen_body):
-    from latenthuman.core.poses import casual_apose
+    from latenthuman.core.model.poses import casual_apose
 
     theta = casual_apose(np.random.default_rng(1), jitter=0.05)
     theta[0] = torch.from_numpy(Rotation.from_euler("z", 200, degrees=True).as_rotvec())
@@ -63,15 +67,15 @@ def test_bad_clouds_are_refused(shipped):
 
 
 def test_fit_can_be_cancelled(shipped, unseen_body):
-    from latenthuman.core.poses import casual_apose
+    from latenthuman.core.model.poses import casual_apose
 
     pts, _, _ = _scan(unseen_body, casual_apose(), [0, 0, 1.0], 500, 3)
-    with pytest.raises(FitCancelled):
-        fit(shipped, pts, None, FitConfig(), progress=lambda f, stage: f > 0.05)
+    with pytest.raises(Cancelled):
+        fit(shipped, pts, None, FitConfig(), progress=lambda done, total, stage: done > 0.05 * total)
 
 
 def test_track_a_short_sequence(shipped, unseen_body):
-    from latenthuman.core.poses import casual_apose
+    from latenthuman.core.model.poses import casual_apose
 
     # a walk-like sequence at 30 fps: the left knee bends by 0.15 rad a frame, the elbow too,
     # the body moves forward
@@ -87,14 +91,14 @@ def test_track_a_short_sequence(shipped, unseen_body):
     frames.insert(2, np.zeros((0, 3)))  # an empty frame: reported as skipped
     res = track(shipped, frames, shipped.mean_code.numpy(), unseen_body.joints.numpy(), TrackConfig(),
                 init_theta=casual_apose().numpy(), init_root=np.array([0.0, 0.0, 0.95]))
-    assert res["skipped"] == [2]
-    assert res["theta"].shape == (T + 1, 24, 3) and res["fps"] > 0
-    from latenthuman.core.kinematics import forward_kinematics
+    assert res.skipped == [2]
+    assert res.theta.shape == (T + 1, 24, 3) and res.fps > 0
+    from latenthuman.core.model.kinematics import forward_kinematics
 
     kept = [i for i in range(T + 1) if i != 2]
-    fk = forward_kinematics(torch.from_numpy(res["theta"][kept]).float(),
+    fk = forward_kinematics(torch.from_numpy(res.theta[kept]).float(),
                             unseen_body.joints.float()[None].expand(T, -1, -1),
-                            torch.from_numpy(res["root"][kept]).float())
+                            torch.from_numpy(res.root[kept]).float())
     mpjpe = np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean()
     assert mpjpe < 0.025, mpjpe  # measured 11.8 mm (the mean shape on an unseen body)
     # the knee bend is followed: the left ankle rises (by 9 cm in the truth)
@@ -104,16 +108,17 @@ def test_track_a_short_sequence(shipped, unseen_body):
 
 
 def test_pose_search_finds_an_arbitrary_pose_better_than_the_apose(shipped, unseen_body):
-    from latenthuman.core.fit import _inliers, pose_search
-    from latenthuman.core.kinematics import forward_kinematics
-    from latenthuman.core.poses import casual_apose, sample_procedural
+    from latenthuman.core.fitting.scan_prep import inliers
+    from latenthuman.core.fitting.search import pose_search
+    from latenthuman.core.model.kinematics import forward_kinematics
+    from latenthuman.core.model.poses import casual_apose, sample_procedural
 
     rng = np.random.default_rng([9, 0, 7])
     theta = sample_procedural(1, rng, 0.4)[0]
     theta[0] = torch.tensor([0.0, 0.0, 2.1], dtype=torch.float64)
     pts, _, true_joints = _scan(unseen_body, theta, [0.3, -0.2, 1.0], 1000, 3)
     heading = [Rotation.from_rotvec([0, 0, 2 * np.pi * h / 12]).as_rotvec() for h in range(12)]
-    found = pose_search(shipped, pts, heading, _inliers(pts).mean(0), samples=512, keep=2)
+    found = pose_search(shipped, pts, heading, inliers(pts).mean(0), samples=512, keep=2)
 
     def mpjpe(th, root):
         j = forward_kinematics(torch.as_tensor(th)[None].double(), shipped.mean_joints[None].double(),
@@ -130,21 +135,12 @@ def test_fit_an_arbitrary_pose_scan(shipped):
     # bench fit's hardest any-pose body, built as the bench builds it (test identity 19, seed
     # [19, 1, 7]): the pose prior's latent alone cannot reach the pose the search finds (35 mm
     # measured); with per-joint corrections (the default) it fits (1.9 mm)
-    from latenthuman.core.anny_body import AnnyRig
-    from latenthuman.core.poses import sample_procedural
-    from latenthuman.core.scan_sim import FIT_CONDITIONS, simulate_scan
-    from latenthuman.core.shapes import sample_identity, test_identities
+    from latenthuman.core.evaluation.synthetic_scans import FIT_CONDITIONS, held_out_body, simulate_scan
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import test_identities
 
-    rig = AnnyRig()
-    k = test_identities(3)[1]
-    ident = sample_identity(k, 0, rig.local_change_labels)
-    body = rig.canonical(ident.phenotype, ident.local_changes)
-    rng = np.random.default_rng([k, 1, 7])
-    theta = sample_procedural(1, rng, 0.4)[0]
-    theta[0] = torch.tensor([0.0, 0.0, rng.uniform(-np.pi, np.pi)], dtype=torch.float64)
-    root = torch.tensor([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0], dtype=torch.float64)
-    verts, _ = body.pose(theta, root)
-    pts, _ = simulate_scan(verts[0].numpy(), body.faces, FIT_CONDITIONS["any_pose"][1], rng)
+    held = held_out_body(AnnyRig(), test_identities(3)[1], 1, "any")
+    pts, _ = simulate_scan(held.vertices, held.body.faces, FIT_CONDITIONS["any_pose"][1], held.rng)
     hybrid = fit(shipped, pts, None, FitConfig(seed=1))
     assert hybrid.report["pose_space"] == "hybrid"
     assert hybrid.report["d_s2m_m"] < 0.006, hybrid.report

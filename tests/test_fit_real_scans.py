@@ -5,16 +5,18 @@ an FBX-style 0.01 scale. Each fit is measured against the body that is really in
 import numpy as np
 import pytest
 import torch
-from latenthuman.core.fit import FitConfig, fit, prepare_scan
-from latenthuman.core.metrics import point_to_mesh_distance
+from latenthuman.core.evaluation.metrics import point_to_mesh_distance
+from latenthuman.core.fitting.config import FitConfig
+from latenthuman.core.fitting.fit import fit
+from latenthuman.core.fitting.scan_prep import prepare_scan
 
 pytest.importorskip("anny")
 
 
 @pytest.fixture(scope="module")
 def person():
-    from latenthuman.core.anny_body import AnnyRig
-    from latenthuman.core.shapes import sample_identity, test_identities
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import sample_identity, test_identities
 
     rig = AnnyRig()
     ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
@@ -31,14 +33,14 @@ def _posed(body, theta, heading: float):
 
 
 def _scene(body, condition, theta, heading, seed):
-    from latenthuman.core.scan_sim import scene_scan
+    from latenthuman.core.evaluation.synthetic_scans import scene_scan
 
     v = _posed(body, theta, heading)
     return scene_scan(v, body.faces, body.part_labels, condition, np.random.default_rng(seed))
 
 
 def test_a_depth_view_in_camera_coordinates_fits_upright_behind_what_was_seen(shipped, person):
-    from latenthuman.core.poses import casual_apose
+    from latenthuman.core.model.poses import casual_apose
 
     scene = _scene(person, "depth_view", casual_apose(np.random.default_rng(1), jitter=0.05), 2.5, 1)
     assert (scene.vertices[:, 2] > 0.5).all()  # camera coordinates: the person is ~1 m in front
@@ -53,8 +55,8 @@ def test_a_depth_view_in_camera_coordinates_fits_upright_behind_what_was_seen(sh
 
 
 def test_a_long_dress_on_a_pedestal_keeps_the_body_inside(shipped, person):
-    from latenthuman.core.poses import casual_apose
-    from latenthuman.core.sampling import inside
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.training.sdf_samples import inside
 
     scene = _scene(person, "dress", casual_apose(np.random.default_rng(2), jitter=0.05), -1.0, 2)
     res = fit(shipped, scene.vertices, None, FitConfig(seed=0), faces=scene.faces)
@@ -73,7 +75,7 @@ def test_a_long_dress_on_a_pedestal_keeps_the_body_inside(shipped, person):
 
 
 def test_an_fbx_scale_scan_is_fitted_after_saying_the_factor(shipped, person):
-    from latenthuman.core.poses import casual_apose
+    from latenthuman.core.model.poses import casual_apose
 
     scene = _scene(person, "fbx_scale", casual_apose(), 0.3, 3)
     prep = prepare_scan(scene.vertices, None, FitConfig(), scene.faces)
@@ -83,7 +85,7 @@ def test_an_fbx_scale_scan_is_fitted_after_saying_the_factor(shipped, person):
 
 @pytest.mark.slow
 def test_a_seated_body_on_a_chair_is_fitted_seated(shipped, person):
-    from latenthuman.core.poses import key_poses
+    from latenthuman.core.model.poses import key_poses
 
     scene = _scene(person, "seated", key_poses()[0], 0.8, 4)
     res = fit(shipped, scene.vertices, None, FitConfig(seed=0), faces=scene.faces)
@@ -92,7 +94,7 @@ def test_a_seated_body_on_a_chair_is_fitted_seated(shipped, person):
     assert max(np.median(a), np.median(b)) <= 0.01, (np.median(a), np.median(b))
     # seated: the knees are in front of the hips, at about their height
     j = res.joints
-    from latenthuman.core.kinematics import forward_kinematics
+    from latenthuman.core.model.kinematics import forward_kinematics
 
     posed = forward_kinematics(torch.from_numpy(res.theta)[None].float(), torch.from_numpy(j)[None].float(),
                                torch.from_numpy(res.root)[None].float()).joints[0].numpy()

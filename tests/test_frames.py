@@ -2,8 +2,8 @@ import math
 
 import numpy as np
 import torch
-from latenthuman.core import frames
-from latenthuman.core.skeleton import JOINT_INDEX
+from latenthuman.core.io import frames
+from latenthuman.core.model.skeleton import JOINT_INDEX
 from scipy.spatial.transform import Rotation
 
 

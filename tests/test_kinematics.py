@@ -2,9 +2,9 @@ import math
 
 import numpy as np
 import torch
-from latenthuman.core import kinematics as kin
-from latenthuman.core.gait import TYPICAL_T_POSE
-from latenthuman.core.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, children, mirror_index
+from latenthuman.core.model import kinematics as kin
+from latenthuman.core.model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, children, mirror_index
+from latenthuman.core.retarget.gait import TYPICAL_T_POSE
 from scipy.spatial.transform import Rotation
 
 # A hand-made T-pose skeleton in the project frame (Z up, facing -Y, +X = body's left): core/gait.py's.

@@ -8,18 +8,18 @@ import sys
 import numpy as np
 import pytest
 import torch
-from latenthuman.core.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.evaluator import BodyEvaluator
-from latenthuman.core.model import LatentHumanSDF, ModelConfig
-from latenthuman.core.train import TrainConfig, Trainer
+from latenthuman.core.model.checkpoint import FORMAT, load_checkpoint, save_checkpoint
+from latenthuman.core.model.network import LatentHumanSDF, ModelConfig
+from latenthuman.core.model.posed_sdf import BodyEvaluator
+from latenthuman.core.training.trainer import TrainConfig, Trainer
 
 pytest.importorskip("anny")
 
 
 @pytest.fixture(scope="module")
 def body_joints():
-    from latenthuman.core.anny_body import AnnyRig
+    from latenthuman.core.training.anny import AnnyRig
 
     return AnnyRig().canonical({}).joints.float()
 
@@ -35,7 +35,7 @@ def _random_model(seed: int = 0) -> LatentHumanSDF:
 
 
 def test_geometric_init_starts_each_part_as_a_sphere(body_joints):
-    from latenthuman.core.model import bone_segments
+    from latenthuman.core.model.network import bone_segments
 
     torch.manual_seed(0)
     m = LatentHumanSDF(ModelConfig())
@@ -59,8 +59,8 @@ def test_geometric_init_starts_each_part_as_a_sphere(body_joints):
 
 def test_part_culling_matches_every_part_near_the_surface(shipped):
     """On the trained model the K nearest capsules hold every part that matters near the body."""
-    from latenthuman.core.anny_body import AnnyRig
-    from latenthuman.core.poses import sample_procedural
+    from latenthuman.core.model.poses import sample_procedural
+    from latenthuman.core.training.anny import AnnyRig
 
     body = AnnyRig().canonical({"age": 0.8, "weight": 0.7})
     theta = sample_procedural(1, np.random.default_rng(5))[0]

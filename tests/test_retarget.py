@@ -4,11 +4,11 @@ proportions, an A-pose rest, rolled bones, extra and missing bones, scaled units
 import numpy as np
 import pytest
 import torch
-from latenthuman.core.bone_mapping import auto_map, missing_joints, normalise
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.kinematics import forward_kinematics
-from latenthuman.core.retarget import SkeletonMotion, bone_direction_errors_deg, leg_length, resample, to_smpl
-from latenthuman.core.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
+from latenthuman.core.model.kinematics import forward_kinematics
+from latenthuman.core.model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
+from latenthuman.core.retarget.bone_mapping import auto_map, missing_joints, normalise
+from latenthuman.core.retarget.transfer import SkeletonMotion, bone_direction_errors_deg, leg_length, resample, to_smpl
 from scipy.spatial.transform import Rotation
 from test_kinematics import JOINTS as T_JOINTS
 

@@ -5,11 +5,11 @@ feet on the floor, the travel scaled by the leg ratio and planted feet that do n
 
 import numpy as np
 import pytest
-from latenthuman.core import gait
-from latenthuman.core.bone_mapping import auto_map, auto_map_detail
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.retarget import direction_errors_deg, motion_quality, retarget
-from latenthuman.core.sample_rigs import BoneSpec, as_target, cartoon_rig, quadruped_rig, random_humanoid
+from latenthuman.core.retarget import gait
+from latenthuman.core.retarget.bone_mapping import auto_map, auto_map_detail
+from latenthuman.core.retarget.synthetic_rigs import BoneSpec, as_target, cartoon_rig, quadruped_rig, random_humanoid
+from latenthuman.core.retarget.transfer import direction_errors_deg, motion_quality, retarget
 from scipy.spatial.transform import Rotation
 
 

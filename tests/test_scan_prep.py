@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 import torch
 from latenthuman.core.errors import UserInputError
-from latenthuman.core.scan_io import read_scan, write_pcd
-from latenthuman.core.scan_prep import (
+from latenthuman.core.fitting.scan_prep import (
     PreparedScan,
     detect_scale,
     free_space_points,
@@ -14,6 +13,7 @@ from latenthuman.core.scan_prep import (
     sensor_viewpoint,
     surface_samples,
 )
+from latenthuman.core.io.scans import read_scan, write_pcd
 
 
 def _capsule_person(rng: np.random.Generator, n: int = 6000) -> np.ndarray:
@@ -120,7 +120,7 @@ def test_mesh_scans_are_sampled_by_area_and_closedness_known(tmp_path):
 
 
 def test_shape_space_and_plausibility(shipped):
-    from latenthuman.core.shape_space import bone_asymmetry, plausibility
+    from latenthuman.core.model.shape_space import bone_asymmetry, plausibility
 
     space = shipped.shape_space(32)
     code = shipped.train_codes[3]

@@ -98,7 +98,7 @@ def main() -> None:
     bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
     import importlib
 
-    bodies = importlib.import_module("bl_ext.user_default.latenthuman.latenthuman_addon.bodies")
+    bodies = importlib.import_module("bl_ext.user_default.latenthuman.blender.bodies")
     out: dict = {}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -133,7 +133,7 @@ def main() -> None:
     out["theta_roundtrip"] = errs
     # the armature pose equals forward kinematics of theta: compare the left wrist position
     import torch
-    from latenthuman.core.kinematics import forward_kinematics
+    from latenthuman.core.model.kinematics import forward_kinematics
 
     joints = np.array(a["latenthuman_joints"]).reshape(24, 3)
     fk = forward_kinematics(torch.from_numpy(theta)[None], torch.from_numpy(joints)[None], torch.from_numpy(root)[None])
@@ -161,7 +161,7 @@ def main() -> None:
     out["swap_pose_kept"] = float(max(np.abs(pa2[0] - pose_a[0]).max(), np.abs(pb2[0] - pose_b[0]).max()))
     del vb
     # -- motion npz import -> export round trip ---------------------------------------------------
-    from latenthuman.core.poses import sample_procedural
+    from latenthuman.core.model.poses import sample_procedural
 
     T = 12
     poses = sample_procedural(T, np.random.default_rng(1)).numpy()
@@ -207,15 +207,15 @@ def main() -> None:
     bad["unchanged"] = snapshot(bpy) == before
     out["bad"] = bad
     # -- fit to a scan: an unseen identity, as a scaled (cm) and rotated object ---------------------
-    from latenthuman.core.anny_body import AnnyRig
-    from latenthuman.core.poses import casual_apose
-    from latenthuman.core.shapes import sample_identity, test_identities
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import sample_identity, test_identities
 
     rig = AnnyRig()
     ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
     verts, _ = body.pose(casual_apose(np.random.default_rng(4), jitter=0.04), torch.tensor([0.0, 0.0, 0.0]).double())
-    from latenthuman.core.sampling import sample_surface
+    from latenthuman.core.training.sdf_samples import sample_surface
 
     # a 20,000-point scan (the Fit to Scan size), in centimetres
     surf = sample_surface(verts[0].numpy(), body.faces, body.weights.numpy(), 20_000, np.random.default_rng(5))

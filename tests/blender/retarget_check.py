@@ -69,14 +69,14 @@ def main() -> None:
     import importlib
 
     pkg = "bl_ext.user_default.latenthuman"
-    bodies = importlib.import_module(pkg + ".latenthuman_addon.bodies")
-    aio = importlib.import_module(pkg + ".latenthuman_addon.armature_io")
-    rigs = importlib.import_module(pkg + ".core.sample_rigs")
-    mapping = importlib.import_module(pkg + ".core.bone_mapping")
-    poses = importlib.import_module(pkg + ".core.poses")
-    skeleton = importlib.import_module(pkg + ".core.skeleton")
-    retarget_ops = importlib.import_module(pkg + ".operators.retarget")
-    anim = importlib.import_module(pkg + ".latenthuman_addon.anim")
+    bodies = importlib.import_module(pkg + ".blender.bodies")
+    aio = importlib.import_module(pkg + ".blender.armature_io")
+    rigs = importlib.import_module(pkg + ".core.retarget.synthetic_rigs")
+    mapping = importlib.import_module(pkg + ".core.retarget.bone_mapping")
+    poses = importlib.import_module(pkg + ".core.model.poses")
+    skeleton = importlib.import_module(pkg + ".core.model.skeleton")
+    retarget_ops = importlib.import_module(pkg + ".blender.retarget")
+    anim = importlib.import_module(pkg + ".blender.anim")
     out: dict = {}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -143,8 +143,8 @@ def main() -> None:
     # -- a tracked sequence retargeted: clouds of the body's own model at known poses ------------------
     import trimesh
 
-    core_extract = importlib.import_module(pkg + ".core.extract")
-    model_cache = importlib.import_module(pkg + ".latenthuman_addon.model_cache")
+    core_extract = importlib.import_module(pkg + ".core.model.extract")
+    model_cache = importlib.import_module(pkg + ".blender.model_cache")
     bundle = model_cache.get_bundle(bpy.context)
     codes = bodies.codes_of(actor)
     cloud_dir = os.path.join(work, "clouds")

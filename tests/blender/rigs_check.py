@@ -102,11 +102,11 @@ def main() -> None:
     import importlib
 
     pkg = "bl_ext.user_default.latenthuman"
-    gait = importlib.import_module(pkg + ".core.gait")
-    rigs = importlib.import_module(pkg + ".core.sample_rigs")
-    core = importlib.import_module(pkg + ".core.retarget")
-    aio = importlib.import_module(pkg + ".latenthuman_addon.armature_io")
-    ops = importlib.import_module(pkg + ".operators.retarget")
+    gait = importlib.import_module(pkg + ".core.retarget.gait")
+    rigs = importlib.import_module(pkg + ".core.retarget.synthetic_rigs")
+    core = importlib.import_module(pkg + ".core.retarget.transfer")
+    aio = importlib.import_module(pkg + ".blender.armature_io")
+    ops = importlib.import_module(pkg + ".blender.retarget")
     out: dict = {"targets": {}}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene

@@ -19,7 +19,7 @@ def scenario(extension_zip, tmp_path_factory):
 
 
 def test_add_body_builds_a_rigged_body(scenario):
-    from latenthuman.core.skeleton import JOINT_NAMES
+    from latenthuman.core.model.skeleton import JOINT_NAMES
 
     assert scenario["add_mean"] == ["FINISHED"]
     assert sorted(scenario["bones"]) == sorted(JOINT_NAMES)

@@ -20,7 +20,7 @@ def _bpy(script: str, *args) -> str:
 
 
 def test_clips_folder_onto_a_blend_character(tmp_path):
-    from latenthuman.core import gait
+    from latenthuman.core.retarget import gait
 
     clips = tmp_path / "clips"
     clips.mkdir()
@@ -30,8 +30,8 @@ def test_clips_folder_onto_a_blend_character(tmp_path):
     target = tmp_path / "cartoon.blend"
     _bpy("""
         import sys, bpy
-        from latenthuman.core.sample_rigs import cartoon_rig
-        from latenthuman.latenthuman_addon.armature_io import build_armature
+        from latenthuman.core.retarget.synthetic_rigs import cartoon_rig
+        from latenthuman.blender.armature_io import build_armature
         bpy.ops.wm.read_homefile(use_empty=True)
         build_armature(bpy.context, cartoon_rig(), "Cartoon")
         bpy.ops.wm.save_as_mainfile(filepath=sys.argv[1])

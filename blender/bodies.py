@@ -1,0 +1,264 @@
+"""Blender bodies: an armature with the 24 SMPL bones and a mesh child with 24 vertex groups.
+
+Arrays in (from ``core``), Blender data out, in one short pass each (the glTF importer's way):
+:func:`create_body` builds the objects, :func:`rebuild_body` replaces skeleton and mesh after a
+shape change keeping pose and animation, :func:`read_theta` / :func:`write_theta` convert pose
+bones to and from SMPL parameters, :func:`key_motion` writes a whole motion through Blender 5.0's
+slotted actions in bulk.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..core.io.codes import BodyCodes
+from ..core.model.bone_rotations import (
+    bone_tails,
+    local_from_theta,
+    root_from_location,
+    root_location,
+    sparse_weights,
+    theta_from_local,
+)
+from ..core.model.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from . import anim
+
+CODE_KEYS = ("latenthuman_shape_code", "latenthuman_joints", "latenthuman_joint_latent")
+
+
+def is_body(obj) -> bool:
+    return obj is not None and obj.type == "ARMATURE" and obj.latenthuman.is_body
+
+
+def require_active_body(context, purpose: str = "") -> bpy.types.Object:
+    """The active object if it is a LatentHuman body, else a user error saying what to select."""
+    from ..core.errors import UserInputError
+
+    arm = context.active_object
+    if not is_body(arm):
+        raise UserInputError("make a LatentHuman body active" + (f" {purpose}" if purpose else ""))
+    return arm
+
+
+def body_mesh(arm: bpy.types.Object) -> bpy.types.Object | None:
+    for child in arm.children:
+        if child.type == "MESH" and child.get("latenthuman_body_mesh"):
+            return child
+    return None
+
+
+def codes_of(arm: bpy.types.Object) -> BodyCodes:
+    from ..core.errors import UserInputError
+
+    missing = [k for k in CODE_KEYS[:2] if k not in arm]
+    if missing:
+        raise UserInputError(f"{arm.name} has no stored codes ({', '.join(missing)}); it is not a complete body")
+    latent = np.array(arm[CODE_KEYS[2]], dtype=np.float32) if CODE_KEYS[2] in arm else None
+    return BodyCodes(shape_code=np.array(arm[CODE_KEYS[0]], dtype=np.float32),
+                     joints=np.array(arm[CODE_KEYS[1]], dtype=np.float32).reshape(NUM_JOINTS, 3),
+                     joint_latent=latent, source=arm.latenthuman.source, checkpoint=arm.latenthuman.checkpoint_id)
+
+
+def store_codes(arm: bpy.types.Object, codes: BodyCodes) -> None:
+    arm[CODE_KEYS[0]] = [float(v) for v in codes.shape_code]
+    arm[CODE_KEYS[1]] = [float(v) for v in np.asarray(codes.joints).reshape(-1)]
+    if codes.joint_latent is not None:
+        arm[CODE_KEYS[2]] = [float(v) for v in codes.joint_latent]
+    arm.latenthuman.is_body = True
+    arm.latenthuman.source = codes.source
+    arm.latenthuman.checkpoint_id = codes.checkpoint
+
+
+def _build_bones(context, arm: bpy.types.Object, joints: np.ndarray) -> None:
+    tails = bone_tails(joints)
+    view_layer = context.view_layer
+    prev_active = view_layer.objects.active
+    view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        ebs = arm.data.edit_bones
+        for eb in list(ebs):
+            ebs.remove(eb)
+        made = []
+        for j, name in enumerate(JOINT_NAMES):
+            eb = ebs.new(name)
+            eb.head = joints[j].tolist()
+            eb.tail = tails[j].tolist()
+            eb.roll = 0.0
+            made.append(eb)
+        for j, eb in enumerate(made):
+            if PARENTS[j] >= 0:
+                eb.parent = made[PARENTS[j]]
+                eb.use_connect = False
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = prev_active
+
+
+def rest_rotations(arm: bpy.types.Object) -> np.ndarray:
+    """(24, 3, 3) bone rest rotations (``bone.matrix_local``) in armature space."""
+    return np.stack([np.array(arm.data.bones[n].matrix_local.to_3x3()) for n in JOINT_NAMES])
+
+
+def fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
+    me.clear_geometry()
+    me.vertices.add(len(vertices))
+    me.vertices.foreach_set("co", np.asarray(vertices, dtype=np.float32).reshape(-1))
+    me.loops.add(faces.size)
+    me.loops.foreach_set("vertex_index", np.asarray(faces, dtype=np.int32).reshape(-1))
+    me.polygons.add(len(faces))
+    me.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    me.update()
+    me.validate(clean_customdata=False)
+
+
+def _set_groups(obj: bpy.types.Object, weights: np.ndarray) -> None:
+    obj.vertex_groups.clear()
+    w = sparse_weights(weights)
+    q = np.round(w * 200) / 200  # weights in steps of 0.005: few vg.add calls per group
+    for j, name in enumerate(JOINT_NAMES):
+        vg = obj.vertex_groups.new(name=name)
+        col = q[:, j]
+        for value in np.unique(col[col > 0]):
+            vg.add(np.flatnonzero(col == value).tolist(), float(value), "REPLACE")
+
+
+def create_body(context, name: str, codes: BodyCodes, vertices: np.ndarray, faces: np.ndarray,
+                weights: np.ndarray, collection=None) -> bpy.types.Object:
+    """A new body: armature (rest = canonical skeleton) + canonical mesh child, codes stored."""
+    collection = collection or context.scene.collection
+    arm_data = bpy.data.armatures.new(name)
+    arm = bpy.data.objects.new(name, arm_data)
+    collection.objects.link(arm)
+    arm_data.display_type = "STICK"
+    arm.show_in_front = True
+    _build_bones(context, arm, np.asarray(codes.joints, dtype=np.float64))
+    store_codes(arm, codes)
+    me = bpy.data.meshes.new(name + "_mesh")
+    fill_mesh(me, vertices, faces)
+    mesh_obj = bpy.data.objects.new(name + "_mesh", me)
+    collection.objects.link(mesh_obj)
+    mesh_obj.parent = arm
+    mesh_obj["latenthuman_body_mesh"] = True
+    _set_groups(mesh_obj, weights)
+    mod = mesh_obj.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm
+    for poly in me.polygons:
+        poly.use_smooth = True
+    return arm
+
+
+def rebuild_body(context, arm: bpy.types.Object, codes: BodyCodes, vertices: np.ndarray, faces: np.ndarray,
+                 weights: np.ndarray) -> None:
+    """New shape for an existing body: skeleton and mesh rebuilt, pose and animation kept
+    (they live on pose bones by name and are SMPL parameters: the same theta on the new rest)."""
+    theta, root = read_theta(arm)
+    _build_bones(context, arm, np.asarray(codes.joints, dtype=np.float64))
+    store_codes(arm, codes)
+    write_theta(arm, theta, root)
+    mesh_obj = body_mesh(arm)
+    fill_mesh(mesh_obj.data, vertices, faces)
+    _set_groups(mesh_obj, weights)
+
+
+def read_theta(arm: bpy.types.Object) -> tuple[np.ndarray, np.ndarray]:
+    """(theta (24, 3), root (3,)) of the armature's current pose, in armature space; works in
+    every rotation mode (``matrix_basis`` is mode independent)."""
+    rest = rest_rotations(arm)
+    local = np.stack([np.array(arm.pose.bones[n].matrix_basis.to_3x3()) for n in JOINT_NAMES])
+    theta = theta_from_local(rest, local)
+    joints = np.array(arm[CODE_KEYS[1]], dtype=np.float64).reshape(NUM_JOINTS, 3)
+    loc = np.array(arm.pose.bones[JOINT_NAMES[0]].matrix_basis.translation)
+    return theta, root_from_location(rest[0], joints[0], loc)
+
+
+def write_theta(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray | None = None) -> None:
+    rest = rest_rotations(arm)
+    local = local_from_theta(rest, np.asarray(theta, dtype=np.float64))
+    joints = np.array(arm[CODE_KEYS[1]], dtype=np.float64).reshape(NUM_JOINTS, 3)
+    for j, name in enumerate(JOINT_NAMES):
+        m = Matrix(local[j].tolist()).to_4x4()
+        if j == 0 and root is not None:
+            m.translation = root_location(rest[0], joints[0], np.asarray(root, dtype=np.float64)).tolist()
+        arm.pose.bones[name].matrix_basis = m
+
+
+def key_motion(arm: bpy.types.Object, theta: np.ndarray, root: np.ndarray, frame_start: int, name: str) -> bpy.types.Action:
+    """Key a motion (T, 24, 3) + (T, 3) as quaternions and root location into a new Action,
+    written in bulk (``keyframe_points.add`` + ``foreach_set``) through a slot's channelbag."""
+    from scipy.spatial.transform import Rotation
+
+    rest = rest_rotations(arm)
+    joints = np.array(arm[CODE_KEYS[1]], dtype=np.float64).reshape(NUM_JOINTS, 3)
+    local = local_from_theta(rest, np.asarray(theta, dtype=np.float64))  # (T, 24, 3, 3)
+    T = local.shape[0]
+    quat = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(T, NUM_JOINTS, 4)  # x y z w
+    quat = quat[..., [3, 0, 1, 2]]
+    quat = continuous_quaternions(quat)
+    loc = root_location(rest[0], joints[0], np.asarray(root, dtype=np.float64))
+    frames = np.arange(frame_start, frame_start + T, dtype=np.float64)
+    action, slot, bag = new_action(arm, name)
+    anim.assign(arm, action, slot)
+
+    def curve(path: str, index: int, values: np.ndarray, group: str) -> None:
+        add_curve(bag, frames, path, index, values, group)
+
+    for j, bone in enumerate(JOINT_NAMES):
+        pb = arm.pose.bones[bone]
+        pb.rotation_mode = "QUATERNION"
+        for i in range(4):
+            curve(f'pose.bones["{bone}"].rotation_quaternion', i, quat[:, j, i], bone)
+    for i in range(3):
+        curve(f'pose.bones["{JOINT_NAMES[0]}"].location', i, loc[:, i], JOINT_NAMES[0])
+    return action
+
+
+def new_action(obj: bpy.types.Object, name: str):
+    """A new Action for ``obj``, not yet assigned: (action, slot or None, channelbag-like), on
+    every supported Blender (:mod:`.anim`)."""
+    return anim.new_action(obj, name)
+
+
+def add_curve(bag, frames: np.ndarray, path: str, index: int, values: np.ndarray, group: str) -> None:
+    """One F-curve in a channelbag, keyed at ``frames`` with ``values`` in bulk (linear keys)."""
+    fc = anim.new_fcurve(bag, path, index, group)
+    fc.keyframe_points.add(len(frames))
+    fc.keyframe_points.foreach_set("co", np.stack([frames, values], axis=1).reshape(-1))
+    fc.keyframe_points.foreach_set("interpolation", np.full(len(frames), 2, dtype=np.int32))  # LINEAR
+    fc.update()
+
+
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """Flip quaternion signs along the first (time) axis so consecutive keys interpolate the
+    short way; ``q`` is (T, ..., 4)."""
+    q = np.array(q, copy=True)
+    flat = q.reshape(len(q), -1, 4)  # a view of the copy
+    for t in range(1, len(flat)):
+        flat[t, (flat[t] * flat[t - 1]).sum(-1) < 0] *= -1
+    return q
+
+
+def sample_motion(arm: bpy.types.Object, frame_start: int, frame_end: int) -> tuple[np.ndarray, np.ndarray]:
+    """theta (T, 24, 3) and root (T, 3) of the armature over a frame range."""
+    scene = bpy.context.scene
+    current = scene.frame_current
+    thetas, roots = [], []
+    try:
+        for f in range(frame_start, frame_end + 1):
+            scene.frame_set(f)
+            t, r = read_theta(arm)
+            thetas.append(t)
+            roots.append(r)
+    finally:
+        scene.frame_set(current)
+    return np.stack(thetas), np.stack(roots)
+
+
+def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
+    """The body's mesh in the canonical T-pose (the rigged preview mesh)."""
+    from ..core.model.extract import ExtractConfig, extract
+
+    return extract(bundle.sdf, codes.shape_code, codes.joints, np.zeros((24, 3), np.float32),
+                   cfg=ExtractConfig(resolution=resolution))

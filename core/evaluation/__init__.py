@@ -1,0 +1,1 @@
+"""Measuring the model: the held-out evaluation, metrics, and the synthetic scans of the benchmarks."""

@@ -1,0 +1,215 @@
+"""Fitting codes to point clouds (paper section 4.4).
+
+:func:`fit` optimises, for an unordered point cloud (a scan: complete or one depth view, noisy,
+non-watertight, with outliers or loose clothing), the surface code z_s and the skeleton latent
+z_j (VJointer) of the shape, and the pose: the pose-prior latent z_p (VPoser-style), the global
+orientation and the root translation. The data term is the paper's manifold loss - the model's
+SDF at the scan points should be zero - made robust (Cauchy, scale ``robust_scale_m``) so that
+outliers and clothing offsets pull weakly; with normals, the normal term aligns the SDF gradient
+with them. Priors: ||z_p||^2, ||z_j||^2 and ||z_s - mean||^2. Stages, as the paper initialises
+from the casual A-pose: (1) global alignment from several headings and both up directions,
+(2) pose, (3) shape, (4) everything jointly; each stage is :func:`.stages.run_stage`.
+``pose_space="direct"`` optimises 6D joint rotations instead of the latent (Table 4's ablation).
+Tracking, with the shape fixed, is :mod:`.track`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..errors import UserInputError
+from ..model.bundle import ModelBundle
+from ..model.poses import casual_apose
+from ..model.rotations import axis_angle_to_matrix
+from ..model.shape_space import plausibility
+from ..progress import Progress
+from .body import Body, data_loss, prior_loss
+from .config import FitConfig
+from .scan_prep import free_space_points, inliers, orientations, prepare_scan, robust_extent, up_candidates
+from .search import pose_search
+from .stages import run_stage
+
+
+@dataclass
+class FitResult:
+    shape_code: np.ndarray
+    joint_latent: np.ndarray
+    joints: np.ndarray
+    theta: np.ndarray
+    root: np.ndarray
+    scale_to_m: float
+    report: dict = field(default_factory=dict)
+    mesh: object | None = None
+    residuals_m: np.ndarray | None = None  #: per input point (after NaN removal), scan -> model
+
+
+def fit(
+    bundle: ModelBundle,
+    points: np.ndarray,
+    normals: np.ndarray | None = None,
+    cfg: FitConfig | None = None,
+    progress: Progress | None = None,
+    extract_mesh: bool = True,
+    faces: np.ndarray | None = None,
+    viewpoint: np.ndarray | None = None,
+) -> FitResult:
+    """Fit a body to a scan: a point cloud, or a mesh's vertices with its ``faces`` (sampled by
+    area; a closed mesh also gives free space). ``viewpoint``: a depth camera's pose (a PCD
+    VIEWPOINT, in scan units). ``progress(done, total, stage)`` may return True to cancel
+(core.progress)."""
+    cfg = cfg or FitConfig()
+    if cfg.shape_space not in ("pca", "free"):
+        raise UserInputError(f"unknown shape space {cfg.shape_space!r}; use pca or free")
+    t0 = time.perf_counter()
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    prep = prepare_scan(points, normals, cfg, faces, viewpoint)
+    vertices = prep.info.pop("_vertices")
+    info = {k: v for k, v in prep.info.items() if k != "planes"}
+    pts_np, scale = prep.points, prep.scale_to_m
+    pts = torch.from_numpy(pts_np).float()
+    # the normal term uses the file's own normals; a mesh's area samples carry face normals only for
+    # the free space (measured: the normal term costs 50 % more per step for no gain in D_s2m there)
+    nrm = None if prep.normals is None or info["mesh_scan"] else torch.from_numpy(prep.normals).float()
+    free_np = free_space_points(prep, cfg.free_space_points, np.random.default_rng(cfg.seed + 3))
+    free = torch.from_numpy(free_np).float() if len(free_np) and cfg.free_space_weight > 0 else None
+    info["free_space_points"] = 0 if free is None else len(free)
+    g = torch.Generator().manual_seed(cfg.seed)
+    pose_prior, joint_prior = bundle.require_priors()
+    space = bundle.shape_space(cfg.shape_components) if cfg.shape_space == "pca" else None
+    with torch.no_grad():
+        z_joint0 = joint_prior.encode(bundle.mean_joints[None].float())[0][0]
+    apose = casual_apose().float()
+    ups = up_candidates(pts_np, cfg.up_axis, prep.up_hint)
+    total = len(ups) * cfg.headings * cfg.align_steps + cfg.pose_steps + \
+        cfg.shape_steps + cfg.joint_steps + ((cfg.search_keep + 1) * cfg.search_steps if cfg.pose_search else 0)
+    done = [0]
+
+    def tick(stage: str) -> None:
+        done[0] += 1
+        if done[0] % 5 == 0:
+            report(progress, done[0], total, stage)
+
+    def batch(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        i = torch.randint(len(pts), (min(cfg.batch_points, len(pts)),), generator=gen)
+        f = None if free is None else free[torch.randint(len(free), (min(cfg.batch_points // 2, len(free)),),
+                                                         generator=gen)]
+        return pts[i], None if nrm is None else nrm[i], f
+
+    def run(body: Body, params: list, steps: int, stage: str, normals_on: bool = True,
+            gen: torch.Generator | None = None, decay: float = 1.0) -> float:
+        shape = {id(p) for p in body.shape_params()} if body.space is not None else set()
+        groups = [{"params": [p], "scale": cfg.shape_lr_scale if id(p) in shape else 1.0} for p in params]
+
+        def step_loss(scale: float) -> torch.Tensor:
+            p, n, f = batch(gen or g)
+            loss, _ = data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight,
+                                cfg.outside_weight, f, cfg.free_space_weight)
+            return loss + prior_loss(body, cfg)
+
+        return run_stage(torch.optim.Adam(groups, lr=cfg.lr), steps, cfg.lr, decay, cfg.robust_scale_m,
+                         cfg.coarse_scale_m, step_loss, lambda: tick(stage))
+
+    known_up = None
+    if cfg.up_axis != "auto" or prep.up_hint is not None:
+        known_up = torch.from_numpy(ups[0]).float()
+
+    def new_body(orient, trans, theta0) -> Body:
+        b = Body(bundle, cfg.pose_space, orient, trans, theta0, bundle.mean_code, z_joint0, space)
+        b.up = known_up
+        return b
+
+    # (1) global alignment: the up candidates x several headings, A-pose, mean shape; a partial scan
+    # (shorter than 1.1 m: a bust, an upper-body view) is also tried with the body's head at its top
+    centroid = inliers(pts_np).mean(0)
+    partial = float(robust_extent(pts_np).max()) < 1.1
+    if partial:
+        total += len(ups) * cfg.headings * cfg.align_steps
+    best = None
+    for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
+        starts = [centroid]
+        if partial:
+            up = axis_angle_to_matrix(torch.as_tensor(orient, dtype=torch.float32)).numpy()[:, 2]
+            starts.append(_head_at_top(bundle, pts_np, up, centroid))
+        for start in starts:
+            body = new_body(orient, start, apose)
+            loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
+            if best is None or loss < best[0]:
+                best = (loss, body)
+    body = aligned = best[1]
+    initial_pose = "A-pose"
+    # the search places whole skeletons by the cloud's centroid: meaningless for a bust or an upper body
+    if cfg.pose_search and not partial:
+        search_gen = torch.Generator().manual_seed(cfg.seed + 7919)
+        # a fair race: the aligned A-pose gets the same short pose refinement as each candidate
+        best = (run(aligned, [*aligned.pose_params(), aligned.orient, aligned.trans], cfg.search_steps, "pose search",
+                    gen=search_gen), aligned)
+        # (1b) arbitrary poses: skeleton-level search over prior samples x orientations, then a
+        # short SDF refinement of the best few; kept only if it beats the aligned A-pose
+        orients = orientations(pts_np, cfg.up_axis, cfg.search_headings, prep.up_hint)
+        for theta0, root0 in pose_search(bundle, pts_np, orients, centroid, cfg.search_samples, cfg.search_keep,
+                                         cfg.seed):
+            cand = new_body(theta0[0], root0, torch.from_numpy(theta0).float())
+            loss = run(cand, [*cand.pose_params(), cand.orient, cand.trans], cfg.search_steps, "pose search",
+                       gen=search_gen)  # its own batches: a rejected search leaves the fit as it was
+            if loss < best[0] * (cfg.search_margin if best[1] is aligned else 1.0):
+                best = (loss, cand)
+        if best[1] is not aligned:
+            initial_pose = "searched pose"
+        body = best[1]
+    # (2) pose, (3) shape, (4) jointly
+    run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose", decay=cfg.lr_final)
+    run(body, [*body.shape_params(), body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final)
+    run(body, [*body.pose_params(), body.orient, body.trans, *body.shape_params(), body.z_joint], cfg.joint_steps,
+        "joint", decay=cfg.lr_final)
+    with torch.no_grad():
+        theta, joints, code = body.theta(), body.joints(), body.shape_code()
+    result = FitResult(shape_code=code.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),
+                       joints=joints.numpy().copy(), theta=theta.numpy().copy(), root=body.trans.detach().numpy().copy(),
+                       scale_to_m=scale)
+    fit_seconds = time.perf_counter() - t0
+    report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space, "shape_space": cfg.shape_space,
+              "initial_pose": initial_pose}
+    report.update(plausibility(bundle.shape_space(cfg.shape_components), result.shape_code, result.joints,
+                               cfg.shape_bound * 1.02))
+    if extract_mesh:
+        from ..model.extract import ExtractConfig, extract
+        from .quality import body_up, fit_quality
+
+        mesh = extract(bundle.sdf, result.shape_code, result.joints, result.theta, result.root,
+                       cfg=ExtractConfig(resolution=cfg.mesh_resolution, largest_component=False,
+                                         min_component_fraction=0.02))
+        result.mesh = mesh
+        quality, result.residuals_m = fit_quality(bundle, result, prep, vertices)
+        report.update(quality)
+        report["up_axis"] = body_up(result.theta).round(3).tolist()
+        reasons = []
+        if report["d_s2m_median_m"] > cfg.poor_fit_m:
+            reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
+        if report.get("occluded_fraction", 0.0) > cfg.poor_occluded_fraction:
+            reasons.append(f"the body hides {100 * report['occluded_fraction']:.0f} % of what the camera saw")
+        if report.get("outside_fraction", 0.0) > cfg.poor_outside_fraction:
+            reasons.append(f"{100 * report['outside_fraction']:.0f} % of the body is outside the scan")
+        if not report["plausible"]:
+            reasons.append("the body is not a plausible person (shape outside the learnt space or asymmetric bones)")
+        report["poor_fit"] = bool(reasons)
+        report["poor_fit_reasons"] = reasons
+    report["seconds"] = time.perf_counter() - t0
+    result.report = report
+    return result
+
+
+def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:
+    """The root position that puts the mean A-pose body's head top at the cloud's top along ``up``
+    (horizontally at the centroid)."""
+    from ..model.kinematics import forward_kinematics
+
+    with torch.no_grad():
+        joints = forward_kinematics(casual_apose().float()[None], bundle.mean_joints.float()[None]).joints[0]
+    head_above_root = float(joints[15, 2] - joints[0, 2]) + 0.12  # the head joint to the crown, roughly
+    top = float(np.quantile(points @ up, 0.995))
+    return centroid + up * (top - head_above_root - float(centroid @ up))

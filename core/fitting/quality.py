@@ -1,0 +1,119 @@
+"""Two-sided quality of a fit (docs/fit-a-scan.md, "Reading the report").
+
+A one-sided distance (scan to body, the paper's D_s2m) cannot see a body that is wrong wherever
+nothing was observed: an upside-down body behind a depth view, a body swollen beyond a closed
+scan. The report therefore measures both directions:
+
+* **scan -> body** over the person's points (props removed): mean, median, 90th percentile;
+* **body -> scan** (to the scan's local tangent planes, so that a sparse cloud does not read as
+  a distant one) where the scan covers the body: for a complete scan every body vertex inside
+  the scan's extent along the body's up axis (a bust covers only the head and shoulders); for a
+  depth view the body vertices the camera would see (facing it, not hidden by the body itself,
+  inside the observed field of view);
+* **free space**: for a depth view, the fraction of observed points the body hides (the camera's
+  ray enters the body more than 1 cm before the point); for a closed scan, the fraction of body
+  vertices outside it by more than 1 cm (a body must lie inside its clothes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..evaluation.metrics import point_to_mesh_distance
+from ..model.posed_sdf import BodyEvaluator
+
+
+def body_up(theta: np.ndarray) -> np.ndarray:
+    """The body's up direction in the scan's frame: its root rotation applied to +Z."""
+    from ..model.rotations import axis_angle_to_matrix
+
+    return axis_angle_to_matrix(torch.as_tensor(theta[0], dtype=torch.float64)).numpy() @ np.array([0.0, 0.0, 1.0])
+
+
+def _ray_blocked(ev: BodyEvaluator, camera: np.ndarray, targets: np.ndarray, stop_m: float = 0.01,
+                 step_m: float = 0.01, depth_m: float = 0.005) -> np.ndarray:
+    """(N,) whether the segment camera -> each target (ending ``stop_m`` short of it) passes
+    through the body (SDF below -``depth_m`` somewhere along it, sampled every ``step_m``)."""
+    ray = targets - camera
+    length = np.linalg.norm(ray, axis=1)
+    n_steps = int(np.ceil(length.max() / step_m)) + 1
+    t = np.linspace(0.0, 1.0, n_steps)
+    blocked = np.zeros(len(targets), dtype=bool)
+    for i0 in range(0, len(targets), 512):
+        sl = slice(i0, i0 + 512)
+        frac = np.clip(1.0 - stop_m / np.maximum(length[sl], 1e-6), 0.0, 1.0)
+        samples = camera + ray[sl, None, :] * (t[None, :, None] * frac[:, None, None])
+        with torch.no_grad():
+            s = ev.sdf(torch.from_numpy(samples.reshape(-1, 3)).float()).numpy().reshape(samples.shape[:2])
+        blocked[sl] = (s < -depth_m).any(1)
+    return blocked
+
+
+def _to_cloud(tree, cloud: np.ndarray, query: np.ndarray, k: int = 10) -> np.ndarray:
+    """Distance from ``query`` points to the surface a cloud samples: to the tangent plane of the
+    nearest point (its k neighbours' principal plane) when that point is within 2.5 point
+    spacings, else to the point. A sparse scan (1000 points on a body: 4 cm apart) would
+    otherwise read as a body 2 cm away from it everywhere (point-to-plane, as in ICP)."""
+    spacing = float(np.median(tree.query(cloud[:: max(1, len(cloud) // 2000)], k=2)[0][:, 1]))
+    d, i = tree.query(query)
+    nbr = cloud[tree.query(cloud[i], k=min(k, len(cloud)))[1]]  # (M, k, 3)
+    centred = nbr - nbr.mean(1, keepdims=True)
+    normal = np.linalg.eigh(np.einsum("mki,mkj->mij", centred, centred))[1][:, :, 0]
+    plane = np.abs(((query - cloud[i]) * normal).sum(1))
+    return np.where(d < 2.5 * spacing, plane, d)
+
+
+def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20_000, seed: int = 0
+                ) -> tuple[dict, np.ndarray]:
+    """(report figures, per-input-vertex distances to the body for the heat-map)."""
+    from scipy.spatial import cKDTree
+
+    from ..training.sdf_samples import inside
+
+    mesh = result.mesh
+    rng = np.random.default_rng(seed)
+    person = prep.all_points
+    sample = person[rng.choice(len(person), min(max_points, len(person)), replace=False)]
+    s2m = point_to_mesh_distance(sample, mesh.vertices, mesh.faces)
+    finite = np.isfinite(vertices).all(1)
+    residuals = point_to_mesh_distance(vertices[finite], mesh.vertices, mesh.faces)
+    out = {"d_s2m_m": float(s2m.mean()), "d_s2m_median_m": float(np.median(s2m)),
+           "d_s2m_p90_m": float(np.quantile(s2m, 0.9))}
+    body = mesh.vertices.astype(np.float64)
+    tree = cKDTree(person)
+    ev = BodyEvaluator(bundle.sdf, result.shape_code, result.joints, result.theta, result.root)
+    if prep.viewpoint is not None:
+        cam = prep.viewpoint
+        sel = rng.choice(len(sample), min(2000, len(sample)), replace=False)
+        out["occluded_fraction"] = float(_ray_blocked(ev, cam, sample[sel]).mean())
+        # the body vertices this camera would see: facing it, not behind the body, inside the cone of observed rays
+        to_cam = cam - body
+        facing = (mesh.normals * to_cam).sum(1) > 0
+        dirs = person - cam
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        vdir = -to_cam / np.linalg.norm(to_cam, axis=1, keepdims=True)
+        in_view = cKDTree(dirs).query(vdir)[0] < np.radians(1.5)
+        cand = np.flatnonzero(facing & in_view)
+        cand = cand[rng.permutation(len(cand))[:2000]]
+        visible = cand[~_ray_blocked(ev, cam, body[cand], stop_m=0.015)] if len(cand) else cand
+        covered = visible
+    else:
+        axis = body_up(result.theta)
+        h_scan, h_body = person @ axis, body @ axis
+        lo, hi = np.quantile(h_scan, [0.005, 0.995])
+        covered = np.flatnonzero((h_body >= lo - 0.02) & (h_body <= hi + 0.02))
+        if prep.closed_mesh is not None:
+            verts, faces = prep.closed_mesh
+            outside = ~inside(body[covered], verts, faces)
+            far = point_to_mesh_distance(body[covered], verts, faces) > 0.01
+            out["outside_fraction"] = float((outside & far).mean()) if len(covered) else 0.0
+    if len(covered):
+        m2s = _to_cloud(tree, person, body[covered])
+        out.update(d_m2s_median_m=float(np.median(m2s)), d_m2s_p90_m=float(np.quantile(m2s, 0.9)),
+                   covered_body_fraction=float(len(covered) / len(body)) if prep.viewpoint is None else None)
+    else:
+        out.update(d_m2s_median_m=None, d_m2s_p90_m=None, covered_body_fraction=0.0)
+    if out.get("covered_body_fraction") is None:
+        out.pop("covered_body_fraction")
+    return out, residuals

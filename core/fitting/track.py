@@ -1,0 +1,126 @@
+"""Tracking a sequence of clouds with the shape fixed (paper section 4.5): per frame the pose,
+orientation and root, warm-started from the previous frames."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..errors import UserInputError
+from ..model.bundle import ModelBundle
+from ..model.poses import casual_apose
+from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..progress import Progress, report
+from .body import Body, capsule_radius, coverage, data_loss, prior_loss
+from .config import TrackConfig
+from .stages import run_stage
+
+
+@dataclass
+class TrackResult:
+    """A tracked sequence: per frame the pose and root (project frame, metres), the mean |SDF| at
+    the frame's points (NaN for a skipped frame), which frames had too few points, and the speed."""
+
+    theta: np.ndarray  #: (T, 24, 3)
+    root: np.ndarray  #: (T, 3)
+    residual_m: np.ndarray  #: (T,)
+    skipped: list[int] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def fps(self) -> float:
+        return len(self.theta) / self.seconds if self.seconds else float("inf")
+
+
+def track(
+    bundle: ModelBundle,
+    frames: list[np.ndarray],
+    shape_code: np.ndarray,
+    joints: np.ndarray,
+    cfg: TrackConfig | None = None,
+    init_theta: np.ndarray | None = None,
+    init_root: np.ndarray | None = None,
+    progress: Progress | None = None,
+) -> TrackResult:
+    """Track a sequence of clouds (metres) with the shape fixed. Returns theta (T, 24, 3), root
+    (T, 3), per-frame residuals (mean |SDF| at the points, m), skipped frame indices and fps."""
+    cfg = cfg or TrackConfig()
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    if not frames:
+        raise UserInputError("the sequence has no frames")
+    t0 = time.perf_counter()
+    g = torch.Generator().manual_seed(cfg.seed)
+    theta0 = torch.from_numpy(init_theta).float() if init_theta is not None else casual_apose().float()
+    first = next((f for f in frames if f is not None and len(f) >= 100), None)
+    if first is None:
+        raise UserInputError("no frame of the sequence has 100 valid points")
+    root0 = init_root if init_root is not None else np.asarray(first, dtype=np.float64).mean(0)
+    pose_prior, joint_prior = bundle.require_priors()
+    with torch.no_grad():
+        z_joint = joint_prior.encode(torch.as_tensor(joints, dtype=torch.float32)[None])[0][0]
+    body = Body(bundle, cfg.pose_space, theta0[0].numpy(), root0, theta0, torch.as_tensor(shape_code), z_joint)
+    body.z_shape.requires_grad_(False)
+    body.z_joint.requires_grad_(False)
+    # the skeleton is given exactly (not through VJointer's reconstruction)
+    fixed_joints = torch.as_tensor(joints, dtype=torch.float32)
+    body.joints = lambda: fixed_joints  # type: ignore[method-assign]
+    thetas, roots, residuals, skipped = [], [], [], []
+    history: list[tuple[int, list[torch.Tensor]]] = []
+    radius = capsule_radius(bundle)
+    opt = None
+    for fi, frame in enumerate(frames):
+        pts = None if frame is None else np.asarray(frame, dtype=np.float64)
+        if pts is not None:
+            pts = pts[np.isfinite(pts).all(1)]
+        if pts is None or len(pts) < 100:
+            skipped.append(fi)
+            thetas.append(thetas[-1] if thetas else theta0.numpy())
+            roots.append(roots[-1] if roots else np.asarray(root0, dtype=np.float32))
+            residuals.append(float("nan"))
+            continue
+        p_all = torch.from_numpy(pts).float()
+        params = [*body.pose_params(), body.orient, body.trans]
+        if opt is None or not cfg.keep_optimizer:
+            # one optimiser for the whole sequence: Adam's moments carry the motion's direction
+            # from frame to frame (measured: twice the knee-bend tracking of a fresh one per frame)
+            opt = torch.optim.Adam(params, lr=cfg.lr)
+        steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
+        if cfg.extrapolate and len(history) >= 2 and history[-1][0] == fi - 1 and history[-2][0] == fi - 2:
+            with torch.no_grad():
+                for p_, a, b in zip(params, history[-2][1], history[-1][1], strict=True):
+                    p_.copy_(b + cfg.extrapolate * (b - a))
+        def step_loss(scale: float, p_all=p_all) -> torch.Tensor:
+            i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
+            loss, _ = data_loss(bundle, body, p_all[i], None, scale, 0.0)
+            loss = loss + prior_loss(body, cfg)
+            if cfg.coverage_weight:
+                loss = loss + cfg.coverage_weight * coverage(bundle, body, fixed_joints, p_all[i], radius)
+            return loss
+
+        run_stage(opt, steps, cfg.lr, cfg.lr_final, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss)
+        with torch.no_grad():
+            history = (history + [(fi, [p_.detach().clone() for p_ in params])])[-2:]
+            _, blend = data_loss(bundle, body, p_all[: cfg.batch_points * 4], None, cfg.robust_scale_m, 0.0)
+            thetas.append(body.theta().numpy().copy())
+            roots.append(body.trans.detach().numpy().copy())
+        residuals.append(float(blend.abs().mean()))
+        report(progress, fi + 1, len(frames), f"frame {fi + 1}/{len(frames)}")
+    theta = np.stack(thetas)
+    if cfg.smoothing > 0 and len(theta) > 2:
+        theta = _smooth(theta, cfg.smoothing)
+    seconds = time.perf_counter() - t0
+    return TrackResult(theta=theta, root=np.stack(roots), residual_m=np.array(residuals), skipped=skipped,
+                       seconds=seconds)
+
+
+def _smooth(theta: np.ndarray, strength: float) -> np.ndarray:
+    """Light temporal smoothing on rotation matrices (neighbour average, re-orthonormalised)."""
+    r = axis_angle_to_matrix(torch.from_numpy(theta)).numpy()
+    out = r.copy()
+    out[1:-1] = (1 - strength) * r[1:-1] + strength * 0.5 * (r[:-2] + r[2:])
+    u, _, vt = np.linalg.svd(out)
+    return matrix_to_axis_angle(torch.from_numpy(u @ vt)).numpy()

@@ -1,0 +1,166 @@
+"""Reading point clouds and scans: PLY, OBJ (trimesh), PCD (ASCII or binary), NPY.
+
+Meshes give their vertices (and vertex normals); point clouds their points (and normals when
+the file has them). Nothing is unpickled (``numpy.load(allow_pickle=False)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserInputError
+
+SUFFIXES = (".ply", ".obj", ".pcd", ".npy")
+
+
+@dataclass
+class Scan:
+    points: np.ndarray  #: (N, 3) points, or a mesh's vertices
+    normals: np.ndarray | None = None
+    faces: np.ndarray | None = None  #: (F, 3) when the file is a mesh
+    viewpoint: np.ndarray | None = None  #: a PCD's VIEWPOINT (tx ty tz qw qx qy qz)
+
+
+def read_scan(path: str | Path) -> Scan:
+    """A scan file with what the fit can use: points, normals, a mesh's faces, a PCD viewpoint."""
+    path = Path(path)
+    if path.is_file() and path.suffix.lower() == ".pcd":
+        try:
+            pts, normals, viewpoint = _read_pcd(path, with_viewpoint=True)
+        except UserInputError:
+            raise
+        except Exception as exc:
+            raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
+        return Scan(pts, normals, None, viewpoint)
+    if path.is_file() and path.suffix.lower() in (".ply", ".obj"):
+        try:
+            import trimesh
+
+            geom = trimesh.load(path, process=False)
+            if isinstance(geom, trimesh.Scene):
+                geom = geom.to_geometry() if hasattr(geom, "to_geometry") else geom.dump(concatenate=True)
+            if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
+                return Scan(np.asarray(geom.vertices, dtype=np.float64), np.asarray(geom.vertex_normals),
+                            np.asarray(geom.faces, dtype=np.int64))
+        except Exception as exc:
+            raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
+    points, normals = read_cloud(path)
+    return Scan(points, normals)
+
+
+def read_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """(points (N, 3), normals (N, 3) or None) from a scan file."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserInputError(f"{path} does not exist")
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise UserInputError(f"{path.name}: unsupported file type; use {', '.join(SUFFIXES)}")
+    try:
+        if suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+            if arr.ndim != 2 or arr.shape[1] not in (3, 6):
+                raise UserInputError(f"{path.name}: expected an (N, 3) or (N, 6) array, got {arr.shape}")
+            return arr[:, :3].astype(np.float64), arr[:, 3:6].astype(np.float64) if arr.shape[1] == 6 else None
+        if suffix == ".pcd":
+            return _read_pcd(path)
+        import trimesh
+
+        geom = trimesh.load(path, process=False)
+        if isinstance(geom, trimesh.Scene):
+            geom = geom.to_geometry() if hasattr(geom, "to_geometry") else geom.dump(concatenate=True)
+        if isinstance(geom, trimesh.Trimesh):
+            normals = np.asarray(geom.vertex_normals) if len(geom.faces) else None
+            return np.asarray(geom.vertices, dtype=np.float64), normals
+        if isinstance(geom, trimesh.PointCloud):
+            normals = geom.metadata.get("normals") if hasattr(geom, "metadata") else None
+            return np.asarray(geom.vertices, dtype=np.float64), normals
+        raise UserInputError(f"{path.name}: no points found")
+    except UserInputError:
+        raise
+    except Exception as exc:  # a broken file of any kind: say which and why
+        raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
+
+
+def _read_pcd(path: Path, with_viewpoint: bool = False):
+    raw = path.read_bytes()
+    header: dict[str, list[str]] = {}
+    pos = 0
+    while True:
+        end = raw.index(b"\n", pos)
+        line = raw[pos:end].decode("ascii", "replace").strip()
+        pos = end + 1
+        if not line or line.startswith("#"):
+            continue
+        key, *vals = line.split()
+        header[key.upper()] = vals
+        if key.upper() == "DATA":
+            break
+    fields = header["FIELDS"]
+    sizes = [int(s) for s in header["SIZE"]]
+    types = header["TYPE"]
+    counts = [int(c) for c in header.get("COUNT", ["1"] * len(fields))]
+    n = int(header["POINTS"][0])
+    kind = header["DATA"][0].lower()
+    if kind == "ascii":
+        data = np.loadtxt(raw[pos:].decode("ascii").splitlines(), ndmin=2)
+    elif kind == "binary":
+        dtype = np.dtype([(f, {"F": "f", "I": "i", "U": "u"}[t] + str(s), (c,)) if c > 1 else
+                          (f, {"F": "f", "I": "i", "U": "u"}[t] + str(s)) for f, s, t, c in zip(fields, sizes, types, counts,
+                                                                                               strict=True)])
+        rec = np.frombuffer(raw, dtype=dtype, count=n, offset=pos)
+        data = np.stack([rec[f].astype(np.float64) for f in fields], axis=1)
+    else:
+        raise UserInputError(f"{path.name}: PCD data '{kind}' is not supported (use ascii or binary)")
+    col = {f: i for i, f in enumerate(fields)}
+    if not {"x", "y", "z"} <= col.keys():
+        raise UserInputError(f"{path.name}: PCD without x y z fields")
+    pts = data[:, [col["x"], col["y"], col["z"]]]
+    normals = None
+    if {"normal_x", "normal_y", "normal_z"} <= col.keys():
+        normals = data[:, [col["normal_x"], col["normal_y"], col["normal_z"]]]
+    if not with_viewpoint:
+        return pts, normals
+    viewpoint = None
+    if "VIEWPOINT" in header:
+        vp = np.array([float(x) for x in header["VIEWPOINT"]])
+        # PCL writes "0 0 0 1 0 0 0" when nothing is known: the sensor origin, which is still a camera
+        viewpoint = vp if len(vp) == 7 else None
+    return pts, normals, viewpoint
+
+
+def write_pcd(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None,
+              viewpoint: tuple[float, ...] | None = None) -> None:
+    """ASCII PCD (for tests and the demo); ``viewpoint``: tx ty tz qw qx qy qz."""
+    points = np.asarray(points, dtype=np.float64)
+    fields = "x y z" + (" normal_x normal_y normal_z" if normals is not None else "")
+    k = 3 if normals is None else 6
+    data = points if normals is None else np.concatenate([points, normals], axis=1)
+    head = (f"VERSION .7\nFIELDS {fields}\nSIZE {' '.join(['4'] * k)}\nTYPE {' '.join(['F'] * k)}\n"
+            f"COUNT {' '.join(['1'] * k)}\nWIDTH {len(points)}\nHEIGHT 1\n"
+            + (f"VIEWPOINT {' '.join(f'{x:g}' for x in viewpoint)}\n" if viewpoint is not None else "")
+            + f"POINTS {len(points)}\nDATA ascii\n")
+    with open(path, "w") as fh:
+        fh.write(head)
+        np.savetxt(fh, data, fmt="%.6f")
+
+
+def read_cloud_folder(folder: str | Path) -> list[np.ndarray | None]:
+    """A sequence: every PLY/OBJ/PCD/NPY file of ``folder`` in name order, as points; a file that
+    cannot be read becomes None (a frame for the tracker to skip and report, not a failure)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserInputError(f"{folder} is not a folder")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES)
+    if not files:
+        raise UserInputError(f"no {', '.join(SUFFIXES)} files in {folder}")
+    clouds: list[np.ndarray | None] = []
+    for f in files:
+        try:
+            clouds.append(read_cloud(f)[0])
+        except Exception:  # any damage to one frame's file
+            clouds.append(None)
+    return clouds

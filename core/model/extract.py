@@ -1,0 +1,360 @@
+"""Mesh extraction from the body SDF (paper section 4 meshes), fast.
+
+Coarse-to-fine narrow-band evaluation, as Occupancy Networks' MISE but with the SDF's own
+distance bound: start on a ``start_resolution`` grid over the posed body's capsule box; at each
+level, upsample the values trilinearly and evaluate the network only where the surface can be.
+Our rule ("grow"): seed the cells whose every corner is within ``band`` cell diagonals of the
+zero level (a 1-Lipschitz SDF that crosses a cell is within one diagonal of all its corners),
+evaluate their corners, then grow along the sign changes of the new values until every cell
+the surface crosses has all eight corners evaluated (a flood fill along the surface). MISE's
+looser rule (any corner near) stays available as the benchmark's baseline. Points never
+evaluated keep their interpolated value, which lies far from the zero level, so only the sign
+matters there. scikit-image's marching cubes then runs on the masked narrow band only, and the
+per-vertex part weights are interpolated from the finest grid's evaluated corners (no second
+evaluation). Deterministic: no randomness anywhere.
+
+Part culling is hierarchical: the coarsest grid evaluates each point on its K nearest parts (by
+capsule distance; points > ``far_m`` from every capsule on their nearest part only); a point of
+a finer level inherits the parts of the evaluated corners of its parent cell one level up, and
+drops every part that those corners prove distant: SDFs are ~1-Lipschitz, so each corner at
+distance d gives a lower bound of the part's value (its value there - d) and an upper bound of
+the minimum (the minimum there + d), and a part whose best lower bound is above the best upper
+bound by ``cull_margin_m`` cannot come within the margin (_inherit_parts). A dropped part lies
+at least ``cull_margin_m`` above the minimum, so it would change the SoftMin by at most
+(1/lambda) exp(-lambda * margin) each (0.37 mm at lambda = 50 and 0.08 m; measured against every
+part: 0.15 mm Chamfer at 256^3). The default
+margin is therefore 4 / lambda: the same bound for a model trained with a sharper SoftMin, which
+needs fewer parts per point.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..errors import UserInputError
+from .network import LatentHumanSDF, candidate_parts, capsule_gaps, nearest_parts
+from .posed_sdf import BodyEvaluator
+
+
+@dataclass
+class ExtractConfig:
+    resolution: int = 128  #: cells along the longest side of the box
+    start_resolution: int = 32
+    #: refine cells whose corners' |s| < band * cell diagonal (see narrow_band); None: 0.5 for
+    #: "grow" (its seeds only: the growth finds the rest; measured at 256^3, 0 / 0.25 / 0.5 give the
+    #: same mesh) and 1.0 for "mise"
+    band: float | None = None
+    #: "grow" (ours): a cell is refined when *every* corner's upsampled |s| is below the band (a
+    #: 1-Lipschitz SDF crossing the cell is within one diagonal of all its corners), then the band
+    #: grows along sign changes of the new values until every cell the surface crosses has all its
+    #: corners evaluated. "mise": when *any* corner is below the band, Occupancy Networks' MISE
+    #: refinement rule (the benchmark's baseline; looser, about 3x the points at the finest level).
+    narrow_band: str = "grow"
+    candidates: int | None = None  #: parts per point (None: the model's K; 24: every part)
+    dense: bool = False  #: evaluate every grid point (reference, slow)
+    hierarchical_culling: bool = True  #: inherit candidate parts from the coarser level
+    cull_margin_m: float | None = None  #: None: 4 / the model's SoftMin lambda (0.08 m at the paper's 50)
+    #: K on the coarsest grid. Measured (tests/test_extract_bodies.py, codes 2-3x outside the training
+    #: ones): 6 lost a swollen part (0.84 mm Chamfer to every part), 10 gives 0.24 mm, at +12 % evaluations
+    coarse_candidates: int = 10
+    #: coarsest-grid points farther than this from every part's capsule are evaluated on their nearest
+    #: part only: they lie outside the body and only their sign and rough distance are used (to keep
+    #: their cells out of the band); None evaluates them on coarse_candidates parts like the rest
+    far_m: float | None = 0.1
+    largest_component: bool = True
+    #: with largest_component False: drop components with fewer faces than this fraction of the
+    #: largest (floaters); 0 keeps everything. A body in an extreme pose can come out in pieces
+    #: (a hand pinched off at the wrist): fitting reports keep the pieces that matter.
+    min_component_fraction: float = 0.0
+    padding_m: float = 0.08
+
+
+@dataclass
+class Mesh:
+    vertices: np.ndarray  #: (V, 3) float32, metres, posed space
+    faces: np.ndarray  #: (F, 3) int64
+    normals: np.ndarray  #: (V, 3) unit outward normals
+    weights: np.ndarray  #: (V, 24) part weights from the SoftMin (rows sum to 1)
+    stats: dict = field(default_factory=dict)
+
+
+def _grid_shape(lo: np.ndarray, hi: np.ndarray, resolution: int) -> tuple[float, np.ndarray]:
+    extent = hi - lo
+    h = float(extent.max()) / resolution
+    cells = np.maximum(np.ceil(extent / h).astype(int), 1)
+    return h, cells
+
+
+def _cell_mask(values: torch.Tensor, threshold: float, every_corner: bool = False) -> torch.Tensor:
+    """Cells (n-1)^3 with a sign change, or with any (``every_corner``: every) corner's
+    |value| < threshold. ``threshold`` 0 gives the sign changes only."""
+    v = values
+    shape = [s - 1 for s in v.shape]
+    mn = torch.full(shape, float("inf"))
+    mx = torch.zeros(shape)
+    sgn_pos = torch.zeros(shape, dtype=torch.bool)
+    sgn_neg = torch.zeros(shape, dtype=torch.bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                c = v[dx : v.shape[0] - 1 + dx, dy : v.shape[1] - 1 + dy, dz : v.shape[2] - 1 + dz]
+                if every_corner:
+                    mx = torch.maximum(mx, c.abs())
+                else:
+                    mn = torch.minimum(mn, c.abs())
+                sgn_pos |= c > 0
+                sgn_neg |= c <= 0
+    near = (mx < threshold) if every_corner else (mn < threshold)
+    return near | (sgn_pos & sgn_neg)
+
+
+def _corners_of(cells: torch.Tensor) -> torch.Tensor:
+    """Boolean mask of the grid points touching any marked cell: shape = cells + 1."""
+    pts = torch.zeros([s + 1 for s in cells.shape], dtype=torch.bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                pts[dx : dx + cells.shape[0], dy : dy + cells.shape[1], dz : dz + cells.shape[2]] |= cells
+    return pts
+
+
+def extract(
+    model: LatentHumanSDF,
+    shape_code,
+    joints,
+    theta,
+    root=None,
+    cfg: ExtractConfig | None = None,
+) -> Mesh:
+    """Extract the body surface as a mesh with normals and per-vertex 24-part weights."""
+    cfg = cfg or ExtractConfig()
+    if cfg.narrow_band not in ("grow", "mise"):
+        raise UserInputError(f"unknown narrow band rule {cfg.narrow_band!r}; use grow or mise")
+    if not 16 <= cfg.resolution <= 1024:
+        raise UserInputError(f"resolution {cfg.resolution} is out of range; use 16 to 1024")
+    t0 = time.perf_counter()
+    ev = BodyEvaluator(model, shape_code, joints, theta, root, candidates=cfg.candidates)
+    lo, hi = (b.numpy().astype(np.float64) for b in ev.bounds(cfg.padding_m))
+    h, cells = _grid_shape(lo, hi, cfg.resolution)
+    start = min(cfg.start_resolution, cfg.resolution)
+    levels = 0 if cfg.dense else max(0, int(np.floor(np.log2(cfg.resolution / start))))
+    # the coarsest grid divides the final one by 2^levels exactly
+    coarse_cells = np.ceil(cells / 2**levels).astype(int)
+    cells = coarse_cells * 2**levels
+    hc = h * 2**levels
+
+    def grid_points(n_cells: np.ndarray, step: float) -> torch.Tensor:
+        axes = [torch.arange(n + 1, dtype=torch.float64) * step + lo[i] for i, n in enumerate(n_cells)]
+        g = torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1)
+        return g.to(torch.float32)
+
+    pts = grid_points(coarse_cells, hc).reshape(-1, 3)
+    cull = cfg.hierarchical_culling and not cfg.dense and (cfg.candidates or 0) < model.cfg.num_parts
+    k0 = min(cfg.coarse_candidates if cull else ev.k, model.cfg.num_parts)
+    parts0 = None
+    if cull:
+        gaps = capsule_gaps(pts, ev.seg_start, ev.seg_end, model.part_radius)
+        parts0 = nearest_parts(gaps, k0)
+        if cfg.far_m is not None:
+            parts0[gaps.min(1).values > cfg.far_m, 1:] = -1
+    flat, parts_prev, vals_prev = _evaluate(ev, model, pts, parts0)
+    values = flat.reshape([int(c) + 1 for c in coarse_cells])
+    rows_prev = torch.arange(values.numel(), dtype=torch.int64).reshape(values.shape)
+    step = hc
+    grow = cfg.narrow_band == "grow"
+    band = cfg.band if cfg.band is not None else (0.5 if grow else 1.0)
+    for _ in range(levels):
+        step /= 2
+        values = torch.nn.functional.interpolate(
+            values[None, None], size=[2 * s - 1 for s in values.shape], mode="trilinear", align_corners=True
+        )[0, 0]
+        todo = _corners_of(_cell_mask(values, band * step * np.sqrt(3), every_corner=grow))
+        rows = torch.full(values.shape, -1, dtype=torch.int64)
+        # grid points shared with the level above keep what was evaluated there (upsampling
+        # reproduces those values exactly; their part lists are supersets of what they would
+        # inherit): no point is evaluated twice, as in Occupancy Networks' MISE
+        done = torch.zeros(values.shape, dtype=torch.bool)
+        done[::2, ::2, ::2] = rows_prev >= 0
+        shared = rows_prev[rows_prev >= 0]  # row-major on both grids: the same order
+        rows[done] = torch.arange(len(shared))
+        level_parts, level_vals = [parts_prev[shared]], [vals_prev[shared]]
+        while True:
+            new = todo & ~done
+            idx = new.nonzero()
+            if not len(idx):
+                break
+            p = (idx.to(torch.float64) * step + torch.from_numpy(lo)).to(torch.float32)
+            parts = None
+            if cull:
+                margin = cfg.cull_margin_m if cfg.cull_margin_m is not None else 4.0 / model.cfg.softmin_lambda
+                parts, missing = _inherit_parts(idx, rows_prev, parts_prev, vals_prev, margin, step,
+                                                model.cfg.num_parts)
+                if missing.any():  # no evaluated parent (grown past the band above): nearest capsules
+                    near_parts = candidate_parts(p[missing], ev.seg_start, ev.seg_end, model.part_radius,
+                                                 min(k0, parts.shape[1]))
+                    parts[missing] = torch.nn.functional.pad(near_parts, (0, parts.shape[1] - near_parts.shape[1]),
+                                                             value=-1)
+            new_vals, pp, pv = _evaluate(ev, model, p, parts)
+            values[new] = new_vals  # boolean indexing and nonzero() share the row-major order
+            rows[new] = torch.arange(len(idx)) + sum(len(x) for x in level_parts)
+            level_parts.append(pp)
+            level_vals.append(pv)
+            done |= new
+            if not grow:
+                break
+            # every cell the evaluated values say the surface crosses gets all its corners evaluated
+            todo = _corners_of(_cell_mask(values, 0.0))
+        if level_parts:
+            width = max(x.shape[1] for x in level_parts)
+            parts_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=-1) for x in level_parts])
+            vals_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=float("inf"))
+                                   for x in level_vals])
+        rows_prev = rows
+    vol = values.numpy()
+    if not (vol < 0).any() or not (vol > 0).any():
+        raise UserInputError("the SDF has no zero crossing in the body's box (an empty or a full volume); "
+                             "check the shape code and pose")
+    mask = _cell_mask(values, step * np.sqrt(3)).numpy()
+    mask_pts = np.zeros(vol.shape, dtype=bool)
+    mask_pts[:-1, :-1, :-1] = mask
+    from skimage import measure
+
+    try:
+        # with scikit-image's default winding the faces of our negative-inside field face outward
+        # (tests check a positive volume and normals that agree with the face winding)
+        verts, faces, normals, _ = measure.marching_cubes(vol, level=0.0, spacing=(step,) * 3, mask=mask_pts)
+    except (ValueError, RuntimeError) as exc:
+        raise UserInputError(f"marching cubes failed: {exc}") from exc
+    verts = verts + lo
+    normals = -normals  # skimage's normals point down the field; ours point outward (up the SDF)
+    if len(faces) and (cfg.largest_component or cfg.min_component_fraction > 0):
+        verts, faces, normals = _components(verts, faces, normals, 1.0 if cfg.largest_component
+                                            else cfg.min_component_fraction)
+    weights = _grid_weights(model, verts, lo, step, rows_prev, parts_prev, vals_prev)
+    missing = np.flatnonzero(weights.sum(1) == 0)
+    if len(missing):  # a vertex with no evaluated grid corner (MISE rule only): evaluate it
+        wk = BodyEvaluator(model, shape_code, joints, theta, root, candidates=k0)
+        weights[missing] = wk.part_weights(torch.from_numpy(verts[missing].astype(np.float32))).numpy()
+        ev.evaluations += wk.evaluations
+    stats = {"seconds": time.perf_counter() - t0, "evaluations": int(ev.evaluations), "grid": cells.tolist(),
+             "voxel_m": step, "vertices": len(verts), "faces": len(faces)}
+    return Mesh(vertices=verts.astype(np.float32), faces=faces.astype(np.int64), normals=normals.astype(np.float32),
+                weights=weights, stats=stats)
+
+
+def _evaluate(ev: BodyEvaluator, model: LatentHumanSDF, points: torch.Tensor, parts: torch.Tensor | None,
+              chunk: int = 32768):
+    """Blended SDF, the parts evaluated and their values, chunk by chunk, without gradients."""
+    vals, part_out, part_vals = [], [], []
+    with torch.no_grad():
+        for i in range(0, len(points), chunk):
+            s, pp, _ = ev.part_values(points[i : i + chunk], parts=None if parts is None else parts[i : i + chunk])
+            vals.append(model.blend(s)[0])
+            part_out.append(pp)
+            part_vals.append(s)
+    return torch.cat(vals), torch.cat(part_out), torch.cat(part_vals)
+
+
+def _grid_weights(model: LatentHumanSDF, verts: np.ndarray, lo: np.ndarray, step: float,
+                  rows: torch.Tensor, parts: torch.Tensor, vals: torch.Tensor) -> np.ndarray:
+    """Per-vertex 24-part SoftMin weights (Eq. 3), interpolated from the finest grid's evaluated
+    corners instead of evaluating the network again: a marching-cubes vertex lies on a grid edge,
+    between two corners of a cell the surface crosses. Rows with no evaluated corner are 0."""
+    per_point = torch.zeros(len(parts), model.cfg.num_parts)
+    w = model.blend(vals)[1]
+    w = torch.where(parts >= 0, w, torch.zeros_like(w))
+    per_point.scatter_add_(1, parts.clamp_min(0), w)
+    f = (verts - lo) / step
+    base = np.floor(f + 1e-6).astype(np.int64)
+    frac = np.clip(f - base, 0.0, 1.0)
+    shape = np.array(rows.shape)
+    rows_np = rows.numpy()
+    out = np.zeros((len(verts), model.cfg.num_parts))
+    total = np.zeros(len(verts))
+    pp = per_point.numpy()
+    for off in np.ndindex(2, 2, 2):
+        o = np.array(off)
+        tri = np.prod(np.where(o, frac, 1.0 - frac), axis=1)
+        idx = np.minimum(base + o, shape - 1)
+        r = rows_np[idx[:, 0], idx[:, 1], idx[:, 2]]
+        use = (r >= 0) & (tri > 0)
+        out[use] += tri[use, None] * pp[r[use]]
+        total[use] += tri[use]
+    ok = total > 0
+    out[ok] /= total[ok, None]
+    return out.astype(np.float32)
+
+
+def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch.Tensor, vals_prev: torch.Tensor,
+                   margin: float, step: float, num_parts: int = 24) -> tuple[torch.Tensor, torch.Tensor]:
+    """Candidate parts (M, K) of fine grid points ``idx`` (M, 3) from the evaluated corners of
+    their parent cell one level up (-1 where a part is dropped). SDFs are ~1-Lipschitz, so every
+    evaluated parent corner c at distance d bounds the fine point x: f_j(x) >= f_j(c) - d and
+    min_i f_i(x) <= min_i f_i(c) + d. A part whose best lower bound exceeds the best upper bound
+    of the minimum by ``margin`` cannot come within the margin of the minimum at x.
+
+    The candidates are the *union* of the evaluated parents' lists less the dropped parts, nearest
+    (lowest bound) first, and always include the part that gives the best upper bound. (Taking
+    only the first parent's list, as before, let a point keep no part at all when the parts that
+    prove its list distant were evaluated at another parent: its value became +inf and marching
+    cubes returned NaN vertices, for bodies far from the training shapes.) Points with no
+    evaluated parent are returned in ``missing`` (for capsule candidates)."""
+    m = len(idx)
+    lower = torch.full((m, num_parts + 1), -float("inf"))  # the last column collects -1 slots
+    upper = torch.full((m,), float("inf"))
+    best = torch.zeros(m, dtype=torch.int64)  # the part whose value gives ``upper``
+    member = torch.zeros(m, num_parts + 1, dtype=torch.bool)
+    seen = torch.zeros(m, dtype=torch.bool)
+    shape = torch.tensor(rows_prev.shape)
+    for off in np.ndindex(2, 2, 2):
+        parent = torch.minimum((idx + torch.tensor(off)) // 2, shape - 1)
+        r = rows_prev[parent[:, 0], parent[:, 1], parent[:, 2]]
+        sel = (r >= 0).nonzero()[:, 0]
+        if not len(sel):
+            continue
+        pp, pv = parts_prev[r[sel]], vals_prev[r[sel]]
+        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()
+        slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
+        finite = torch.isfinite(pv)
+        # only evaluated values bound a part (an absent part was dropped at c with no slack left)
+        low = torch.full((len(sel), num_parts + 1), -float("inf")).scatter_(
+            1, slot, torch.where(finite, pv - dist[:, None], torch.full_like(pv, -float("inf"))))
+        lower[sel] = torch.maximum(lower[sel], low)
+        vmin, arg = pv.min(dim=1)
+        up = vmin + dist
+        better = up < upper[sel]
+        upper[sel] = torch.where(better, up, upper[sel])
+        best[sel] = torch.where(better, pp.gather(1, arg[:, None])[:, 0], best[sel])
+        member[sel] |= torch.zeros(len(sel), num_parts + 1, dtype=torch.bool).scatter_(1, slot, finite)
+        seen[sel] = True
+    keep = member[:, :num_parts] & ~(lower[:, :num_parts] > upper[:, None] + margin)
+    keep[seen.nonzero()[:, 0], best[seen]] = True
+    width = max(int(keep.sum(1).max()), 1) if m else 1
+    key = torch.where(keep, lower[:, :num_parts], torch.full_like(lower[:, :num_parts], float("inf")))
+    order = key.topk(width, dim=1, largest=False).indices
+    parts = torch.where(keep.gather(1, order), order, torch.full_like(order, -1))
+    return parts, ~seen
+
+
+def _components(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray, fraction: float):
+    """Keep the connected components with at least ``fraction`` of the largest one's faces
+    (1.0: the largest only)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(verts)
+    r = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    c = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    _, lab = connected_components(coo_matrix((np.ones_like(r), (r, c)), shape=(n, n)), directed=False)
+    face_lab = lab[faces[:, 0]]
+    counts = np.bincount(face_lab)
+    big = np.flatnonzero(counts >= fraction * counts.max()) if fraction < 1.0 else [counts.argmax()]
+    keep_f = faces[np.isin(face_lab, big)]
+    used = np.unique(keep_f)
+    remap = -np.ones(n, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return verts[used], remap[keep_f], normals[used]

@@ -1,0 +1,96 @@
+"""Evaluating the SDF of one body (fixed codes and pose) at many points, with part culling.
+
+Shared by mesh extraction, evaluation metrics and fitting previews: the skeleton, the pose
+features and the posed bone capsules are computed once per body, then points are evaluated in
+chunks on their K nearest parts (``candidates=24`` evaluates every part). Counts point-part
+evaluations so benchmarks can report them.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..errors import UserInputError
+from .network import LatentHumanSDF, bone_segments, candidate_parts
+
+
+class BodyEvaluator:
+    def __init__(
+        self,
+        model: LatentHumanSDF,
+        shape_code: torch.Tensor,
+        joints: torch.Tensor,
+        theta: torch.Tensor,
+        root: torch.Tensor | None = None,
+        candidates: int | None = None,
+    ) -> None:
+        cfg = model.cfg
+        shape_code = torch.as_tensor(shape_code, dtype=torch.float32).reshape(-1)
+        joints = torch.as_tensor(joints, dtype=torch.float32).reshape(-1, 3)
+        theta = torch.as_tensor(theta, dtype=torch.float32).reshape(-1, 3)
+        if shape_code.shape != (cfg.shape_dim,):
+            raise UserInputError(f"shape code must have {cfg.shape_dim} values, got {tuple(shape_code.shape)}")
+        if joints.shape != (cfg.num_parts, 3) or theta.shape != (cfg.num_parts, 3):
+            raise UserInputError(f"joints and theta must be ({cfg.num_parts}, 3)")
+        for name, t in (("shape code", shape_code), ("joints", joints), ("theta", theta)):
+            if not torch.isfinite(t).all():
+                raise UserInputError(f"the {name} contains NaN or infinite values")
+        if root is not None:
+            root = torch.as_tensor(root, dtype=torch.float32).reshape(1, 3)
+            if not torch.isfinite(root).all():
+                raise UserInputError("the root translation contains NaN or infinite values")
+        self.model = model
+        self.k = min(candidates or cfg.candidates, cfg.num_parts)
+        self.code = shape_code[None]
+        self.joints = joints[None]
+        with torch.no_grad():
+            self.skel, self.feat = model.pose(theta[None], self.joints, root)
+            start, end = bone_segments(self.joints)
+            rot, tr = self.skel.bone_transforms[0, :, :3, :3], self.skel.bone_transforms[0, :, :3, 3]
+            self.seg_start = (rot @ start[0, :, :, None]).squeeze(-1) + tr
+            self.seg_end = (rot @ end[0, :, :, None]).squeeze(-1) + tr
+        self.evaluations = 0
+
+    def bounds(self, padding_m: float = 0.08) -> tuple[torch.Tensor, torch.Tensor]:
+        """Axis-aligned box containing every posed capsule, grown by ``padding_m``."""
+        pts = torch.cat([self.seg_start, self.seg_end])
+        r = float(self.model.part_radius.max()) + padding_m
+        return pts.min(0).values - r, pts.max(0).values + r
+
+    def parts_for(self, points: torch.Tensor) -> torch.Tensor:
+        n = points.shape[0]
+        if self.k == self.model.cfg.num_parts:
+            return torch.arange(self.k).expand(n, self.k)
+        return candidate_parts(points, self.seg_start, self.seg_end, self.model.part_radius, self.k)
+
+    def part_values(self, points: torch.Tensor, need_grad: bool = False, parts: torch.Tensor | None = None):
+        """(N, 3) -> (part SDFs (N, K), part indices (N, K), gradients or None). ``parts`` (N, K)
+        overrides the capsule choice (-1 = skip; its value is +inf)."""
+        if parts is None:
+            parts = self.parts_for(points)
+        bidx = torch.zeros(points.shape[0], dtype=torch.long)
+        s, g = self.model.part_sdf(points, bidx, parts, self.code, self.joints, self.skel.bone_transforms,
+                                   self.feat, need_grad=need_grad)
+        self.evaluations += int((parts >= 0).sum())
+        return s, parts, g
+
+    @torch.no_grad()
+    def sdf(self, points: torch.Tensor, chunk: int = 32768) -> torch.Tensor:
+        """(N, 3) posed points -> (N,) body SDF (metres)."""
+        points = torch.as_tensor(points, dtype=torch.float32)
+        out = torch.empty(points.shape[0])
+        for i in range(0, points.shape[0], chunk):
+            s, _, _ = self.part_values(points[i : i + chunk])
+            out[i : i + chunk] = self.model.blend(s)[0]
+        return out
+
+    @torch.no_grad()
+    def part_weights(self, points: torch.Tensor, chunk: int = 32768) -> torch.Tensor:
+        """(N, 3) -> (N, 24) SoftMin weights of the parts (rows sum to 1)."""
+        points = torch.as_tensor(points, dtype=torch.float32)
+        out = torch.zeros(points.shape[0], self.model.cfg.num_parts)
+        for i in range(0, points.shape[0], chunk):
+            s, parts, _ = self.part_values(points[i : i + chunk])
+            w = self.model.blend(s)[1]
+            out[i : i + chunk].scatter_add_(1, parts, w)
+        return out

@@ -1,0 +1,273 @@
+"""Procedural humanoid rigs for the demo, the tests and the retargeting benchmark.
+
+A rig is a list of :class:`BoneSpec` (name, parent, head, tail, roll) in Blender's world axes
+(Z up, the character facing -Y, its left at +X) - what Blender's edit bones take. The cartoon
+rig is deliberately unlike SMPL: a big head, short legs, long arms, an A-pose rest, a 4-bone
+spine, a floor-level root bone, in-chain upper-arm twist bones, fingers, jaw, eyes and a hat
+(60 bones), every bone rolled differently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+@dataclass(frozen=True)
+class BoneSpec:
+    name: str
+    parent: str | None
+    head: tuple[float, float, float]
+    tail: tuple[float, float, float]
+    roll: float = 0.0
+
+
+def cartoon_rig(height: float = 1.2, arm_down_deg: float = 40.0, seed: int = 0) -> list[BoneSpec]:
+    rng = np.random.default_rng(seed)
+    h = height
+    bones: list[BoneSpec] = []
+
+    def add(name, parent, head, tail):
+        bones.append(BoneSpec(name, parent, tuple(float(v) for v in head), tuple(float(v) for v in tail),
+                              float(rng.uniform(-np.pi, np.pi))))
+
+    pelvis = np.array([0.0, 0.0, 0.36 * h])  # short legs
+    add("Root", None, [0, 0, 0], [0, 0.15 * h, 0])
+    spine_top = np.array([0.0, 0.01 * h, 0.66 * h])
+    add("Hips", "Root", pelvis, pelvis + [0, 0, 0.06 * h])
+    spine = [pelvis + (spine_top - pelvis) * k / 4 + [0, 0, 0.06 * h * (1 - k / 4)] for k in range(5)]
+    names = ["Spine01", "Spine02", "Spine03", "Spine04"]
+    for k, n in enumerate(names):
+        add(n, "Hips" if k == 0 else names[k - 1], spine[k], spine[k + 1])
+    neck = spine_top + [0, 0, 0.05 * h]
+    add("Neck", "Spine04", spine_top, neck)
+    head_top = neck + [0, 0, 0.42 * h]  # big head
+    add("Head", "Neck", neck, head_top)
+    add("Jaw", "Head", neck + [0, -0.05 * h, 0.08 * h], neck + [0, -0.2 * h, 0.05 * h])
+    add("Hat", "Head", head_top, head_top + [0, 0, 0.12 * h])
+    for side, s in (("L", 1.0), ("R", -1.0)):
+        add(f"Eye.{side}", "Head", neck + [s * 0.08 * h, -0.17 * h, 0.25 * h], neck + [s * 0.08 * h, -0.25 * h, 0.25 * h])
+        # arms: A-pose, long
+        collar = spine_top + [s * 0.03 * h, -0.01 * h, -0.02 * h]
+        shoulder = collar + [s * 0.13 * h, 0.01 * h, 0.0]
+        a = np.radians(arm_down_deg)
+        out = np.array([s * np.cos(a), 0.0, -np.sin(a)])
+        elbow = shoulder + out * 0.27 * h
+        wrist = elbow + out * 0.25 * h + [0, -0.02 * h, 0]
+        mid = 0.5 * (shoulder + elbow)
+        hand_end = wrist + out * 0.06 * h
+        add(f"Clavicle.{side}", "Spine04", collar, shoulder)
+        add(f"UpperArm.{side}", f"Clavicle.{side}", shoulder, mid)
+        add(f"UpperArm_twist.{side}", f"UpperArm.{side}", mid, elbow)
+        add(f"LowerArm.{side}", f"UpperArm_twist.{side}", elbow, wrist)
+        add(f"Hand.{side}", f"LowerArm.{side}", wrist, hand_end)
+        for f, finger in enumerate(("Thumb", "Index", "Middle", "Ring", "Pinky")):
+            base = hand_end + [0, (f - 2) * 0.018 * h, 0]
+            prev = f"Hand.{side}"
+            for k in range(3):
+                p0 = base + out * 0.025 * h * k
+                add(f"{finger}{k + 1}.{side}", prev, p0, p0 + out * 0.025 * h)
+                prev = f"{finger}{k + 1}.{side}"
+        # legs: short
+        hip = pelvis + [s * 0.09 * h, 0, -0.03 * h]
+        knee = hip + [0, -0.01 * h, -0.16 * h]
+        ankle = np.array([hip[0], 0.0, 0.05 * h])
+        toe = ankle + [0, -0.12 * h, -0.04 * h]
+        add(f"Thigh.{side}", "Hips", hip, knee)
+        add(f"Shin.{side}", f"Thigh.{side}", knee, ankle)
+        add(f"Foot.{side}", f"Shin.{side}", ankle, toe)
+        add(f"Toe.{side}", f"Foot.{side}", toe, toe + [0, -0.05 * h, 0])
+    return bones
+
+
+def random_humanoid(seed: int) -> tuple[list[BoneSpec], dict[str, str]]:
+    """A humanoid rig of random build and layout, with meaningless bone names ("Bone.017"), and
+    the SMPL joint -> bone labels it truly has (what structural mapping must recover).
+
+    Varies: height 0.8-2.2 m and proportions, 1-6 spine bones, 1-2 neck bones, arms of 2-4
+    bones (with or without a collar, with or without a hand), fingers, toes, hip-socket bones
+    from the pelvis centre to each hip, Unreal-style twist bones (leaves beside the limb), a
+    floor-level root or the hips as the root, an arms-down angle of 0-60 degrees, random rolls."""
+    rng = np.random.default_rng(seed)
+    h = rng.uniform(0.8, 2.2)
+    leg = rng.uniform(0.38, 0.52) * h
+    pelvis = np.array([0.0, 0.0, leg + 0.04 * h])
+    bones: list[BoneSpec] = []
+    truth: dict[str, str] = {}
+    order = rng.permutation(400)
+    count = [0]
+
+    def add(parent, head, tail, joint=None) -> str:
+        name = f"Bone.{order[count[0]]:03d}"
+        count[0] += 1
+        bones.append(BoneSpec(name, parent, tuple(float(v) for v in head), tuple(float(v) for v in tail),
+                              float(rng.uniform(-np.pi, np.pi))))
+        if joint:
+            truth[joint] = name
+        return name
+
+    root = None
+    if rng.random() < 0.5:
+        root = add(None, [0, 0, 0], [0, 0.15 * h, 0])
+    n_spine = int(rng.integers(1, 7))
+    top = pelvis + [0, 0.01 * h, rng.uniform(0.24, 0.32) * h]
+    hips = add(root, pelvis, pelvis + (top - pelvis) / (n_spine + 1), "pelvis")
+    pts = [pelvis + (top - pelvis) * (k + 1) / (n_spine + 1) for k in range(n_spine + 1)]
+    spine, prev = [], hips
+    for k in range(n_spine):
+        prev = add(prev, pts[k], pts[k + 1])
+        spine.append(prev)
+    for joint, k in zip(("spine1", "spine2", "spine3"), _spread3(n_spine), strict=True):
+        if k is not None:
+            truth[joint] = spine[k]
+    n_neck = int(rng.integers(1, 3))
+    neck_top = top + [0, 0, rng.uniform(0.06, 0.1) * h]
+    p = spine[-1]
+    for k in range(n_neck):
+        p = add(p, top + (neck_top - top) * k / n_neck, top + (neck_top - top) * (k + 1) / n_neck,
+                "neck" if k == 0 else None)
+    head = add(p, neck_top, neck_top + [0, 0, 0.12 * h], "head")
+    if rng.random() < 0.5:  # jaw and eyes make the head fan out
+        add(head, neck_top + [0, -0.03 * h, 0.02 * h], neck_top + [0, -0.08 * h, 0])
+        for s in (-1, 1):
+            add(head, neck_top + [s * 0.03 * h, -0.06 * h, 0.07 * h], neck_top + [s * 0.03 * h, -0.09 * h, 0.07 * h])
+    collar, hand, fingers = rng.random() < 0.6, rng.random() < 0.6, rng.random() < 0.5
+    down = np.radians(rng.uniform(0, 60))
+    arm_len = rng.uniform(0.3, 0.45) * h
+    twist, sockets, toes = rng.random() < 0.4, rng.random() < 0.4, rng.random() < 0.6
+    for side, sgn in (("left", 1.0), ("right", -1.0)):
+        out = np.array([sgn * np.cos(down), 0.0, -np.sin(down)])
+        base = top + [sgn * 0.02 * h, 0, -0.02 * h]
+        shoulder = top + [sgn * rng.uniform(0.09, 0.14) * h, 0, -0.03 * h]
+        elbow = shoulder + out * arm_len * 0.5
+        wrist = shoulder + out * arm_len
+        parent = spine[-1]
+        if collar:
+            parent = add(parent, base, shoulder, f"{side}_collar")
+        upper = add(parent, shoulder, elbow, f"{side}_shoulder")
+        fore = add(upper, elbow, wrist, f"{side}_elbow")
+        if twist:
+            add(upper, (shoulder + elbow) / 2, (shoulder + elbow) / 2 + out * 0.05 * h)
+        if hand:
+            hb = add(fore, wrist, wrist + out * 0.07 * h, f"{side}_wrist")
+            if fingers:
+                for f in range(int(rng.integers(3, 6))):
+                    f0 = wrist + out * 0.07 * h + [0, (f - 2) * 0.015 * h, 0]
+                    fb = add(hb, f0, f0 + out * 0.03 * h)
+                    add(fb, f0 + out * 0.03 * h, f0 + out * 0.06 * h)
+        hip = pelvis + [sgn * rng.uniform(0.07, 0.11) * h, 0, -0.03 * h]
+        knee = hip + [0, -0.01 * h, -(hip[2] - 0.05 * h) / 2]
+        ankle = np.array([hip[0], 0.0, 0.05 * h])
+        parent = hips
+        if sockets:
+            parent = add(parent, pelvis, hip)
+        thigh = add(parent, hip, knee, f"{side}_hip")
+        if twist:
+            add(thigh, (hip + knee) / 2, (hip + knee) / 2 + [0, 0, -0.05 * h])
+        shin = add(thigh, knee, ankle, f"{side}_knee")
+        foot = add(shin, ankle, ankle + [0, -0.1 * h, -0.04 * h], f"{side}_ankle")
+        if toes:
+            add(foot, ankle + [0, -0.1 * h, -0.04 * h], ankle + [0, -0.15 * h, -0.04 * h], f"{side}_foot")
+    return bones, truth
+
+
+def _spread3(n: int) -> tuple[int | None, int | None, int | None]:
+    """Which of n spine bones (bottom to top) are spine1, spine2, spine3 (as bone_mapping spreads them)."""
+    from .bone_mapping import _spread
+
+    return _spread(n)
+
+
+def rest_matrix(spec: BoneSpec) -> np.ndarray:
+    """The bone's rest matrix as Blender builds it: Y along head -> tail, then the roll about Y."""
+    head, tail = np.asarray(spec.head), np.asarray(spec.tail)
+    d = (tail - head) / np.linalg.norm(tail - head)
+    y = np.array([0.0, 1.0, 0.0])
+    axis = np.cross(y, d)
+    s, c = np.linalg.norm(axis), float(d @ y)
+    if s < 1e-9:
+        align = np.eye(3) if c > 0 else np.diag([-1.0, -1.0, 1.0])
+    else:
+        align = Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
+    m = np.eye(4)
+    m[:3, :3] = align @ Rotation.from_rotvec([0, spec.roll, 0]).as_matrix()
+    m[:3, 3] = head
+    return m
+
+
+def as_arrays(specs: list[BoneSpec]) -> tuple[list[str], list[int], np.ndarray]:
+    """(names, parents, rest matrices (B, 4, 4)) in the specs' order (parents first)."""
+    names = [b.name for b in specs]
+    parents = [names.index(b.parent) if b.parent else -1 for b in specs]
+    return names, parents, np.stack([rest_matrix(b) for b in specs])
+
+
+def as_target(specs: list[BoneSpec], matrix_world: np.ndarray | None = None):
+    """The rig as a retargeting target (rest matrices, lengths, the object's world matrix)."""
+    from .transfer import TargetRig
+
+    names, parents, rest = as_arrays(specs)
+    lengths = np.array([np.linalg.norm(np.subtract(b.tail, b.head)) for b in specs])
+    return TargetRig(names, parents, rest, np.eye(4) if matrix_world is None else matrix_world, lengths)
+
+
+def mixamo_rig(prefix: str = "mixamorig1:", units: float = 100.0) -> list[BoneSpec]:
+    """A Mixamo-style character skeleton as its FBX imports: ``mixamorig1:`` names, a T-pose, bones
+    in centimetres (``units`` per metre; the armature object then carries a 0.01 scale)."""
+    from .gait import TYPICAL_T_POSE as J
+
+    def p(name, dz=0.0, dy=0.0, dx=0.0):
+        x, y, z = J[name]
+        return (units * (x + dx), units * (y + dy), units * (z + dz))
+
+    bones = [BoneSpec(prefix + "Hips", None, p("pelvis"), p("spine1")),
+             BoneSpec(prefix + "Spine", prefix + "Hips", p("spine1"), p("spine2")),
+             BoneSpec(prefix + "Spine1", prefix + "Spine", p("spine2"), p("spine3")),
+             BoneSpec(prefix + "Spine2", prefix + "Spine1", p("spine3"), p("neck")),
+             BoneSpec(prefix + "Neck", prefix + "Spine2", p("neck"), p("head")),
+             BoneSpec(prefix + "Head", prefix + "Neck", p("head"), p("head", dz=0.18)),
+             BoneSpec(prefix + "HeadTop_End", prefix + "Head", p("head", dz=0.18), p("head", dz=0.22))]
+    for side, s in (("left", "Left"), ("right", "Right")):
+        sgn = 1.0 if side == "left" else -1.0
+        bones += [
+            BoneSpec(f"{prefix}{s}Shoulder", prefix + "Spine2", p(f"{side}_collar"), p(f"{side}_shoulder")),
+            BoneSpec(f"{prefix}{s}Arm", f"{prefix}{s}Shoulder", p(f"{side}_shoulder"), p(f"{side}_elbow")),
+            BoneSpec(f"{prefix}{s}ForeArm", f"{prefix}{s}Arm", p(f"{side}_elbow"), p(f"{side}_wrist")),
+            BoneSpec(f"{prefix}{s}Hand", f"{prefix}{s}ForeArm", p(f"{side}_wrist"), p(f"{side}_hand")),
+            BoneSpec(f"{prefix}{s}HandIndex1", f"{prefix}{s}Hand", p(f"{side}_hand"), p(f"{side}_hand", dx=sgn * 0.04)),
+            BoneSpec(f"{prefix}{s}UpLeg", prefix + "Hips", p(f"{side}_hip"), p(f"{side}_knee")),
+            BoneSpec(f"{prefix}{s}Leg", f"{prefix}{s}UpLeg", p(f"{side}_knee"), p(f"{side}_ankle")),
+            BoneSpec(f"{prefix}{s}Foot", f"{prefix}{s}Leg", p(f"{side}_ankle"), p(f"{side}_foot")),
+            BoneSpec(f"{prefix}{s}ToeBase", f"{prefix}{s}Foot", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
+        ]
+    return bones
+
+
+def quadruped_rig(named: bool = True) -> list[BoneSpec]:
+    """A four-legged animal (a dog's layout: horizontal spine, four legs to the floor, neck and
+    head forward and up, a tail): what retargeting must refuse. ``named``: humanoid-looking names
+    (Hips, Spine, LeftUpLeg ...) that would fool a name-only check; else meaningless ones."""
+    def n(name: str, k: int) -> str:
+        return name if named else f"Bone.{k:03d}"
+
+    hip, shoulder = np.array([0.0, 0.35, 0.55]), np.array([0.0, -0.35, 0.58])
+    bones = [BoneSpec(n("Hips", 0), None, tuple(hip), tuple(hip + [0, -0.2, 0.01])),
+             BoneSpec(n("Spine", 1), n("Hips", 0), tuple(hip + [0, -0.2, 0.01]), tuple(hip + [0, -0.45, 0.02])),
+             BoneSpec(n("Chest", 2), n("Spine", 1), tuple(hip + [0, -0.45, 0.02]), tuple(shoulder)),
+             BoneSpec(n("Neck", 3), n("Chest", 2), tuple(shoulder), tuple(shoulder + [0, -0.15, 0.2])),
+             BoneSpec(n("Head", 4), n("Neck", 3), tuple(shoulder + [0, -0.15, 0.2]), tuple(shoulder + [0, -0.35, 0.22])),
+             BoneSpec(n("Tail", 5), n("Hips", 0), tuple(hip), tuple(hip + [0, 0.3, 0.1]))]
+    k = 6
+    for side, s in (("Left", 1.0), ("Right", -1.0)):
+        for root, parent, names in ((hip, "Hips", ("UpLeg", "Leg", "Foot")), (shoulder, "Chest", ("Arm", "ForeArm", "Hand"))):
+            top = root + [s * 0.1, 0, -0.02]
+            pts = [top, top + [0, 0.02, -0.25], top + [0, -0.02, -0.48], top + [0, -0.08, -0.53]]
+            prev = n(parent, 0 if parent == "Hips" else 2)
+            for a, (name, p0, p1) in enumerate(zip(names, pts, pts[1:], strict=False)):
+                bones.append(BoneSpec(n(side + name, k), prev, tuple(p0), tuple(p1)))
+                prev = n(side + name, k)
+                k += 1
+                del a
+    return bones

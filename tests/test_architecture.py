@@ -1,0 +1,153 @@
+"""The layers of docs/design.md ("Layers", "Platforms"), checked on the source: the import graph
+has no circle and no upward arrow, core never imports bpy, and nothing POSIX-only is imported
+when a module loads."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("core", "blender", "operators", "latenthuman_addon", "cli")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path
+    return out
+
+
+def _imports(name: str, path: Path) -> list[tuple[str, bool]]:
+    """(imported module of ours, at module level) for every import statement of a module."""
+    tree = ast.parse(path.read_text())
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    top_level = {id(n) for n in tree.body} | {id(n) for node in tree.body if isinstance(node, ast.If)
+                                              for n in node.body}
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".") if package else []
+                base = base[: len(base) - node.level + 1] if node.level > 1 else base
+                target = ".".join([*base, *([node.module] if node.module else [])])
+            elif node.module and node.module.startswith("latenthuman."):
+                target = node.module.removeprefix("latenthuman.")
+            else:
+                continue
+            targets = [target] + [f"{target}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            targets = [a.name.removeprefix("latenthuman.") for a in node.names if a.name.startswith("latenthuman.")]
+        else:
+            continue
+        found += [(t, id(node) in top_level) for t in targets]
+    return found
+
+
+MODULES = _modules()
+GRAPH = {name: [(t, top) for t, top in _imports(name, path) if t in MODULES and t != name]
+         for name, path in MODULES.items()}
+
+
+def _layer(module: str) -> int:
+    """Higher layers may import lower ones only (docs/design.md "Layers")."""
+    return {"core": 0, "blender": 1, "operators": 2, "cli": 2, "latenthuman_addon": 3}[module.split(".")[0]]
+
+
+def test_no_import_points_up_or_sideways():
+    bad = []
+    for name, targets in GRAPH.items():
+        for target, _ in targets:
+            pkg, tpkg = name.split(".")[0], target.split(".")[0]
+            if _layer(target) > _layer(name):
+                bad.append(f"{name} -> {target}")
+            if pkg == "operators" and tpkg == "operators" and target not in ("operators", "operators.common") \
+                    and name != "operators":
+                bad.append(f"{name} -> {target} (an operator importing another operator)")
+            if pkg == "cli" and tpkg in ("operators", "latenthuman_addon"):
+                bad.append(f"{name} -> {target} (the CLI reaches Blender through blender/, registering nothing)")
+    assert not bad, "\n".join(bad)
+
+
+def test_no_import_circle():
+    """Module-level imports form no cycle (a cycle breaks as soon as one module is imported first)."""
+    edges = {name: {t for t, top in targets if top} for name, targets in GRAPH.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(edges.get(node, ())):
+            # a package's __init__ imported for one of its submodules is not an edge back
+            if nxt == node.rpartition(".")[0] and nxt in edges:
+                continue
+            if state.get(nxt) == 1:
+                cycle = stack[stack.index(nxt):] + [nxt]
+                pytest.fail("import circle: " + " -> ".join(cycle))
+            if nxt not in state:
+                visit(nxt)
+        stack.pop()
+        state[node] = 2
+
+    for name in sorted(edges):
+        if name not in state:
+            visit(name)
+
+
+def _run(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT.parent, timeout=300)
+
+
+def test_every_core_module_imports_without_bpy():
+    core = sorted(n for n in MODULES if n.split(".")[0] == "core")
+    code = f"""
+import sys, importlib
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name == "bpy" or name.startswith("bpy.") or name == "mathutils":
+            raise ImportError("bpy is hidden: core must not need it")
+sys.meta_path.insert(0, Block())
+for m in {core!r}:
+    importlib.import_module("latenthuman." + m)
+print("ok", len({core!r}))
+"""
+    r = _run(code)
+    assert r.returncode == 0 and r.stdout.startswith("ok"), r.stderr[-2000:]
+
+
+def test_every_module_imports_with_posix_only_modules_hidden():
+    """As on Windows: resource, fcntl and termios do not exist; no module of ours may import them
+    when it loads (Blender's own modules may), and ``latenthuman --help`` works."""
+    code = f"""
+import sys, importlib
+HIDDEN = {{"resource", "fcntl", "termios"}}
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name not in HIDDEN:
+            return None
+        f = sys._getframe(1)
+        while f is not None and f.f_globals.get("__name__", "").startswith(("importlib", "_frozen_importlib")):
+            f = f.f_back
+        if f is not None and f.f_globals.get("__name__", "").startswith("latenthuman"):
+            raise ImportError(name + " is POSIX-only (hidden, as on Windows)")
+        return None
+for m in HIDDEN:
+    sys.modules.pop(m, None)
+sys.meta_path.insert(0, Block())
+for m in {sorted(MODULES)!r}:
+    importlib.import_module("latenthuman." + m)
+from latenthuman.cli import main
+try:
+    main(["--help"])
+except SystemExit as exc:
+    assert exc.code == 0, exc.code
+print("ok")
+"""
+    r = _run(code)
+    assert r.returncode == 0 and r.stdout.rstrip().endswith("ok"), (r.stdout[-1000:], r.stderr[-3000:])
