@@ -94,10 +94,13 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: i
     ok = np.isfinite(area) & (area > 0)
     if not ok.any():
         raise UserInputError("the mesh has no faces with an area")
-    faces = faces[ok]
-    s = sample_surface(verts, faces, np.zeros((len(verts), 1)), count, np.random.default_rng(seed))
+    # closed or not is a property of every face: a marching-cubes scan has a few zero-area faces, and
+    # leaving them out of the test opens holes in a watertight mesh (a closed skirt-and-floor scan
+    # then lost its free space and a leg wandered out of the skirt)
     mesh = trimesh.Trimesh(verts, faces, process=False)
     closed = bool(mesh.is_watertight) and bool(mesh.is_winding_consistent)
+    faces = faces[ok]
+    s = sample_surface(verts, faces, np.zeros((len(verts), 1)), count, np.random.default_rng(seed))
     normals = s["normals"]
     if closed and mesh.volume < 0:  # inward-facing winding: flip the sample normals
         normals = -normals
@@ -295,3 +298,4 @@ def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, 
     ok &= cKDTree(pts).query(cand)[0] > margin_m
     out = cand[ok]
     return out[rng.permutation(len(out))[:count]]
+

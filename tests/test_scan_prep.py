@@ -111,6 +111,16 @@ def test_mesh_scans_are_sampled_by_area_and_closedness_known(tmp_path):
     assert ((pts * nrm).sum(1) > 0).mean() > 0.99  # outward normals
     open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])
     assert not surface_samples(open_box.vertices, open_box.faces, 100)[2]
+    # marching cubes through grid points makes zero-area faces; the mesh is still closed (a
+    # skirt-and-floor scan once lost its free space this way and a leg left the skirt)
+    from skimage import measure
+
+    g = np.arange(-8.0, 9.0)
+    ball = np.linalg.norm(np.stack(np.meshgrid(g, g, g, indexing="ij")), axis=0) - 5.0
+    mv, mf, _, _ = measure.marching_cubes(ball, 0.0)
+    tri = mv[mf]
+    assert (np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) == 0).any()
+    assert surface_samples(mv * 0.02, mf, 1000)[2]
     box.export(tmp_path / "box.ply")
     scan = read_scan(tmp_path / "box.ply")
     assert scan.faces is not None and len(scan.faces) == 12
