@@ -38,7 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ..core.training.dataset import BuildConfig, build, ensure_writable_dir
+    from ..core.io.files import ensure_writable_dir
+    from ..core.training.dataset import BuildConfig, build
     from ..core.training.sdf_samples import SamplingConfig
     from .progress import bar
 

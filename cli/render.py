@@ -62,11 +62,11 @@ def _interpolations(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.io.codes import checkpoint_id, write_json
+    from ..core.io.codes import checkpoint_id
+    from ..core.io.files import ensure_writable_dir, write_json
     from ..core.model.bundle import ModelBundle
     from ..core.model.checkpoint import DEFAULT_CHECKPOINT
     from ..core.model.interpolation import interpolate, load_path_codes, parse_range, resolve_pose, step_parameters
-    from ..core.training.dataset import ensure_writable_dir
 
     jobs = _interpolations(args)
     out = Path(args.out)
@@ -169,7 +169,7 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     import matplotlib.image as mpimg
 
     from .. import __version__
-    from ..core.io.codes import file_sha256, write_json
+    from ..core.io.files import file_sha256, write_json
     from ..core.plots import contact_sheet
 
     records = {}

@@ -1,4 +1,4 @@
-"""Fit to Scan on scans that look like the ones people have (core.scan_sim.scene_scan): a long
+"""Fit to Scan on scans that look like the ones people have (core.evaluation.synthetic_scans.scene_scan): a long
 dress on a pedestal (closed mesh), a depth view in camera coordinates, a seated body on a chair,
 an FBX-style 0.01 scale. Each fit is measured against the body that is really inside."""
 

@@ -7,7 +7,7 @@ from latenthuman.core.model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 from latenthuman.core.retarget.gait import TYPICAL_T_POSE
 from scipy.spatial.transform import Rotation
 
-# A hand-made T-pose skeleton in the project frame (Z up, facing -Y, +X = body's left): core/gait.py's.
+# A hand-made T-pose skeleton in the project frame (Z up, facing -Y, +X = body's left): core/retarget/gait.py's.
 T_POSE = TYPICAL_T_POSE
 JOINTS = torch.tensor([T_POSE[n] for n in JOINT_NAMES], dtype=torch.float64).unsqueeze(0)
 

@@ -1,4 +1,4 @@
-"""Preparing real scans (core.scan_prep, core.shape_space): scale by human size, depth-sensor
+"""Preparing real scans (core.fitting.scan_prep, core.model.shape_space): scale by human size, depth-sensor
 clouds, floors and props, free space, plausibility. Fast and bpy-free."""
 
 import numpy as np

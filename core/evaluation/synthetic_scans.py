@@ -210,7 +210,7 @@ def dressed_scan(vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray, gar
                                            np.array([centre[0] + 0.25, y1 + 0.12, seat_z])))
     vol = field.reshape([len(a) for a in axes])
     mv, mf, _, _ = measure.marching_cubes(vol, 0.0, spacing=(voxel_m,) * 3)
-    return mv + lo, mf.astype(np.int64)  # scikit-image winds a negative-inside field outward (core.extract)
+    return mv + lo, mf.astype(np.int64)  # scikit-image winds a negative-inside field outward (core.model.extract)
 
 
 def depth_view(vertices: np.ndarray, faces: np.ndarray, rng: np.random.Generator, distance_m: float = 1.0,

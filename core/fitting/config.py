@@ -59,7 +59,7 @@ class FitConfig(OptimConfig):
     #: found), hybrid 3.2 mm
     pose_space: str = "hybrid"
     residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
-    #: "pca" (default): the shape code moves in the PCA space of the training codes (core.shape_space)
+    #: "pca" (default): the shape code moves in the PCA space of the training codes (core.model.shape_space)
     #: under a Gaussian prior and a Mahalanobis bound; "free": the 64-d code itself (the paper's L2 only)
     shape_space: str = "pca"
     shape_components: int = 32
@@ -71,7 +71,7 @@ class FitConfig(OptimConfig):
     #: redescending (Geman-McClure) loss; points inside the body push with 1 (Cauchy): the body
     #: settles inside loose clothes instead of swelling to fill them
     outside_weight: float = 1.0
-    #: free space (core.scan_prep.free_space_points: camera rays of a depth view, the outside of a
+    #: free space (core.fitting.scan_prep.free_space_points: camera rays of a depth view, the outside of a
     #: closed scan) where the body's SDF must be positive
     #: measured on upper-body depth views: weight 1 left 5.1 % of the observed points hidden by the body, 4 passes 5 %
     free_space_weight: float = 4.0
@@ -81,7 +81,7 @@ class FitConfig(OptimConfig):
     #: the body lean 34 degrees, 15 and 1 roll 20)
     upright_deg: float = 10.0
     upright_weight: float = 10.0
-    remove_supports: bool = True  #: find and ignore floors, pedestals, chairs (core.scan_prep.remove_supports)
+    remove_supports: bool = True  #: find and ignore floors, pedestals, chairs (core.fitting.scan_prep.remove_supports)
     viewpoint: str = "auto"  #: "auto" (a PCD VIEWPOINT or a sensor-space cloud), "none", or "x,y,z" in scan units
     seed: int = 0
     threads: int = 0

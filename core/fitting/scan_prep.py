@@ -304,7 +304,7 @@ def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, 
 
 def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig, faces: np.ndarray | None = None,
                  viewpoint: np.ndarray | None = None) -> PreparedScan:
-    """The fit's view of a scan (core.scan_prep): finite points, scaled to metres by human size,
+    """The fit's view of a scan (core.fitting.scan_prep): finite points, scaled to metres by human size,
     mesh scans sampled by area, the camera of a depth view, floors and props removed,
     subsampled to ``cfg.max_points``. ``faces`` (F, 3) when ``points`` are a mesh's vertices."""
     pts = np.asarray(points, dtype=np.float64)

@@ -19,7 +19,7 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     """Initial poses for bodies in arbitrary poses (FitConfig.pose_search; the paper starts every
     fit from the casual A-pose, section 4.4, which fails for a crouch or a raised leg).
 
-    Candidates: the casual A-pose, the key poses (seated, crouching: core.poses.key_poses) and
+    Candidates: the casual A-pose, the key poses (seated, crouching: core.model.poses.key_poses) and
     ``samples`` poses drawn from the pose prior (section 3.3),
     under every given root orientation, each translated so that its skeleton's volume centre sits
     on the cloud's centroid. Score (cheap: the mean skeleton's bone capsules, no network):

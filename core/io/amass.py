@@ -48,7 +48,7 @@ def write_amass(path, theta: np.ndarray, root: np.ndarray, fps: float, **extra: 
     and ``mocap_framerate``, plus ``extra`` arrays (a shape code, residuals), written atomically."""
     import torch
 
-    from .codes import write_npz
+    from .files import write_npz
     from .frames import project_pose_to_smpl, root_to_amass_trans
 
     theta = np.asarray(theta, dtype=np.float64)

@@ -8,15 +8,13 @@ T-pose joints (m, project frame), optional ``joint_latent`` (32,), ``theta`` (24
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UserInputError
+from .files import file_sha256, write_npz
 
 FORMAT = "latenthuman-codes/1"
 
@@ -60,28 +58,6 @@ def save_codes(path: str | Path, codes: BodyCodes, shape_dim: int = 64) -> None:
     write_npz(path, **arrays)
 
 
-def write_npz(path: str | Path, **arrays: np.ndarray) -> None:
-    """Write an .npz atomically: a ``.partial`` file renamed when complete, removed on failure,
-    so a failed write never leaves a file that looks complete."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".partial")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UserInputError(f"cannot write {path}: {exc.strerror}") from exc
-
-
-def write_json(path: str | Path, obj: dict) -> None:
-    """Write JSON atomically (a ``.partial`` file renamed when complete), as :func:`write_npz`."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
-
-
 def load_codes(path: str | Path, shape_dim: int = 64) -> BodyCodes:
     path = Path(path)
     if not path.is_file():
@@ -105,15 +81,6 @@ def load_codes(path: str | Path, shape_dim: int = 64) -> BodyCodes:
         return codes.validate(shape_dim)
     except UserInputError as exc:
         raise UserInputError(f"{path.name}: {exc}") from exc
-
-
-def file_sha256(path: str | Path) -> str:
-    """The SHA-256 of a file, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def checkpoint_id(path: str | Path) -> str:

@@ -16,7 +16,7 @@ import torch
 from ..errors import UserInputError
 
 FORMAT = "latenthuman-model/1"
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "latenthuman.safetensors"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "weights" / "latenthuman.safetensors"
 
 
 def save_checkpoint(path: str | Path, tensors: dict[str, torch.Tensor], header: dict) -> None:

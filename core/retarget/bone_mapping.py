@@ -400,7 +400,7 @@ PRESET_FORMAT = "latenthuman-bone-map/1"
 
 def save_preset(path, mapping: dict[str, str], rig: str = "") -> None:
     """A bone mapping as a small JSON preset (written whole or not at all)."""
-    from ..io.codes import write_json
+    from ..io.files import write_json
 
     _check_mapping(mapping)
     write_json(path, {"format": PRESET_FORMAT, "rig": rig, "mapping": {j: mapping[j] for j in JOINT_NAMES if j in mapping}})

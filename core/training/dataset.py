@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from ..errors import UserInputError
-from ..io.codes import write_json
+from ..io.files import ensure_writable_dir, write_json
 from ..model.poses import sample_procedural
 from ..progress import Progress, report
 from .anny import PHENOTYPES, AnnyRig
@@ -138,19 +138,6 @@ def build(
     elapsed = time.perf_counter() - t0
     manifest["_stats"] = {"made": made, "seconds": elapsed, "samples_per_s": made / elapsed if elapsed else 0.0}
     return manifest
-
-
-def ensure_writable_dir(path: str | Path) -> Path:
-    """Create ``path`` if needed and check that files can be written in it."""
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {out}: {exc.strerror}; choose another output folder") from exc
-    return out
 
 
 def open_dataset(path: str | Path) -> dict:

@@ -6,11 +6,10 @@ bad input. Prints one JSON line starting with RESULT."""
 import json
 import os
 import sys
-import tempfile
 import time
 
 import numpy as np
-from scenario_utils import refused, snapshot
+from scenario_utils import install_extension, refused, snapshot
 
 
 def heads(bpy, obj, frames):
@@ -62,21 +61,15 @@ def leg_length(aio, obj, mapping) -> float:
 
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
-    os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
-    import bpy
-
-    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
-    import importlib
-
-    pkg = "bl_ext.user_default.latenthuman"
-    bodies = importlib.import_module(pkg + ".blender.bodies")
-    aio = importlib.import_module(pkg + ".blender.armature_io")
-    rigs = importlib.import_module(pkg + ".core.retarget.synthetic_rigs")
-    mapping = importlib.import_module(pkg + ".core.retarget.bone_mapping")
-    poses = importlib.import_module(pkg + ".core.model.poses")
-    skeleton = importlib.import_module(pkg + ".core.model.skeleton")
-    retarget_ops = importlib.import_module(pkg + ".blender.retarget")
-    anim = importlib.import_module(pkg + ".blender.anim")
+    bpy, module = install_extension(zip_path)
+    bodies = module("blender.bodies")
+    aio = module("blender.armature_io")
+    rigs = module("core.retarget.synthetic_rigs")
+    mapping = module("core.retarget.bone_mapping")
+    poses = module("core.model.poses")
+    skeleton = module("core.model.skeleton")
+    retarget_ops = module("blender.retarget")
+    anim = module("blender.anim")
     out: dict = {}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -143,8 +136,8 @@ def main() -> None:
     # -- a tracked sequence retargeted: clouds of the body's own model at known poses ------------------
     import trimesh
 
-    core_extract = importlib.import_module(pkg + ".core.model.extract")
-    model_cache = importlib.import_module(pkg + ".blender.model_cache")
+    core_extract = module("core.model.extract")
+    model_cache = module("blender.model_cache")
     bundle = model_cache.get_bundle(bpy.context)
     codes = bodies.codes_of(actor)
     cloud_dir = os.path.join(work, "clouds")

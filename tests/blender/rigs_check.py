@@ -9,12 +9,11 @@ Prints one JSON line starting with RESULT."""
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from scenario_utils import refused, snapshot
+from scenario_utils import install_extension, refused, snapshot
 
 CHAINS = (("left_hip", "left_knee", "left_ankle", "left_foot"), ("right_hip", "right_knee", "right_ankle", "right_foot"),
           ("left_collar", "left_shoulder", "left_elbow", "left_wrist"),
@@ -95,18 +94,12 @@ def measure(bpy, core, source, smap, target, tmap, motion, frames):
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     shared = Path(sys.argv[3]) if len(sys.argv) > 3 else None
-    os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
-    import bpy
-
-    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
-    import importlib
-
-    pkg = "bl_ext.user_default.latenthuman"
-    gait = importlib.import_module(pkg + ".core.retarget.gait")
-    rigs = importlib.import_module(pkg + ".core.retarget.synthetic_rigs")
-    core = importlib.import_module(pkg + ".core.retarget.transfer")
-    aio = importlib.import_module(pkg + ".blender.armature_io")
-    ops = importlib.import_module(pkg + ".blender.retarget")
+    bpy, module = install_extension(zip_path)
+    gait = module("core.retarget.gait")
+    rigs = module("core.retarget.synthetic_rigs")
+    core = module("core.retarget.transfer")
+    aio = module("blender.armature_io")
+    ops = module("blender.retarget")
     out: dict = {"targets": {}}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene

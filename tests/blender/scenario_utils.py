@@ -5,6 +5,24 @@ import pathlib
 import subprocess
 import sys
 
+EXTENSION = "bl_ext.user_default.latenthuman"
+
+
+def install_extension(zip_path: str):
+    """Install and enable the extension zip in a fresh user folder of this bpy process: (bpy, a
+    function importing one of the extension's modules by its name inside the package, e.g.
+    ``"blender.bodies"``)."""
+    import importlib
+    import os
+    import tempfile
+
+    os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
+    import bpy
+
+    bpy.ops.extensions.package_install_files(filepath=os.path.abspath(zip_path), repo="user_default",
+                                             enable_on_install=True)
+    return bpy, lambda name: importlib.import_module(f"{EXTENSION}.{name}")
+
 
 def snapshot(bpy) -> dict:
     """The names of the data-blocks an operator could leave behind."""
