@@ -16,7 +16,7 @@ class Cancelled(LatentHumanError):
     """The progress callback asked to stop; nothing was written."""
 
 
-def report(progress: Progress | None, done: int, total: int, what: str = "") -> None:
+def notify(progress: Progress | None, done: int, total: int, what: str = "") -> None:
     """Tell ``progress`` (if any); raise :class:`Cancelled` when it asks to stop."""
     if progress is not None and progress(done, total, what):
         raise Cancelled(f"{what or 'work'} cancelled")

@@ -14,7 +14,7 @@ from ..blender.model_cache import get_bundle
 from ..core.errors import UserInputError
 from ..core.io.codes import BodyCodes, load_codes, save_codes
 from ..core.model.extract import ExtractConfig, extract
-from ..core.progress import report
+from ..core.progress import notify
 from .common import NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
 
 
@@ -162,7 +162,7 @@ class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
             for i, (f, theta, root) in enumerate(poses):
                 results.append((f, extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
                                            root.astype(np.float32), cfg=cfg)))
-                report(progress, i + 1, len(poses), f"frame {f}")
+                notify(progress, i + 1, len(poses), f"frame {f}")
             return results
 
         return work

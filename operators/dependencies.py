@@ -13,7 +13,7 @@ from bpy.props import StringProperty
 
 from ..core.dependencies import dependency_report, install_command, missing
 from ..core.errors import UserInputError
-from ..core.progress import Cancelled, report
+from ..core.progress import Cancelled, notify
 from .common import WorkerOperator, guarded
 
 
@@ -68,7 +68,7 @@ class LATENTHUMAN_OT_install_dependencies(WorkerOperator, bpy.types.Operator):
         n = max(1, len(reqs) if reqs else len(missing()))
 
         def work(progress):
-            report(progress, 2, 100, "starting pip")
+            notify(progress, 2, 100, "starting pip")
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             seen, tail = 0, []
             for line in proc.stdout:

@@ -24,7 +24,7 @@ from ..errors import UserInputError
 from ..model.bundle import ModelBundle
 from ..model.extract import ExtractConfig, extract
 from ..model.posed_sdf import BodyEvaluator
-from ..progress import Progress, report
+from ..progress import Progress, notify
 from ..training.anny import AnnyRig
 from ..training.dataset import load_all
 from ..training.identities import sample_identity
@@ -166,7 +166,7 @@ def evaluate(
         chamfers.append(c)
         fscores.append(fs)
         times.append(time.perf_counter() - t0)
-        report(progress, i + 1, len(eval_frames), "frames")
+        notify(progress, i + 1, len(eval_frames), "frames")
     return {"iou": float(np.mean(ious)), "chamfer_l1": float(np.mean(chamfers)), "fscore": float(np.mean(fscores)),
             "frames": len(eval_frames), "split": split, "baseline": baseline or "none",
             "seconds_per_frame": float(np.mean(times)),

@@ -26,7 +26,7 @@ from ..model.bundle import ModelBundle
 from ..model.poses import casual_apose
 from ..model.rotations import axis_angle_to_matrix
 from ..model.shape_space import plausibility
-from ..progress import Progress
+from ..progress import Progress, notify
 from .body import Body, data_loss, prior_loss
 from .config import FitConfig
 from .scan_prep import free_space_points, inliers, orientations, prepare_scan, robust_extent, up_candidates
@@ -92,7 +92,7 @@ def fit(
     def tick(stage: str) -> None:
         done[0] += 1
         if done[0] % 5 == 0:
-            report(progress, done[0], total, stage)
+            notify(progress, done[0], total, stage)
 
     def batch(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         i = torch.randint(len(pts), (min(cfg.batch_points, len(pts)),), generator=gen)

@@ -13,7 +13,7 @@ from ..errors import UserInputError
 from ..model.bundle import ModelBundle
 from ..model.poses import casual_apose
 from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from ..progress import Progress, report
+from ..progress import Progress, notify
 from .body import Body, capsule_radius, coverage, data_loss, prior_loss
 from .config import TrackConfig
 from .stages import run_stage
@@ -108,7 +108,7 @@ def track(
             thetas.append(body.theta().numpy().copy())
             roots.append(body.trans.detach().numpy().copy())
         residuals.append(float(blend.abs().mean()))
-        report(progress, fi + 1, len(frames), f"frame {fi + 1}/{len(frames)}")
+        notify(progress, fi + 1, len(frames), f"frame {fi + 1}/{len(frames)}")
     theta = np.stack(thetas)
     if cfg.smoothing > 0 and len(theta) > 2:
         theta = _smooth(theta, cfg.smoothing)

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from ..progress import report
+from ..progress import notify
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot6d_to_matrix
 from .skeleton import NUM_JOINTS
 
@@ -106,7 +106,7 @@ def _fit_vae(model: nn.Module, data: torch.Tensor, reconstruction, cfg: PriorCon
         loss.backward()
         opt.step()
         sched.step()
-        report(progress, step + 1, cfg.steps, f"loss={float(loss.detach()):.3g}")
+        notify(progress, step + 1, cfg.steps, f"loss={float(loss.detach()):.3g}")
     model.eval()
 
 

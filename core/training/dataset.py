@@ -32,7 +32,7 @@ import torch
 from ..errors import UserInputError
 from ..io.files import ensure_writable_dir, write_json
 from ..model.poses import sample_procedural
-from ..progress import Progress, report
+from ..progress import Progress, notify
 from .anny import PHENOTYPES, AnnyRig
 from .identities import sample_identity, test_identities, train_identities
 from .sdf_samples import SamplingConfig, sample_body
@@ -122,7 +122,7 @@ def build(
             )
             records.append(sup)
             made += 1
-            report(progress, finished + made, len(keys), "posed bodies")
+            notify(progress, finished + made, len(keys), "posed bodies")
         arrays = {k: np.stack([r[k] for r in records]) for k in records[0]}
         tmp = out / (name + ".partial")
         with open(tmp, "wb") as fh:

@@ -26,7 +26,7 @@ from ..errors import UserInputError
 from ..model.checkpoint import save_checkpoint
 from ..model.network import LatentHumanSDF, ModelConfig, bone_segments
 from ..model.skeleton import NUM_JOINTS
-from ..progress import Progress, report, terms_text
+from ..progress import Progress, notify, terms_text
 from .dataset import load_all
 from .losses import LossWeights, training_losses
 
@@ -325,7 +325,7 @@ class Trainer:
                     writer.writerow([self.step, f"{self.elapsed:.2f}", f"{cfg.lr * self.lr_factor():.3g}",
                                      *(f"{terms.get(k, 0.0):.6g}" for k in LOSS_NAMES)])
                     log.flush()
-                report(progress, self.step, cfg.steps,
+                notify(progress, self.step, cfg.steps,
                        terms_text({**terms, "step_s": time.perf_counter() - t0},
                                   ("total", "manifold", "normal", "sdf", "step_s")))
                 out_of_time = cfg.max_minutes and self.elapsed > 60 * cfg.max_minutes
