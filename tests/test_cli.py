@@ -65,3 +65,25 @@ def test_an_unexpected_failure_is_one_line_exit_3_and_writes_nothing(tmp_path, m
     log = err.rsplit(" in ", 1)[1]
     assert "Traceback" in open(log).read() and "broken" in open(log).read()
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]
+
+
+def test_progress_in_a_log_is_a_line_every_few_seconds(monkeypatch):
+    """Not a terminal (a log file, CI): plain lines at most every interval, and the last state at
+    the end - not thousands of carriage-return frames."""
+    import io
+
+    from latenthuman.cli import progress as progress_mod
+
+    clock = iter(float(t) for t in range(10_000))
+    monkeypatch.setattr(progress_mod.time, "monotonic", lambda: next(clock))
+    out = io.StringIO()
+    with progress_mod.LineProgress(1000, "fitting", "step", interval=100.0, file=out) as bar:
+        for _ in range(1000):
+            bar.update()
+            bar.set_postfix_str("stage=pose")
+    lines = out.getvalue().splitlines()
+    assert "\r" not in out.getvalue()
+    assert 5 <= len(lines) <= 25, lines  # about one per 100 clock ticks over ~2000 ticks, not 1000
+    assert lines[-1].startswith("fitting: 1000/1000 step (100 %)") and "stage=pose" in lines[-1]
+    monkeypatch.setattr(progress_mod.sys.stderr, "isatty", lambda: False)
+    assert isinstance(progress_mod.bar(3, "x"), progress_mod.LineProgress)  # what the commands get in a log
