@@ -13,13 +13,17 @@ class OptimConfig:
 
     batch_points: int = 1000  #: scan points per optimisation step
     lr: float = 0.03
-    #: every stage's learning rate decays geometrically from lr to lr * lr_final
+    #: every stage's (and tracked frame's) learning rate decays geometrically from lr to lr * lr_final:
+    #: a large step follows the motion, a small one settles in the noise (measured on tracking, direct,
+    #: learnt shape, 1000 points: constant lr 91.2 % IoU / 7.8 mm; decay to 0.1 x 94.6 % / 4.3 mm, same speed)
     lr_final: float = 0.1
     robust_scale_m: float = 0.015
     coarse_scale_m: float = 0.08  #: the robust scale starts here in every stage and shrinks to robust_scale_m
     pose_prior_weight: float = 2e-4
     #: "hybrid" (the pose prior's pose corrected per joint by small rotations), "latent" (the
-    #: paper's sections 4.4/4.5) or "direct" (6D per joint)
+    #: paper's sections 4.4/4.5) or "direct" (6D per joint). Fitting keeps hybrid, measured (bench fit,
+    #: 3 unseen bodies in arbitrary poses): latent 18.6 mm D_s2m (one body at 35 mm: the prior cannot
+    #: reach the pose the search found), hybrid 3.2 mm
     pose_space: str = "hybrid"
     residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     seed: int = 0
@@ -29,7 +33,6 @@ class OptimConfig:
 @dataclass
 class FitConfig(OptimConfig):
     max_points: int = 20_000  #: clouds are subsampled to this many points (bounded memory)
-    batch_points: int = 1000  #: points per optimisation step
     units: str = "auto"  #: "auto" (from the extent), "m", "cm" or "mm"
     up_axis: str = "auto"  #: "auto" or one of x, y, z, -x, -y, -z
     headings: int = 4  #: initial headings tried about the up axis
@@ -44,21 +47,9 @@ class FitConfig(OptimConfig):
     pose_steps: int = 120
     shape_steps: int = 100
     joint_steps: int = 150
-    lr: float = 0.03
-    #: the pose, shape and joint stages' learning rate decays geometrically to lr * lr_final
-    lr_final: float = 0.1
-    robust_scale_m: float = 0.015
-    coarse_scale_m: float = 0.08  #: the robust scale starts here in every stage and shrinks to robust_scale_m
     normal_weight: float = 0.02
-    pose_prior_weight: float = 2e-4
     shape_prior_weight: float = 1e-3
     joint_prior_weight: float = 1e-3
-    #: "hybrid" (default: the pose prior's pose corrected per joint by small rotations), "latent"
-    #: (the paper's section 4.4) or "direct" (6D). Measured (bench fit, 3 unseen bodies in arbitrary
-    #: poses): latent 18.6 mm D_s2m (one body at 35 mm: the prior cannot reach the pose the search
-    #: found), hybrid 3.2 mm
-    pose_space: str = "hybrid"
-    residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     #: "pca" (default): the shape code moves in the PCA space of the training codes (core.model.shape_space)
     #: under a Gaussian prior and a Mahalanobis bound; "free": the 64-d code itself (the paper's L2 only)
     shape_space: str = "pca"
@@ -83,8 +74,6 @@ class FitConfig(OptimConfig):
     upright_weight: float = 10.0
     remove_supports: bool = True  #: find and ignore floors, pedestals, chairs (core.fitting.scan_prep.remove_supports)
     viewpoint: str = "auto"  #: "auto" (a PCD VIEWPOINT or a sensor-space cloud), "none", or "x,y,z" in scan units
-    seed: int = 0
-    threads: int = 0
     poor_fit_m: float = 0.01  #: a median scan-to-body distance above this flags the fit as poor
     #: a depth view whose observed points the body hides (more than 1 cm in front of them) beyond this fraction is poor
     poor_occluded_fraction: float = 0.05
@@ -102,20 +91,12 @@ class TrackConfig(OptimConfig):
     first_frame_steps: int = 80
     batch_points: int = 600
     lr: float = 0.05  #: measured: 0.02 lags a 0.25 rad/frame knee bend by half; 0.1 overshoots
-    #: each frame's learning rate decays geometrically from lr to lr * lr_final over its steps: a large
-    #: step follows the motion, a small one settles in the noise (measured, direct, learnt shape,
-    #: 1000 points: constant lr 91.2 % IoU / 7.8 mm; decay to 0.1 x 94.6 % / 4.3 mm, same speed)
-    lr_final: float = 0.1
-    robust_scale_m: float = 0.015
-    coarse_scale_m: float = 0.08
-    pose_prior_weight: float = 2e-4
     #: "direct" (6D per joint, the default), "latent" (the paper's section 4.5) or "hybrid" (latent +
     #: per-joint residuals). Measured on 30 unseen frames, fitted shape: direct 93.8 % / 7.3 mm,
     #: hybrid 93.7 % / 7.6 mm, latent drifts from 92 % to 80 % as the motion leaves the pose prior's
     #: support (our VAE reconstructs held-out poses to 7-10 degrees) - the opposite of the paper's
     #: Table 4, whose prior was trained on AMASS
     pose_space: str = "direct"
-    residual_weight: float = 0.05  #: hybrid: the per-joint residual rotations' L2 weight
     smoothing: float = 0.0  #: optional temporal smoothing of theta (0 = none, the paper's setting)
     keep_optimizer: bool = True
     #: warm start: each frame starts from the previous one moved on by this fraction of the last
@@ -123,5 +104,3 @@ class TrackConfig(OptimConfig):
     extrapolate: float = 0.5
     #: weight of the bone-coverage term (coverage); 0 = the paper's one-sided loss only
     coverage_weight: float = 0.0
-    seed: int = 0
-    threads: int = 0
