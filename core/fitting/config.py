@@ -104,3 +104,10 @@ class TrackConfig(OptimConfig):
     extrapolate: float = 0.5
     #: weight of the bone-coverage term (coverage); 0 = the paper's one-sided loss only
     coverage_weight: float = 0.0
+    #: "gauss_newton" (Levenberg-Marquardt on the direct pose, core.fitting.gauss_newton) or "adam"
+    #: (steps_per_frame Adam steps, the paper's optimiser; always used for the latent and hybrid spaces)
+    solver: str = "gauss_newton"
+    gn_steps: int = 5  #: Gauss-Newton steps per frame
+    first_frame_gn_steps: int = 12
+    gn_points: int = 1000  #: points of a frame used by every Gauss-Newton step (a fixed subset)
+    gn_damping: float = 0.1  #: Levenberg-Marquardt: lambda times the diagonal of J^T W J

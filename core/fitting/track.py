@@ -16,7 +16,8 @@ from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..progress import Progress, notify
 from .body import Body, capsule_radius, coverage, data_loss, prior_loss
 from .config import TrackConfig
-from .stages import run_stage
+from .gauss_newton import gauss_newton_step
+from .stages import annealed_scale, run_stage
 
 
 @dataclass
@@ -72,6 +73,11 @@ def track(
     history: list[tuple[int, list[torch.Tensor]]] = []
     radius = capsule_radius(bundle)
     opt = None
+    # Gauss-Newton on the direct pose (gauss_newton.py); the latent and hybrid spaces and the
+    # coverage term go through Adam
+    gauss_newton = cfg.solver == "gauss_newton" and cfg.pose_space == "direct" and not cfg.coverage_weight
+    if cfg.solver not in ("gauss_newton", "adam"):
+        raise UserInputError(f"unknown solver {cfg.solver!r}; use gauss_newton or adam")
     for fi, frame in enumerate(frames):
         pts = None if frame is None else np.asarray(frame, dtype=np.float64)
         if pts is not None:
@@ -101,7 +107,14 @@ def track(
                 loss = loss + cfg.coverage_weight * coverage(bundle, body, fixed_joints, p_all[i], radius)
             return loss
 
-        run_stage(opt, steps, cfg.lr, cfg.lr_final, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss)
+        if gauss_newton:
+            n_gn = cfg.first_frame_gn_steps if steps == cfg.first_frame_steps else cfg.gn_steps
+            sel = torch.randperm(len(p_all), generator=g)[: cfg.gn_points]
+            for i in range(n_gn):
+                gauss_newton_step(bundle, body, p_all[sel], annealed_scale(i, n_gn, cfg.robust_scale_m,
+                                                                           cfg.coarse_scale_m), cfg.gn_damping)
+        else:
+            run_stage(opt, steps, cfg.lr, cfg.lr_final, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss)
         with torch.no_grad():
             history = (history + [(fi, [p_.detach().clone() for p_ in params])])[-2:]
             _, blend = data_loss(bundle, body, p_all[: cfg.batch_points * 4], None, cfg.robust_scale_m, 0.0)

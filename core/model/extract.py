@@ -112,14 +112,56 @@ def _cell_mask(values: torch.Tensor, threshold: float, every_corner: bool = Fals
     return near | (sgn_pos & sgn_neg)
 
 
-def _corners_of(cells: torch.Tensor) -> torch.Tensor:
-    """Boolean mask of the grid points touching any marked cell: shape = cells + 1."""
-    pts = torch.zeros([s + 1 for s in cells.shape], dtype=torch.bool)
-    for dx in (0, 1):
-        for dy in (0, 1):
-            for dz in (0, 1):
-                pts[dx : dx + cells.shape[0], dy : dy + cells.shape[1], dz : dz + cells.shape[2]] |= cells
-    return pts
+_OFFSETS = torch.tensor(list(np.ndindex(2, 2, 2)), dtype=torch.int64)  # (8, 3) a cell's corner offsets
+
+
+def _near_or_crossing(values: torch.Tensor, threshold: float) -> torch.Tensor:
+    """Dense (n-1)^3 cell mask: a sign change, or a corner with |value| < threshold (max pooling of
+    the 2x2x2 corners)."""
+    v = values[None, None]
+    pool = torch.nn.functional.max_pool3d
+    hi, lo = pool(v, 2, stride=1)[0, 0], -pool(-v, 2, stride=1)[0, 0]
+    nearest = -pool(-v.abs(), 2, stride=1)[0, 0]
+    return ((hi > 0) & (lo <= 0)) | (nearest < threshold)
+
+
+def _fine_cells(coarse_cells: torch.Tensor) -> torch.Tensor:
+    """(M, 3) cells of a grid -> (8M, 3) the cells of the grid twice as fine inside them."""
+    return (coarse_cells[:, None, :] * 2 + _OFFSETS[None]).reshape(-1, 3)
+
+
+def _ravel(idx: torch.Tensor, shape) -> torch.Tensor:
+    return (idx[..., 0] * shape[1] + idx[..., 1]) * shape[2] + idx[..., 2]
+
+
+def _unravel(lin: torch.Tensor, shape) -> torch.Tensor:
+    return torch.stack([lin // (shape[1] * shape[2]), (lin // shape[2]) % shape[1], lin % shape[2]], dim=1)
+
+
+def _corner_values(flat_values: torch.Tensor, cells: torch.Tensor, shape) -> torch.Tensor:
+    """(M, 3) cells -> (M, 8) the values at their corners."""
+    return flat_values[_ravel(cells[:, None, :] + _OFFSETS[None], shape)]
+
+
+def _crosses(corner_values: torch.Tensor) -> torch.Tensor:
+    return (corner_values > 0).any(1) & (corner_values <= 0).any(1)
+
+
+def _touching_cells(points: torch.Tensor, shape) -> torch.Tensor:
+    """(M, 3) grid points -> the cells that have one of them as a corner (unique, row-major)."""
+    cells = (points[:, None, :] - _OFFSETS[None]).reshape(-1, 3)
+    limit = torch.tensor([s - 1 for s in shape])
+    cells = cells[((cells >= 0) & (cells < limit)).all(1)]
+    return _unravel(torch.unique(_ravel(cells, shape)), shape)
+
+
+def _union(a: torch.Tensor, b: torch.Tensor, shape) -> torch.Tensor:
+    return _unravel(torch.unique(torch.cat([_ravel(a, shape), _ravel(b, shape)])), shape)
+
+
+def _corners(cells: torch.Tensor, shape) -> torch.Tensor:
+    """(M, 3) cells -> the sorted, unique linear indices of their corner points."""
+    return torch.unique(_ravel(cells[:, None, :] + _OFFSETS[None], shape).reshape(-1))
 
 
 def extract(
@@ -167,26 +209,42 @@ def extract(
     step = hc
     grow = cfg.narrow_band == "grow"
     band = cfg.band if cfg.band is not None else (0.5 if grow else 1.0)
+    final_cells = None  # the cells the finest level's surface crosses (None: no level, use the whole grid)
     for _ in range(levels):
         step /= 2
+        coarse = values
         values = torch.nn.functional.interpolate(
             values[None, None], size=[2 * s - 1 for s in values.shape], mode="trilinear", align_corners=True
         )[0, 0]
-        todo = _corners_of(_cell_mask(values, band * step * np.sqrt(3), every_corner=grow))
-        rows = torch.full(values.shape, -1, dtype=torch.int64)
+        shape = values.shape
+        flat_values = values.view(-1)
+        seed_threshold = band * step * np.sqrt(3)
+        # the narrow band is found among the fine cells inside coarse cells that cross the surface or
+        # have a corner within the threshold: trilinear upsampling keeps every other fine value between
+        # its coarse cell's corner values, so no other fine cell can be near or crossing
+        # (only these cells are looked at: the dense 256^3 masks were most of the extraction's time)
+        candidates = _fine_cells(_near_or_crossing(coarse, seed_threshold).nonzero())
+        corner_values = _corner_values(flat_values, candidates, shape)
+        near = (corner_values.abs().amax(1) if grow else corner_values.abs().amin(1)) < seed_threshold
+        crossing = candidates[_crosses(corner_values)]
+        seeds = candidates[near | _crosses(corner_values)]
+        todo = _corners(seeds, shape)
+        rows = torch.full(shape, -1, dtype=torch.int64)
+        flat_rows = rows.view(-1)
         # grid points shared with the level above keep what was evaluated there (upsampling
         # reproduces those values exactly; their part lists are supersets of what they would
         # inherit): no point is evaluated twice, as in Occupancy Networks' MISE
-        done = torch.zeros(values.shape, dtype=torch.bool)
+        done = torch.zeros(shape, dtype=torch.bool)
         done[::2, ::2, ::2] = rows_prev >= 0
+        flat_done = done.view(-1)
         shared = rows_prev[rows_prev >= 0]  # row-major on both grids: the same order
         rows[done] = torch.arange(len(shared))
-        level_parts, level_vals = [parts_prev[shared]], [vals_prev[shared]]
+        level_parts, level_vals, level_new = [parts_prev[shared]], [vals_prev[shared]], []
         while True:
-            new = todo & ~done
-            idx = new.nonzero()
-            if not len(idx):
+            new = todo[~flat_done[todo]]  # sorted linear indices: row-major, as the rows above
+            if not len(new):
                 break
+            idx = _unravel(new, shape)
             p = (idx.to(torch.float64) * step + torch.from_numpy(lo)).to(torch.float32)
             parts = None
             if cull:
@@ -199,28 +257,41 @@ def extract(
                     parts[missing] = torch.nn.functional.pad(near_parts, (0, parts.shape[1] - near_parts.shape[1]),
                                                              value=-1)
             new_vals, pp, pv = _evaluate(ev, model, p, parts)
-            values[new] = new_vals  # boolean indexing and nonzero() share the row-major order
-            rows[new] = torch.arange(len(idx)) + sum(len(x) for x in level_parts)
+            flat_values[new] = new_vals
+            flat_rows[new] = torch.arange(len(new)) + sum(len(x) for x in level_parts)
             level_parts.append(pp)
             level_vals.append(pv)
-            done |= new
+            level_new.append(idx)
+            flat_done[new] = True
             if not grow:
                 break
-            # every cell the evaluated values say the surface crosses gets all its corners evaluated
-            todo = _corners_of(_cell_mask(values, 0.0))
+            # every cell the evaluated values say the surface crosses gets all its corners evaluated:
+            # only cells touching the new points can have changed (and, the first time, the cells the
+            # upsampled values already had crossing)
+            check = _touching_cells(idx, shape) if len(level_new) > 1 else _union(crossing, _touching_cells(idx, shape), shape)
+            check = check[_crosses(_corner_values(flat_values, check, shape))]
+            todo = _corners(check, shape)
         if level_parts:
             width = max(x.shape[1] for x in level_parts)
             parts_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=-1) for x in level_parts])
             vals_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=float("inf"))
                                    for x in level_vals])
         rows_prev = rows
+        # the surface's cells at this level: crossing before (upsampled) or touching a new value
+        changed = [_touching_cells(x, shape) for x in level_new]
+        final_cells = _union(crossing, torch.cat(changed) if changed else crossing, shape)
+        final_cells = final_cells[_crosses(_corner_values(flat_values, final_cells, shape))]
     vol = values.numpy()
     if not (vol < 0).any() or not (vol > 0).any():
         raise UserInputError("the SDF has no zero crossing in the body's box (an empty or a full volume); "
                              "check the shape code and pose")
-    mask = _cell_mask(values, step * np.sqrt(3)).numpy()
-    mask_pts = np.zeros(vol.shape, dtype=bool)
-    mask_pts[:-1, :-1, :-1] = mask
+    # marching cubes makes faces only in cells with a sign change; scikit-image's mask is on grid
+    # points and wants every corner of such a cell marked
+    if final_cells is None:
+        final_cells = _cell_mask(values, 0.0).nonzero()
+    mask_pts = np.zeros(vol.size, dtype=bool)
+    mask_pts[_corners(final_cells, vol.shape).numpy()] = True
+    mask_pts = mask_pts.reshape(vol.shape)
     from skimage import measure
 
     try:

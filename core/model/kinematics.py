@@ -16,7 +16,9 @@ from dataclasses import dataclass
 import torch
 
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from .skeleton import NUM_JOINTS, PARENTS
+from .skeleton import DEPTH_LEVELS, NUM_JOINTS, PARENTS
+
+_LEVELS = [torch.tensor(level) for level in DEPTH_LEVELS]
 
 
 @dataclass(frozen=True)
@@ -57,15 +59,19 @@ def forward_kinematics(
     batch = canonical_joints.shape[0]
     if root is None:
         root = canonical_joints[:, 0]
-    glob_r: list[torch.Tensor] = [rotations[:, 0]]
-    glob_t: list[torch.Tensor] = [root]
-    for j in range(1, NUM_JOINTS):
-        p = PARENTS[j]
-        offset = canonical_joints[:, j] - canonical_joints[:, p]  # rest frames are axis aligned
-        glob_r.append(glob_r[p] @ rotations[:, j])
-        glob_t.append(glob_t[p] + (glob_r[p] @ offset.unsqueeze(-1)).squeeze(-1))
-    rot = torch.stack(glob_r, dim=1)  # (B, 24, 3, 3)
-    posed = torch.stack(glob_t, dim=1)  # (B, 24, 3)
+    parents = torch.tensor((0, *PARENTS[1:]), device=canonical_joints.device)
+    offsets = canonical_joints - canonical_joints[:, parents]  # rest frames are axis aligned
+    # composed one tree level at a time (skeleton.DEPTH_LEVELS): a level's joints depend only on
+    # the levels above, so each level is one batched product
+    first = torch.zeros(1, dtype=torch.long, device=parents.device)
+    rot = rotations.new_zeros(batch, NUM_JOINTS, 3, 3).index_copy(1, first, rotations[:, :1])
+    posed = canonical_joints.new_zeros(batch, NUM_JOINTS, 3).index_copy(1, first, root[:, None].to(canonical_joints))
+    for level in _LEVELS:
+        level = level.to(parents.device)
+        par = parents[level]
+        r_par = rot[:, par]
+        rot = rot.index_copy(1, level, r_par @ rotations[:, level])
+        posed = posed.index_copy(1, level, posed[:, par] + (r_par @ offsets[:, level, :, None]).squeeze(-1))
     # B_j = [R_j | p_j - R_j J_j]: a canonical point x maps to R_j (x - J_j) + p_j.
     trans = posed - (rot @ canonical_joints.unsqueeze(-1)).squeeze(-1)
     bones = torch.zeros(batch, NUM_JOINTS, 4, 4, dtype=rot.dtype, device=rot.device)

@@ -47,16 +47,14 @@ class ModelConfig:
 def bone_segments(joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Canonical bone segments (start, end), each (..., 24, 3): joint -> its tail child; leaves
     (head, hands, feet) extend along their parent bone by 60 % of its length."""
-    start = joints
-    tails = list(BONE_TAIL_CHILD)
-    end = torch.empty_like(joints)
-    for j, c in enumerate(tails):
-        if c >= 0:
-            end[..., j, :] = joints[..., c, :]
-        else:
-            p = PARENTS[j]
-            end[..., j, :] = joints[..., j, :] + 0.6 * (joints[..., j, :] - joints[..., p, :])
-    return start, end
+    tail = joints[..., _TAIL, :]
+    leaf_end = joints + 0.6 * (joints - joints[..., _PARENT, :])
+    return joints, torch.where(_IS_LEAF[:, None], leaf_end, tail)
+
+
+_TAIL = torch.tensor([max(c, 0) for c in BONE_TAIL_CHILD])
+_PARENT = torch.tensor([max(p, 0) for p in PARENTS])
+_IS_LEAF = torch.tensor([c < 0 for c in BONE_TAIL_CHILD])
 
 
 def _point_segment_distance(x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -110,11 +108,28 @@ class PartMLPs(nn.Module):
             self.g.append(nn.Parameter(w.norm(dim=1)))  # weight norm: W = g * V / ||V||
             self.b.append(nn.Parameter(bias))
         del pe_dims
+        self._cache: tuple | None = None  #: (parameter versions, normalised weights), see weights()
 
     def weight(self, layer: int, part: int | slice = slice(None)) -> torch.Tensor:
         """Weight-normalised W of one layer: (P, in, out) or (in, out) for one part."""
+        if part == slice(None):
+            return self.weights()[layer]
         v = self.v[layer][part]
         return v * (self.g[layer][part] / v.norm(dim=-2).clamp_min(1e-12)).unsqueeze(-2)
+
+    def weights(self) -> list[torch.Tensor]:
+        """Every layer's weight-normalised W (P, in, out). Fitting, tracking and extraction keep the
+        network fixed: then the normalisation is computed once and kept until a parameter changes
+        (their version counters; measured: recomputing it was a tenth of a tracking step). While
+        training (parameters that require gradients) it is recomputed on every call."""
+        params = [*self.v, *self.g]
+        frozen = not any(p.requires_grad for p in params) or not torch.is_grad_enabled()
+        key = tuple((id(p), p._version) for p in params)
+        if frozen and self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        ws = [v * (g / v.norm(dim=-2).clamp_min(1e-12)).unsqueeze(-2) for v, g in zip(self.v, self.g, strict=True)]
+        self._cache = (key, [w.detach() for w in ws]) if frozen else None
+        return ws
 
     def conditioning(self, cond_features: torch.Tensor, coord_dims: int) -> torch.Tensor:
         """First-layer contribution of the per-(body, part) constant inputs (pose feature and
@@ -123,14 +138,60 @@ class PartMLPs(nn.Module):
         return torch.einsum("bpc,pch->bph", cond_features, w) + self.b[0]
 
     def forward_part(self, part: int, enc: torch.Tensor, cond: torch.Tensor, coord_dims: int) -> torch.Tensor:
-        """enc (n, E) encoded coordinates, cond (n, H) first-layer conditioning -> (n,)."""
-        last = len(self.v) - 1
+        """One part's MLP on its own rows: enc (n, E) encoded coordinates, cond (n, H) first-layer
+        conditioning -> (n,). The reference :meth:`forward_grouped` is tested against."""
         h = enc @ self.weight(0, part)[:coord_dims] + cond
         for li in range(1, len(self.v)):
             h = nn.functional.softplus(h, beta=self.beta)
             h = h @ self.weight(li, part) + self.b[li][part]
-        del last
         return h[:, 0]
+
+    def forward_grouped(self, enc: torch.Tensor, groups: torch.Tensor, cond: torch.Tensor,
+                        coord_dims: int) -> torch.Tensor:
+        """Every row on its own group's MLP in one batched product per layer (a grouped GEMM).
+
+        enc (n, E) encoded coordinates; groups (n,) = body * P + part; cond (G, H) the first-layer
+        conditioning of every group (:meth:`conditioning`, flattened) -> (n,). Rows are laid out in
+        blocks of one group each (:func:`grouped_layout`), so a layer is one ``bmm`` of (blocks,
+        rows, in) by the blocks' gathered weights (blocks, in, out) instead of a Python loop over
+        the 24 parts (measured: the loop and its per-part weight normalisation were most of a
+        tracking step's time). Padding rows are computed and dropped."""
+        P = self.v[0].shape[0]
+        dest, block_group, block = grouped_layout(groups, cond.shape[0])
+        nb = len(block_group)
+        block_part = block_group % P
+        x = enc.new_zeros(nb * block, enc.shape[1]).index_copy(0, dest, enc).view(nb, block, -1)
+        h = torch.baddbmm(cond[block_group][:, None, :], x, self.weight(0)[:, :coord_dims][block_part])
+        for li in range(1, len(self.v)):
+            h = nn.functional.softplus(h, beta=self.beta)
+            h = torch.baddbmm(self.b[li][block_part][:, None, :], h, self.weight(li)[block_part])
+        return h.reshape(-1)[dest]
+
+
+def grouped_layout(groups: torch.Tensor, num_groups: int, block: int | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Blocks of rows of one group each, for :meth:`PartMLPs.forward_grouped`.
+
+    groups (n,) in [0, num_groups) -> (dest (n,): every row's slot in the flattened blocks,
+    block_group (NB,): each block's group, block: rows per block). The block size is the mean rows
+    per group over 2 (at least 16): at most one partly filled block per group, so padding costs at
+    most a third of the rows when groups are even and bounded when they are not (one group holding
+    most rows gets many full blocks)."""
+    n = len(groups)
+    counts = torch.bincount(groups, minlength=num_groups)
+    if block is None:
+        used = max(int((counts > 0).sum()), 1)
+        block = max(16, -(-n // (2 * used)))
+    nblocks = (counts + block - 1) // block
+    first_block = torch.cumsum(nblocks, 0) - nblocks
+    first_row = torch.cumsum(counts, 0) - counts
+    order = torch.argsort(groups, stable=True)
+    g_sorted = groups[order]
+    rank = torch.arange(n, device=groups.device) - first_row[g_sorted]
+    dest = torch.empty_like(order)
+    dest[order] = (first_block[g_sorted] + rank // block) * block + rank % block
+    block_group = torch.repeat_interleave(torch.arange(num_groups, device=groups.device), nblocks)
+    return dest, block_group, block
 
 
 class LatentHumanSDF(nn.Module):
@@ -180,6 +241,7 @@ class LatentHumanSDF(nn.Module):
         bone_transforms: torch.Tensor,
         pose_feat: torch.Tensor,
         need_grad: bool = False,
+        create_graph: bool = True,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Part SDFs of point-part pairs.
 
@@ -187,7 +249,8 @@ class LatentHumanSDF(nn.Module):
         the value is then +inf); shape_codes (B, 64); joints (B, 24, 3) canonical;
         bone_transforms (B, 24, 4, 4); pose_feat (B, 24, 32). Returns s (N, K) in metres and,
         with ``need_grad``, the spatial gradients (N, K, 3) in the posed frame, differentiable
-        (for the eikonal and normal losses).
+        (for the eikonal and normal losses; ``create_graph=False`` when only their values are
+        needed, as by the Gauss-Newton tracker).
         """
         n, k = parts.shape
         valid = parts >= 0
@@ -210,19 +273,12 @@ class LatentHumanSDF(nn.Module):
         cond_all = self.mlps.conditioning(
             torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, self.cfg.num_parts, -1)], dim=-1), enc.shape[1]
         )  # (B, 24, H)
-        cond = cond_all[bi, pi]
-        order = torch.argsort(pi, stable=True)
-        counts = torch.bincount(pi, minlength=self.cfg.num_parts).tolist()
-        idx_list, val_list, start_i = [], [], 0
-        for p, c in enumerate(counts):
-            if c:
-                idx = order[start_i : start_i + c]
-                idx_list.append(idx)
-                val_list.append(self.mlps.forward_part(p, enc[idx], cond[idx], enc.shape[1]))
-            start_i += c
-        flat = torch.zeros(len(pi), dtype=points.dtype, device=points.device)
-        flat = flat.index_put((torch.cat(idx_list),), torch.cat(val_list)) * self.cfg.coord_scale_m
-        grad_flat = torch.autograd.grad(flat.sum(), x, create_graph=True)[0] if need_grad else None
+        groups = bi * self.cfg.num_parts + pi
+        flat = self.mlps.forward_grouped(enc, groups, cond_all.reshape(-1, cond_all.shape[-1]), enc.shape[1])
+        flat = flat * self.cfg.coord_scale_m
+        grad_flat = torch.autograd.grad(flat.sum(), x, create_graph=create_graph)[0] if need_grad else None
+        if not create_graph:
+            flat = flat.detach()
         if all_valid:
             return flat.reshape(n, k), None if grad_flat is None else grad_flat.reshape(n, k, 3)
         sdf = torch.full((n, k), float("inf"), dtype=points.dtype, device=points.device)

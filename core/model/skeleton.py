@@ -63,3 +63,17 @@ BONE_TAIL_CHILD: tuple[int, ...] = tuple(
 )
 
 assert all(PARENTS[j] < j for j in range(1, NUM_JOINTS))
+
+
+def _depth_levels() -> tuple[tuple[int, ...], ...]:
+    depth = [0] * NUM_JOINTS
+    for j in range(1, NUM_JOINTS):
+        depth[j] = depth[PARENTS[j]] + 1
+    return tuple(tuple(j for j in range(NUM_JOINTS) if depth[j] == d) for d in range(1, max(depth) + 1))
+
+
+#: The non-root joints by depth in the tree (8 levels: the hands are 8 bones from the pelvis).
+#: Forward kinematics composes one level at a time, a batched product per level instead of one
+#: per joint.
+DEPTH_LEVELS: tuple[tuple[int, ...], ...] = _depth_levels()
+

@@ -1,0 +1,101 @@
+"""Gauss-Newton (Levenberg-Marquardt) steps on an articulated pose against the body SDF: the
+tracker's solver (paper section 4.5 optimises the same one-sided energy with Adam).
+
+The energy is the robust manifold term of :func:`.body.data_loss`: sum_i rho(s(x_i)) over the
+observed points x_i, with s the body SDF (Eq. 3). Each step linearises s in the pose, solved by
+iteratively reweighted least squares (the Cauchy / Geman-McClure weights of rho at the current
+residuals):
+
+- the body moves by a small rotation delta_j about every joint j (world frame, at the posed joint
+  p_j) and a translation delta_t: a point rigidly attached to part b moves by
+  sum_{j in chain(b)} delta_j x (x - p_j) + delta_t, so the SDF at a fixed observed point changes by
+  -grad f_b . that motion;
+- the SoftMin's gradient is exactly sum_b w_b grad f_b (Eq. 3), so with the per-part spatial
+  gradients n_b (one backward pass of the part MLPs) the Jacobian row of point i is
+  J_ij = -(x_i - p_j) x sum_{b below j} w_ib n_ib and J_it = -sum_b w_ib n_ib. The pose features'
+  dependence on the pose (Eq. 1's conditioning) is left out of J: it bends the surface, not where
+  a part is, and the energy is evaluated exactly at every step;
+- (J^T W J + lambda diag(J^T W J) + mu I) delta = -J^T W r, a 75 x 75 solve, then every local
+  rotation is updated as L_j <- G_p^T exp(delta_j) G_p L_j (G_p the parent's world rotation), the
+  root as R_0 <- exp(delta_0) R_0 and the root position by delta_t.
+
+Measured on tracking (docs/design.md, "Cost facts"): a few steps per frame reach what 30 Adam
+steps reached, each costing about one Adam step.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..model.bundle import ModelBundle
+from ..model.network import candidate_parts
+from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
+from ..model.skeleton import NUM_JOINTS, PARENTS
+from .body import Body, posed_state
+
+
+def _chain_matrix() -> torch.Tensor:
+    """(24, 24) A[b, j] = 1 where joint j is part b's joint or one of its ancestors."""
+    a = torch.zeros(NUM_JOINTS, NUM_JOINTS)
+    for b in range(NUM_JOINTS):
+        j = b
+        while j >= 0:
+            a[b, j] = 1.0
+            j = PARENTS[j]
+    return a
+
+
+_CHAIN = _chain_matrix()
+
+
+def robust_weights(r: torch.Tensor, scale: float, outside_weight: float = 1.0) -> torch.Tensor:
+    """IRLS weights of data_loss's robust terms at residuals r: Cauchy inside the body
+    (rho = log(1 + u), u = (r / scale)^2: weight 1 / (1 + u)), Geman-McClure outside
+    (rho = o u / (1 + u): weight o / (1 + u)^2)."""
+    u = (r / scale) ** 2
+    return torch.where(r > 0, outside_weight / (1 + u) ** 2, 1 / (1 + u))
+
+
+def linearise(bundle: ModelBundle, body: Body, pts: torch.Tensor):
+    """Residuals (N,) and Jacobian (N, 75) of the body SDF at ``pts`` in (delta_0..delta_23, delta_t)."""
+    model = bundle.sdf
+    with torch.no_grad():
+        joints, skel, feat, ps, pe = posed_state(bundle, body)
+        code = body.shape_code()[None]
+        parts = candidate_parts(pts, ps, pe, model.part_radius, model.cfg.candidates)
+    s, g = model.part_sdf(pts, torch.zeros(len(pts), dtype=torch.long), parts, code, joints[None],
+                          skel.bone_transforms, feat, need_grad=True, create_graph=False)
+    with torch.no_grad():
+        r, w = model.blend(s)
+        wn = w[..., None] * g  # (N, K, 3) weighted part gradients
+        per_part = torch.zeros(len(pts), NUM_JOINTS, 3).scatter_add_(1, parts[..., None].expand(-1, -1, 3), wn)
+        below = torch.einsum("nbc,bj->njc", per_part, _CHAIN)  # (N, 24, 3): sum over the parts each joint moves
+        d = pts[:, None, :] - skel.joints[0][None]  # (N, 24, 3)
+        jac = torch.cat([-torch.linalg.cross(d, below, dim=-1).reshape(len(pts), -1), -below[:, 0]], dim=1)
+    return r.detach(), jac, skel
+
+
+def gauss_newton_step(bundle: ModelBundle, body: Body, pts: torch.Tensor, scale: float, damping: float = 0.1,
+                      outside_weight: float = 1.0) -> float:
+    """One Levenberg-Marquardt step of the pose (rotations, orientation, root) of a "direct" body
+    at robust ``scale``; returns the weighted mean squared residual before the step."""
+    if body.pose_space != "direct":
+        raise ValueError("Gauss-Newton steps need the direct pose space")
+    r, jac, skel = linearise(bundle, body, pts)
+    w = robust_weights(r, scale, outside_weight)
+    jw = jac * w[:, None]
+    h = jw.T @ jac
+    rhs = -(jw.T @ r)
+    diag = torch.diagonal(h)
+    h = h + torch.diag(damping * diag + 1e-6 * float(diag.mean().clamp_min(1e-12)))
+    delta = torch.linalg.solve(h.double(), rhs.double()).float()
+    with torch.no_grad():
+        rot = axis_angle_to_matrix(delta[:-3].reshape(NUM_JOINTS, 3))  # world-frame increments
+        glob = skel.global_rotations[0]
+        parent_glob = glob[torch.tensor(PARENTS[1:])]
+        local = rot6d_to_matrix(body.rot6d)
+        local = parent_glob.transpose(-1, -2) @ rot[1:] @ parent_glob @ local
+        body.rot6d.copy_(matrix_to_rot6d(local))
+        body.orient.copy_(matrix_to_axis_angle(rot[0] @ axis_angle_to_matrix(body.orient)))
+        body.trans.add_(delta[-3:])
+    return float((w * r**2).mean())
