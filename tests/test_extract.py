@@ -119,3 +119,59 @@ def test_ours_matches_dense_every_part_at_128(shipped, body):
     dense = extract(shipped.sdf, shipped.mean_code, b.joints.float(), theta,
                     cfg=ExtractConfig(resolution=128, candidates=24, dense=True))
     assert mesh_chamfer_l1(ours.vertices, ours.faces, dense.vertices, dense.faces, count=50_000) <= 0.5e-3
+
+
+def test_sparse_narrow_band_helpers_match_dense_masks():
+    """The finer levels look only at cells near the coarse surface (extract's sparse band): the
+    helpers agree with dense references on random grids."""
+    from latenthuman.core.model import extract as ex
+
+    g = torch.Generator().manual_seed(0)
+    values = torch.randn(9, 7, 8, generator=g) * 0.3
+    th = 0.2
+    # dense reference: a sign change or any corner within th
+    corners = torch.stack([values[a:a + 8, b:b + 6, c:c + 7] for a, b, c in np.ndindex(2, 2, 2)])
+    want = ((corners > 0).any(0) & (corners <= 0).any(0)) | (corners.abs().amin(0) < th)
+    assert torch.equal(ex._near_or_crossing(values, th), want)
+    assert torch.equal(ex._near_or_crossing(values, 0.0), ex._cell_mask(values, 0.0))
+    cells = want.nonzero()
+    flat = values.reshape(-1)
+    cv = ex._corner_values(flat, cells, values.shape)
+    assert torch.equal(cv, corners.reshape(8, -1).T[ex._ravel(cells, (8, 6, 7))])
+    assert torch.equal(ex._crosses(cv), ((corners > 0).any(0) & (corners <= 0).any(0))[want])
+    pts = torch.tensor([[0, 0, 0], [3, 4, 5], [8, 6, 7]])
+    touching = ex._touching_cells(pts, values.shape)
+    dense = torch.zeros(8, 6, 7, dtype=torch.bool)
+    for p in pts.tolist():
+        for o in np.ndindex(2, 2, 2):
+            c = [p[i] - o[i] for i in range(3)]
+            if all(0 <= c[i] < dense.shape[i] for i in range(3)):
+                dense[tuple(c)] = True
+    assert torch.equal(touching, dense.nonzero())
+    pts_of = ex._unravel(ex._corners(touching, values.shape), values.shape)
+    assert len(pts_of) == len({tuple(x) for x in pts_of.tolist()}) and {(3, 4, 5)} <= {tuple(x) for x in pts_of.tolist()}
+    fine = ex._fine_cells(torch.tensor([[1, 2, 3]]))
+    assert sorted(map(tuple, fine.tolist())) == [(2 + a, 4 + b, 6 + c) for a, b, c in np.ndindex(2, 2, 2)]
+
+
+def test_every_crossing_cell_is_meshed(shipped, body):
+    """The marching-cubes mask marks every corner of every crossing cell: the mesh equals marching
+    cubes without a mask on the same grid values."""
+    from skimage import measure
+
+    b, theta = body
+    cfg = ExtractConfig(resolution=64, largest_component=False)
+    captured = {}
+    real = measure.marching_cubes
+
+    def spy(vol, **kw):
+        captured["vol"] = vol
+        return real(vol, **kw)
+
+    measure.marching_cubes = spy
+    try:
+        ours = extract(shipped.sdf, shipped.mean_code, b.joints, theta, cfg=cfg)
+    finally:
+        measure.marching_cubes = real
+    unmasked = real(captured["vol"], level=0.0)[0]
+    assert len(ours.vertices) == len(unmasked)

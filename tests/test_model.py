@@ -169,3 +169,57 @@ def test_checkpoint_errors_name_the_file(tmp_path):
         load_checkpoint(other)
     with pytest.raises(UserInputError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.safetensors")
+
+
+def test_grouped_part_mlps_match_the_per_part_loop():
+    """forward_grouped (one bmm per layer over blocks of one (body, part) group) gives every row
+    the value and input gradient of its own part's MLP, for uneven groups, several bodies and
+    groups with no rows."""
+    from latenthuman.core.model.network import grouped_layout
+
+    m = _random_model(3)
+    mlps = m.mlps
+    g = torch.Generator().manual_seed(0)
+    for n, bodies in ((7, 1), (2400, 1), (5000, 3)):
+        enc = torch.randn(n, 39, generator=g, requires_grad=True)
+        # uneven: part 0 holds half the rows, some groups none
+        groups = torch.where(torch.rand(n, generator=g) < 0.5, torch.zeros(n, dtype=torch.long),
+                             torch.randint(0, 24 * bodies, (n,), generator=g))
+        cond = torch.randn(24 * bodies, 64, generator=g)
+        out = mlps.forward_grouped(enc, groups, cond, 39)
+        ref = torch.zeros(n)
+        for grp in groups.unique().tolist():
+            rows = (groups == grp).nonzero()[:, 0]
+            ref = ref.index_put((rows,), mlps.forward_part(grp % 24, enc[rows], cond[grp].expand(len(rows), -1), 39))
+        assert torch.allclose(out, ref, atol=1e-5), float((out - ref).abs().max())
+        (go,) = torch.autograd.grad(out.sum(), enc)
+        (gr,) = torch.autograd.grad(ref.sum(), enc)
+        assert torch.allclose(go, gr, atol=1e-4)
+        dest, block_group, block = grouped_layout(groups, 24 * bodies)
+        assert len(dest.unique()) == n  # every row its own slot
+        assert (block_group[dest // block] == groups).all()  # in a block of its group
+
+
+def test_weight_normalisation_cache_follows_parameter_changes():
+    m = _random_model(4)
+    with torch.no_grad():
+        before = [w.clone() for w in m.mlps.weights()]
+        assert m.mlps.weights()[0] is m.mlps.weights()[0]  # frozen use: computed once
+        m.mlps.g[0].mul_(2.0)  # an in-place change bumps the version: recomputed
+        after = m.mlps.weights()
+    assert torch.allclose(after[0], 2 * before[0]) and torch.allclose(after[1], before[1])
+    # while training (parameters require gradients) the weights stay in the graph
+    w = m.mlps.weights()[1]
+    assert w.requires_grad and w.grad_fn is not None
+
+
+def test_bone_segments_of_leaves_extend_the_parent_bone():
+    from latenthuman.core.model.network import bone_segments
+    from latenthuman.core.model.skeleton import BONE_TAIL_CHILD, PARENTS
+
+    j = torch.randn(2, 24, 3, generator=torch.Generator().manual_seed(1))
+    start, end = bone_segments(j)
+    assert torch.equal(start, j)
+    for b, c in enumerate(BONE_TAIL_CHILD):
+        want = j[:, c] if c >= 0 else j[:, b] + 0.6 * (j[:, b] - j[:, PARENTS[b]])
+        assert torch.allclose(end[:, b], want)

@@ -44,6 +44,10 @@ class FitConfig(OptimConfig):
     search_steps: int = 30
     #: a searched pose replaces the (equally refined) aligned A-pose only if its loss is lower by this factor
     search_margin: float = 0.9
+    #: the search is skipped when this fraction of the scan points lies within search_skip_m of the
+    #: aligned A-pose's surface (the pose is already explained; 1.0: always search)
+    search_skip_fraction: float = 0.98
+    search_skip_m: float = 0.04
     pose_steps: int = 120
     shape_steps: int = 100
     joint_steps: int = 150

@@ -27,7 +27,7 @@ from ..model.poses import casual_apose
 from ..model.rotations import axis_angle_to_matrix
 from ..model.shape_space import plausibility
 from ..progress import Progress, notify
-from .body import Body, data_loss, prior_loss
+from .body import Body, body_sdf, data_loss, posed_state, prior_loss
 from .config import FitConfig
 from .scan_prep import free_space_points, inliers, orientations, prepare_scan, robust_extent, up_candidates
 from .search import pose_search
@@ -143,11 +143,20 @@ def fit(
     body = aligned = best[1]
     initial_pose = "A-pose"
     # the search places whole skeletons by the cloud's centroid: meaningless for a bust or an upper body
+    explained = 0.0
     if cfg.pose_search and not partial:
         search_gen = torch.Generator().manual_seed(cfg.seed + 7919)
         # a fair race: the aligned A-pose gets the same short pose refinement as each candidate
         best = (run(aligned, [*aligned.pose_params(), aligned.orient, aligned.trans], cfg.search_steps, "pose search",
                     gen=search_gen), aligned)
+        # a scan the aligned A-pose already explains (every part of the cloud near its surface) needs
+        # no search: measured, the search was 40 % of an A-pose fit's time
+        info["apose_explained"] = explained = _explained_fraction(bundle, aligned, pts, cfg.search_skip_m)
+    search = cfg.pose_search and not partial and explained < cfg.search_skip_fraction
+    if cfg.pose_search and not partial and not search:
+        initial_pose = "A-pose (explained: no search)"
+        total -= cfg.search_keep * cfg.search_steps
+    if search:
         # (1b) arbitrary poses: skeleton-level search over prior samples x orientations, then a
         # short SDF refinement of the best few; kept only if it beats the aligned A-pose
         orients = orientations(pts_np, cfg.up_axis, cfg.search_headings, prep.up_hint)
@@ -201,6 +210,15 @@ def fit(
     report["seconds"] = time.perf_counter() - t0
     result.report = report
     return result
+
+
+def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, within_m: float,
+                        count: int = 4000) -> float:
+    """The fraction of (up to ``count``) scan points within ``within_m`` of the body's surface."""
+    with torch.no_grad():
+        sel = pts[torch.linspace(0, len(pts) - 1, min(count, len(pts))).long()]
+        s, _, _ = body_sdf(bundle, body, posed_state(bundle, body), sel)
+    return float((s.abs() < within_m).float().mean())
 
 
 def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:

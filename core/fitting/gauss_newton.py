@@ -46,6 +46,7 @@ def _chain_matrix() -> torch.Tensor:
 
 
 _CHAIN = _chain_matrix()
+_PARENT_OF_CHILD = torch.tensor(PARENTS[1:])
 
 
 def robust_weights(r: torch.Tensor, scale: float, outside_weight: float = 1.0) -> torch.Tensor:
@@ -89,13 +90,19 @@ def gauss_newton_step(bundle: ModelBundle, body: Body, pts: torch.Tensor, scale:
     diag = torch.diagonal(h)
     h = h + torch.diag(damping * diag + 1e-6 * float(diag.mean().clamp_min(1e-12)))
     delta = torch.linalg.solve(h.double(), rhs.double()).float()
+    apply_increment(body, skel.global_rotations[0], delta)
+    return float((w * r**2).mean())
+
+
+def apply_increment(body: Body, global_rotations: torch.Tensor, delta: torch.Tensor) -> None:
+    """Move a "direct" body by ``delta`` (75,): world-frame rotation vectors about the 24 joints
+    and the root's translation (see the module's docstring); ``global_rotations`` (24, 3, 3) are
+    the joints' world rotations before the move."""
     with torch.no_grad():
-        rot = axis_angle_to_matrix(delta[:-3].reshape(NUM_JOINTS, 3))  # world-frame increments
-        glob = skel.global_rotations[0]
-        parent_glob = glob[torch.tensor(PARENTS[1:])]
+        rot = axis_angle_to_matrix(delta[:-3].reshape(NUM_JOINTS, 3))
+        parent_glob = global_rotations[_PARENT_OF_CHILD]
         local = rot6d_to_matrix(body.rot6d)
         local = parent_glob.transpose(-1, -2) @ rot[1:] @ parent_glob @ local
         body.rot6d.copy_(matrix_to_rot6d(local))
         body.orient.copy_(matrix_to_axis_angle(rot[0] @ axis_angle_to_matrix(body.orient)))
         body.trans.add_(delta[-3:])
-    return float((w * r**2).mean())

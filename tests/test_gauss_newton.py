@@ -1,0 +1,107 @@
+"""The Gauss-Newton pose solver of tracking: its Jacobian against finite differences of the
+body SDF, convergence from a perturbed pose, and the solver choice."""
+
+import numpy as np
+import pytest
+import torch
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.fitting.body import Body, body_sdf, posed_state
+from latenthuman.core.fitting.config import TrackConfig
+from latenthuman.core.fitting.gauss_newton import apply_increment, gauss_newton_step, linearise
+from latenthuman.core.model.extract import ExtractConfig, extract
+from latenthuman.core.model.kinematics import forward_kinematics
+from latenthuman.core.model.poses import casual_apose
+
+pytest.importorskip("anny")
+
+
+def _body(bundle, theta, root):
+    _, joint_prior = bundle.require_priors()
+    joints = bundle.mean_joints.float()
+    with torch.no_grad():
+        z_joint = joint_prior.encode(joints[None])[0][0]
+    body = Body(bundle, "direct", theta[0].numpy(), root, theta, bundle.mean_code, z_joint)
+    body.joints = lambda: joints  # type: ignore[method-assign]
+    return body
+
+
+def _surface(bundle, theta, root, n, seed):
+    mesh = extract(bundle.sdf, bundle.mean_code, bundle.mean_joints, theta, root, ExtractConfig(resolution=64))
+    rng = np.random.default_rng(seed)
+    return torch.from_numpy(mesh.vertices[rng.choice(len(mesh.vertices), n, replace=False)]).float()
+
+
+def _relative_error(change: torch.Tensor, predicted: torch.Tensor) -> float:
+    err = float((change - predicted).abs().median() / change.abs().median())
+    print("median relative error of the linear prediction", err)
+    return err
+
+
+def test_jacobian_predicts_the_sdf_change_of_a_small_pose_move(shipped):
+    theta = casual_apose().float()
+    root = np.array([0.0, 0.0, 1.0])
+    body = _body(shipped, theta, root)
+    pts = _surface(shipped, theta, root, 400, 0) + 0.01 * torch.randn(400, 3, generator=torch.Generator().manual_seed(1))
+    r0, jac, skel = linearise(shipped, body, pts)
+    assert jac.shape == (400, 75) and torch.isfinite(jac).all()
+    delta = 2e-3 * torch.randn(75, generator=torch.Generator().manual_seed(2))
+    apply_increment(body, skel.global_rotations[0], delta)
+    with torch.no_grad():
+        r1 = body_sdf(shipped, body, posed_state(shipped, body), pts)[0]
+    # what the linearisation leaves out: second order, the pose features' dependence on the pose, and
+    # the few points whose nearest capsules change (the culled SDF jumps there): medians
+    assert _relative_error(r1 - r0, jac @ delta) < 0.1
+    # a translation alone is exact to first order: the SDF at a point moves by -grad s . t
+    body2 = _body(shipped, theta, root)
+    r0, jac, skel = linearise(shipped, body2, pts)
+    t = torch.zeros(75)
+    t[-3:] = torch.tensor([1e-3, -2e-3, 1.5e-3])
+    apply_increment(body2, skel.global_rotations[0], t)
+    with torch.no_grad():
+        r1 = body_sdf(shipped, body2, posed_state(shipped, body2), pts)[0]
+    assert _relative_error(r1 - r0, jac @ t) < 0.03
+
+
+def test_gauss_newton_recovers_a_perturbed_pose(shipped):
+    truth = casual_apose().float()
+    truth[4] = torch.tensor([0.5, 0.0, 0.0])  # a bent left knee
+    truth[18] = torch.tensor([0.0, 0.0, -0.6])  # a bent left elbow
+    root = np.array([0.0, 0.0, 1.0])
+    pts = _surface(shipped, truth, root, 1000, 3)
+    start = truth.clone()
+    start[4] = torch.tensor([0.25, 0.0, 0.0])
+    start[18] = torch.tensor([0.0, 0.0, -0.3])
+    start[0] = start[0] + torch.tensor([0.0, 0.0, 0.1])
+    body = _body(shipped, start, root + np.array([0.03, -0.02, 0.0]))
+    joints = shipped.mean_joints.float()[None]
+
+    def error():
+        with torch.no_grad():
+            fk = forward_kinematics(body.theta()[None], joints, body.trans[None]).joints
+        want = forward_kinematics(truth[None], joints, torch.from_numpy(root).float()[None]).joints
+        return float((fk - want).norm(dim=-1).mean())
+
+    before = error()
+    for i in range(10):
+        gauss_newton_step(shipped, body, pts, 0.08 * (0.015 / 0.08) ** min(1.0, i / 6))
+    after = error()
+    assert before > 0.02 and after < 0.006, (before, after)
+
+
+def test_the_solver_is_chosen_and_checked(shipped):
+    from latenthuman.core.fitting.track import track
+
+    theta = casual_apose().float()
+    pts = _surface(shipped, theta, np.array([0.0, 0.0, 1.0]), 500, 4).numpy()
+    with pytest.raises(UserInputError, match="solver"):
+        track(shipped, [pts], shipped.mean_code.numpy(), shipped.mean_joints.numpy(), TrackConfig(solver="newton"))
+    body = _body(shipped, theta, np.zeros(3))
+    body.pose_space = "latent"
+    with pytest.raises(ValueError, match="direct"):
+        gauss_newton_step(shipped, body, torch.from_numpy(pts).float(), 0.015)
+    # the paper's optimiser stays available and tracks the same frames
+    for solver in ("adam", "gauss_newton"):
+        res = track(shipped, [pts, pts], shipped.mean_code.numpy(), shipped.mean_joints.numpy(),
+                    TrackConfig(solver=solver),
+                    init_theta=theta.numpy(), init_root=np.array([0.0, 0.0, 1.0]))
+        assert float(np.abs(res.residual_m).max()) < 0.005, (solver, res.residual_m)
