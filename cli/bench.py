@@ -51,7 +51,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--points", type=int, nargs="+", default=[4000, 2000, 1000, 500])
     t.add_argument("--json", dest="json_out")
     t.add_argument("--checkpoint")
-    t.add_argument("--steps-per-frame", type=int, help="optimisation steps per frame (default: TrackConfig's)")
+    t.add_argument("--solver", choices=("gauss_newton", "adam"), help="per-frame solver (default: TrackConfig's)")
+    t.add_argument("--gn-steps", type=int, help="Gauss-Newton steps per frame (default: TrackConfig's)")
+    t.add_argument("--steps-per-frame", type=int, help="Adam steps per frame (default: TrackConfig's)")
     t.add_argument("--extrapolate", type=float, help="constant-velocity warm start (default: TrackConfig's)")
     t.add_argument("--coverage", type=float, help="bone-coverage weight (default: TrackConfig's)")
     t.add_argument("--lr-final", type=float, help="per-frame learning-rate decay factor (default: TrackConfig's)")
@@ -353,6 +355,10 @@ def run_track(args: argparse.Namespace) -> int:
         tcfg = TrackConfig(pose_space=space)
         if args.steps_per_frame:
             tcfg.steps_per_frame = args.steps_per_frame
+        if args.solver:
+            tcfg.solver = args.solver
+        if args.gn_steps:
+            tcfg.gn_steps = args.gn_steps
         if args.extrapolate is not None:
             tcfg.extrapolate = args.extrapolate
         if args.coverage is not None:

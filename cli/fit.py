@@ -44,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="6D rotations per joint (default, measured best here), the pose-prior latent (the "
                         "paper's section 4.5) or the prior with per-joint corrections")
     t.add_argument("--smoothing", type=float, default=0.0, help="temporal smoothing 0..1 (default none)")
+    t.add_argument("--solver", choices=("gauss_newton", "adam"), default="gauss_newton",
+                   help="per-frame solver: Gauss-Newton on the direct pose (default) or Adam (the paper's; "
+                        "always used for the latent and hybrid pose spaces)")
     t.add_argument("--threads", type=int, default=0)
     t.set_defaults(func=run_track)
 
@@ -128,7 +131,8 @@ def run_track(args: argparse.Namespace) -> int:
             pbar.refresh()
 
         res = track(bundle, frames, codes.shape_code, codes.joints,
-                    TrackConfig(pose_space=args.pose_space, smoothing=args.smoothing, threads=args.threads),
+                    TrackConfig(pose_space=args.pose_space, smoothing=args.smoothing, threads=args.threads,
+                                solver=args.solver),
                     init_theta=codes.theta, init_root=codes.root, progress=progress)
     write_amass(args.out, res.theta, res.root, args.fps, residual_m=res.residual_m.astype(np.float32),
                 skipped=np.asarray(res.skipped, dtype=np.int32))

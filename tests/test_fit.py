@@ -49,6 +49,32 @@ def test_fit_a_casual_apose_scan_of_an_unseen_identity(shipped, unseen_body):
     assert not r["poor_fit"], r["poor_fit_reasons"]  # a good fit is not flagged
     assert r["plausible"] and r["d_m2s_median_m"] < 0.01, r  # and it is good from both sides
     assert res.residuals_m.shape == (1020,)
+    # the aligned A-pose explains this scan: no pose search (FitConfig.search_skip_fraction)
+    assert r["initial_pose"] == "A-pose (explained: no search)" and r["apose_explained"] >= 0.98, r
+
+
+def test_an_arbitrary_pose_is_not_explained_by_the_apose(shipped, unseen_body):
+    """The pose search is skipped only for scans the aligned A-pose explains: points of the same
+    person in an arbitrary pose are far from an A-pose body placed at the true root."""
+    from latenthuman.core.fitting.body import Body
+    from latenthuman.core.fitting.fit import _explained_fraction
+    from latenthuman.core.model.poses import casual_apose, sample_procedural
+
+    _, joint_prior = shipped.require_priors()
+    with torch.no_grad():
+        z_joint = joint_prior.encode(torch.as_tensor(unseen_body.joints, dtype=torch.float32)[None])[0][0]
+    apose = casual_apose().float()
+    root = [0.0, 0.0, 0.95]
+    body = Body(shipped, "hybrid", apose[0].numpy(), np.array(root), apose, shipped.mean_code, z_joint)
+    still, _, _ = _scan(unseen_body, casual_apose(), root, 1000, 5)
+    moved_theta = sample_procedural(1, np.random.default_rng([9, 0, 7]), 0.4)[0]
+    moved_theta[0] = casual_apose()[0]
+    moved, _, _ = _scan(unseen_body, moved_theta, root, 1000, 6)
+    explained_still = _explained_fraction(shipped, body, torch.from_numpy(still).float(), 0.04)
+    explained_moved = _explained_fraction(shipped, body, torch.from_numpy(moved).float(), 0.04)
+    # measured 0.947 (the mean shape, not yet aligned or fitted: the fit's aligned body reaches >= 0.98,
+    # test_fit_a_casual_apose_scan_of_an_unseen_identity) and 0.381
+    assert explained_moved < 0.6 < 0.9 < explained_still, (explained_still, explained_moved)
 
 
 def test_bad_clouds_are_refused(shipped):
@@ -142,7 +168,7 @@ def test_fit_an_arbitrary_pose_scan(shipped):
     held = held_out_body(AnnyRig(), test_identities(3)[1], 1, "any")
     pts, _ = simulate_scan(held.vertices, held.body.faces, FIT_CONDITIONS["any_pose"][1], held.rng)
     hybrid = fit(shipped, pts, None, FitConfig(seed=1))
-    assert hybrid.report["pose_space"] == "hybrid"
+    assert hybrid.report["pose_space"] == "hybrid" and hybrid.report["initial_pose"] == "searched pose"
     assert hybrid.report["d_s2m_m"] < 0.006, hybrid.report
     latent = fit(shipped, pts, None, FitConfig(seed=1, pose_space="latent"))
     assert latent.report["d_s2m_m"] > 2 * hybrid.report["d_s2m_m"], (latent.report, hybrid.report)

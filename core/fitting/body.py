@@ -59,6 +59,18 @@ class Body(torch.nn.Module):
             body = matrix_to_axis_angle(rot6d_to_matrix(self.rot6d))
         return torch.cat([self.orient[None], body], dim=0)
 
+    def rotations(self) -> torch.Tensor:
+        """(24, 3, 3) local rotation matrices of :meth:`theta`, without going through axis-angle
+        (what the forward kinematics of every optimisation step uses)."""
+        root = axis_angle_to_matrix(self.orient)[None]
+        if self.pose_space == "latent":
+            body = self.pose_prior.decode_matrices(self.z_pose[None])[0]
+        elif self.pose_space == "hybrid":
+            body = self.pose_prior.decode_matrices(self.z_pose[None])[0] @ axis_angle_to_matrix(self.residual)
+        else:
+            body = rot6d_to_matrix(self.rot6d)
+        return torch.cat([root, body], dim=0)
+
     def joints(self) -> torch.Tensor:
         return self.joint_prior.decode(self.z_joint[None])[0]
 
@@ -67,10 +79,10 @@ class Body(torch.nn.Module):
 
 
 def posed_state(bundle: ModelBundle, body: Body):
-    """(theta, joints, skeleton, pose features, posed capsule segments) of the body as it is now."""
+    """(joints, skeleton, pose features, posed capsule starts, ends) of the body as it is now."""
     model = bundle.sdf
-    theta, joints = body.theta(), body.joints()
-    skel, feat = model.pose(theta[None], joints[None], body.trans[None])
+    joints = body.joints()
+    skel, feat = model.pose(None, joints[None], body.trans[None], rotations=body.rotations()[None])
     with torch.no_grad():
         start, end = bone_segments(joints[None])
         rot, tr = skel.bone_transforms[0, :, :3, :3], skel.bone_transforms[0, :, :3, 3]

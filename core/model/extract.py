@@ -147,21 +147,29 @@ def _crosses(corner_values: torch.Tensor) -> torch.Tensor:
     return (corner_values > 0).any(1) & (corner_values <= 0).any(1)
 
 
+def _unique(lin: torch.Tensor, shape) -> torch.Tensor:
+    """Sorted unique linear indices into a grid of ``shape``: marked in a dense boolean grid, which
+    is faster than sorting for the millions of indices of a fine level."""
+    mark = torch.zeros(int(np.prod(shape)), dtype=torch.bool)
+    mark[lin] = True
+    return mark.nonzero()[:, 0]
+
+
 def _touching_cells(points: torch.Tensor, shape) -> torch.Tensor:
     """(M, 3) grid points -> the cells that have one of them as a corner (unique, row-major)."""
     cells = (points[:, None, :] - _OFFSETS[None]).reshape(-1, 3)
     limit = torch.tensor([s - 1 for s in shape])
     cells = cells[((cells >= 0) & (cells < limit)).all(1)]
-    return _unravel(torch.unique(_ravel(cells, shape)), shape)
+    return _unravel(_unique(_ravel(cells, shape), shape), shape)
 
 
 def _union(a: torch.Tensor, b: torch.Tensor, shape) -> torch.Tensor:
-    return _unravel(torch.unique(torch.cat([_ravel(a, shape), _ravel(b, shape)])), shape)
+    return _unravel(_unique(torch.cat([_ravel(a, shape), _ravel(b, shape)]), shape), shape)
 
 
 def _corners(cells: torch.Tensor, shape) -> torch.Tensor:
     """(M, 3) cells -> the sorted, unique linear indices of their corner points."""
-    return torch.unique(_ravel(cells[:, None, :] + _OFFSETS[None], shape).reshape(-1))
+    return _unique(_ravel(cells[:, None, :] + _OFFSETS[None], shape).reshape(-1), shape)
 
 
 def extract(
@@ -381,27 +389,34 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
     member = torch.zeros(m, num_parts + 1, dtype=torch.bool)
     seen = torch.zeros(m, dtype=torch.bool)
     shape = torch.tensor(rows_prev.shape)
+    # a sentinel row (no parts, infinite values) stands for parents that were not evaluated, so every
+    # step below works on all points at once
+    sentinel = len(parts_prev)
+    parts_ext = torch.cat([parts_prev, torch.full((1, parts_prev.shape[1]), -1, dtype=parts_prev.dtype)])
+    vals_ext = torch.cat([vals_prev, torch.full((1, vals_prev.shape[1]), float("inf"), dtype=vals_prev.dtype)])
+    flat_rows = rows_prev.reshape(-1)
     for off in np.ndindex(2, 2, 2):
         parent = torch.minimum((idx + torch.tensor(off)) // 2, shape - 1)
-        r = rows_prev[parent[:, 0], parent[:, 1], parent[:, 2]]
-        sel = (r >= 0).nonzero()[:, 0]
-        if not len(sel):
+        r = flat_rows[(parent[:, 0] * shape[1] + parent[:, 1]) * shape[2] + parent[:, 2]]
+        evaluated = r >= 0
+        if not bool(evaluated.any()):
             continue
-        pp, pv = parts_prev[r[sel]], vals_prev[r[sel]]
-        dist = ((parent[sel] * 2 - idx[sel]).double().norm(dim=1) * step).float()
+        r = torch.where(evaluated, r, torch.full_like(r, sentinel))
+        pp, pv = parts_ext[r], vals_ext[r]
+        dist = ((parent * 2 - idx).double().norm(dim=1) * step).float()
         slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
         finite = torch.isfinite(pv)
         # only evaluated values bound a part (an absent part was dropped at c with no slack left)
-        low = torch.full((len(sel), num_parts + 1), -float("inf")).scatter_(
+        low = torch.full((m, num_parts + 1), -float("inf")).scatter_(
             1, slot, torch.where(finite, pv - dist[:, None], torch.full_like(pv, -float("inf"))))
-        lower[sel] = torch.maximum(lower[sel], low)
+        torch.maximum(lower, low, out=lower)
         vmin, arg = pv.min(dim=1)
         up = vmin + dist
-        better = up < upper[sel]
-        upper[sel] = torch.where(better, up, upper[sel])
-        best[sel] = torch.where(better, pp.gather(1, arg[:, None])[:, 0], best[sel])
-        member[sel] |= torch.zeros(len(sel), num_parts + 1, dtype=torch.bool).scatter_(1, slot, finite)
-        seen[sel] = True
+        better = up < upper
+        upper = torch.where(better, up, upper)
+        best = torch.where(better, pp.gather(1, arg[:, None])[:, 0], best)
+        member |= torch.zeros(m, num_parts + 1, dtype=torch.bool).scatter_(1, slot, finite)
+        seen |= evaluated
     keep = member[:, :num_parts] & ~(lower[:, :num_parts] > upper[:, None] + margin)
     keep[seen.nonzero()[:, 0], best[seen]] = True
     width = max(int(keep.sum(1).max()), 1) if m else 1

@@ -295,9 +295,11 @@ class LatentHumanSDF(nn.Module):
         s = -torch.logsumexp(-lam * part_values, dim=-1) / lam
         return s, w
 
-    def pose(self, theta: torch.Tensor, joints: torch.Tensor, root: torch.Tensor | None = None):
-        """Forward kinematics plus the pose features of Eq. 1."""
-        skel = forward_kinematics(theta, joints, root)
+    def pose(self, theta: torch.Tensor | None, joints: torch.Tensor, root: torch.Tensor | None = None,
+             rotations: torch.Tensor | None = None):
+        """Forward kinematics plus the pose features of Eq. 1 (``rotations`` (B, 24, 3, 3): local
+        rotation matrices instead of theta)."""
+        skel = forward_kinematics(theta, joints, root, rotations=rotations)
         feat = self.pose_features(skel.bone_transforms, skel.joints[:, 0])
         return skel, feat
 
