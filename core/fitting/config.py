@@ -66,6 +66,12 @@ class FitConfig(OptimConfig):
     #: redescending (Geman-McClure) loss; points inside the body push with 1 (Cauchy): the body
     #: settles inside loose clothes instead of swelling to fill them
     outside_weight: float = 1.0
+    #: a scan with more than clothed_fraction of its points beyond clothed_m outside the body once the
+    #: pose is found counts as clothed: from then on outside points pull with outside_weight x this
+    #: (measured fractions: long coat 0.62, seated on a chair 0.12, pedestal 0.008)
+    clothed_outside_scale: float = 0.5
+    clothed_fraction: float = 0.25
+    clothed_m: float = 0.03
     #: free space (core.fitting.scan_prep.free_space_points: camera rays of a depth view, the outside of a
     #: closed scan) where the body's SDF must be positive
     #: measured on upper-body depth views: weight 1 left 5.1 % of the observed points hidden by the body, 4 passes 5 %

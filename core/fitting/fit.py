@@ -100,6 +100,8 @@ def fit(
                                                          generator=gen)]
         return pts[i], None if nrm is None else nrm[i], f
 
+    outside_weight = [cfg.outside_weight]  # lowered for a clothed scan once the pose is found (below)
+
     def run(body: Body, params: list, steps: int, stage: str, normals_on: bool = True,
             gen: torch.Generator | None = None, decay: float = 1.0) -> float:
         shape = {id(p) for p in body.shape_params()} if body.space is not None else set()
@@ -108,7 +110,7 @@ def fit(
         def step_loss(scale: float) -> torch.Tensor:
             p, n, f = batch(gen or g)
             loss, _ = data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight,
-                                cfg.outside_weight, f, cfg.free_space_weight)
+                                outside_weight[0], f, cfg.free_space_weight)
             return loss + prior_loss(body, cfg)
 
         return run_stage(torch.optim.Adam(groups, lr=cfg.lr), steps, cfg.lr, decay, cfg.robust_scale_m,
@@ -170,6 +172,13 @@ def fit(
         if best[1] is not aligned:
             initial_pose = "searched pose"
         body = best[1]
+    # a clothed scan (much of it well outside the posed body: a coat, a dress) pulls the body out
+    # less from here on, so the body settles inside the clothes (measured on the long coat: body
+    # inside 94.5 -> 97.7 %); bare scans keep the full pull (lowering it everywhere cost the seated
+    # body 9.3 -> 13.1 mm and the A-pose 1.9 -> 2.2 mm)
+    info["clothed_fraction"] = clothed = _outside_fraction(bundle, body, pts, cfg.clothed_m)
+    if clothed > cfg.clothed_fraction:
+        outside_weight[0] = cfg.outside_weight * cfg.clothed_outside_scale
     # (2) pose, (3) shape, (4) jointly
     run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose", decay=cfg.lr_final)
     run(body, [*body.shape_params(), body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final)
@@ -219,6 +228,14 @@ def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, with
         sel = pts[torch.linspace(0, len(pts) - 1, min(count, len(pts))).long()]
         s, _, _ = body_sdf(bundle, body, posed_state(bundle, body), sel)
     return float((s.abs() < within_m).float().mean())
+
+
+def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond_m: float, count: int = 4000) -> float:
+    """The fraction of (up to ``count``) scan points more than ``beyond_m`` outside the body."""
+    with torch.no_grad():
+        sel = pts[torch.linspace(0, len(pts) - 1, min(count, len(pts))).long()]
+        s, _, _ = body_sdf(bundle, body, posed_state(bundle, body), sel)
+    return float((s > beyond_m).float().mean())
 
 
 def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:
