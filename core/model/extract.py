@@ -11,7 +11,9 @@ looser rule (any corner near) stays available as the benchmark's baseline. Point
 evaluated keep their interpolated value, which lies far from the zero level, so only the sign
 matters there. scikit-image's marching cubes then runs on the masked narrow band only, and the
 per-vertex part weights are interpolated from the finest grid's evaluated corners (no second
-evaluation). Deterministic: no randomness anywhere.
+evaluation). Deterministic: no randomness anywhere. The band is kept sparse: a level looks only at
+the fine cells inside coarse cells near the surface (trilinear upsampling keeps every other cell
+away from it) and each growth step only at the cells touching the points just evaluated.
 
 Part culling is hierarchical: the coarsest grid evaluates each point on its K nearest parts (by
 capsule distance; points > ``far_m`` from every capsule on their nearest part only); a point of
