@@ -187,10 +187,15 @@ def test_grouped_part_mlps_match_the_per_part_loop():
                              torch.randint(0, 24 * bodies, (n,), generator=g))
         cond = torch.randn(24 * bodies, 64, generator=g)
         out = mlps.forward_grouped(enc, groups, cond, 39)
+        ws = mlps.weights()
         ref = torch.zeros(n)
-        for grp in groups.unique().tolist():
+        for grp in groups.unique().tolist():  # the reference: each group's own MLP on its own rows
             rows = (groups == grp).nonzero()[:, 0]
-            ref = ref.index_put((rows,), mlps.forward_part(grp % 24, enc[rows], cond[grp].expand(len(rows), -1), 39))
+            part = grp % 24
+            h = enc[rows] @ ws[0][part, :39] + cond[grp]
+            for li in range(1, len(ws)):
+                h = torch.nn.functional.softplus(h, beta=mlps.beta) @ ws[li][part] + mlps.b[li][part]
+            ref = ref.index_put((rows,), h[:, 0])
         assert torch.allclose(out, ref, atol=1e-5), float((out - ref).abs().max())
         (go,) = torch.autograd.grad(out.sum(), enc)
         (gr,) = torch.autograd.grad(ref.sum(), enc)

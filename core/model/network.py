@@ -110,13 +110,6 @@ class PartMLPs(nn.Module):
         del pe_dims
         self._cache: tuple | None = None  #: (parameter versions, normalised weights), see weights()
 
-    def weight(self, layer: int, part: int | slice = slice(None)) -> torch.Tensor:
-        """Weight-normalised W of one layer: (P, in, out) or (in, out) for one part."""
-        if part == slice(None):
-            return self.weights()[layer]
-        v = self.v[layer][part]
-        return v * (self.g[layer][part] / v.norm(dim=-2).clamp_min(1e-12)).unsqueeze(-2)
-
     def weights(self) -> list[torch.Tensor]:
         """Every layer's weight-normalised W (P, in, out). Fitting, tracking and extraction keep the
         network fixed: then the normalisation is computed once and kept until a parameter changes
@@ -134,17 +127,8 @@ class PartMLPs(nn.Module):
     def conditioning(self, cond_features: torch.Tensor, coord_dims: int) -> torch.Tensor:
         """First-layer contribution of the per-(body, part) constant inputs (pose feature and
         shape code), computed once per body instead of once per point: (B, P, C) -> (B, P, H)."""
-        w = self.weight(0)[:, coord_dims:, :]  # (P, C, H)
+        w = self.weights()[0][:, coord_dims:, :]  # (P, C, H)
         return torch.einsum("bpc,pch->bph", cond_features, w) + self.b[0]
-
-    def forward_part(self, part: int, enc: torch.Tensor, cond: torch.Tensor, coord_dims: int) -> torch.Tensor:
-        """One part's MLP on its own rows: enc (n, E) encoded coordinates, cond (n, H) first-layer
-        conditioning -> (n,). The reference :meth:`forward_grouped` is tested against."""
-        h = enc @ self.weight(0, part)[:coord_dims] + cond
-        for li in range(1, len(self.v)):
-            h = nn.functional.softplus(h, beta=self.beta)
-            h = h @ self.weight(li, part) + self.b[li][part]
-        return h[:, 0]
 
     def forward_grouped(self, enc: torch.Tensor, groups: torch.Tensor, cond: torch.Tensor,
                         coord_dims: int) -> torch.Tensor:
@@ -156,15 +140,16 @@ class PartMLPs(nn.Module):
         rows, in) by the blocks' gathered weights (blocks, in, out) instead of a Python loop over
         the 24 parts (measured: the loop and its per-part weight normalisation were most of a
         tracking step's time). Padding rows are computed and dropped."""
-        P = self.v[0].shape[0]
+        ws = self.weights()
+        P = ws[0].shape[0]
         dest, block_group, block = grouped_layout(groups, cond.shape[0])
         nb = len(block_group)
         block_part = block_group % P
         x = enc.new_zeros(nb * block, enc.shape[1]).index_copy(0, dest, enc).view(nb, block, -1)
-        h = torch.baddbmm(cond[block_group][:, None, :], x, self.weight(0)[:, :coord_dims][block_part])
-        for li in range(1, len(self.v)):
+        h = torch.baddbmm(cond[block_group][:, None, :], x, ws[0][:, :coord_dims][block_part])
+        for li in range(1, len(ws)):
             h = nn.functional.softplus(h, beta=self.beta)
-            h = torch.baddbmm(self.b[li][block_part][:, None, :], h, self.weight(li)[block_part])
+            h = torch.baddbmm(self.b[li][block_part][:, None, :], h, ws[li][block_part])
         return h.reshape(-1)[dest]
 
 
