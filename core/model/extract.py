@@ -236,8 +236,9 @@ def extract(
         candidates = _fine_cells(_near_or_crossing(coarse, seed_threshold).nonzero())
         corner_values = _corner_values(flat_values, candidates, shape)
         near = (corner_values.abs().amax(1) if grow else corner_values.abs().amin(1)) < seed_threshold
-        crossing = candidates[_crosses(corner_values)]
-        seeds = candidates[near | _crosses(corner_values)]
+        crosses = _crosses(corner_values)
+        crossing = candidates[crosses]
+        seeds = candidates[near | crosses]
         todo = _corners(seeds, shape)
         rows = torch.full(shape, -1, dtype=torch.int64)
         flat_rows = rows.view(-1)
@@ -249,7 +250,7 @@ def extract(
         flat_done = done.view(-1)
         shared = rows_prev[rows_prev >= 0]  # row-major on both grids: the same order
         rows[done] = torch.arange(len(shared))
-        level_parts, level_vals, level_new = [parts_prev[shared]], [vals_prev[shared]], []
+        level_parts, level_vals, touched = [parts_prev[shared]], [vals_prev[shared]], []
         while True:
             new = todo[~flat_done[todo]]  # sorted linear indices: row-major, as the rows above
             if not len(new):
@@ -271,14 +272,14 @@ def extract(
             flat_rows[new] = torch.arange(len(new)) + sum(len(x) for x in level_parts)
             level_parts.append(pp)
             level_vals.append(pv)
-            level_new.append(idx)
+            touched.append(_touching_cells(idx, shape))  # the only cells whose corners changed
             flat_done[new] = True
             if not grow:
                 break
             # every cell the evaluated values say the surface crosses gets all its corners evaluated:
             # only cells touching the new points can have changed (and, the first time, the cells the
             # upsampled values already had crossing)
-            check = _touching_cells(idx, shape) if len(level_new) > 1 else _union(crossing, _touching_cells(idx, shape), shape)
+            check = touched[-1] if len(touched) > 1 else _union(crossing, touched[-1], shape)
             check = check[_crosses(_corner_values(flat_values, check, shape))]
             todo = _corners(check, shape)
         if level_parts:
@@ -287,9 +288,9 @@ def extract(
             vals_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=float("inf"))
                                    for x in level_vals])
         rows_prev = rows
-        # the surface's cells at this level: crossing before (upsampled) or touching a new value
-        changed = [_touching_cells(x, shape) for x in level_new]
-        final_cells = _union(crossing, torch.cat(changed) if changed else crossing, shape)
+    if levels:
+        # the finest level's surface cells: crossing before (upsampled) or touching a new value
+        final_cells = _union(crossing, torch.cat(touched) if touched else crossing, shape)
         final_cells = final_cells[_crosses(_corner_values(flat_values, final_cells, shape))]
     vol = values.numpy()
     if not (vol < 0).any() or not (vol > 0).any():
