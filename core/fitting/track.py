@@ -94,7 +94,8 @@ def track(
             # one optimiser for the whole sequence: Adam's moments carry the motion's direction
             # from frame to frame (measured: twice the knee-bend tracking of a fresh one per frame)
             opt = torch.optim.Adam(params, lr=cfg.lr)
-        steps = cfg.first_frame_steps if not thetas or len(skipped) == fi else cfg.steps_per_frame
+        first = not thetas or len(skipped) == fi  # nothing tracked yet
+        steps = cfg.first_frame_steps if first else cfg.steps_per_frame
         if cfg.extrapolate and len(history) >= 2 and history[-1][0] == fi - 1 and history[-2][0] == fi - 2:
             with torch.no_grad():
                 for p_, a, b in zip(params, history[-2][1], history[-1][1], strict=True):
@@ -108,7 +109,7 @@ def track(
             return loss
 
         if gauss_newton:
-            n_gn = cfg.first_frame_gn_steps if steps == cfg.first_frame_steps else cfg.gn_steps
+            n_gn = cfg.first_frame_gn_steps if first else cfg.gn_steps
             sel = torch.randperm(len(p_all), generator=g)[: cfg.gn_points]
             for i in range(n_gn):
                 gauss_newton_step(bundle, body, p_all[sel], annealed_scale(i, n_gn, cfg.robust_scale_m,
