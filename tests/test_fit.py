@@ -53,20 +53,27 @@ def test_fit_a_casual_apose_scan_of_an_unseen_identity(shipped, unseen_body):
     assert r["initial_pose"] == "A-pose (explained: no search)" and r["apose_explained"] >= 0.98, r
 
 
-def test_a_garment_counts_as_clothed_and_a_bare_scan_does_not(shipped, unseen_body):
-    """FitConfig.clothed_*: the fraction of scan points well outside the body separates a scan in
-    loose clothes (here the body's own points pushed 6 cm out along their normals, as a coat) from
-    a bare one."""
+def _mean_apose_body(shipped, unseen_body, root):
+    """The mean shape in the casual A-pose at ``root``, with the person's skeleton."""
     from latenthuman.core.fitting.body import Body
-    from latenthuman.core.fitting.fit import _outside_fraction
     from latenthuman.core.model.poses import casual_apose
 
     _, joint_prior = shipped.require_priors()
     with torch.no_grad():
         z_joint = joint_prior.encode(torch.as_tensor(unseen_body.joints, dtype=torch.float32)[None])[0][0]
     apose = casual_apose().float()
+    return Body(shipped, "hybrid", apose[0].numpy(), np.array(root), apose, shipped.mean_code, z_joint)
+
+
+def test_a_garment_counts_as_clothed_and_a_bare_scan_does_not(shipped, unseen_body):
+    """FitConfig.clothed_*: the fraction of scan points well outside the body separates a scan in
+    loose clothes (here the body's own points pushed 6 cm out along their normals, as a coat) from
+    a bare one."""
+    from latenthuman.core.fitting.fit import _outside_fraction
+    from latenthuman.core.model.poses import casual_apose
+
     root = [0.0, 0.0, 0.95]
-    body = Body(shipped, "hybrid", apose[0].numpy(), np.array(root), apose, shipped.mean_code, z_joint)
+    body = _mean_apose_body(shipped, unseen_body, root)
     pts, normals, _ = _scan(unseen_body, casual_apose(), root, 1000, 7)
     cfg = FitConfig()
     bare = _outside_fraction(shipped, body, torch.from_numpy(pts).float(), cfg.clothed_m)
@@ -77,16 +84,11 @@ def test_a_garment_counts_as_clothed_and_a_bare_scan_does_not(shipped, unseen_bo
 def test_an_arbitrary_pose_is_not_explained_by_the_apose(shipped, unseen_body):
     """The pose search is skipped only for scans the aligned A-pose explains: points of the same
     person in an arbitrary pose are far from an A-pose body placed at the true root."""
-    from latenthuman.core.fitting.body import Body
     from latenthuman.core.fitting.fit import _explained_fraction
     from latenthuman.core.model.poses import casual_apose, sample_procedural
 
-    _, joint_prior = shipped.require_priors()
-    with torch.no_grad():
-        z_joint = joint_prior.encode(torch.as_tensor(unseen_body.joints, dtype=torch.float32)[None])[0][0]
-    apose = casual_apose().float()
     root = [0.0, 0.0, 0.95]
-    body = Body(shipped, "hybrid", apose[0].numpy(), np.array(root), apose, shipped.mean_code, z_joint)
+    body = _mean_apose_body(shipped, unseen_body, root)
     still, _, _ = _scan(unseen_body, casual_apose(), root, 1000, 5)
     moved_theta = sample_procedural(1, np.random.default_rng([9, 0, 7]), 0.4)[0]
     moved_theta[0] = casual_apose()[0]

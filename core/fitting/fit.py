@@ -221,21 +221,21 @@ def fit(
     return result
 
 
-def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, within_m: float,
-                        count: int = 4000) -> float:
-    """The fraction of (up to ``count``) scan points within ``within_m`` of the body's surface."""
+def _scan_sdf(bundle: ModelBundle, body: Body, pts: torch.Tensor, count: int = 4000) -> torch.Tensor:
+    """The body's SDF at (up to ``count``, evenly spread) scan points."""
     with torch.no_grad():
         sel = pts[torch.linspace(0, len(pts) - 1, min(count, len(pts))).long()]
-        s, _, _ = body_sdf(bundle, body, posed_state(bundle, body), sel)
-    return float((s.abs() < within_m).float().mean())
+        return body_sdf(bundle, body, posed_state(bundle, body), sel)[0]
 
 
-def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond_m: float, count: int = 4000) -> float:
-    """The fraction of (up to ``count``) scan points more than ``beyond_m`` outside the body."""
-    with torch.no_grad():
-        sel = pts[torch.linspace(0, len(pts) - 1, min(count, len(pts))).long()]
-        s, _, _ = body_sdf(bundle, body, posed_state(bundle, body), sel)
-    return float((s > beyond_m).float().mean())
+def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, within_m: float) -> float:
+    """The fraction of scan points within ``within_m`` of the body's surface."""
+    return float((_scan_sdf(bundle, body, pts).abs() < within_m).float().mean())
+
+
+def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond_m: float) -> float:
+    """The fraction of scan points more than ``beyond_m`` outside the body."""
+    return float((_scan_sdf(bundle, body, pts) > beyond_m).float().mean())
 
 
 def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:
