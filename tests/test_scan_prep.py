@@ -71,6 +71,54 @@ def test_floor_and_pedestal_are_removed_and_the_person_kept():
     assert len(report["planes"]) >= 4 and report["removed_points"] > 0.9 * (len(cloud) - n)
 
 
+def _cylinder(centre, radius, z0, z1, rng, per_m2=8000, caps=(True, True), holes=()):
+    """Points and outward normals on a closed vertical cylinder; a cap loses the discs ``holes``
+    ((x, y, r): where legs leave a coat's hem)."""
+    c = np.array(centre, float)
+    n_side = int(2 * np.pi * radius * (z1 - z0) * per_m2)
+    a = rng.uniform(0, 2 * np.pi, n_side)
+    d = np.c_[np.cos(a), np.sin(a), np.zeros(n_side)]
+    pts, nrm = [c + radius * d + np.c_[np.zeros((n_side, 2)), rng.uniform(z0, z1, n_side)]], [d]
+    for z, up, on in ((z0, -1.0, caps[0]), (z1, 1.0, caps[1])):
+        if not on:
+            continue
+        r = radius * np.sqrt(rng.random(int(np.pi * radius**2 * per_m2)))
+        a = rng.uniform(0, 2 * np.pi, len(r))
+        p = c + np.c_[r * np.cos(a), r * np.sin(a), np.full(len(r), z)]
+        for hx, hy, hr in holes:
+            p = p[np.hypot(p[:, 0] - hx, p[:, 1] - hy) > hr]
+        pts.append(p)
+        nrm.append(np.tile([0.0, 0.0, up], (len(p), 1)))
+    return np.concatenate(pts), np.concatenate(nrm)
+
+
+def test_a_garments_hem_is_not_a_support():
+    # a long coat (a closed cylinder to 35 cm above the feet) with the bare lower legs below its
+    # flat hem, on a floor slab: the hem is a large flat patch like the floor, but it faces
+    # down with the legs hanging from it; removing it as a support cut the legs off as strays
+    rng = np.random.default_rng(7)
+    coat, coat_n = _cylinder((0, 0, 0), 0.33, 0.35, 1.45, rng, caps=(True, False),
+                             holes=((-0.1, 0, 0.06), (0.1, 0, 0.06)))
+    legs = [_cylinder((x, 0, 0), 0.06, 0.0, 0.35, rng, caps=(True, False)) for x in (-0.1, 0.1)]
+    person = np.concatenate([coat, *(p for p, _ in legs)]) + [0, 0, 0.4]
+    person_n = np.concatenate([coat_n, *(n for _, n in legs)])
+    import trimesh
+
+    slab = trimesh.creation.box((2.0, 2.0, 0.05))
+    ped, face = trimesh.sample.sample_surface_even(slab, 40000, seed=7)
+    ped, ped_n = ped + [0, 0, 0.375], slab.face_normals[face]  # a floor slab, its top at the soles
+    cloud, normals = np.concatenate([person, ped]), np.concatenate([person_n, ped_n])
+    n_coat, n = len(coat), len(person)
+    keep, report = remove_supports(cloud, normals=normals)
+    assert report["garment_hems_kept"] == 1
+    shins = np.arange(n_coat, n)[cloud[n_coat:n, 2] > 0.42]  # the legs below the hem, above the soles
+    assert keep[shins].mean() > 0.99, keep[shins].mean()
+    assert keep[:n].mean() > 0.95 and keep[n:].mean() < 0.1, (keep[:n].mean(), keep[n:].mean())
+    # without normals the hem cannot be told from a prop's top: it goes, and the legs with it
+    keep, report = remove_supports(cloud)
+    assert keep[shins].mean() < 0.5 and report["garment_hems_kept"] == 0
+
+
 def test_a_person_alone_loses_nothing():
     person = _capsule_person(np.random.default_rng(2))
     keep, report = remove_supports(person)
