@@ -110,13 +110,17 @@ def test_a_garments_hem_is_not_a_support():
     cloud, normals = np.concatenate([person, ped]), np.concatenate([person_n, ped_n])
     n_coat, n = len(coat), len(person)
     keep, report = remove_supports(cloud, normals=normals)
-    assert report["garment_hems_kept"] == 1
-    shins = np.arange(n_coat, n)[cloud[n_coat:n, 2] > 0.42]  # the legs below the hem, above the soles
+    # the legs below the hem (at 0.75), above the soles; the hem's own points go
+    z = cloud[:, 2]
+    shins = np.arange(n_coat, n)[(z[n_coat:n] > 0.42) & (z[n_coat:n] < 0.73)]
+    hem = np.flatnonzero(np.abs(z[:n_coat] - 0.75) < 0.001)
+    assert report["garment_hems"] == 1 and len(hem) > 1000 and keep[hem].mean() < 0.05
     assert keep[shins].mean() > 0.99, keep[shins].mean()
-    assert keep[:n].mean() > 0.95 and keep[n:].mean() < 0.1, (keep[:n].mean(), keep[n:].mean())
+    body = np.setdiff1d(np.arange(n), hem)
+    assert keep[body].mean() > 0.97 and keep[n:].mean() < 0.1, (keep[body].mean(), keep[n:].mean())
     # without normals the hem cannot be told from a prop's top: it goes, and the legs with it
     keep, report = remove_supports(cloud)
-    assert keep[shins].mean() < 0.5 and report["garment_hems_kept"] == 0
+    assert keep[shins].mean() < 0.5 and report["garment_hems"] == 0
 
 
 def test_a_person_alone_loses_nothing():

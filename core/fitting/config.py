@@ -37,6 +37,9 @@ class FitConfig(OptimConfig):
     up_axis: str = "auto"  #: "auto" or one of x, y, z, -x, -y, -z
     headings: int = 4  #: initial headings tried about the up axis
     align_steps: int = 25
+    #: a partial scan (a bust) also refines the best body facing the other way for this many steps
+    #: with pose and shape free, and keeps the better (0: the best aligned body only)
+    partial_heading_steps: int = 60
     pose_search: bool = True  #: search prior poses for bodies that are not in an A-pose (pose_search())
     search_samples: int = 1024
     search_headings: int = 12

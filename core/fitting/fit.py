@@ -131,7 +131,7 @@ def fit(
     partial = float(robust_extent(pts_np).max()) < 1.1
     if partial:
         total += len(ups) * cfg.headings * cfg.align_steps
-    best = None
+    tried = []
     for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
         starts = [centroid]
         if partial:
@@ -139,9 +139,20 @@ def fit(
             starts.append(_head_at_top(bundle, pts_np, up, centroid))
         for start in starts:
             body = new_body(orient, start, apose)
-            loss = run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
-            if best is None or loss < best[0]:
-                best = (loss, body)
+            tried.append((run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False), body))
+    tried.sort(key=lambda t: t[0])
+    best = tried[0]
+    if partial and cfg.partial_heading_steps:
+        # a head seen alone is nearly the same from the front and the back: with the mean shape the
+        # two headings' losses differ by a few percent (measured on the real bust: 0.632 backwards,
+        # 0.694 facing the right way); with pose and shape free for a few steps the face decides.
+        # The best body of the opposite heading gets that refinement beside the best one
+        fwd = _forward(best[1])
+        other = next((t for t in tried[1:] if float(_forward(t[1]) @ fwd) < 0), None)
+        if other is not None:
+            total += 2 * cfg.partial_heading_steps
+            best = min(((run(b, [*b.pose_params(), b.orient, b.trans, *b.shape_params(), b.z_joint],
+                             cfg.partial_heading_steps, "align"), b) for _, b in (best, other)), key=lambda t: t[0])
     body = aligned = best[1]
     initial_pose = "A-pose"
     # the search places whole skeletons by the cloud's centroid: meaningless for a bust or an upper body
@@ -206,7 +217,13 @@ def fit(
         report.update(quality)
         report["up_axis"] = body_up(result.theta).round(3).tolist()
         reasons = []
-        if report["d_s2m_median_m"] > cfg.poor_fit_m:
+        # a closed scan of loose clothes stands off the body by construction (the scan's median is the
+        # coat's distance from the legs): there the tightest quarter of the scan (head, hands, arms)
+        # and the body's staying inside the clothes judge the fit
+        report["clothed"] = clothed = info["closed_scan"] and info.get("clothed_fraction", 0.0) > cfg.clothed_fraction
+        if clothed and report["d_s2m_p25_m"] > cfg.poor_fit_m:
+            reasons.append(f"the closest quarter of the clothed scan is {report['d_s2m_p25_m'] * 1000:.0f} mm from the body")
+        elif not clothed and report["d_s2m_median_m"] > cfg.poor_fit_m:
             reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
         if report.get("occluded_fraction", 0.0) > cfg.poor_occluded_fraction:
             reasons.append(f"the body hides {100 * report['occluded_fraction']:.0f} % of what the camera saw")
@@ -236,6 +253,12 @@ def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, with
 def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond_m: float) -> float:
     """The fraction of scan points more than ``beyond_m`` outside the body."""
     return float((_scan_sdf(bundle, body, pts) > beyond_m).float().mean())
+
+
+def _forward(body: Body) -> np.ndarray:
+    """The direction a body faces (its root rotation applied to the canonical front, -Y)."""
+    with torch.no_grad():
+        return axis_angle_to_matrix(body.orient.detach()).numpy() @ np.array([0.0, -1.0, 0.0])
 
 
 def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:

@@ -79,7 +79,7 @@ def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20
     finite = np.isfinite(vertices).all(1)
     residuals = point_to_mesh_distance(vertices[finite], mesh.vertices, mesh.faces)
     out = {"d_s2m_m": float(s2m.mean()), "d_s2m_median_m": float(np.median(s2m)),
-           "d_s2m_p90_m": float(np.quantile(s2m, 0.9))}
+           "d_s2m_p90_m": float(np.quantile(s2m, 0.9)), "d_s2m_p25_m": float(np.quantile(s2m, 0.25))}
     body = mesh.vertices.astype(np.float64)
     tree = cKDTree(person)
     ev = BodyEvaluator(bundle.sdf, result.shape_code, result.joints, result.theta, result.root)

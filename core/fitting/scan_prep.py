@@ -252,19 +252,28 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
     """Boolean mask of the person's points: large planes removed (floor, pedestal, chair, stool
     faces) with a margin, then every cluster smaller than ``keep_fraction`` of the largest and
     more than 10 cm from it (a prop's leftovers, a stray object). With oriented ``normals`` (a mesh
-    scan), the flat bottom of a garment with legs below it is kept (:func:`_hem`). Returns (mask, report)."""
+    scan), the flat bottom of a garment with legs below it is no support (:func:`_hem`): it joins the
+    legs to the person while the clusters are found, then its own points go. Returns (mask, report)."""
     planes = find_planes(points, seed=seed)
     hems = 0
     if normals is not None and planes:
         in_planes = np.zeros(len(points), dtype=bool)
         for pl in planes:
             in_planes[pl["inliers"]] = True
-        kept = [pl for pl in planes if not _hem(points, normals, pl, in_planes)]
-        hems, planes = len(planes) - len(kept), kept
+        hem = [_hem(points, normals, pl, in_planes) for pl in planes]
+        hem_planes = [pl for pl, h in zip(planes, hem, strict=True) if h]
+        hems, planes = len(hem_planes), [pl for pl, h in zip(planes, hem, strict=True) if not h]
+    else:
+        hem_planes = []
     keep = np.ones(len(points), dtype=bool)
     for pl in planes:
         # the plane itself, a finger's width thick: what touches it (soles, a seat) loses a few mm
         keep &= ~((np.abs(points @ pl["normal"] - pl["offset"]) < 0.012) & _near(points, points[pl["inliers"]], 0.02))
+    # a hem's own points are the garment's closing surface, not the body: they go too, but only
+    # after the clusters are found, through them the legs below stay joined to the person
+    hem_points = np.zeros(len(points), dtype=bool)
+    for pl in hem_planes:
+        hem_points[pl["inliers"]] = keep[pl["inliers"]]
     clusters = 0
     if keep.sum() >= 100:
         idx = np.flatnonzero(keep)
@@ -284,11 +293,12 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
                 big[c] = True
         clusters = int((~big).sum())
         keep[idx[~big[labels]]] = False
+    keep &= ~hem_points
     report = {"planes": [{"normal": pl["normal"].round(3).tolist(), "offset": round(float(pl["offset"]), 4),
                           "points": int(len(pl["inliers"])),
                           "extent_m": [round(e, 2) for e in pl["extent"]], "fill": round(pl["fill"], 2)}
                          for pl in planes],
-              "removed_points": int((~keep).sum()), "removed_clusters": clusters, "garment_hems_kept": hems}
+              "removed_points": int((~keep).sum()), "removed_clusters": clusters, "garment_hems": hems}
     return keep, report
 
 
