@@ -219,30 +219,28 @@ def cluster_labels(points: np.ndarray, radius: float) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _hem(points: np.ndarray, normals: np.ndarray, plane: dict, in_planes: np.ndarray) -> bool:
+def _hem(points: np.ndarray, normals: np.ndarray, plane: dict, others: np.ndarray, rest: np.ndarray) -> bool:
     """Whether a plane is the underside of the person's clothes rather than a prop: its outward side
     (the scan's normals there) faces away from the rest of the scan, and scan points hang just
     beyond it within its patch - the bottom of a coat, skirt or dress with the legs below it. A
     prop's underside (a floor slab's or pedestal's bottom) has nothing below it; a support's top
-    faces the person. Removing a hem as a support cut the legs below it off as a stray cluster."""
+    faces the person. Removing a hem as a support cut the legs below it off as a stray cluster.
+    ``others``: the points on no plane; ``rest``: their median."""
     from scipy.spatial import cKDTree
 
     inl = points[plane["inliers"]]
     n = plane["normal"] * np.sign(float(np.mean(normals[plane["inliers"]] @ plane["normal"])) or 1.0)
-    others = points[~in_planes]
-    if len(others) < 100:
-        return False
     centre = inl.mean(0)
-    to_rest = np.median(others, axis=0) - centre
+    to_rest = rest - centre
     # a hem has the rest of the scan straight behind it (within ~35 degrees); a floor, a pedestal's
     # top or a seat faces the person, and a prop's side face (a chair's front, legs before it) has it aside
     if float(to_rest @ -n) < 0.8 * float(np.linalg.norm(to_rest)):
         return False
     h = (others - centre) @ n
-    below = others[(h > 0.015) & (h < 0.06)]
-    if not len(below):
+    near = (h > 0.015) & (h < 0.06)
+    if not near.any():
         return False
-    foot = below - ((below - centre) @ n)[:, None] * n  # projected onto the plane
+    foot = others[near] - h[near, None] * n  # projected onto the plane
     under = cKDTree(inl).query(foot, distance_upper_bound=0.03)[0] < 0.03
     return int(under.sum()) >= max(30, int(0.01 * len(inl)))
 
@@ -255,16 +253,17 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
     scan), the flat bottom of a garment with legs below it is no support (:func:`_hem`): it joins the
     legs to the person while the clusters are found, then its own points go. Returns (mask, report)."""
     planes = find_planes(points, seed=seed)
-    hems = 0
+    hem_planes = []
     if normals is not None and planes:
         in_planes = np.zeros(len(points), dtype=bool)
         for pl in planes:
             in_planes[pl["inliers"]] = True
-        hem = [_hem(points, normals, pl, in_planes) for pl in planes]
-        hem_planes = [pl for pl, h in zip(planes, hem, strict=True) if h]
-        hems, planes = len(hem_planes), [pl for pl, h in zip(planes, hem, strict=True) if not h]
-    else:
-        hem_planes = []
+        others = points[~in_planes]
+        if len(others) >= 100:
+            rest = np.median(others, axis=0)
+            hem = [_hem(points, normals, pl, others, rest) for pl in planes]
+            hem_planes = [pl for pl, h in zip(planes, hem, strict=True) if h]
+            planes = [pl for pl, h in zip(planes, hem, strict=True) if not h]
     keep = np.ones(len(points), dtype=bool)
     for pl in planes:
         # the plane itself, a finger's width thick: what touches it (soles, a seat) loses a few mm
@@ -298,7 +297,7 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
                           "points": int(len(pl["inliers"])),
                           "extent_m": [round(e, 2) for e in pl["extent"]], "fill": round(pl["fill"], 2)}
                          for pl in planes],
-              "removed_points": int((~keep).sum()), "removed_clusters": clusters, "garment_hems": hems}
+              "removed_points": int((~keep).sum()), "removed_clusters": clusters, "garment_hems": len(hem_planes)}
     return keep, report
 
 
@@ -396,7 +395,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
             assert cam.shape == (3,)
         except (ValueError, AssertionError):
             raise UserInputError(f"viewpoint {cfg.viewpoint!r}: give auto, none or x,y,z") from None
-    removal = {"planes": [], "removed_points": 0, "removed_clusters": 0}
+    removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
         keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n)
         if keep.sum() < 100:
