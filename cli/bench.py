@@ -272,6 +272,8 @@ def run_fit(args: argparse.Namespace) -> int:
             row.update(seconds=res.report["seconds"], plausible=res.report["plausible"],
                        bone_asymmetry_pct=100 * res.report["bone_asymmetry"], poor_fit=res.report["poor_fit"],
                        occluded_pct=100 * res.report.get("occluded_fraction", 0.0), scale=res.scale_to_m)
+            if "outside_silhouette_fraction" in res.report:
+                row["outside_silhouette_pct"] = 100 * res.report["outside_silhouette_fraction"]
             rows.append(row)
             print(f"{name} identity {k}: " + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}"
                                                       for a, b in row.items()), flush=True)

@@ -95,6 +95,9 @@ def fit_text(r: dict) -> str:
                      f"{r['d_m2s_p90_m'] * 1000:.1f} mm (body vertices {where})")
     if "occluded_fraction" in r:
         lines.append(f"free space: the body hides {100 * r['occluded_fraction']:.1f} % of the observed points")
+    if "outside_silhouette_fraction" in r:
+        lines.append(f"silhouette: {100 * r['outside_silhouette_fraction']:.1f} % of the body the camera would see "
+                     "is where it saw no person")
     if "outside_fraction" in r:
         lines.append(f"free space: {100 * r['outside_fraction']:.1f} % of the body is outside the closed scan")
     lines.append(f"plausibility: shape at {r['shape_radius_relative']:.2f} x the training bodies' radius, bones "

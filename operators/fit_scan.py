@@ -107,6 +107,8 @@ def fit_summary(name: str, r: dict) -> str:
         parts.append(f"body to scan {r['d_m2s_median_m'] * 1000:.1f} mm")
     if "occluded_fraction" in r:
         parts.append(f"{100 * r['occluded_fraction']:.0f} % of the view hidden by the body")
+    if "outside_silhouette_fraction" in r:
+        parts.append(f"{100 * r['outside_silhouette_fraction']:.0f} % of the seen body outside the silhouette")
     if "outside_fraction" in r:
         parts.append(f"{100 * r['outside_fraction']:.0f} % of the body outside the scan")
     parts.append("plausible" if r["plausible"] else "NOT a plausible body")

@@ -50,8 +50,23 @@ def test_a_depth_view_in_camera_coordinates_fits_upright_behind_what_was_seen(sh
     up_err = np.degrees(np.arccos(np.clip(np.dot(r["up_axis"], scene.up), -1, 1)))
     assert up_err < 20, (up_err, r["up_axis"], scene.up)  # not upside down (the old fit was)
     assert r["occluded_fraction"] <= 0.05, r
+    # the true body itself has 4 % of its visible surface outside this view's silhouette (a hand the
+    # view's holes took away): the fit is judged by the report's own bar
+    assert r["outside_silhouette_fraction"] <= FitConfig().poor_silhouette_fraction, r
     assert r["d_s2m_median_m"] <= 0.01, r
     assert r["plausible"], r
+    # the same body 25 cm to the camera's left hides nothing the camera saw: the silhouette says it is wrong
+    import copy
+
+    from latenthuman.core.fitting.quality import fit_quality
+
+    moved = copy.deepcopy(res)
+    shift = np.array([-0.25, 0.0, 0.0])
+    moved.root = moved.root + shift
+    moved.mesh.vertices = moved.mesh.vertices + shift.astype(moved.mesh.vertices.dtype)
+    prep = prepare_scan(scene.vertices, None, FitConfig(seed=0))
+    quality, _ = fit_quality(shipped, moved, prep, scene.vertices)
+    assert quality["outside_silhouette_fraction"] > 0.3, quality
 
 
 def test_a_long_dress_on_a_pedestal_keeps_the_body_inside(shipped, person):

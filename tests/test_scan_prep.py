@@ -12,6 +12,7 @@ from latenthuman.core.fitting.scan_prep import (
     remove_supports,
     sensor_viewpoint,
     surface_samples,
+    view_silhouette,
 )
 from latenthuman.core.io.scans import read_scan, write_pcd
 
@@ -152,6 +153,46 @@ def test_free_space_of_a_view_lies_in_front_of_what_was_seen():
     # a scan from all sides without a closed surface gives none
     prep.viewpoint = None
     assert len(free_space_points(prep, 500, rng)) == 0
+
+
+def _front_view(rng: np.random.Generator) -> np.ndarray:
+    """The capsule person's camera-facing half seen from 1.2 m, in camera coordinates (x right, y
+    down, z forward), off the image centre (the person stands right of the optical axis), with
+    a hole in the chest and a bite out of the right arm's edge (patches a sensor misses)."""
+    body = _capsule_person(rng, 30_000)
+    front = body[body[:, 1] < 0.0]
+    cam = np.c_[front[:, 0] + 0.25, -(front[:, 2] - 1.3), front[:, 1] + 1.2]
+    hole = np.linalg.norm(cam[:, :2] - [0.25, 0.1], axis=1) < 0.06  # the chest, enclosed
+    bite = np.linalg.norm(cam[:, :2] - [0.25 + 0.35, 0.13], axis=1) < 0.04  # the arm's outer edge
+    return cam[~hole & ~bite]
+
+
+def test_a_views_silhouette_frees_the_rays_that_saw_no_person():
+    rng = np.random.default_rng(5)
+    seen = _front_view(rng)
+    sil = view_silhouette(seen, np.zeros(3), np.eye(3))
+    framed, empty = sil.classify(seen)
+    assert framed.mean() > 0.99 and not empty.any()  # what was seen is never free
+    # the hole in the chest and the bite out of the arm are the person's, not free space
+    patches = np.array([[0.25, 0.1, 1.05], [0.25 + 0.35, 0.13, 1.16]])
+    assert not sil.classify(patches)[1].any()
+    # beside the person, inside the frame, at any depth: free; left of the optical axis too (the
+    # frame is symmetric about it), though nothing was observed there
+    beside = np.array([[-0.35, -0.1, 1.1], [-0.35, -0.1, 1.9], [0.55, 0.3, 1.1]])  # left; far; between arm and trunk
+    beside[:, :2] *= beside[:, 2:] / 1.2
+    framed, empty = sil.classify(beside)
+    assert framed.all() and empty.all(), (framed, empty)
+    # beyond the frame (the observed extent mirrored about the axis: |u| <= 0.62) nothing is known
+    framed, empty = sil.classify(np.array([[0.9 * 1.2, 0.0, 1.2], [-0.9 * 1.2, 0.0, 1.2]]))
+    assert not framed.any() and not empty.any()
+    # free points sampled from it lie on empty rays, never near the person
+    from scipy.spatial import cKDTree
+
+    prep = PreparedScan(points=seen, all_points=seen, normals=None, scale_to_m=1.0, units="m",
+                        viewpoint=np.zeros(3), view_axes=np.eye(3), silhouette=sil)
+    free = free_space_points(prep, 1000, rng)
+    assert len(free) == 3000 and sil.classify(free[1000:])[1].all()
+    assert (cKDTree(seen).query(free[1000:])[0] > 0.03).all()
 
 
 def test_mesh_scans_are_sampled_by_area_and_closedness_known(tmp_path):

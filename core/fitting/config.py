@@ -87,11 +87,19 @@ class FitConfig(OptimConfig):
     upright_weight: float = 10.0
     remove_supports: bool = True  #: find and ignore floors, pedestals, chairs (core.fitting.scan_prep.remove_supports)
     viewpoint: str = "auto"  #: "auto" (a PCD VIEWPOINT or a sensor-space cloud), "none", or "x,y,z" in scan units
+    #: a depth view's rays outside the observed silhouette are free space too (scan_prep.ViewSilhouette),
+    #: the silhouette grown by this margin first (dark hair and clothes a sensor misses stay allowed)
+    silhouette: bool = True
+    silhouette_margin_m: float = 0.03
     poor_fit_m: float = 0.01  #: a median scan-to-body distance above this flags the fit as poor
     #: a depth view whose observed points the body hides (more than 1 cm in front of them) beyond this fraction is poor
     poor_occluded_fraction: float = 0.05
     #: a closed scan with more than this fraction of the body surface outside it (by 1 cm) is poor
     poor_outside_fraction: float = 0.05
+    #: a depth view with more than this fraction of the body's visible surface outside the observed silhouette
+    #: (grown by silhouette_margin_m) is poor; the benchmark's true third-view body itself has 5 % there (the
+    #: sensor's shadow beside a depth edge hides its far hand), fitted bodies 0-3 %, wrong ones 13-35 %
+    poor_silhouette_fraction: float = 0.10
     mesh_resolution: int = 128
 
 

@@ -142,6 +142,7 @@ def fit(
             tried.append((run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False), body))
     tried.sort(key=lambda t: t[0])
     best = tried[0]
+
     if partial and cfg.partial_heading_steps:
         # a head seen alone is nearly the same from the front and the back: with the mean shape the
         # two headings' losses differ by a few percent (measured on the real bust: 0.632 backwards,
@@ -227,6 +228,9 @@ def fit(
             reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
         if report.get("occluded_fraction", 0.0) > cfg.poor_occluded_fraction:
             reasons.append(f"the body hides {100 * report['occluded_fraction']:.0f} % of what the camera saw")
+        if report.get("outside_silhouette_fraction", 0.0) > cfg.poor_silhouette_fraction:
+            reasons.append(f"{100 * report['outside_silhouette_fraction']:.0f} % of the body the camera would see "
+                           "is where it saw no person")
         if report.get("outside_fraction", 0.0) > cfg.poor_outside_fraction:
             reasons.append(f"{100 * report['outside_fraction']:.0f} % of the body is outside the scan")
         if not report["plausible"]:

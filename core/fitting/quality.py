@@ -11,7 +11,9 @@ scan. The report therefore measures both directions:
   depth view the body vertices the camera would see (facing it, not hidden by the body itself,
   inside the observed field of view);
 * **free space**: for a depth view, the fraction of observed points the body hides (the camera's
-  ray enters the body more than 1 cm before the point); for a closed scan, the fraction of body
+  ray enters the body more than 1 cm before the point) and the fraction of the body the camera
+  would see where it saw no person (outside the observed silhouette grown by 3 cm, inside the
+  image frame: a body beside the observed points); for a closed scan, the fraction of body
   vertices outside it by more than 1 cm (a body must lie inside its clothes).
 """
 
@@ -98,6 +100,14 @@ def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20
         cand = cand[rng.permutation(len(cand))[:2000]]
         visible = cand[~_ray_blocked(ev, cam, body[cand], stop_m=0.015)] if len(cand) else cand
         covered = visible
+        if prep.silhouette is not None:
+            # the other side of free space: body the camera would see where it saw no person
+            framed, empty = prep.silhouette.classify(body)
+            seen = np.flatnonzero(facing & framed)
+            seen = seen[rng.permutation(len(seen))[:2000]]
+            if len(seen):
+                seen = seen[~_ray_blocked(ev, cam, body[seen], stop_m=0.015)]
+            out["outside_silhouette_fraction"] = float(empty[seen].mean()) if len(seen) else 0.0
     else:
         axis = body_up(result.theta)
         h_scan, h_body = person @ axis, body @ axis

@@ -20,6 +20,10 @@ deterministic, does the steps before the optimisation:
 * **Free space** (:func:`free_space_points`): points known to be outside the person - along the
   camera rays in front of the observed points, or outside a closed scan - where the body's
   SDF must be positive: it keeps the body inside loose clothing and behind what the camera saw.
+* **A view's silhouette** (:class:`ViewSilhouette`): where the camera looked and saw no person,
+  nothing of the body may be: the rays through the image outside the observed silhouette are free
+  too. Without it a body beside the observed points (a person seen from the side, fitted facing
+  the camera) hides none of them and reads as a good fit.
 """
 
 from __future__ import annotations
@@ -50,6 +54,120 @@ class PreparedScan:
     up_hint: np.ndarray | None = None  #: a default up from the data (the camera's up)
     closed_mesh: tuple[np.ndarray, np.ndarray] | None = None  #: (vertices in metres, faces) of a closed scan
     info: dict = field(default_factory=dict)
+    #: a depth view's camera axes in the scan's frame, rows right, down, forward (the optical axis):
+    #: known for sensor-space clouds and a PCD VIEWPOINT; None for a bare viewpoint x,y,z
+    view_axes: np.ndarray | None = None
+    silhouette: ViewSilhouette | None = None  #: a depth view's observed silhouette (set by prepare_scan)
+
+
+@dataclass
+class ViewSilhouette:
+    """Where a depth camera saw the person: the observed points projected through the camera
+    (u = x/z, w = y/z in its axes) on a grid, closed by a disc of 5 cm (the notches that missed
+    patches - dark hair or clothes, dropouts - leave at its edge), holes enclosed by the person
+    filled, then grown by ``margin_m``. A ray through the image
+    frame outside it met no person, so a body point on it is in free space. The frame is the
+    observed directions' extent, made symmetric about the optical axis when the camera's axes are
+    known (a camera's image is centred on its principal point): a person seen from the side,
+    nearer one edge, still shows the empty half of the image."""
+
+    camera: np.ndarray  #: (3,) centre, metres
+    axes: np.ndarray  #: (3, 3) rows right, down, forward
+    lo: np.ndarray  #: (2,) the frame's lower (u, w)
+    cell: float  #: grid spacing in u, w
+    mask: np.ndarray  #: (H, W) bool, the grown silhouette; H along w, W along u
+    depth_range: tuple[float, float]  #: depths (along the optical axis) free samples are drawn in
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 2) u, w; (N,) depth along the optical axis) of points in metres."""
+        rel = (np.asarray(points, np.float64) - self.camera) @ self.axes.T
+        depth = rel[:, 2]
+        return rel[:, :2] / np.where(np.abs(depth) > 1e-9, depth, 1e-9)[:, None], depth
+
+    def classify(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((N,) in front of the camera and inside the frame; (N,) that, and on a ray that saw no
+        person - outside the grown silhouette)."""
+        uw, depth = self.project(points)
+        ij = np.floor((uw - self.lo) / self.cell).astype(np.int64)
+        h, w = self.mask.shape
+        framed = (depth > 0) & (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+        empty = np.zeros(len(uw), dtype=bool)
+        empty[framed] = ~self.mask[ij[framed, 1], ij[framed, 0]]
+        return framed, empty
+
+    def empty_fraction(self) -> float:
+        return float(1.0 - self.mask.mean())
+
+    def sample_free(self, count: int, rng: np.random.Generator, near_m: float = 0.1) -> np.ndarray:
+        """(<= count, 3) points on empty rays, at depths around the person's, most of them near the
+        silhouette (the chance falls off as exp(-distance / near_m) in the image, at the person's
+        depth): where a wrong body would be - a hip in the gap between arm and trunk, a body beside
+        the person - not in the empty corners of the frame."""
+        from scipy import ndimage
+
+        free_cells = np.argwhere(~self.mask)
+        if not len(free_cells) or count <= 0:
+            return np.zeros((0, 3))
+        dist_m = ndimage.distance_transform_edt(~self.mask)[free_cells[:, 0], free_cells[:, 1]] * self.cell * \
+            float(np.mean(self.depth_range))
+        weight = np.exp(-dist_m / near_m)
+        pick = free_cells[rng.choice(len(free_cells), count, p=weight / weight.sum())]
+        uw = self.lo + (pick[:, ::-1] + rng.random((count, 2))) * self.cell
+        depth = rng.uniform(*self.depth_range, size=count)
+        rel = np.c_[uw * depth[:, None], depth]
+        return self.camera + rel @ self.axes
+
+
+def view_silhouette(points: np.ndarray, camera: np.ndarray, axes: np.ndarray | None, margin_m: float = 0.03,
+                    closing_m: float = 0.05, max_points: int = 60_000, seed: int = 0) -> ViewSilhouette:
+    """The observed silhouette of a depth view (:class:`ViewSilhouette`). ``axes`` None: the
+    optical axis is taken as the mean observed direction and the frame as their extent."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, np.float64)
+    if len(pts) > max_points:
+        pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
+    centred = axes is not None
+    if axes is None:
+        fwd = (pts - camera).mean(0)
+        fwd /= np.linalg.norm(fwd)
+        helper = np.array([0.0, 0.0, 1.0]) if abs(fwd[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        right = np.cross(helper, fwd)
+        right /= np.linalg.norm(right)
+        axes = np.stack([right, np.cross(fwd, right), fwd])
+    sil = ViewSilhouette(np.asarray(camera, np.float64), np.asarray(axes, np.float64), np.zeros(2), 1.0,
+                         np.ones((1, 1), dtype=bool), (0.0, 0.0))
+    uw, depth = sil.project(pts)
+    ahead = depth > 0
+    uw, depth = uw[ahead], depth[ahead]
+    lo, hi = np.quantile(uw, 0.001, axis=0), np.quantile(uw, 0.999, axis=0)
+    if centred:
+        hi = np.maximum(np.abs(lo), np.abs(hi))
+        lo = -hi
+    sub = uw[:: max(1, len(uw) // 5000)]
+    spacing = float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) * math.sqrt(len(sub) / len(uw))
+    cell = max(2.0 * spacing, 1e-3)
+    shape = np.maximum(np.ceil((hi - lo) / cell).astype(int), 1)[::-1]  # (H, W)
+    ij = np.clip(np.floor((uw - lo) / cell).astype(int), 0, shape[::-1] - 1)
+    mask = np.zeros(shape, dtype=bool)
+    mask[ij[:, 1], ij[:, 0]] = True
+    per_m = 1.0 / (float(np.median(depth)) * cell)  # cells per metre at the person's depth
+    # a closing by a disc of closing_m (distance transforms: dilate, then erode) fills the notches
+    # that holes at the silhouette's edge leave; the frame's edge is padded by replication so that
+    # a person cut by it is not eaten into there
+    r = closing_m * per_m
+    pad = int(math.ceil(r)) + 2
+    padded = np.pad(mask, pad, mode="edge")
+    grown = ndimage.distance_transform_edt(~padded) <= r
+    closed = ndimage.distance_transform_edt(grown) > r
+    mask = closed[pad:-pad, pad:-pad] | mask
+    mask = ndimage.binary_fill_holes(mask)  # holes the person encloses
+    mask = ndimage.distance_transform_edt(~mask) <= margin_m * per_m
+    d_lo, d_hi = np.quantile(depth, [0.01, 0.99])
+    sil.lo, sil.cell, sil.mask = lo, cell, mask
+    sil.depth_range = (max(0.1, float(d_lo) - 0.3), float(d_hi) + 1.0)  # a whole body behind the surface seen
+    return sil
 
 
 def robust_extent(points: np.ndarray) -> np.ndarray:
@@ -311,7 +429,8 @@ def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, 
     """(count, 3) points outside the person, at least ``margin_m`` from what was scanned.
 
     A depth view: points on the camera rays in front of observed points, most within 10 cm of
-    them (where a body that is too big or too far forward would be). A closed scan: its points
+    them (where a body that is too big or too far forward would be), and twice as many on the
+    rays outside its silhouette (:class:`ViewSilhouette`). A closed scan: its points
     pushed out along their normals, and for a whole body (over 1.2 m long) also points anywhere
     outside it, but never beyond a removed support plane (the floor side of a pedestal's top) nor
     for a partial scan, whose flat cut (a bust's base) is a cap, not the body's end."""
@@ -322,7 +441,13 @@ def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, 
         length = np.linalg.norm(ray, axis=1, keepdims=True)
         back = margin_m + rng.exponential(0.05, size=(count, 1))
         t = np.clip(1.0 - back / np.maximum(length, 1e-6), 0.2, 1.0)
-        return prep.viewpoint + ray * t
+        free = prep.viewpoint + ray * t
+        if prep.silhouette is not None:
+            # and twice as many on the rays that saw no person (measured on the benchmark's third
+            # view, a person seen from the side: as many again left the hip in the gap between arm
+            # and trunk, 13 % of the visible body outside the silhouette; twice: 2.5 %, D_s2m 4.2 -> 1.8 mm)
+            free = np.concatenate([free, prep.silhouette.sample_free(2 * count, rng)])
+        return free
     if prep.closed_mesh is None or prep.normals is None:
         return np.zeros((0, 3))
     from scipy.spatial import cKDTree
@@ -389,12 +514,14 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         vp_given = np.asarray(viewpoint, dtype=np.float64).copy()
         vp_given[:3] *= scale
     cam, up_hint = (None, None) if cfg.viewpoint == "none" else sensor_viewpoint(cloud, vp_given)
+    view_axes = None if cam is None else _camera_axes(vp_given)
     if cfg.viewpoint not in ("auto", "none"):
         try:
             cam = np.array([float(v) for v in cfg.viewpoint.split(",")]) * scale
             assert cam.shape == (3,)
         except (ValueError, AssertionError):
             raise UserInputError(f"viewpoint {cfg.viewpoint!r}: give auto, none or x,y,z") from None
+        view_axes = None
     removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
         keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n)
@@ -414,9 +541,25 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     info = {"input_points": int(len(finite)), "dropped_nonfinite": dropped, "units": units, "scale_to_m": scale,
             "used_points": len(pts_s), "mesh_scan": faces is not None and len(faces) > 0,
             "closed_scan": closed_mesh is not None, "depth_view": cam is not None, "supports": removal}
+    silhouette = None
+    if cam is not None and cfg.silhouette:
+        silhouette = view_silhouette(cloud, cam, view_axes, cfg.silhouette_margin_m, seed=cfg.seed)
+        info["view_empty_fraction"] = silhouette.empty_fraction()
     return PreparedScan(points=pts_s, all_points=cloud, normals=nrm_s, scale_to_m=scale, units=units, viewpoint=cam,
                         up_hint=up_hint, closed_mesh=closed_mesh,
-                        info={**info, "_vertices": vertices, "planes": removal["planes"]})
+                        info={**info, "_vertices": vertices, "planes": removal["planes"]},
+                        view_axes=view_axes, silhouette=silhouette)
+
+
+def _camera_axes(viewpoint: np.ndarray | None) -> np.ndarray:
+    """The camera's axes (rows right, down, forward) of a sensor-space cloud (the identity: its
+    frame is the camera's) or of a PCD VIEWPOINT's quaternion (w, x, y, z)."""
+    if viewpoint is None or len(viewpoint) < 7 or not np.abs(viewpoint[3:7]).sum() > 0:
+        return np.eye(3)
+    from scipy.spatial.transform import Rotation
+
+    w, x, y, z = viewpoint[3:7]
+    return Rotation.from_quat([x, y, z, w]).as_matrix().T
 
 
 def up_candidates(points: np.ndarray, up_axis: str, up_hint: np.ndarray | None = None) -> list[np.ndarray]:
