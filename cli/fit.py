@@ -17,6 +17,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", default="auto",
                    help="auto (by a person's size: m, cm, mm or x100 for FBX files at 0.01), m, cm, mm, or a factor "
                         "to metres (e.g. 0.0254 for inches)")
+    p.add_argument("--statue-scale", type=float, default=1.0,
+                   help="a statue's size relative to a person (1.6: larger than life, its head 1.6 times a "
+                        "person's); the body is fitted at life size and scaled back to the statue")
     p.add_argument("--up", default="auto", help="up axis of the scan: auto, x, y, z, -x, -y, -z "
                                                 "(auto: -y for a depth-sensor cloud in camera coordinates)")
     p.add_argument("--viewpoint", default="auto",
@@ -62,7 +65,7 @@ def run_fit(args: argparse.Namespace) -> int:
     scan = read_scan(args.scan)
     bundle = ModelBundle.load(args.checkpoint)
     cfg = FitConfig(units=args.units, up_axis=args.up, pose_space=args.pose_space, seed=args.seed, threads=args.threads,
-                    viewpoint=args.viewpoint, remove_supports=not args.keep_props)
+                    viewpoint=args.viewpoint, remove_supports=not args.keep_props, statue_scale=args.statue_scale)
     with bar(100, "fitting", unit="%") as pbar:
         def progress(done: int, total: int, stage: str) -> None:
             pbar.n = int(100 * done / max(total, 1))

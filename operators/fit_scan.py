@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from ..blender import bodies
 from ..blender.bodies import canonical_mesh
@@ -26,6 +26,10 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
     units: EnumProperty(  # type: ignore[valid-type]
         name="Units", items=(("auto", "Auto", "From the scan's size"), ("m", "Metres", ""), ("cm", "Centimetres", ""),
                              ("mm", "Millimetres", "")), default="auto")
+    statue_scale: FloatProperty(  # type: ignore[valid-type]
+        name="Statue Scale", default=1.0, min=0.1, max=10.0,
+        description="A statue's size relative to a person (1.6: larger than life, its head 1.6 times a person's). "
+                    "The body is fitted at life size and scaled to the statue")
     up_axis: EnumProperty(  # type: ignore[valid-type]
         name="Up", items=(("z", "Z", "Blender's up: Blender's importers bring scans in Z up"),
                           ("auto", "Auto", "Detect from the scan's shape (a depth-sensor cloud in camera "
@@ -59,7 +63,8 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
                 raise UserInputError("the scene has no camera; add one or choose another Viewpoint")
             viewpoint = ",".join(f"{x:.6f}" for x in cam.matrix_world.translation)
         return FitConfig(units=self.units, up_axis=self.up_axis, seed=self.seed, mesh_resolution=self.resolution,
-                         pose_space=self.pose_space, remove_supports=self.ignore_props, viewpoint=viewpoint)
+                         pose_space=self.pose_space, remove_supports=self.ignore_props, viewpoint=viewpoint,
+                         statue_scale=self.statue_scale)
 
     def prepare(self, context):
         self._scan = context.active_object

@@ -58,6 +58,19 @@ def test_scale_is_found_by_human_size():
         detect_scale(body * 10)
 
 
+def test_a_statue_larger_than_life_is_fitted_at_life_size():
+    from latenthuman.core.fitting.config import FitConfig
+    from latenthuman.core.fitting.scan_prep import prepare_scan
+
+    life = _capsule_person(np.random.default_rng(0))
+    body = life * 0.01 * 1.6  # a statue 1.6 x life (2.8 m: no person's size), FBX at 0.01
+    prep = prepare_scan(body, None, FitConfig(statue_scale=1.6, remove_supports=False))
+    assert prep.scale_to_m == pytest.approx(100.0 / 1.6) and "statue x1.6" in prep.units
+    assert np.ptp(prep.all_points[:, 2]) == pytest.approx(np.ptp(life[:, 2]))  # the person's own height
+    with pytest.raises(UserInputError, match="statue scale"):
+        prepare_scan(body, None, FitConfig(statue_scale=0.0))
+
+
 def test_floor_and_pedestal_are_removed_and_the_person_kept():
     rng = np.random.default_rng(1)
     person = _capsule_person(rng) + [0, 0, 0.4]  # standing on the pedestal's top

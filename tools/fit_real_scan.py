@@ -2,7 +2,7 @@
 importer (FBX, OBJ, PLY, glTF), select the scan, press Fit to Scan (defaults), then render the
 scan with its heat-map, the fitted body with its own, and the two overlaid.
 
-    .venv/bin/python tools/fit_real_scan.py SCAN.fbx OUT_DIR
+    .venv/bin/python tools/fit_real_scan.py SCAN.fbx OUT_DIR [--statue-scale 1.6]
 
 Writes OUT_DIR/fit_real_scan.png, OUT_DIR/report.json (the operator's report and the fit's
 figures) and OUT_DIR/fit_real_scan.blend.
@@ -20,6 +20,7 @@ def main() -> int:
     from latenthuman.cli.demo import _camera
 
     scan_path, out = Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve()
+    statue_scale = float(sys.argv[sys.argv.index("--statue-scale") + 1]) if "--statue-scale" in sys.argv else 1.0
     out.mkdir(parents=True, exist_ok=True)
     bpy.ops.wm.read_homefile(use_empty=True)
     register()
@@ -38,12 +39,12 @@ def main() -> int:
     t0 = time.perf_counter()
     messages = []
     try:
-        result = bpy.ops.latenthuman.fit_scan()
+        result = bpy.ops.latenthuman.fit_scan(statue_scale=statue_scale)
     except RuntimeError as exc:  # a refusal reports an error: that is the artist's message
         result, messages = {"CANCELLED"}, [str(exc)]
     seconds = time.perf_counter() - t0
     body = bpy.context.view_layer.objects.active if "FINISHED" in result else None
-    report = {"result": sorted(result), "seconds": round(seconds, 1), "messages": messages,
+    report = {"result": sorted(result), "seconds": round(seconds, 1), "messages": messages, "statue_scale": statue_scale,
               "scan": scan.name, "scan_vertices": len(scan.data.vertices),
               "scan_dimensions_world": [round(x, 5) for x in scan.dimensions]}
     if body is not None:

@@ -34,6 +34,9 @@ class OptimConfig:
 class FitConfig(OptimConfig):
     max_points: int = 20_000  #: clouds are subsampled to this many points (bounded memory)
     units: str = "auto"  #: "auto" (from the extent), "m", "cm" or "mm"
+    #: a statue's size relative to a person (1.6: its head is 1.6 times a person's): the scan is fitted at
+    #: 1 / statue_scale of the size its units give, and the body comes back at the statue's size
+    statue_scale: float = 1.0
     up_axis: str = "auto"  #: "auto" or one of x, y, z, -x, -y, -z
     headings: int = 4  #: initial headings tried about the up axis
     align_steps: int = 25

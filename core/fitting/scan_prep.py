@@ -197,8 +197,11 @@ def detect_scale(points: np.ndarray, units: str = "auto") -> tuple[float, str]:
         if lo <= size * factor <= hi:
             return factor, name
     wanted = 1.7 / size
+    factor, name = min(SCALE_FACTORS, key=lambda fn: abs(math.log(size * fn[0] / 1.7)))
     raise UserInputError(f"the scan is {size:.4g} units across, which no unit (m, cm, mm, x100) makes a person's "
-                         f"size ({lo}-{hi} m); give the factor to metres, e.g. --units {wanted:.3g} for a 1.7 m body")
+                         f"size ({lo}-{hi} m); give the factor to metres, e.g. --units {wanted:.3g} for a 1.7 m body, "
+                         f"or for a statue in {name} its size relative to a person (Statue Scale, --statue-scale "
+                         f"{size * factor / 1.7:.2g})")
 
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0):
@@ -490,7 +493,13 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     dropped = int((~finite).sum())
     if finite.sum() < 100:
         raise UserInputError(f"the cloud has {int(finite.sum())} valid points; at least 100 are needed")
-    scale, units = detect_scale(pts[finite], cfg.units)
+    if not (math.isfinite(cfg.statue_scale) and 0.1 <= cfg.statue_scale <= 10.0):
+        raise UserInputError(f"the statue scale must be between 0.1 and 10 (1: life size), got {cfg.statue_scale}")
+    # a statue's units are found at life size (a 2.8 m statue 1.6 times life is a 1.75 m person)
+    scale, units = detect_scale(pts[finite] / cfg.statue_scale, cfg.units)
+    if cfg.statue_scale != 1.0:
+        scale /= cfg.statue_scale
+        units = f"{units}, statue x{cfg.statue_scale:g}"
     vertices = np.where(finite[:, None], pts, np.nan) * scale  # every input row, for the per-vertex residuals
     extent = np.sort(robust_extent(vertices[finite]))
     if extent[-1] < 0.15 or extent[-1] > 3.0:
