@@ -76,6 +76,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rr.add_argument("--engine", default="workbench")
     rr.add_argument("--json", dest="json_out")
     rr.set_defaults(func=run_render)
+    tp = bsub.add_parser("template", help="the fixed-topology body: surface error against the SDF, triangle "
+                                          "quality, Chamfer to the marching-cubes mesh, seconds per shape")
+    tp.add_argument("--limit", type=int, default=3, help="bodies of each kind (training identities, sampled shapes)")
+    tp.add_argument("--checkpoint")
+    tp.add_argument("--json", dest="json_out")
+    tp.set_defaults(func=run_template)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
@@ -555,6 +561,53 @@ def run_render(args: argparse.Namespace) -> int:
           f"(extract {out['extract_seconds_per_step']:.2f} s + render {out['render_seconds_per_step']:.2f} s); "
           f"{wall:.1f} s wall for {len(steps)} steps with start-up")
     print(json.dumps(out))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+def run_template(args: argparse.Namespace) -> int:
+    """The figures of the fixed-topology body (core.model.template) on training identities and shapes sampled from the
+    shape space (docs/design.md, "Production bodies")."""
+    import numpy as np
+
+    from ..core.evaluation.metrics import point_to_mesh_distance
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.extract import ExtractConfig, extract
+    from ..core.model.template import Template, fit_template, folded_faces, retarget, triangle_quality
+
+    bundle = ModelBundle.load(args.checkpoint)
+    template = Template.load()
+    space = bundle.shape_space()
+    bodies = [(f"training identity {int(bundle.train_identities[i])}", bundle.train_codes[i], bundle.train_joints[i])
+              for i in range(min(args.limit, len(bundle.train_codes)))]
+    bodies += [(f"sampled shape {seed}", *bundle.sample_shape(seed)) for seed in range(args.limit)]
+    own = triangle_quality(template.vertices, template.faces)
+    print(f"template (Anny's mean training body): {len(template.vertices)} vertices, min angle median "
+          f"{own['min_angle_deg_median']:.1f} deg, 1 % below {own['min_angle_deg_p01']:.1f} deg", flush=True)
+    rows = []
+    zero = np.zeros((24, 3), np.float32)
+    for name, code, joints in bodies:
+        code, joints = code.float(), joints.float()
+        coef = space.coefficients(code[None])[0].numpy()
+        res = fit_template(bundle.sdf, code, joints, template, coef)
+        start = retarget(template, joints.numpy(), coef)
+        q = triangle_quality(res.vertices, template.faces)
+        mc = extract(bundle.sdf, code, joints, zero, cfg=ExtractConfig(resolution=256))
+        a = point_to_mesh_distance(res.vertices, mc.vertices, mc.faces)
+        b = point_to_mesh_distance(mc.vertices, res.vertices, template.faces)
+        row = {"body": name, "seconds": res.seconds, "sdf_abs_median_mm": 1000 * res.sdf_abs_median_m,
+               "sdf_abs_p99_mm": 1000 * res.sdf_abs_p99_m, "chamfer_mm": 1000 * float(0.5 * (a.mean() + b.mean())),
+               "folded": folded_faces(start, res.vertices, template.faces), **q}
+        rows.append(row)
+        print(f"{name}: |SDF| median {row['sdf_abs_median_mm']:.3f} mm, 99 % {row['sdf_abs_p99_mm']:.2f} mm; Chamfer to "
+              f"marching cubes 256^3 {row['chamfer_mm']:.2f} mm; min angle median {q['min_angle_deg_median']:.1f} deg, "
+              f"1 % below {q['min_angle_deg_p01']:.1f}, smallest {q['min_angle_deg_min']:.2f}; {row['folded']} folded, "
+              f"{q['degenerate']} degenerate; {res.seconds:.2f} s", flush=True)
+    out = {"template": own, "bodies": rows,
+           "worst": {k: max(r[k] for r in rows) for k in ("seconds", "sdf_abs_median_mm", "sdf_abs_p99_mm", "chamfer_mm",
+                                                        "folded", "degenerate")}}
+    print("worst: " + ", ".join(f"{k} {v:.3g}" for k, v in out["worst"].items()))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
     return 0

@@ -1,4 +1,4 @@
-"""``latenthuman data build|show``: training/evaluation data from the Anny body model."""
+"""``latenthuman data build|show|template``: training/evaluation data and the body template from the Anny body model."""
 
 from __future__ import annotations
 
@@ -35,6 +35,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--index", type=int, default=0, help="sample index inside the shard")
     s.add_argument("--out", required=True, help="PNG to write")
     s.set_defaults(func=run_show)
+    t = dsub.add_parser("template", help="make the fixed-topology body template (Anny's CC0 base mesh with its UVs, "
+                                         "and its shape basis for a model's codes)")
+    t.add_argument("--out", default=None, help="template .npz (default: the shipped weights/template.npz)")
+    t.add_argument("--checkpoint", help="model whose training identities the shape basis follows (default: shipped)")
+    t.add_argument("--seed", type=int, default=0, help="the seed the model's training data was built with")
+    t.set_defaults(func=run_template)
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -105,4 +111,25 @@ def run_show(args: argparse.Namespace) -> int:
         raise CommandError(f"{path} is not a dataset shard ({exc})") from exc
     show_sample(pts, parts, args.out, title=f"identity {ident}  {json.dumps(phen)}")
     print(f"wrote {args.out}")
+    return 0
+
+
+def run_template(args: argparse.Namespace) -> int:
+    from ..core.model.bundle import ModelBundle
+    from ..core.model.template import TEMPLATE_PATH
+    from ..core.training.anny import AnnyRig
+    from ..core.training.template_source import build_template
+
+    out = Path(args.out) if args.out else TEMPLATE_PATH
+    if out.suffix != ".npz":
+        raise CommandError(f"--out {out} must end in .npz")
+    bundle = ModelBundle.load(args.checkpoint)
+    template, report = build_template(bundle, AnnyRig(), seed=args.seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    template.save(out)
+    print(f"{out}: {len(template.vertices)} vertices, {len(template.faces)} triangles with UVs; shape basis of "
+          f"{report['components']} components from {report['identities']} training identities "
+          f"({100 * report['explained']:.2f} % of their variance), predicted from a code within "
+          f"{report['fit_vertex_error_median_m'] * 1000:.1f} mm (median) / {report['fit_vertex_error_p99_m'] * 1000:.1f} mm "
+          f"(99 %) of the identity's own mesh")
     return 0

@@ -1,0 +1,240 @@
+"""One fixed-topology, UV-mapped body mesh for every shape (docs/design.md, "Production bodies").
+
+A marching-cubes surface (:mod:`.extract`) changes its vertex count with every shape and has no
+texture coordinates, so nothing an artist makes on it survives the next shape. Here Anny's CC0
+base mesh (its 13,380 outer-surface vertices, triangles and texture coordinates; the eyes are
+separate shells inside the head and are left out as in training) is carried onto the zero level
+set of any body's canonical SDF:
+
+1. **Start** (:func:`retarget`): the template body's T-pose vertices, each moved by the
+   skinning-weighted translation of its joints to the target body's joints (a taller body's legs
+   move down, its head up), so that every vertex starts near its own part of the new surface.
+2. **Project** (:func:`fit_template`): Newton steps along the SDF gradient, v <- v - s(v) g / |g|^2
+   (the step is clamped so that a vertex far from the surface cannot jump across a thin limb),
+   interleaved with a tangential Laplacian relaxation (each vertex moved toward its neighbours'
+   mean within the tangent plane of the SDF) that keeps the triangles as well shaped as the
+   template's while the surface is matched; the last steps project only.
+
+The result is posed by the armature as every body is (its skinning weights are the model's part
+weights at the vertices, :meth:`BodyEvaluator.part_weights`), and a shape swap moves the same
+vertices: texture coordinates, materials, vertex groups and shape keys stay.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import UserInputError
+
+#: the shipped template (made by ``latenthuman data template``, from Anny's CC0 assets)
+TEMPLATE_PATH = Path(__file__).resolve().parents[2] / "weights" / "template.npz"
+
+
+@dataclass
+class Template:
+    """Anny's base mesh in the canonical T-pose of one body (project frame, metres)."""
+
+    vertices: np.ndarray  #: (V, 3) float64
+    faces: np.ndarray  #: (F, 3) int64 triangles, one closed surface, outward winding
+    uvs: np.ndarray  #: (F, 3, 2) float32 texture coordinates of each face corner
+    joints: np.ndarray  #: (24, 3) the template body's canonical joints
+    weights: np.ndarray  #: (V, 24) float32 Anny's skinning weights grouped into the 24 parts
+    #: (K, V, 3) principal components of the training identities' Anny meshes about ``vertices``
+    basis: np.ndarray | None = None
+    #: (C + 1, K + 72) ridge regression from a code's shape-space coordinates (and 1) to the
+    #: components' coefficients and the body's joints (core.training.template_source)
+    regression: np.ndarray | None = None
+
+    def save(self, path: str | Path) -> None:
+        extra = {} if self.basis is None else {"basis": self.basis.astype(np.float16),
+                                               "regression": self.regression.astype(np.float32)}
+        np.savez_compressed(path, vertices=self.vertices.astype(np.float32), faces=self.faces.astype(np.int32),
+                            uvs=self.uvs.astype(np.float32), joints=self.joints.astype(np.float32),
+                            weights=self.weights.astype(np.float16), **extra)
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> Template:
+        path = Path(path or TEMPLATE_PATH)
+        if not path.is_file():
+            raise UserInputError(f"no body template at {path}; make it with: latenthuman data template --out {path}")
+        with np.load(path) as d:
+            return cls(vertices=d["vertices"].astype(np.float64), faces=d["faces"].astype(np.int64),
+                       uvs=d["uvs"].astype(np.float32), joints=d["joints"].astype(np.float64),
+                       weights=d["weights"].astype(np.float32),
+                       basis=d["basis"].astype(np.float32) if "basis" in d else None,
+                       regression=d["regression"].astype(np.float64) if "regression" in d else None)
+
+    def start(self, coefficients: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """((V, 3) vertices, (24, 3) joints) of the Anny mesh predicted for a code's shape-space
+        ``coefficients`` (the mean template when None or without a basis)."""
+        if coefficients is None or self.basis is None:
+            return self.vertices, self.joints
+        x = np.append(np.asarray(coefficients, np.float64).reshape(-1), 1.0)
+        if len(x) != self.regression.shape[0]:
+            raise UserInputError(f"the template predicts from {self.regression.shape[0] - 1} shape coordinates, "
+                                 f"got {len(x) - 1}")
+        y = x @ self.regression
+        k = len(self.basis)
+        verts = self.vertices + np.tensordot(y[:k], self.basis.astype(np.float64), axes=1)
+        return verts, y[k:].reshape(-1, 3)
+
+    def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
+        """(E, 2) the mesh's unique undirected edges and (V,) each vertex's valence."""
+        e = np.concatenate([self.faces[:, [0, 1]], self.faces[:, [1, 2]], self.faces[:, [2, 0]]])
+        e = np.unique(np.sort(e, axis=1), axis=0)
+        valence = np.bincount(e.ravel(), minlength=len(self.vertices))
+        return e, valence
+
+
+@dataclass
+class TemplateFit:
+    vertices: np.ndarray  #: (V, 3) on the body's canonical surface
+    seconds: float
+    sdf_abs_median_m: float
+    sdf_abs_p99_m: float
+    steps: int
+
+
+def retarget(template: Template, joints: np.ndarray, coefficients: np.ndarray | None = None) -> np.ndarray:
+    """(V, 3) the template's start mesh for a code (:meth:`Template.start`), its vertices moved by
+    the skinning-weighted translations of its joints to ``joints``."""
+    joints = np.asarray(joints, np.float64).reshape(-1, 3)
+    if joints.shape != template.joints.shape:
+        raise UserInputError(f"joints must be {template.joints.shape}, got {joints.shape}")
+    verts, own = template.start(coefficients)
+    return verts + template.weights.astype(np.float64) @ (joints - own)
+
+
+def _sdf_and_gradient(ev, points: torch.Tensor, chunk: int = 16384) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N,) body SDF and (N, 3) its gradient (the SoftMin blend of the parts' analytic gradients)."""
+    s_out, g_out = torch.empty(len(points)), torch.empty(len(points), 3)
+    for i in range(0, len(points), chunk):
+        p = points[i : i + chunk]
+        parts = ev.parts_for(p)
+        s, g = ev.model.part_sdf(p, torch.zeros(len(p), dtype=torch.long), parts, ev.code, ev.joints,
+                                 ev.skel.bone_transforms, ev.feat, need_grad=True, create_graph=False)
+        with torch.no_grad():
+            value, w = ev.model.blend(s.detach())
+            s_out[i : i + chunk] = value
+            g_out[i : i + chunk] = (w.unsqueeze(-1) * torch.nan_to_num(g.detach(), posinf=0.0, neginf=0.0)).sum(1)
+    return s_out, g_out
+
+
+def _face_normals(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    tri = v[faces]
+    return torch.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=1)
+
+
+def _min_angles(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F,) each triangle's smallest angle in degrees."""
+    tri = v[faces]
+    out = []
+    for k in range(3):
+        u, w = tri[:, (k + 1) % 3] - tri[:, k], tri[:, (k + 2) % 3] - tri[:, k]
+        cos = (u * w).sum(1) / (u.norm(dim=1) * w.norm(dim=1)).clamp_min(1e-18)
+        out.append(torch.rad2deg(torch.arccos(cos.clamp(-1, 1))))
+    return torch.stack(out).min(0).values
+
+
+def fit_template(model, shape_code, joints, template: Template, coefficients: np.ndarray | None = None,
+                 steps: int = 4, smooth: int = 4, max_step_m: float = 0.02, backtracks: int = 4,
+                 sliver_deg: float = 5.0, repairs: int = 3) -> TemplateFit:
+    """Carry ``template`` onto the canonical (T-pose) surface of the body (``shape_code``, ``joints``);
+    ``coefficients``: the code's shape-space coordinates, for the predicted start mesh.
+
+    Each step moves every vertex along the SDF gradient by its Newton step, the moves smoothed
+    over the mesh (``smooth`` Jacobi passes: neighbouring vertices move alike, so the template's
+    spacing - dense at the face and hands, where its texture needs it - is kept); a triangle that
+    the step would fold over (its normal reversed from the start mesh's: where the SDF fuses what
+    the template keeps apart, between fingers, in an armpit) has its vertices' moves halved, up to
+    ``backtracks`` times, and the rest stay where they were. Where the SDF is smoother than the
+    template (ear folds, toes, fingertips: the network's resolution) projection squashes triangles
+    into slivers; the vertices of triangles under ``sliver_deg`` then move toward their neighbours'
+    mean within the tangent plane and are projected again (``repairs`` rounds; only there, so the
+    texture does not slide elsewhere)."""
+    from .posed_sdf import BodyEvaluator
+
+    t0 = time.perf_counter()
+    ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
+    v = torch.from_numpy(retarget(template, np.asarray(joints), coefficients)).float()
+    faces = torch.from_numpy(template.faces)
+    edges, valence = template.neighbours()
+    e = torch.from_numpy(edges)
+    val = torch.from_numpy(np.maximum(valence, 1)).float()[:, None]
+    n_start = _face_normals(v, faces)
+
+    def neighbour_mean(x: torch.Tensor) -> torch.Tensor:
+        return torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]]) / val
+
+    def step(v: torch.Tensor, relax: torch.Tensor | None = None) -> torch.Tensor:
+        s, g = _sdf_and_gradient(ev, v)
+        g2 = (g * g).sum(1, keepdim=True).clamp_min(1e-8)
+        move = (-s[:, None] * g / g2).clamp(-max_step_m, max_step_m)
+        for _ in range(smooth if relax is None else 0):
+            move = 0.5 * move + 0.5 * neighbour_mean(move)
+        if relax is not None:  # the sliver's vertices: toward the neighbours' mean, in the tangent plane
+            lap = neighbour_mean(v) - v
+            n = g / g2.sqrt()
+            move = move + relax * 0.5 * (lap - (lap * n).sum(1, keepdim=True) * n)
+        scale = torch.ones(len(v), 1)
+        for attempt in range(backtracks + 4):
+            trial = v + scale * move
+            folded = (_face_normals(trial, faces) * n_start).sum(1) <= 0
+            if not folded.any():
+                break
+            bad = torch.unique(faces[folded].reshape(-1))
+            scale[bad] = scale[bad] * 0.5 if attempt < backtracks else 0.0  # then: those stay put
+        return trial
+
+    for _ in range(steps):
+        v = step(v)
+    for _ in range(repairs):
+        sliver = _min_angles(v, faces) < sliver_deg
+        if not sliver.any():
+            break
+        relax = torch.zeros(len(v), 1)
+        relax[torch.unique(faces[sliver].reshape(-1))] = 1.0
+        v = step(v, relax)
+    s, _ = _sdf_and_gradient(ev, v)
+    a = s.abs().numpy()
+    return TemplateFit(vertices=v.numpy().astype(np.float64), seconds=time.perf_counter() - t0,
+                       sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
+
+
+def folded_faces(start: np.ndarray, fitted: np.ndarray, faces: np.ndarray) -> int:
+    """Triangles whose normal reversed between the start mesh and the fitted one (folded over)."""
+    f = torch.from_numpy(np.asarray(faces))
+    a = _face_normals(torch.from_numpy(np.asarray(start, np.float64)), f)
+    b = _face_normals(torch.from_numpy(np.asarray(fitted, np.float64)), f)
+    return int(((a * b).sum(1) <= 0).sum())
+
+
+def triangle_quality(vertices: np.ndarray, faces: np.ndarray) -> dict:
+    """Each triangle's smallest angle (degrees) and area: min, 1st percentile, median; degenerate count."""
+    tri = np.asarray(vertices, np.float64)[faces]
+    angles = []
+    for k in range(3):
+        a, b, c = tri[:, k], tri[:, (k + 1) % 3], tri[:, (k + 2) % 3]
+        u, w = b - a, c - a
+        cos = (u * w).sum(1) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-18)
+        angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    min_angle = np.min(angles, axis=0)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return {"min_angle_deg_min": float(min_angle.min()), "min_angle_deg_p01": float(np.quantile(min_angle, 0.01)),
+            "min_angle_deg_median": float(np.median(min_angle)), "degenerate": int((area < 1e-10).sum())}
+
+
+def flipped_faces(model, shape_code, joints, vertices: np.ndarray, faces: np.ndarray) -> int:
+    """Triangles whose normal points into the body (against the SDF gradient at the centroid)."""
+    from .posed_sdf import BodyEvaluator
+
+    ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
+    tri = np.asarray(vertices, np.float64)[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    _, g = _sdf_and_gradient(ev, torch.from_numpy(tri.mean(1)).float())
+    return int(((normal * g.numpy()).sum(1) <= 0).sum())
