@@ -63,7 +63,8 @@ def build_template(bundle, rig, seed: int = 0, components: int = 24, ridge: floa
     pred = x1 @ w
     vert_err = np.linalg.norm((mean + pred[:, :k] @ basis).reshape(n, -1, 3) - verts, axis=2)
     report = {"identities": n, "components": k, "explained": float((s[:k] ** 2).sum() / (s**2).sum()),
-              "fit_vertex_error_median_m": float(np.median(vert_err)), "fit_vertex_error_p99_m": float(np.quantile(vert_err, 0.99))}
+              "fit_vertex_error_median_m": float(np.median(vert_err)),
+              "fit_vertex_error_p99_m": float(np.quantile(vert_err, 0.99))}
     template = Template(vertices=mean.reshape(-1, 3), faces=faces, uvs=uvs, joints=joints.mean(0),
                         weights=rig.weights.numpy().astype(np.float32),
                         basis=basis.reshape(k, -1, 3).astype(np.float32), regression=w.astype(np.float32))
