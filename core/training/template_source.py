@@ -28,7 +28,7 @@ def anny_uv_faces(rig) -> tuple[np.ndarray, np.ndarray]:
     remap = -np.ones(len(keep), dtype=np.int64)
     remap[rig._keep] = np.arange(len(rig._keep))
     out = remap[faces[face_keep]]
-    if not np.array_equal(np.sort(out, axis=1), np.sort(rig.faces, axis=1)) and len(out) != len(rig.faces):
+    if out.shape != rig.faces.shape or not np.array_equal(out, rig.faces):  # the triangles the model was trained on
         raise RuntimeError("Anny's textured faces do not match the rig's triangles; pin anny==0.6.2")
     return out, uv[uv_index[face_keep]]
 
