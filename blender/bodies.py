@@ -102,7 +102,8 @@ def rest_rotations(arm: bpy.types.Object) -> np.ndarray:
     return np.stack([np.array(arm.data.bones[n].matrix_local.to_3x3()) for n in JOINT_NAMES])
 
 
-def fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> None:
+def fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray | None = None) -> None:
+    """Replace the mesh's geometry; ``uvs`` (F, 3, 2) per face corner become the "UVMap" layer."""
     me.clear_geometry()
     me.vertices.add(len(vertices))
     me.vertices.foreach_set("co", np.asarray(vertices, dtype=np.float32).reshape(-1))
@@ -110,12 +111,44 @@ def fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> No
     me.loops.foreach_set("vertex_index", np.asarray(faces, dtype=np.int32).reshape(-1))
     me.polygons.add(len(faces))
     me.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    if uvs is not None:
+        layer = me.uv_layers.get("UVMap") or me.uv_layers.new(name="UVMap")
+        layer.data.foreach_set("uv", np.asarray(uvs, dtype=np.float32).reshape(-1))
     me.update()
     me.validate(clean_customdata=False)
 
 
+def same_topology(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether the mesh already has these vertices' count and these triangles (the body template)."""
+    if len(me.vertices) != len(vertices) or len(me.loops) != faces.size or len(me.polygons) != len(faces):
+        return False
+    idx = np.empty(faces.size, dtype=np.int32)
+    me.loops.foreach_get("vertex_index", idx)
+    return bool(np.array_equal(idx, np.asarray(faces, dtype=np.int32).reshape(-1)))
+
+
+def move_vertices(me: bpy.types.Mesh, vertices: np.ndarray) -> None:
+    """New rest positions for the same vertices: UVs, materials, vertex groups and shape keys stay;
+    each shape key keeps its offset from the basis."""
+    new = np.asarray(vertices, dtype=np.float32).reshape(-1)
+    keys = me.shape_keys.key_blocks if me.shape_keys else []
+    if len(keys):
+        basis = np.empty(new.size, dtype=np.float32)
+        keys[0].data.foreach_get("co", basis)
+        for kb in keys:
+            co = np.empty(new.size, dtype=np.float32)
+            kb.data.foreach_get("co", co)
+            kb.data.foreach_set("co", co - basis + new)
+    me.vertices.foreach_set("co", new)
+    me.update()
+
+
 def _set_groups(obj: bpy.types.Object, weights: np.ndarray) -> None:
-    obj.vertex_groups.clear()
+    """The 24 part groups (named as the bones) from ``weights``; groups the user added stay."""
+    for name in JOINT_NAMES:
+        vg = obj.vertex_groups.get(name)
+        if vg is not None:
+            obj.vertex_groups.remove(vg)
     w = sparse_weights(weights)
     q = np.round(w * 200) / 200  # weights in steps of 0.005: few vg.add calls per group
     for j, name in enumerate(JOINT_NAMES):
@@ -126,7 +159,7 @@ def _set_groups(obj: bpy.types.Object, weights: np.ndarray) -> None:
 
 
 def create_body(context, name: str, codes: BodyCodes, vertices: np.ndarray, faces: np.ndarray,
-                weights: np.ndarray, collection=None) -> bpy.types.Object:
+                weights: np.ndarray, collection=None, uvs: np.ndarray | None = None) -> bpy.types.Object:
     """A new body: armature (rest = canonical skeleton) + canonical mesh child, codes stored."""
     collection = collection or context.scene.collection
     arm_data = bpy.data.armatures.new(name)
@@ -137,7 +170,7 @@ def create_body(context, name: str, codes: BodyCodes, vertices: np.ndarray, face
     _build_bones(context, arm, np.asarray(codes.joints, dtype=np.float64))
     store_codes(arm, codes)
     me = bpy.data.meshes.new(name + "_mesh")
-    fill_mesh(me, vertices, faces)
+    fill_mesh(me, vertices, faces, uvs)
     mesh_obj = bpy.data.objects.new(name + "_mesh", me)
     collection.objects.link(mesh_obj)
     mesh_obj.parent = arm
@@ -151,15 +184,22 @@ def create_body(context, name: str, codes: BodyCodes, vertices: np.ndarray, face
 
 
 def rebuild_body(context, arm: bpy.types.Object, codes: BodyCodes, vertices: np.ndarray, faces: np.ndarray,
-                 weights: np.ndarray) -> None:
+                 weights: np.ndarray, uvs: np.ndarray | None = None) -> None:
     """New shape for an existing body: skeleton and mesh rebuilt, pose and animation kept
-    (they live on pose bones by name and are SMPL parameters: the same theta on the new rest)."""
+    (they live on pose bones by name and are SMPL parameters: the same theta on the new rest).
+    A body already on the template (the same vertices and triangles) only has its vertices moved:
+    its UVs, materials, the vertex groups and shape keys the artist added all stay."""
     theta, root = read_theta(arm)
     _build_bones(context, arm, np.asarray(codes.joints, dtype=np.float64))
     store_codes(arm, codes)
     write_theta(arm, theta, root)
     mesh_obj = body_mesh(arm)
-    fill_mesh(mesh_obj.data, vertices, faces)
+    if same_topology(mesh_obj.data, vertices, faces):
+        move_vertices(mesh_obj.data, vertices)
+    else:
+        if mesh_obj.data.shape_keys:  # a new topology cannot keep them
+            mesh_obj.shape_key_clear()
+        fill_mesh(mesh_obj.data, vertices, faces, uvs)
     _set_groups(mesh_obj, weights)
 
 
@@ -256,8 +296,21 @@ def sample_motion(arm: bpy.types.Object, frame_start: int, frame_end: int) -> tu
     return np.stack(thetas), np.stack(roots)
 
 
-def canonical_mesh(bundle, codes: BodyCodes, resolution: int):
-    """The body's mesh in the canonical T-pose (the rigged preview mesh)."""
+#: the body mesh kinds an operator can make (Body Mesh): the template keeps one topology and UVs
+TOPOLOGIES = (("TEMPLATE", "Template (UV-mapped)", "Anny's base mesh with its UVs carried onto the body's surface: "
+               "the same vertices for every shape, so textures, materials, vertex groups and shape keys survive "
+               "a shape change"),
+              ("MARCHING_CUBES", "Marching Cubes", "The SDF's zero level set at the chosen resolution (a new mesh "
+               "for every shape, no UVs)"))
+
+
+def canonical_mesh(bundle, codes: BodyCodes, resolution: int, topology: str = "TEMPLATE"):
+    """The body's mesh in the canonical T-pose (the rigged mesh): the body template
+    (core.model.template, with ``uvs``) or marching cubes at ``resolution`` (``uvs`` None)."""
+    if topology == "TEMPLATE":
+        from ..core.model.template import template_body
+
+        return template_body(bundle, codes.shape_code, codes.joints)
     from ..core.model.extract import ExtractConfig, extract
 
     return extract(bundle.sdf, codes.shape_code, codes.joints, np.zeros((24, 3), np.float32),

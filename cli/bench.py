@@ -414,7 +414,7 @@ def run_retarget(args: argparse.Namespace) -> int:
     bpy.ops.wm.read_homefile(use_empty=True)
     ctx = bpy.context
     scene = ctx.scene
-    bpy.ops.latenthuman.add_body(source="MEAN", name="Actor", resolution=32)
+    bpy.ops.latenthuman.add_body(source="MEAN", name="Actor", resolution=32, body_mesh="MARCHING_CUBES")
     actor = bpy.data.objects["Actor"]
     T = args.frames
     theta = smooth_motion(T, 3)
@@ -445,7 +445,7 @@ def run_retarget(args: argparse.Namespace) -> int:
                         root[t].astype(np.float32), cfg=ExtractConfig(resolution=64))
             pts, _ = trimesh.sample.sample_surface(trimesh.Trimesh(m.vertices, m.faces, process=False), 1000, seed=t)
             np.save(Path(folder) / f"frame_{t:04d}.npy", pts + rng.normal(scale=0.005, size=pts.shape))
-        bpy.ops.latenthuman.add_body(source="MEAN", name="Tracker", resolution=32)
+        bpy.ops.latenthuman.add_body(source="MEAN", name="Tracker", resolution=32, body_mesh="MARCHING_CUBES")
         tracker = bpy.data.objects["Tracker"]
         bodies.write_theta(tracker, theta[0], root[0])
         t0 = time.perf_counter()

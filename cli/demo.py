@@ -95,7 +95,6 @@ def run(args: argparse.Namespace) -> int:
     from ..core.fitting.track import track
     from ..core.io.amass import write_amass
     from ..core.model.bundle import ModelBundle
-    from ..core.model.extract import ExtractConfig, extract
     from ..core.model.kinematics import forward_kinematics
     from ..core.model.poses import smooth_motion
     from ..core.training.anny import AnnyRig
@@ -183,12 +182,11 @@ def run(args: argparse.Namespace) -> int:
     # MPJPE against the person's true joints; the fitted skeleton differs slightly from the truth
     metrics["track_mpjpe_mm"] = round(float(np.linalg.norm(fk.joints.numpy() - np.stack(gt), axis=-1).mean()) * 1000, 1)
     metrics["track_fps"] = round(res.fps, 2)
-    bpy.ops.latenthuman.add_body(source="MEAN", name="Tracked", resolution=32)
+    bpy.ops.latenthuman.add_body(source="MEAN", name="Tracked")
     tracked = bpy.data.objects["Tracked"]
     fitted_codes = bodies.codes_of(fitted)
-    mesh = extract(bundle.sdf, fitted_codes.shape_code, fitted_codes.joints, np.zeros((24, 3), np.float32),
-                   cfg=ExtractConfig(resolution=96))
-    bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights)
+    mesh = bodies.canonical_mesh(bundle, fitted_codes, 96)  # the template: the tracked body keeps its UVs
+    bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
     bodies.key_motion(tracked, res.theta, res.root, scene.frame_start, "tracked")
     tracked.location = (-1.2, 0.0, 0.0)
     # -- retarget the tracked motion onto Rigify's meta-rig and a skinned character ---------------------

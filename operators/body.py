@@ -56,6 +56,7 @@ class LATENTHUMAN_OT_add_body(bpy.types.Operator):
     identity: IntProperty(name="Identity", default=0, min=0)  # type: ignore[valid-type]
     filepath: StringProperty(name="Code File", subtype="FILE_PATH")  # type: ignore[valid-type]
     resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+    body_mesh: EnumProperty(name="Body Mesh", items=bodies.TOPOLOGIES, default="TEMPLATE")  # type: ignore[valid-type]
     name: StringProperty(name="Name", default="Body")  # type: ignore[valid-type]
 
     @guarded
@@ -65,9 +66,10 @@ class LATENTHUMAN_OT_add_body(bpy.types.Operator):
         bundle = get_bundle(context)
         codes = codes_from_source(bundle, self.source, self.seed, self.identity, self.filepath)
         progress(context, 0.2)
-        mesh = canonical_mesh(bundle, codes, self.resolution)
+        mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
         progress(context, 0.8)
-        arm = bodies.create_body(context, self.name, codes, mesh.vertices, mesh.faces, mesh.weights)
+        arm = bodies.create_body(context, self.name, codes, mesh.vertices, mesh.faces, mesh.weights,
+                                 uvs=getattr(mesh, "uvs", None))
         if codes.theta is not None:
             bodies.write_theta(arm, codes.theta, codes.root)
         for o in context.selected_objects:
@@ -94,6 +96,7 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
         default="AUTO",
     )
     resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+    body_mesh: EnumProperty(name="Body Mesh", items=bodies.TOPOLOGIES, default="TEMPLATE")  # type: ignore[valid-type]
 
     @guarded
     def execute(self, context):
@@ -116,10 +119,10 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
             plan = [(o, src) for o in chosen if o != active]
         meshes = []
         for i, (_, codes) in enumerate(plan):  # compute everything before touching the scene
-            meshes.append(canonical_mesh(bundle, codes, self.resolution))
+            meshes.append(canonical_mesh(bundle, codes, self.resolution, self.body_mesh))
             progress(context, (i + 1) / (len(plan) + 1))
         for (obj, codes), mesh in zip(plan, meshes, strict=True):
-            bodies.rebuild_body(context, obj, codes, mesh.vertices, mesh.faces, mesh.weights)
+            bodies.rebuild_body(context, obj, codes, mesh.vertices, mesh.faces, mesh.weights, getattr(mesh, "uvs", None))
         names = ", ".join(o.name for o, _ in plan)
         self.report({"INFO"}, f"{'Exchanged shapes of' if mode == 'EXCHANGE' else 'Copied the shape to'} {names}")
         return {"FINISHED"}
@@ -212,18 +215,20 @@ class LATENTHUMAN_OT_import_codes(NpzFileOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+    body_mesh: EnumProperty(name="Body Mesh", items=bodies.TOPOLOGIES, default="TEMPLATE")  # type: ignore[valid-type]
 
     @guarded
     def execute(self, context):
         bundle = get_bundle(context)
         codes = load_codes(bpy.path.abspath(self.filepath), bundle.sdf.cfg.shape_dim)
-        mesh = canonical_mesh(bundle, codes, self.resolution)
+        mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
         arm = context.active_object
         if bodies.is_body(arm):
-            bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights)
+            bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, getattr(mesh, "uvs", None))
             verb = "Applied"
         else:
-            arm = bodies.create_body(context, "Body", codes, mesh.vertices, mesh.faces, mesh.weights)
+            arm = bodies.create_body(context, "Body", codes, mesh.vertices, mesh.faces, mesh.weights,
+                                     uvs=getattr(mesh, "uvs", None))
             context.view_layer.objects.active = arm
             verb = "Added"
         if codes.theta is not None:

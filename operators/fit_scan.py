@@ -6,7 +6,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from ..blender import bodies
-from ..blender.bodies import canonical_mesh
+from ..blender.bodies import TOPOLOGIES, canonical_mesh
 from ..blender.model_cache import get_bundle
 from ..blender.scene_clouds import body_to_scan, heat_map, scan_points
 from ..core.errors import UserInputError
@@ -38,6 +38,7 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
         default="z")
     heat_map: BoolProperty(name="Distance Heat-map", default=True)  # type: ignore[valid-type]
     resolution: IntProperty(name="Resolution", default=128, min=16, max=1024)  # type: ignore[valid-type]
+    body_mesh: EnumProperty(name="Body Mesh", items=TOPOLOGIES, default="TEMPLATE")  # type: ignore[valid-type]
     seed: IntProperty(name="Seed", default=0, min=0)  # type: ignore[valid-type]
     ignore_props: BoolProperty(  # type: ignore[valid-type]
         name="Ignore Floor and Props", default=True,
@@ -80,8 +81,9 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
     def _finish(self, context, scan, res):
         bundle = get_bundle(context)
         codes = BodyCodes(res.shape_code, res.joints, res.joint_latent, source=f"fit:{scan.name}").validate()
-        mesh = canonical_mesh(bundle, codes, self.resolution)
-        arm = bodies.create_body(context, f"{scan.name}_body", codes, mesh.vertices, mesh.faces, mesh.weights)
+        mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
+        arm = bodies.create_body(context, f"{scan.name}_body", codes, mesh.vertices, mesh.faces, mesh.weights,
+                                 uvs=getattr(mesh, "uvs", None))
         # the fit is in metres in world space; a scan in cm/mm gets a scaled body object
         if res.scale_to_m != 1.0:
             arm.scale = (1 / res.scale_to_m,) * 3

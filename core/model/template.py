@@ -49,10 +49,13 @@ class Template:
     #: (C + 1, K + 72) ridge regression from a code's shape-space coordinates (and 1) to the
     #: components' coefficients and the body's joints (core.training.template_source)
     regression: np.ndarray | None = None
+    #: :func:`model_id` of the model whose codes ``regression`` reads (another model's codes start from the mean)
+    model_id: str = ""
 
     def save(self, path: str | Path) -> None:
         extra = {} if self.basis is None else {"basis": self.basis.astype(np.float16),
-                                               "regression": self.regression.astype(np.float32)}
+                                               "regression": self.regression.astype(np.float32),
+                                               "model_id": np.array(self.model_id)}
         np.savez_compressed(path, vertices=self.vertices.astype(np.float32), faces=self.faces.astype(np.int32),
                             uvs=self.uvs.astype(np.float32), joints=self.joints.astype(np.float32),
                             weights=self.weights.astype(np.float16), **extra)
@@ -67,7 +70,8 @@ class Template:
                        uvs=d["uvs"].astype(np.float32), joints=d["joints"].astype(np.float64),
                        weights=d["weights"].astype(np.float32),
                        basis=d["basis"].astype(np.float32) if "basis" in d else None,
-                       regression=d["regression"].astype(np.float64) if "regression" in d else None)
+                       regression=d["regression"].astype(np.float64) if "regression" in d else None,
+                       model_id=str(d["model_id"]) if "model_id" in d else "")
 
     def start(self, coefficients: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """((V, 3) vertices, (24, 3) joints) of the Anny mesh predicted for a code's shape-space
@@ -143,7 +147,7 @@ def _min_angles(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 def fit_template(model, shape_code, joints, template: Template, coefficients: np.ndarray | None = None,
                  steps: int = 4, smooth: int = 4, max_step_m: float = 0.02, backtracks: int = 4,
-                 sliver_deg: float = 5.0, repairs: int = 3) -> TemplateFit:
+                 sliver_deg: float = 8.0, repairs: int = 6, tol_m: float = 5e-5) -> TemplateFit:
     """Carry ``template`` onto the canonical (T-pose) surface of the body (``shape_code``, ``joints``);
     ``coefficients``: the code's shape-space coordinates, for the predicted start mesh.
 
@@ -171,16 +175,34 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     def neighbour_mean(x: torch.Tensor) -> torch.Tensor:
         return torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]]) / val
 
-    def step(v: torch.Tensor, relax: torch.Tensor | None = None) -> torch.Tensor:
-        s, g = _sdf_and_gradient(ev, v)
+    def ring(mask: torch.Tensor) -> torch.Tensor:  # the vertices of ``mask`` and their neighbours
+        out = mask.clone()
+        out[e[:, 0][mask[e[:, 1]]]] = True
+        out[e[:, 1][mask[e[:, 0]]]] = True
+        return out
+
+    off = torch.ones(len(v), dtype=torch.bool)  # vertices not yet on the surface (all, at first)
+
+    def step(v: torch.Tensor, active: torch.Tensor, relax: bool = False) -> torch.Tensor:
+        # only the ``active`` vertices are evaluated (measured: after two steps 90 % are within
+        # tol_m and need no network evaluation); the others do not move by themselves
+        idx = torch.nonzero(active).squeeze(1)
+        s, g_a = _sdf_and_gradient(ev, v[idx])
+        off[:] = False
+        off[idx] = s.abs() > tol_m
+        g = torch.zeros_like(v)
+        g[idx] = g_a
         g2 = (g * g).sum(1, keepdim=True).clamp_min(1e-8)
-        move = (-s[:, None] * g / g2).clamp(-max_step_m, max_step_m)
-        for _ in range(smooth if relax is None else 0):
+        move = torch.zeros_like(v)
+        move[idx] = (-s[:, None] * g_a / g2[idx]).clamp(-max_step_m, max_step_m)
+        for _ in range(0 if relax else smooth):
             move = 0.5 * move + 0.5 * neighbour_mean(move)
-        if relax is not None:  # the sliver's vertices: toward the neighbours' mean, in the tangent plane
+        if relax:  # the slivers' vertices: toward the neighbours' mean, in the tangent plane
             lap = neighbour_mean(v) - v
             n = g / g2.sqrt()
-            move = move + relax * 0.5 * (lap - (lap * n).sum(1, keepdim=True) * n)
+            tangential = torch.zeros_like(v)
+            tangential[idx] = (lap - (lap * n).sum(1, keepdim=True) * n)[idx]
+            move = move + 0.5 * tangential
         scale = torch.ones(len(v), 1)
         for attempt in range(backtracks + 4):
             trial = v + scale * move
@@ -191,16 +213,17 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
             scale[bad] = scale[bad] * 0.5 if attempt < backtracks else 0.0  # then: those stay put
         return trial
 
-    for _ in range(steps):
-        v = step(v)
+    for i in range(steps):
+        v = step(v, off if i == 0 else ring(off))
     for _ in range(repairs):
         sliver = _min_angles(v, faces) < sliver_deg
         if not sliver.any():
             break
-        relax = torch.zeros(len(v), 1)
-        relax[torch.unique(faces[sliver].reshape(-1))] = 1.0
-        v = step(v, relax)
-    s, _ = _sdf_and_gradient(ev, v)
+        mask = torch.zeros(len(v), dtype=torch.bool)
+        mask[torch.unique(faces[sliver].reshape(-1))] = True
+        v = step(v, mask, relax=True)
+    with torch.no_grad():
+        s = ev.sdf(v)
     a = s.abs().numpy()
     return TemplateFit(vertices=v.numpy().astype(np.float64), seconds=time.perf_counter() - t0,
                        sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
@@ -238,3 +261,57 @@ def flipped_faces(model, shape_code, joints, vertices: np.ndarray, faces: np.nda
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     _, g = _sdf_and_gradient(ev, torch.from_numpy(tri.mean(1)).float())
     return int(((normal * g.numpy()).sum(1) <= 0).sum())
+
+
+@dataclass
+class TemplateBody:
+    """A body on the template: what Blender builds its mesh from (like :class:`.extract.Mesh`)."""
+
+    vertices: np.ndarray  #: (V, 3) float32 canonical T-pose
+    faces: np.ndarray  #: (F, 3) int64, the template's
+    uvs: np.ndarray  #: (F, 3, 2) the template's texture coordinates
+    weights: np.ndarray  #: (V, 24) skinning weights: the model's part weights, smoothed over the mesh
+    fit: TemplateFit
+
+
+_LOADED: dict[str, Template] = {}
+
+
+def model_id(bundle) -> str:
+    """A short fingerprint of a model's training codes (what a template's shape regression reads)."""
+    import hashlib
+
+    return hashlib.sha1(bundle.train_codes.detach().float().numpy().tobytes()).hexdigest()[:16]
+
+
+def shipped_template() -> Template:
+    """The shipped template, loaded once per process."""
+    key = str(TEMPLATE_PATH)
+    if key not in _LOADED:
+        _LOADED[key] = Template.load(TEMPLATE_PATH)
+    return _LOADED[key]
+
+
+def template_body(bundle, shape_code, joints, template: Template | None = None, smooth: int = 2) -> TemplateBody:
+    """The template carried onto the body (:func:`fit_template`, its start predicted from the code),
+    with skinning weights from the model's SoftMin part weights at the vertices, averaged with
+    their neighbours ``smooth`` times (the SoftMin switches parts within a few millimetres)."""
+    from .posed_sdf import BodyEvaluator
+
+    template = template or shipped_template()
+    code = torch.as_tensor(np.asarray(shape_code), dtype=torch.float32).reshape(-1)
+    coef = None
+    if template.regression is not None and template.model_id == model_id(bundle):
+        coef = bundle.shape_space(template.regression.shape[0] - 1).coefficients(code[None])[0].numpy()
+    res = fit_template(bundle.sdf, code, np.asarray(joints, np.float32), template, coef)
+    ev = BodyEvaluator(bundle.sdf, code, np.asarray(joints, np.float32), np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32))
+    w = ev.part_weights(torch.from_numpy(res.vertices).float()).numpy().astype(np.float64)
+    edges, valence = template.neighbours()
+    for _ in range(smooth):
+        acc = w.copy()
+        np.add.at(acc, edges[:, 0], w[edges[:, 1]])
+        np.add.at(acc, edges[:, 1], w[edges[:, 0]])
+        w = acc / (1 + valence)[:, None]
+    w /= w.sum(1, keepdims=True)
+    return TemplateBody(vertices=res.vertices.astype(np.float32), faces=template.faces, uvs=template.uvs,
+                        weights=w.astype(np.float32), fit=res)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.template import Template
+from ..model.template import Template, model_id
 
 
 def anny_uv_faces(rig) -> tuple[np.ndarray, np.ndarray]:
@@ -67,6 +67,7 @@ def build_template(bundle, rig, seed: int = 0, components: int = 24, ridge: floa
               "fit_vertex_error_p99_m": float(np.quantile(vert_err, 0.99))}
     template = Template(vertices=mean.reshape(-1, 3), faces=faces, uvs=uvs, joints=joints.mean(0),
                         weights=rig.weights.numpy().astype(np.float32),
-                        basis=basis.reshape(k, -1, 3).astype(np.float32), regression=w.astype(np.float32))
+                        basis=basis.reshape(k, -1, 3).astype(np.float32), regression=w.astype(np.float32),
+                        model_id=model_id(bundle))
     return template, report
 

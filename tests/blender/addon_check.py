@@ -36,9 +36,11 @@ def undo_checks(bpy) -> dict:
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.ed.undo_push(message="empty scene")
     empty = snapshot(bpy)
-    bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="MEAN", name="U", resolution=32)
+    # marching-cubes bodies: their vertex counts tell the shapes apart (template bodies: template_checks)
+    mc = {"resolution": 32, "body_mesh": "MARCHING_CUBES"}
+    bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="MEAN", name="U", **mc)
     one = snapshot(bpy)
-    bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="RANDOM", seed=3, name="V", resolution=32)
+    bpy.ops.latenthuman.add_body("EXEC_DEFAULT", True, source="RANDOM", seed=3, name="V", **mc)
 
     def code(name: str) -> list[float]:
         return [round(float(x), 6) for x in bpy.data.objects[name]["latenthuman_shape_code"]]
@@ -51,7 +53,7 @@ def undo_checks(bpy) -> dict:
     for name in ("U", "V"):
         bpy.data.objects[name].select_set(True)
     bpy.context.view_layer.objects.active = bpy.data.objects["U"]
-    bpy.ops.latenthuman.swap_shape("EXEC_DEFAULT", True)
+    bpy.ops.latenthuman.swap_shape("EXEC_DEFAULT", True, body_mesh="MARCHING_CUBES", resolution=32)
     out["swap_changed"] = code("U") == code_v and code("V") == code_u and vertex_count("U") != verts_u
     bpy.ops.ed.undo()
     out["swap_undone"] = code("U") == code_u and code("V") == code_v and vertex_count("U") == verts_u
@@ -61,6 +63,65 @@ def undo_checks(bpy) -> dict:
     out["first_add_undone"] = snapshot(bpy) == empty
     bpy.ops.ed.redo()
     out["redo_restores"] = snapshot(bpy) == one and code("U") == code_u
+    return out
+
+
+def template_checks(bpy, bodies) -> dict:
+    """Bodies on the template (the default Body Mesh): two shapes, the same vertices, faces and
+    UVs; a material and a vertex group the artist added, and a shape key, survive Swap Shape."""
+    out: dict = {}
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.latenthuman.add_body(source="MEAN", name="P")
+    bpy.ops.latenthuman.add_body(source="RANDOM", seed=5, name="Q")
+    p, q = bpy.data.objects["P"], bpy.data.objects["Q"]
+    mp, mq = bodies.body_mesh(p), bodies.body_mesh(q)
+
+    def coords(obj) -> np.ndarray:
+        co = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        return co.reshape(-1, 3)
+
+    def uvs(obj) -> np.ndarray:
+        layer = obj.data.uv_layers.get("UVMap")
+        if layer is None:
+            return np.zeros(0)
+        uv = np.empty(2 * len(layer.data), dtype=np.float32)
+        layer.data.foreach_get("uv", uv)
+        return uv
+
+    out["vertices"] = [len(mp.data.vertices), len(mq.data.vertices)]
+    out["same_uvs"] = bool(len(uvs(mp)) > 0 and np.array_equal(uvs(mp), uvs(mq)))
+    out["shapes_differ_m"] = float(np.linalg.norm(coords(mp) - coords(mq), axis=1).mean())
+    # what an artist adds to P
+    mat = bpy.data.materials.new("Skin")
+    mp.data.materials.append(mat)
+    group = mp.vertex_groups.new(name="paint_mask")
+    group.add(list(range(100)), 0.7, "REPLACE")
+    mp.shape_key_add(name="Basis")
+    key = mp.shape_key_add(name="Smile")
+    co = np.empty(3 * len(key.data), dtype=np.float32)
+    key.data.foreach_get("co", co)
+    co[:3] += 0.01  # vertex 0 moved 1 cm in the key
+    key.data.foreach_set("co", co)
+    before_uv, before_q = uvs(mp), coords(mq)
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    p.select_set(True)
+    q.select_set(True)
+    bpy.context.view_layer.objects.active = p
+    out["swap"] = sorted(bpy.ops.latenthuman.swap_shape())
+    out["after_vertices"] = [len(mp.data.vertices), len(mq.data.vertices)]
+    out["p_took_q_shape_m"] = float(np.abs(coords(mp) - before_q).max())
+    out["uvs_kept"] = bool(np.array_equal(uvs(mp), before_uv))
+    out["material_kept"] = [m.name for m in mp.data.materials]
+    pm = mp.vertex_groups.get("paint_mask")
+    out["group_kept"] = pm is not None and all(abs(pm.weight(i) - 0.7) < 1e-6 for i in (0, 50, 99))
+    out["part_groups"] = sum(1 for g in mp.vertex_groups if g.name in bodies.JOINT_NAMES)
+    keys = mp.data.shape_keys.key_blocks if mp.data.shape_keys else []
+    out["shape_keys"] = [k.name for k in keys]
+    if len(keys) == 2:
+        basis, smile = (np.array([v.co[:] for v in k.data[:1]]) for k in keys)
+        out["shape_key_offset_m"] = float(np.linalg.norm(smile - basis))
     return out
 
 
@@ -255,6 +316,7 @@ def main() -> None:
     t0 = time.perf_counter()
     out["refine"] = sorted(bpy.ops.latenthuman.refine_pose())
     out["refine_seconds"] = time.perf_counter() - t0
+    out["template"] = template_checks(bpy, bodies)
     out["undo"] = undo_checks(bpy)
     print("RESULT " + json.dumps(out))
 

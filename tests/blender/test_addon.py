@@ -39,6 +39,15 @@ def test_swap_changes_both_meshes_and_keeps_both_poses(scenario):
     assert scenario["swap_pose_kept"] < 1e-5
 
 
+def test_template_bodies_keep_one_topology_and_what_the_artist_added(scenario):
+    t = scenario["template"]
+    assert t["vertices"] == [13348, 13348] and t["same_uvs"] and t["shapes_differ_m"] > 0.005, t
+    assert t["swap"] == ["FINISHED"] and t["after_vertices"] == [13348, 13348], t
+    assert t["p_took_q_shape_m"] < 1e-4, t  # P now has Q's shape, on the same vertices
+    assert t["uvs_kept"] and t["material_kept"] == ["Skin"] and t["group_kept"] and t["part_groups"] == 24, t
+    assert t["shape_keys"] == ["Basis", "Smile"] and abs(t["shape_key_offset_m"] - 0.01 * 3**0.5) < 1e-5, t
+
+
 def test_amass_npz_import_export_round_trip(scenario):
     assert scenario["import_motion"] == ["FINISHED"] and scenario["export_motion"] == ["FINISHED"]
     assert scenario["frame_range"] == [1, 12]
