@@ -55,15 +55,21 @@ class LATENTHUMAN_PT_body(_SubPanel, bpy.types.Panel):
         settings = context.scene.latenthuman
         col = self.layout.column()
         col.prop(settings, "shape_source")
-        col.prop(settings, "resolution")
+        col.prop(settings, "body_mesh")
+        if settings.body_mesh == "MARCHING_CUBES":
+            col.prop(settings, "resolution")
         if _has("add_body"):
             op = col.operator("latenthuman.add_body", icon="OUTLINER_OB_ARMATURE")
             op.source = settings.shape_source
             op.resolution = settings.resolution
+            op.body_mesh = settings.body_mesh
             row = col.row(align=True)
-            row.operator("latenthuman.swap_shape", icon="UV_SYNC_SELECT")
+            op = row.operator("latenthuman.swap_shape", icon="UV_SYNC_SELECT")
+            op.resolution, op.body_mesh = settings.resolution, settings.body_mesh
+            row.operator("latenthuman.add_shape_keys", icon="SHAPEKEY_DATA")
             row = col.row(align=True)
-            row.operator("latenthuman.import_codes", icon="IMPORT")
+            op = row.operator("latenthuman.import_codes", icon="IMPORT")
+            op.resolution, op.body_mesh = settings.resolution, settings.body_mesh
             row.operator("latenthuman.export_codes", icon="EXPORT")
         body = _active_body(context)
         if body is not None:
@@ -86,6 +92,7 @@ class LATENTHUMAN_PT_fit(_SubPanel, bpy.types.Panel):
         if _has("fit_scan"):
             op = col.operator("latenthuman.fit_scan", icon="MOD_SHRINKWRAP")
             op.heat_map = context.scene.latenthuman.heat_map
+            op.body_mesh = context.scene.latenthuman.body_mesh
 
 
 class LATENTHUMAN_PT_pose_motion(_SubPanel, bpy.types.Panel):

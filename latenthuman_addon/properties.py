@@ -9,6 +9,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
 
+from ..blender.bodies import TOPOLOGIES
+
 
 class LatentHumanBoneMapItem(bpy.types.PropertyGroup):
     """One row of an armature's bone map: an SMPL joint and the rig's bone that plays it."""
@@ -49,6 +51,9 @@ class LatentHumanSceneProperties(bpy.types.PropertyGroup):
             ("FILE", "Code file", "A .npz code file written by 'latenthuman fit'"),
         ),
         default="MEAN",
+    )
+    body_mesh: EnumProperty(  # type: ignore[valid-type]
+        name="Body Mesh", items=TOPOLOGIES, default="TEMPLATE",
     )
     heat_map: BoolProperty(  # type: ignore[valid-type]
         name="Distance Heat-map",

@@ -237,5 +237,51 @@ class LATENTHUMAN_OT_import_codes(NpzFileOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
+    """Add the other selected bodies' shapes (or a code file's) to the active template body as shape keys, so that a
+    shape interpolation plays in the viewport and exports"""
+
+    bl_idname = "latenthuman.add_shape_keys"
+    bl_label = "Add Shape Keys"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(name="Code File", subtype="FILE_PATH",  # type: ignore[valid-type]
+                             description="A .npz code file to add as a key as well (optional)")
+
+    @guarded
+    def execute(self, context):
+        from ..core.model.template import shipped_template
+
+        arm = bodies.require_active_body(context, "to add shape keys to")
+        mesh_obj = bodies.body_mesh(arm)
+        template = shipped_template()
+        if mesh_obj is None or not bodies.same_topology(mesh_obj.data, template.vertices, template.faces):
+            raise UserInputError(f"{arm.name} is not on the body template (Body Mesh: Template): shape keys need "
+                                 "the same vertices in every shape; make it again with Body Mesh set to Template")
+        bundle = get_bundle(context)
+        sources = [(o.name, bodies.codes_of(o)) for o in selected_bodies(context) if o != arm]
+        if self.filepath:
+            path = bpy.path.abspath(self.filepath)
+            sources.append((bpy.path.display_name_from_filepath(path), load_codes(path, bundle.sdf.cfg.shape_dim)))
+        if not sources:
+            raise UserInputError("select the bodies whose shapes to add (and make the one to receive them active), "
+                                 "or give a code file")
+        begin_progress(context)
+        keys = []
+        for i, (_, codes) in enumerate(sources):  # everything computed before the mesh is touched
+            keys.append(canonical_mesh(bundle, codes, 0, "TEMPLATE").vertices)
+            progress(context, (i + 1) / (len(sources) + 1))
+        me = mesh_obj.data
+        if me.shape_keys is None:
+            mesh_obj.shape_key_add(name="Basis", from_mix=False)
+        for (name, _), verts in zip(sources, keys, strict=True):
+            kb = mesh_obj.shape_key_add(name=name, from_mix=False)
+            kb.data.foreach_set("co", np.asarray(verts, dtype=np.float32).reshape(-1))
+        me.update()
+        self.report({"INFO"}, f"Added {len(sources)} shape key(s) to {arm.name}: {', '.join(n for n, _ in sources)}; "
+                              "the skeleton stays the active body's")
+        return {"FINISHED"}
+
+
 CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_refine_pose,
-           LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes)
+           LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes, LATENTHUMAN_OT_add_shape_keys)

@@ -122,6 +122,26 @@ def template_checks(bpy, bodies) -> dict:
     if len(keys) == 2:
         basis, smile = (np.array([v.co[:] for v in k.data[:1]]) for k in keys)
         out["shape_key_offset_m"] = float(np.linalg.norm(smile - basis))
+    # Add Shape Keys: Q's shape (now P's old one) as a key on P, for an interpolation that plays
+    q_rest = coords(mq)
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    p.select_set(True)
+    q.select_set(True)
+    bpy.context.view_layer.objects.active = p
+    out["add_keys"] = sorted(bpy.ops.latenthuman.add_shape_keys())
+    keys = mp.data.shape_keys.key_blocks
+    out["keys_after"] = [k.name for k in keys]
+    kq = np.empty(3 * len(keys["Q"].data), dtype=np.float32)
+    keys["Q"].data.foreach_get("co", kq)
+    out["key_is_q_m"] = float(np.abs(kq.reshape(-1, 3) - q_rest).max())
+    # a marching-cubes body cannot take keys: refused, nothing changed
+    bpy.ops.latenthuman.add_body(source="MEAN", name="M", body_mesh="MARCHING_CUBES", resolution=32)
+    m = bpy.data.objects["M"]
+    q.select_set(True)
+    bpy.context.view_layer.objects.active = m
+    out["keys_refused"] = refused(bpy.ops.latenthuman.add_shape_keys)
+    out["m_has_no_keys"] = bodies.body_mesh(m).data.shape_keys is None
     return out
 
 
