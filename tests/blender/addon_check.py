@@ -135,6 +135,29 @@ def template_checks(bpy, bodies) -> dict:
     kq = np.empty(3 * len(keys["Q"].data), dtype=np.float32)
     keys["Q"].data.foreach_get("co", kq)
     out["key_is_q_m"] = float(np.abs(kq.reshape(-1, 3) - q_rest).max())
+    # Blender's glTF exporter and importer: an armature with a skinned, UV-mapped mesh and the keys
+    path = os.path.join(tempfile.mkdtemp(prefix="lh_gltf_"), "body.glb")
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    p.select_set(True)
+    mp.select_set(True)
+    out["gltf_export"] = sorted(bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_format="GLB"))
+    before = set(bpy.data.objects)
+    out["gltf_import"] = sorted(bpy.ops.import_scene.gltf(filepath=path))
+    new_objects = [o for o in bpy.data.objects if o not in before]
+    arms = [o for o in new_objects if o.type == "ARMATURE"]
+    meshes = [o for o in new_objects if o.type == "MESH" and len(o.vertex_groups)]  # (the importer adds a bone shape)
+    out["gltf_armatures"], out["gltf_meshes"] = len(arms), len(meshes)
+    if meshes:
+        gm = meshes[0]
+        out["gltf_skinned"] = any(mod.type == "ARMATURE" and mod.object in arms for mod in gm.modifiers)
+        out["gltf_uv"] = len(gm.data.uv_layers) > 0
+        out["gltf_groups"] = sum(1 for g in gm.vertex_groups if g.name in bodies.JOINT_NAMES)
+        out["gltf_keys"] = [k.name for k in gm.data.shape_keys.key_blocks] if gm.data.shape_keys else []
+        out["gltf_vertices"] = len(gm.data.vertices)
+        out["gltf_bones"] = sorted(b.name for b in arms[0].data.bones) if arms else []
+    for o in new_objects:
+        bpy.data.objects.remove(o)
     # a marching-cubes body cannot take keys: refused, nothing changed
     bpy.ops.latenthuman.add_body(source="MEAN", name="M", body_mesh="MARCHING_CUBES", resolution=32)
     m = bpy.data.objects["M"]

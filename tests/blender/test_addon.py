@@ -48,6 +48,13 @@ def test_template_bodies_keep_one_topology_and_what_the_artist_added(scenario):
     assert t["shape_keys"] == ["Basis", "Smile"] and abs(t["shape_key_offset_m"] - 0.01 * 3**0.5) < 1e-5, t
     assert t["add_keys"] == ["FINISHED"] and t["keys_after"] == ["Basis", "Smile", "Q"] and t["key_is_q_m"] < 1e-4, t
     assert t["keys_refused"].startswith("ERROR") and "template" in t["keys_refused"] and t["m_has_no_keys"], t
+    # a glTF export (Blender's own exporter) re-imports as an armature with a skinned, UV-mapped mesh
+    from latenthuman.core.model.skeleton import JOINT_NAMES
+
+    assert t["gltf_export"] == ["FINISHED"] and t["gltf_import"] == ["FINISHED"], t
+    assert t["gltf_armatures"] == 1 and t["gltf_meshes"] == 1 and t["gltf_skinned"] and t["gltf_uv"], t
+    assert t["gltf_groups"] == 24 and t["gltf_bones"] == sorted(JOINT_NAMES), t
+    assert {"Smile", "Q"} <= set(t["gltf_keys"]) and t["gltf_vertices"] >= 13348, t  # split along UV seams
 
 
 def test_amass_npz_import_export_round_trip(scenario):
