@@ -56,6 +56,13 @@ class ExtractConfig:
     #: corners evaluated. "mise": when *any* corner is below the band, Occupancy Networks' MISE
     #: refinement rule (the benchmark's baseline; looser, about 3x the points at the finest level).
     narrow_band: str = "grow"
+    #: the first levels (from the coarsest) seed "grow" by MISE's any-corner rule: a piece smaller than
+    #: a coarse cell (a hand pinched off at the wrist, a thin fold of a swollen part) can have no cell
+    #: with every corner near, and the growth never reaches it. Measured on the 200-body property test
+    #: (tests/test_extract_bodies.py): without it two bodies of codes 2-3x outside the training ones
+    #: lost such a piece (0.89 and 0.63 mm Chamfer to every part; with it 0.05 and 0.19 mm), at +3.5 %
+    #: evaluations at 256^3 and +10 % at 128^3 (bench extract)
+    any_corner_levels: int = 1
     candidates: int | None = None  #: parts per point (None: the model's K; 24: every part)
     dense: bool = False  #: evaluate every grid point (reference, slow)
     hierarchical_culling: bool = True  #: inherit candidate parts from the coarser level
@@ -220,7 +227,7 @@ def extract(
     grow = cfg.narrow_band == "grow"
     band = cfg.band if cfg.band is not None else (0.5 if grow else 1.0)
     final_cells = None  # the cells the finest level's surface crosses (None: no level, use the whole grid)
-    for _ in range(levels):
+    for level in range(levels):
         step /= 2
         coarse = values
         values = torch.nn.functional.interpolate(
@@ -235,7 +242,8 @@ def extract(
         # (only these cells are looked at: the dense 256^3 masks were most of the extraction's time)
         candidates = _fine_cells(_near_or_crossing(coarse, seed_threshold).nonzero())
         corner_values = _corner_values(flat_values, candidates, shape)
-        near = (corner_values.abs().amax(1) if grow else corner_values.abs().amin(1)) < seed_threshold
+        any_rule = not grow or level < cfg.any_corner_levels  # MISE's rule on the coarsest level(s)
+        near = (corner_values.abs().amin(1) if any_rule else corner_values.abs().amax(1)) < seed_threshold
         crosses = _crosses(corner_values)
         crossing = candidates[crosses]
         seeds = candidates[near | crosses]
