@@ -103,12 +103,15 @@ def template_checks(bpy, bodies) -> dict:
     key.data.foreach_get("co", co)
     co[:3] += 0.01  # vertex 0 moved 1 cm in the key
     key.data.foreach_set("co", co)
+    def select(active, *others) -> None:
+        for o in bpy.context.selected_objects:
+            o.select_set(False)
+        for o in (active, *others):
+            o.select_set(True)
+        bpy.context.view_layer.objects.active = active
+
     before_uv, before_q = uvs(mp), coords(mq)
-    for o in bpy.context.selected_objects:
-        o.select_set(False)
-    p.select_set(True)
-    q.select_set(True)
-    bpy.context.view_layer.objects.active = p
+    select(p, q)
     out["swap"] = sorted(bpy.ops.latenthuman.swap_shape())
     out["after_vertices"] = [len(mp.data.vertices), len(mq.data.vertices)]
     out["p_took_q_shape_m"] = float(np.abs(coords(mp) - before_q).max())
@@ -124,11 +127,7 @@ def template_checks(bpy, bodies) -> dict:
         out["shape_key_offset_m"] = float(np.linalg.norm(smile - basis))
     # Add Shape Keys: Q's shape (now P's old one) as a key on P, for an interpolation that plays
     q_rest = coords(mq)
-    for o in bpy.context.selected_objects:
-        o.select_set(False)
-    p.select_set(True)
-    q.select_set(True)
-    bpy.context.view_layer.objects.active = p
+    select(p, q)
     out["add_keys"] = sorted(bpy.ops.latenthuman.add_shape_keys())
     keys = mp.data.shape_keys.key_blocks
     out["keys_after"] = [k.name for k in keys]
@@ -137,10 +136,7 @@ def template_checks(bpy, bodies) -> dict:
     out["key_is_q_m"] = float(np.abs(kq.reshape(-1, 3) - q_rest).max())
     # Blender's glTF exporter and importer: an armature with a skinned, UV-mapped mesh and the keys
     path = os.path.join(tempfile.mkdtemp(prefix="lh_gltf_"), "body.glb")
-    for o in bpy.context.selected_objects:
-        o.select_set(False)
-    p.select_set(True)
-    mp.select_set(True)
+    select(p, mp)
     out["gltf_export"] = sorted(bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_format="GLB"))
     before = set(bpy.data.objects)
     out["gltf_import"] = sorted(bpy.ops.import_scene.gltf(filepath=path))
