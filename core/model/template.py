@@ -2,18 +2,20 @@
 
 A marching-cubes surface (:mod:`.extract`) changes its vertex count with every shape and has no
 texture coordinates, so nothing an artist makes on it survives the next shape. Here Anny's CC0
-base mesh (its 13,380 outer-surface vertices, triangles and texture coordinates; the eyes are
+base mesh (its 13,348 outer-surface vertices, triangles and texture coordinates; the eyes are
 separate shells inside the head and are left out as in training) is carried onto the zero level
 set of any body's canonical SDF:
 
-1. **Start** (:func:`retarget`): the template body's T-pose vertices, each moved by the
-   skinning-weighted translation of its joints to the target body's joints (a taller body's legs
-   move down, its head up), so that every vertex starts near its own part of the new surface.
+1. **Start** (:meth:`Template.start`, :func:`retarget`): the Anny mesh predicted for the code
+   (the training identities' meshes' principal components, regressed on the code's shape-space
+   coordinates: core.training.template_source), each vertex then moved by the skinning-weighted
+   translation of its joints to the body's own joints, so that it starts millimetres from its own
+   part of the new surface.
 2. **Project** (:func:`fit_template`): Newton steps along the SDF gradient, v <- v - s(v) g / |g|^2
-   (the step is clamped so that a vertex far from the surface cannot jump across a thin limb),
-   interleaved with a tangential Laplacian relaxation (each vertex moved toward its neighbours'
-   mean within the tangent plane of the SDF) that keeps the triangles as well shaped as the
-   template's while the surface is matched; the last steps project only.
+   (clamped so that a vertex far from the surface cannot jump across a thin limb), the moves
+   smoothed over the mesh so that the template's spacing is kept, halved where a triangle would
+   fold; then a local repair of the slivers that projection makes where the SDF is smoother than
+   the template.
 
 The result is posed by the armature as every body is (its skinning weights are the model's part
 weights at the vertices, :meth:`BodyEvaluator.part_weights`), and a shape swap moves the same
