@@ -118,6 +118,29 @@ def fill_mesh(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray, uvs: 
     me.validate(clean_customdata=False)
 
 
+SKIN = (0.80, 0.62, 0.52, 1.0)  #: a neutral skin tone (linear RGBA)
+
+
+def skin_material(name: str = "LatentHuman Skin") -> bpy.types.Material:
+    """A neutral procedural skin (Principled BSDF: skin tone, roughness 0.5, a little subsurface
+    scattering where the node has it), made once per file and shared; Anny ships no skin texture."""
+    mat = bpy.data.materials.get(name)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(name)
+    mat.diffuse_color = SKIN  # the viewport's Solid mode and Workbench renders
+    mat.use_nodes = True
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    if bsdf is not None:
+        bsdf.inputs["Base Color"].default_value = SKIN
+        bsdf.inputs["Roughness"].default_value = 0.5
+        for key in ("Subsurface Weight", "Subsurface"):  # Blender 4+ / 3.x names
+            if key in bsdf.inputs:
+                bsdf.inputs[key].default_value = 0.15
+                break
+    return mat
+
+
 def same_topology(me: bpy.types.Mesh, vertices: np.ndarray, faces: np.ndarray) -> bool:
     """Whether the mesh already has these vertices' count and these triangles (the body template)."""
     if len(me.vertices) != len(vertices) or len(me.loops) != faces.size or len(me.polygons) != len(faces):
@@ -171,6 +194,8 @@ def create_body(context, name: str, codes: BodyCodes, vertices: np.ndarray, face
     store_codes(arm, codes)
     me = bpy.data.meshes.new(name + "_mesh")
     fill_mesh(me, vertices, faces, uvs)
+    if uvs is not None:  # a template body: ready for a texture, with a neutral skin until then
+        me.materials.append(skin_material())
     mesh_obj = bpy.data.objects.new(name + "_mesh", me)
     collection.objects.link(mesh_obj)
     mesh_obj.parent = arm
@@ -200,6 +225,8 @@ def rebuild_body(context, arm: bpy.types.Object, codes: BodyCodes, vertices: np.
         if mesh_obj.data.shape_keys:  # a new topology cannot keep them
             mesh_obj.shape_key_clear()
         fill_mesh(mesh_obj.data, vertices, faces, uvs)
+        if uvs is not None and not len(mesh_obj.data.materials):
+            mesh_obj.data.materials.append(skin_material())
     _set_groups(mesh_obj, weights)
 
 

@@ -14,9 +14,7 @@ import numpy as np
 from mathutils import Vector
 
 from ..core.model.interpolation import ENGINES
-from .bodies import fill_mesh
-
-SKIN = (0.80, 0.62, 0.52, 1.0)
+from .bodies import fill_mesh, skin_material
 
 
 class Stage:
@@ -48,13 +46,7 @@ class Stage:
             shading.show_shadows = True
             shading.show_cavity = True
             scene.display.render_aa = "8"
-        self.material = bpy.data.materials.new("skin")
-        self.material.diffuse_color = SKIN
-        self.material.use_nodes = True
-        bsdf = self.material.node_tree.nodes.get("Principled BSDF")
-        if bsdf is not None:
-            bsdf.inputs["Base Color"].default_value = SKIN
-            bsdf.inputs["Roughness"].default_value = 0.55
+        self.material = skin_material("skin")
         self._ground(lo)
         self._camera(lo, hi, width / height)
         self._lights(lo, hi)

@@ -92,6 +92,7 @@ def template_checks(bpy, bodies) -> dict:
     out["vertices"] = [len(mp.data.vertices), len(mq.data.vertices)]
     out["same_uvs"] = bool(len(uvs(mp)) > 0 and np.array_equal(uvs(mp), uvs(mq)))
     out["shapes_differ_m"] = float(np.linalg.norm(coords(mp) - coords(mq), axis=1).mean())
+    out["default_material"] = [m.name for m in mp.data.materials]
     # what an artist adds to P
     mat = bpy.data.materials.new("Skin")
     mp.data.materials.append(mat)

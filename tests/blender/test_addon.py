@@ -44,7 +44,9 @@ def test_template_bodies_keep_one_topology_and_what_the_artist_added(scenario):
     assert t["vertices"] == [13348, 13348] and t["same_uvs"] and t["shapes_differ_m"] > 0.005, t
     assert t["swap"] == ["FINISHED"] and t["after_vertices"] == [13348, 13348], t
     assert t["p_took_q_shape_m"] < 1e-4, t  # P now has Q's shape, on the same vertices
-    assert t["uvs_kept"] and t["material_kept"] == ["Skin"] and t["group_kept"] and t["part_groups"] == 24, t
+    assert t["default_material"] == ["LatentHuman Skin"], t  # a neutral skin until the artist textures it
+    assert t["uvs_kept"] and t["material_kept"] == ["LatentHuman Skin", "Skin"], t
+    assert t["group_kept"] and t["part_groups"] == 24, t
     assert t["shape_keys"] == ["Basis", "Smile"] and abs(t["shape_key_offset_m"] - 0.01 * 3**0.5) < 1e-5, t
     assert t["add_keys"] == ["FINISHED"] and t["keys_after"] == ["Basis", "Smile", "Q"] and t["key_is_q_m"] < 1e-4, t
     assert t["keys_refused"].startswith("ERROR") and "template" in t["keys_refused"] and t["m_has_no_keys"], t
