@@ -574,11 +574,10 @@ def run_template(args: argparse.Namespace) -> int:
     from ..core.evaluation.metrics import point_to_mesh_distance
     from ..core.model.bundle import ModelBundle
     from ..core.model.extract import ExtractConfig, extract
-    from ..core.model.template import Template, fit_template, folded_faces, retarget, triangle_quality
+    from ..core.model.template import fit_template, folded_faces, shipped_template, triangle_quality
 
     bundle = ModelBundle.load(args.checkpoint)
-    template = Template.load()
-    space = bundle.shape_space()
+    template = shipped_template()
     bodies = [(f"training identity {int(bundle.train_identities[i])}", bundle.train_codes[i], bundle.train_joints[i])
               for i in range(min(args.limit, len(bundle.train_codes)))]
     bodies += [(f"sampled shape {seed}", *bundle.sample_shape(seed)) for seed in range(args.limit)]
@@ -589,16 +588,14 @@ def run_template(args: argparse.Namespace) -> int:
     zero = np.zeros((24, 3), np.float32)
     for name, code, joints in bodies:
         code, joints = code.float(), joints.float()
-        coef = space.coefficients(code[None])[0].numpy()
-        res = fit_template(bundle.sdf, code, joints, template, coef)
-        start = retarget(template, joints.numpy(), coef)
+        res = fit_template(bundle.sdf, code, joints, template, template.coefficients(bundle, code))
         q = triangle_quality(res.vertices, template.faces)
         mc = extract(bundle.sdf, code, joints, zero, cfg=ExtractConfig(resolution=256))
         a = point_to_mesh_distance(res.vertices, mc.vertices, mc.faces)
         b = point_to_mesh_distance(mc.vertices, res.vertices, template.faces)
         row = {"body": name, "seconds": res.seconds, "sdf_abs_median_mm": 1000 * res.sdf_abs_median_m,
                "sdf_abs_p99_mm": 1000 * res.sdf_abs_p99_m, "chamfer_mm": 1000 * float(0.5 * (a.mean() + b.mean())),
-               "folded": folded_faces(start, res.vertices, template.faces), **q}
+               "folded": folded_faces(res.start, res.vertices, template.faces), **q}
         rows.append(row)
         print(f"{name}: |SDF| median {row['sdf_abs_median_mm']:.3f} mm, 99 % {row['sdf_abs_p99_mm']:.2f} mm; Chamfer to "
               f"marching cubes 256^3 {row['chamfer_mm']:.2f} mm; min angle median {q['min_angle_deg_median']:.1f} deg, "

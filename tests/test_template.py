@@ -6,7 +6,7 @@ import pytest
 import torch
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.model.posed_sdf import BodyEvaluator
-from latenthuman.core.model.template import Template, fit_template, folded_faces, retarget, triangle_quality
+from latenthuman.core.model.template import Template, fit_template, folded_faces, triangle_quality
 
 
 @pytest.fixture(scope="module")
@@ -30,14 +30,14 @@ def test_the_shipped_template_is_one_closed_uv_mapped_surface(template):
 
 
 def test_every_shape_gets_the_same_mesh_on_its_own_surface(shipped, template):
-    space = shipped.shape_space()
     bodies = [(shipped.train_codes[3], shipped.train_joints[3]), shipped.sample_shape(7)]
     fitted = []
     for code, joints in bodies:
         code, joints = code.float(), joints.float()
-        coef = space.coefficients(code[None])[0].numpy()
+        coef = template.coefficients(shipped, code)
+        assert coef is not None  # the shipped template was made for the shipped model
         res = fit_template(shipped.sdf, code, joints, template, coef)
-        start = retarget(template, joints.numpy(), coef)
+        start = res.start
         ev = BodyEvaluator(shipped.sdf, code, joints, np.zeros((24, 3), np.float32))
         before = ev.sdf(torch.from_numpy(start).float()).abs().numpy()
         after = ev.sdf(torch.from_numpy(res.vertices).float()).abs().numpy()

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -89,8 +90,17 @@ class Template:
         verts = self.vertices + np.tensordot(y[:k], self.basis.astype(np.float64), axes=1)
         return verts, y[k:].reshape(-1, 3)
 
+    def coefficients(self, bundle, shape_code) -> np.ndarray | None:
+        """A code's coordinates in ``bundle``'s shape space, as :meth:`start` reads them; None when
+        the template's regression was made for another model (the start is then the mean mesh)."""
+        if self.regression is None or self.model_id != model_id(bundle):
+            return None
+        code = torch.as_tensor(np.asarray(shape_code), dtype=torch.float32).reshape(1, -1)
+        return bundle.shape_space(self.regression.shape[0] - 1).coefficients(code)[0].numpy()
+
+    @cached_property
     def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
-        """(E, 2) the mesh's unique undirected edges and (V,) each vertex's valence."""
+        """(E, 2) the mesh's unique undirected edges and (V,) each vertex's valence (once per template)."""
         e = np.concatenate([self.faces[:, [0, 1]], self.faces[:, [1, 2]], self.faces[:, [2, 0]]])
         e = np.unique(np.sort(e, axis=1), axis=0)
         valence = np.bincount(e.ravel(), minlength=len(self.vertices))
@@ -100,6 +110,7 @@ class Template:
 @dataclass
 class TemplateFit:
     vertices: np.ndarray  #: (V, 3) on the body's canonical surface
+    start: np.ndarray  #: (V, 3) where they started (:func:`retarget`): what a fold is measured against
     seconds: float
     sdf_abs_median_m: float
     sdf_abs_p99_m: float
@@ -167,9 +178,10 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
 
     t0 = time.perf_counter()
     ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
-    v = torch.from_numpy(retarget(template, np.asarray(joints), coefficients)).float()
+    start = retarget(template, np.asarray(joints), coefficients)
+    v = torch.from_numpy(start).float()
     faces = torch.from_numpy(template.faces)
-    edges, valence = template.neighbours()
+    edges, valence = template.neighbours
     e = torch.from_numpy(edges)
     val = torch.from_numpy(np.maximum(valence, 1)).float()[:, None]
     n_start = _face_normals(v, faces)
@@ -227,7 +239,7 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     with torch.no_grad():
         s = ev.sdf(v)
     a = s.abs().numpy()
-    return TemplateFit(vertices=v.numpy().astype(np.float64), seconds=time.perf_counter() - t0,
+    return TemplateFit(vertices=v.numpy().astype(np.float64), start=start, seconds=time.perf_counter() - t0,
                        sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
 
 
@@ -241,28 +253,11 @@ def folded_faces(start: np.ndarray, fitted: np.ndarray, faces: np.ndarray) -> in
 
 def triangle_quality(vertices: np.ndarray, faces: np.ndarray) -> dict:
     """Each triangle's smallest angle (degrees) and area: min, 1st percentile, median; degenerate count."""
-    tri = np.asarray(vertices, np.float64)[faces]
-    angles = []
-    for k in range(3):
-        a, b, c = tri[:, k], tri[:, (k + 1) % 3], tri[:, (k + 2) % 3]
-        u, w = b - a, c - a
-        cos = (u * w).sum(1) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-18)
-        angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
-    min_angle = np.min(angles, axis=0)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    v, f = torch.from_numpy(np.asarray(vertices, np.float64)), torch.from_numpy(np.asarray(faces))
+    min_angle = _min_angles(v, f).numpy()
+    area = 0.5 * _face_normals(v, f).norm(dim=1).numpy()
     return {"min_angle_deg_min": float(min_angle.min()), "min_angle_deg_p01": float(np.quantile(min_angle, 0.01)),
             "min_angle_deg_median": float(np.median(min_angle)), "degenerate": int((area < 1e-10).sum())}
-
-
-def flipped_faces(model, shape_code, joints, vertices: np.ndarray, faces: np.ndarray) -> int:
-    """Triangles whose normal points into the body (against the SDF gradient at the centroid)."""
-    from .posed_sdf import BodyEvaluator
-
-    ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
-    tri = np.asarray(vertices, np.float64)[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    _, g = _sdf_and_gradient(ev, torch.from_numpy(tri.mean(1)).float())
-    return int(((normal * g.numpy()).sum(1) <= 0).sum())
 
 
 @dataclass
@@ -302,13 +297,10 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
 
     template = template or shipped_template()
     code = torch.as_tensor(np.asarray(shape_code), dtype=torch.float32).reshape(-1)
-    coef = None
-    if template.regression is not None and template.model_id == model_id(bundle):
-        coef = bundle.shape_space(template.regression.shape[0] - 1).coefficients(code[None])[0].numpy()
-    res = fit_template(bundle.sdf, code, np.asarray(joints, np.float32), template, coef)
+    res = fit_template(bundle.sdf, code, np.asarray(joints, np.float32), template, template.coefficients(bundle, code))
     ev = BodyEvaluator(bundle.sdf, code, np.asarray(joints, np.float32), np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32))
     w = ev.part_weights(torch.from_numpy(res.vertices).float()).numpy().astype(np.float64)
-    edges, valence = template.neighbours()
+    edges, valence = template.neighbours
     for _ in range(smooth):
         acc = w.copy()
         np.add.at(acc, edges[:, 0], w[edges[:, 1]])
