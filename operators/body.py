@@ -69,7 +69,7 @@ class LATENTHUMAN_OT_add_body(bpy.types.Operator):
         mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
         progress(context, 0.8)
         arm = bodies.create_body(context, self.name, codes, mesh.vertices, mesh.faces, mesh.weights,
-                                 uvs=getattr(mesh, "uvs", None))
+                                 uvs=mesh.uvs)
         if codes.theta is not None:
             bodies.write_theta(arm, codes.theta, codes.root)
         for o in context.selected_objects:
@@ -122,7 +122,7 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
             meshes.append(canonical_mesh(bundle, codes, self.resolution, self.body_mesh))
             progress(context, (i + 1) / (len(plan) + 1))
         for (obj, codes), mesh in zip(plan, meshes, strict=True):
-            bodies.rebuild_body(context, obj, codes, mesh.vertices, mesh.faces, mesh.weights, getattr(mesh, "uvs", None))
+            bodies.rebuild_body(context, obj, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
         names = ", ".join(o.name for o, _ in plan)
         self.report({"INFO"}, f"{'Exchanged shapes of' if mode == 'EXCHANGE' else 'Copied the shape to'} {names}")
         return {"FINISHED"}
@@ -224,11 +224,11 @@ class LATENTHUMAN_OT_import_codes(NpzFileOperator, bpy.types.Operator):
         mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
         arm = context.active_object
         if bodies.is_body(arm):
-            bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, getattr(mesh, "uvs", None))
+            bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
             verb = "Applied"
         else:
             arm = bodies.create_body(context, "Body", codes, mesh.vertices, mesh.faces, mesh.weights,
-                                     uvs=getattr(mesh, "uvs", None))
+                                     uvs=mesh.uvs)
             context.view_layer.objects.active = arm
             verb = "Added"
         if codes.theta is not None:

@@ -83,7 +83,7 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
         codes = BodyCodes(res.shape_code, res.joints, res.joint_latent, source=f"fit:{scan.name}").validate()
         mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
         arm = bodies.create_body(context, f"{scan.name}_body", codes, mesh.vertices, mesh.faces, mesh.weights,
-                                 uvs=getattr(mesh, "uvs", None))
+                                 uvs=mesh.uvs)
         # the fit is in metres in world space; a scan in cm/mm gets a scaled body object
         if res.scale_to_m != 1.0:
             arm.scale = (1 / res.scale_to_m,) * 3

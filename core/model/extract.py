@@ -89,6 +89,7 @@ class Mesh:
     normals: np.ndarray  #: (V, 3) unit outward normals
     weights: np.ndarray  #: (V, 24) part weights from the SoftMin (rows sum to 1)
     stats: dict = field(default_factory=dict)
+    uvs: np.ndarray | None = None  #: texture coordinates: none on a marching-cubes mesh (core.model.template has them)
 
 
 def _grid_shape(lo: np.ndarray, hi: np.ndarray, resolution: int) -> tuple[float, np.ndarray]:
