@@ -202,7 +202,7 @@ def test_a_views_silhouette_frees_the_rays_that_saw_no_person():
     from scipy.spatial import cKDTree
 
     prep = PreparedScan(points=seen, all_points=seen, normals=None, scale_to_m=1.0, units="m",
-                        viewpoint=np.zeros(3), view_axes=np.eye(3), silhouette=sil)
+                        viewpoint=np.zeros(3), silhouette=sil)
     free = free_space_points(prep, 1000, rng)
     assert len(free) == 3000 and sil.classify(free[1000:])[1].all()
     assert (cKDTree(seen).query(free[1000:])[0] > 0.03).all()

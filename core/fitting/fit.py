@@ -24,11 +24,11 @@ import torch
 from ..errors import UserInputError
 from ..model.bundle import ModelBundle
 from ..model.poses import casual_apose
-from ..model.rotations import axis_angle_to_matrix
 from ..model.shape_space import plausibility
 from ..progress import Progress, notify
 from .body import Body, body_sdf, data_loss, posed_state, prior_loss
 from .config import FitConfig
+from .quality import root_axis
 from .scan_prep import free_space_points, inliers, orientations, prepare_scan, robust_extent, up_candidates
 from .search import pose_search
 from .stages import run_stage
@@ -135,7 +135,7 @@ def fit(
     for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
         starts = [centroid]
         if partial:
-            up = axis_angle_to_matrix(torch.as_tensor(orient, dtype=torch.float32)).numpy()[:, 2]
+            up = root_axis(orient, (0.0, 0.0, 1.0))
             starts.append(_head_at_top(bundle, pts_np, up, centroid))
         for start in starts:
             body = new_body(orient, start, apose)
@@ -261,8 +261,7 @@ def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond
 
 def _forward(body: Body) -> np.ndarray:
     """The direction a body faces (its root rotation applied to the canonical front, -Y)."""
-    with torch.no_grad():
-        return axis_angle_to_matrix(body.orient.detach()).numpy() @ np.array([0.0, -1.0, 0.0])
+    return root_axis(body.orient.detach().numpy(), (0.0, -1.0, 0.0))
 
 
 def _head_at_top(bundle: ModelBundle, points: np.ndarray, up: np.ndarray, centroid: np.ndarray) -> np.ndarray:

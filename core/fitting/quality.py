@@ -26,11 +26,18 @@ from ..evaluation.metrics import point_to_mesh_distance
 from ..model.posed_sdf import BodyEvaluator
 
 
-def body_up(theta: np.ndarray) -> np.ndarray:
-    """The body's up direction in the scan's frame: its root rotation applied to +Z."""
+def root_axis(root_rotation, axis: tuple[float, float, float]) -> np.ndarray:
+    """A canonical direction of the body (+Z up, -Y front) in the scan's frame: its root rotation
+    (axis-angle) applied to ``axis``."""
     from ..model.rotations import axis_angle_to_matrix
 
-    return axis_angle_to_matrix(torch.as_tensor(theta[0], dtype=torch.float64)).numpy() @ np.array([0.0, 0.0, 1.0])
+    rot = torch.as_tensor(np.asarray(root_rotation, dtype=np.float64))
+    return axis_angle_to_matrix(rot).numpy() @ np.asarray(axis, dtype=np.float64)
+
+
+def body_up(theta: np.ndarray) -> np.ndarray:
+    """The body's up direction in the scan's frame: its root rotation applied to +Z."""
+    return root_axis(theta[0], (0.0, 0.0, 1.0))
 
 
 def _ray_blocked(ev: BodyEvaluator, camera: np.ndarray, targets: np.ndarray, stop_m: float = 0.01,

@@ -54,9 +54,6 @@ class PreparedScan:
     up_hint: np.ndarray | None = None  #: a default up from the data (the camera's up)
     closed_mesh: tuple[np.ndarray, np.ndarray] | None = None  #: (vertices in metres, faces) of a closed scan
     info: dict = field(default_factory=dict)
-    #: a depth view's camera axes in the scan's frame, rows right, down, forward (the optical axis):
-    #: known for sensor-space clouds and a PCD VIEWPOINT; None for a bare viewpoint x,y,z
-    view_axes: np.ndarray | None = None
     silhouette: ViewSilhouette | None = None  #: a depth view's observed silhouette (set by prepare_scan)
 
 
@@ -80,9 +77,7 @@ class ViewSilhouette:
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((N, 2) u, w; (N,) depth along the optical axis) of points in metres."""
-        rel = (np.asarray(points, np.float64) - self.camera) @ self.axes.T
-        depth = rel[:, 2]
-        return rel[:, :2] / np.where(np.abs(depth) > 1e-9, depth, 1e-9)[:, None], depth
+        return _project(points, self.camera, self.axes)
 
     def classify(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((N,) in front of the camera and inside the frame; (N,) that, and on a ray that saw no
@@ -118,6 +113,12 @@ class ViewSilhouette:
         return self.camera + rel @ self.axes
 
 
+def _project(points: np.ndarray, camera: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    rel = (np.asarray(points, np.float64) - camera) @ axes.T
+    depth = rel[:, 2]
+    return rel[:, :2] / np.where(np.abs(depth) > 1e-9, depth, 1e-9)[:, None], depth
+
+
 def view_silhouette(points: np.ndarray, camera: np.ndarray, axes: np.ndarray | None, margin_m: float = 0.03,
                     closing_m: float = 0.05, max_points: int = 60_000, seed: int = 0) -> ViewSilhouette:
     """The observed silhouette of a depth view (:class:`ViewSilhouette`). ``axes`` None: the
@@ -136,9 +137,8 @@ def view_silhouette(points: np.ndarray, camera: np.ndarray, axes: np.ndarray | N
         right = np.cross(helper, fwd)
         right /= np.linalg.norm(right)
         axes = np.stack([right, np.cross(fwd, right), fwd])
-    sil = ViewSilhouette(np.asarray(camera, np.float64), np.asarray(axes, np.float64), np.zeros(2), 1.0,
-                         np.ones((1, 1), dtype=bool), (0.0, 0.0))
-    uw, depth = sil.project(pts)
+    camera, axes = np.asarray(camera, np.float64), np.asarray(axes, np.float64)
+    uw, depth = _project(pts, camera, axes)
     ahead = depth > 0
     uw, depth = uw[ahead], depth[ahead]
     lo, hi = np.quantile(uw, 0.001, axis=0), np.quantile(uw, 0.999, axis=0)
@@ -165,9 +165,8 @@ def view_silhouette(points: np.ndarray, camera: np.ndarray, axes: np.ndarray | N
     mask = ndimage.binary_fill_holes(mask)  # holes the person encloses
     mask = ndimage.distance_transform_edt(~mask) <= margin_m * per_m
     d_lo, d_hi = np.quantile(depth, [0.01, 0.99])
-    sil.lo, sil.cell, sil.mask = lo, cell, mask
-    sil.depth_range = (max(0.1, float(d_lo) - 0.3), float(d_hi) + 1.0)  # a whole body behind the surface seen
-    return sil
+    # free samples from just before the person to a whole body behind the surface seen
+    return ViewSilhouette(camera, axes, lo, cell, mask, (max(0.1, float(d_lo) - 0.3), float(d_hi) + 1.0))
 
 
 def robust_extent(points: np.ndarray) -> np.ndarray:
@@ -240,15 +239,7 @@ def sensor_viewpoint(points: np.ndarray, viewpoint: np.ndarray | None = None) ->
     if viewpoint is not None and not default:  # PCL writes the identity for every cloud: that one proves nothing
         vp = np.asarray(viewpoint, dtype=np.float64)
         # PCD's VIEWPOINT is a pose: translation (3) and a quaternion (w, x, y, z); the camera's up is -y in its frame
-        centre = vp[:3]
-        up = np.array([0.0, -1.0, 0.0])
-        if len(vp) >= 7:
-            from scipy.spatial.transform import Rotation
-
-            w, x, y, z = vp[3:7]
-            if abs(w) + abs(x) + abs(y) + abs(z) > 0:
-                up = Rotation.from_quat([x, y, z, w]).apply(up)
-        return centre, up
+        return vp[:3], -_camera_axes(vp)[1]  # the camera's -y (its axes' rows: right, down, forward)
     z = points[:, 2]
     if len(points) == 0 or not (z > 0.05 * np.abs(points).max()).all():
         return None, None
@@ -523,7 +514,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         vp_given = np.asarray(viewpoint, dtype=np.float64).copy()
         vp_given[:3] *= scale
     cam, up_hint = (None, None) if cfg.viewpoint == "none" else sensor_viewpoint(cloud, vp_given)
-    view_axes = None if cam is None else _camera_axes(vp_given)
+    view_axes = None if cam is None else _camera_axes(vp_given)  # None: a bare x,y,z below has no orientation
     if cfg.viewpoint not in ("auto", "none"):
         try:
             cam = np.array([float(v) for v in cfg.viewpoint.split(",")]) * scale
@@ -556,8 +547,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         info["view_empty_fraction"] = silhouette.empty_fraction()
     return PreparedScan(points=pts_s, all_points=cloud, normals=nrm_s, scale_to_m=scale, units=units, viewpoint=cam,
                         up_hint=up_hint, closed_mesh=closed_mesh,
-                        info={**info, "_vertices": vertices, "planes": removal["planes"]},
-                        view_axes=view_axes, silhouette=silhouette)
+                        info={**info, "_vertices": vertices, "planes": removal["planes"]}, silhouette=silhouette)
 
 
 def _camera_axes(viewpoint: np.ndarray | None) -> np.ndarray:
