@@ -149,7 +149,7 @@ class AnnyRig:
             for b in bones:
                 self.bone_to_joint[self.bone_index[b]] = JOINT_INDEX[joint]
         faces = self.model.get_triangular_faces().numpy()
-        self._keep, self.faces = _largest_component(faces, self.model.template_vertices.shape[0])
+        self._keep, self.faces, self.face_keep = _largest_component(faces, self.model.template_vertices.shape[0])
         # per-vertex 24-joint weights (fixed for all shapes: Anny's weights do not change)
         w104 = torch.zeros(self.model.template_vertices.shape[0], len(labels), dtype=torch.float64)
         w104.scatter_add_(1, self.model.vertex_bone_indices.long(), self.model.vertex_bone_weights.double())
@@ -248,8 +248,9 @@ def _global_of(j: int, fixed: dict[int, torch.Tensor]) -> torch.Tensor:
     return torch.eye(3, dtype=torch.float64)
 
 
-def _largest_component(faces: np.ndarray, num_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex indices of the largest face-connected piece and its faces re-indexed."""
+def _largest_component(faces: np.ndarray, num_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertex indices of the largest face-connected piece, its faces re-indexed, and which of
+    ``faces`` those are (a mask: the per-face data that goes with them, such as texture coordinates)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -263,7 +264,7 @@ def _largest_component(faces: np.ndarray, num_vertices: int) -> tuple[np.ndarray
     remap = -np.ones(num_vertices, dtype=np.int64)
     remap[keep] = np.arange(len(keep))
     face_keep = labels[faces[:, 0]] == biggest
-    return keep, remap[faces[face_keep]]
+    return keep, remap[faces[face_keep]], face_keep
 
 
 def validate_phenotype(phenotype: dict[str, float]) -> None:

@@ -19,18 +19,12 @@ def anny_uv_faces(rig) -> tuple[np.ndarray, np.ndarray]:
     """(F, 3) triangles of the outer surface (eyes left out, re-indexed as AnnyRig's vertices) and
     (F, 3, 2) their corners' texture coordinates, from Anny's own mesh data."""
     m = rig.model
-    faces = m.faces.numpy().astype(np.int64)
     uv_index = m.face_texture_coordinate_indices.numpy().astype(np.int64)
     uv = m.texture_coordinates.numpy().astype(np.float32)
-    keep = np.zeros(m.template_vertices.shape[0], dtype=bool)
-    keep[rig._keep] = True
-    face_keep = keep[faces].all(1)
-    remap = -np.ones(len(keep), dtype=np.int64)
-    remap[rig._keep] = np.arange(len(rig._keep))
-    out = remap[faces[face_keep]]
-    if out.shape != rig.faces.shape or not np.array_equal(out, rig.faces):  # the triangles the model was trained on
+    # the texture indices follow Anny's own faces; the rig's come from its triangulation
+    if not np.array_equal(m.faces.numpy(), m.get_triangular_faces().numpy()):
         raise RuntimeError("Anny's textured faces do not match the rig's triangles; pin anny==0.6.2")
-    return out, uv[uv_index[face_keep]]
+    return rig.faces, uv[uv_index[rig.face_keep]]
 
 
 def build_template(bundle, rig, seed: int = 0, components: int = 24, ridge: float = 1.0) -> tuple[Template, dict]:
