@@ -166,6 +166,56 @@ def move_vertices(me: bpy.types.Mesh, vertices: np.ndarray) -> None:
     me.update()
 
 
+def rest_geometry(me: bpy.types.Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """((V, 3) rest vertices: the basis shape key's when there are keys, (F, 3) triangles)."""
+    co = np.empty(3 * len(me.vertices), dtype=np.float32)
+    (me.shape_keys.key_blocks[0].data if me.shape_keys else me.vertices).foreach_get("co", co)
+    loops = np.empty(len(me.loops), dtype=np.int32)
+    me.loops.foreach_get("vertex_index", loops)
+    return co.reshape(-1, 3).astype(np.float64), loops.reshape(-1, 3).astype(np.int64)
+
+
+def read_weights(obj: bpy.types.Object) -> np.ndarray:
+    """(V, 24) the mesh's weights in the 24 part groups, as the Armature modifier reads them
+    (an artist's weight painting included; other groups ignored)."""
+    index = {g.index: JOINT_NAMES.index(g.name) for g in obj.vertex_groups if g.name in JOINT_NAMES}
+    w = np.zeros((len(obj.data.vertices), NUM_JOINTS))
+    for v in obj.data.vertices:
+        for g in v.groups:
+            j = index.get(g.group)
+            if j is not None:
+                w[v.index, j] = g.weight
+    return w
+
+
+def bone_transforms(arm: bpy.types.Object) -> np.ndarray:
+    """(24, 4, 4) each bone's rest -> posed transform in armature space (what the Armature
+    modifier applies: pose matrix times inverse rest matrix), at the current frame."""
+    return np.stack([np.array(arm.pose.bones[n].matrix @ arm.data.bones[n].matrix_local.inverted())
+                     for n in JOINT_NAMES])
+
+
+def add_pose_keys(obj: bpy.types.Object, keys: list[tuple[int, np.ndarray]], keyed: bool) -> list[str]:
+    """Shape keys "Pose NNNN" (rest coordinates, one per frame; a key of that name is replaced);
+    ``keyed``: each at 1 on its own frame and 0 on the frames beside it, else simply on."""
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis", from_mix=False)
+    names = []
+    for frame, co in keys:
+        name = f"Pose {frame:04d}"
+        kb = obj.data.shape_keys.key_blocks.get(name) or obj.shape_key_add(name=name, from_mix=False)
+        kb.data.foreach_set("co", np.asarray(co, dtype=np.float32).reshape(-1))
+        if keyed:
+            for f, value in ((frame - 1, 0.0), (frame + 1, 0.0), (frame, 1.0)):
+                kb.value = value
+                kb.keyframe_insert("value", frame=f)
+        else:
+            kb.value = 1.0
+        names.append(name)
+    obj.data.update()
+    return names
+
+
 def _set_groups(obj: bpy.types.Object, weights: np.ndarray) -> None:
     """The 24 part groups (named as the bones) from ``weights``; groups the user added stay."""
     for name in JOINT_NAMES:

@@ -36,6 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     p.add_argument("--samples", type=int, default=16, help="Cycles/EEVEE samples")
+    p.add_argument("--body-mesh", default="template", help="template (default: one topology and UV map for every step, "
+                                                          "the same vertices moved onto each posed body) or marching-cubes")
     p.add_argument("--mesh-resolution", type=int, default=128, help="marching-cubes grid (default 128)")
     p.add_argument("--meshes", nargs="*", default=[], metavar="FMT", help="also write meshes: ply and/or glb")
     p.add_argument("--mp4", action="store_true", help="also an MP4 of the steps (Blender's FFmpeg output)")
@@ -57,7 +59,8 @@ def _interpolations(args):
     height = args.height or args.resolution or 512
     return [Interpolation(codes=[str(Path(c).resolve()) for c in args.codes], name=args.name, steps=args.steps,
                           through=args.through, pose=args.pose, engine=args.engine, width=width, height=height,
-                          samples=args.samples, mesh_resolution=args.mesh_resolution, meshes=list(args.meshes),
+                          samples=args.samples, mesh_resolution=args.mesh_resolution, body_mesh=args.body_mesh,
+                          meshes=list(args.meshes),
                           mp4=args.mp4, fps=args.fps).check()]
 
 
@@ -104,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
             for s in mine:
                 z, joints = steps[s]
                 t0 = time.perf_counter()
-                mesh = _extract(bundle, z, joints, theta, job.mesh_resolution)
+                mesh = _body_mesh(bundle, z, joints, theta, job)
                 t1 = time.perf_counter()
                 stage.show(mesh.vertices, mesh.faces)
                 picture = folder / f"step_{s:03d}.png"
@@ -145,19 +148,45 @@ def _bounds(theta, steps):
     return lo, hi
 
 
-def _extract(bundle, z, joints, theta, resolution):
+def _body_mesh(bundle, z, joints, theta, job):
+    """One step's posed body: the template carried onto the canonical SDF and moved onto the posed
+    one (core.model.template), or a marching-cubes surface of the posed SDF."""
     import numpy as np
 
+    theta = theta.astype(np.float32)
+    if job.body_mesh == "template":
+        from ..core.model.template import pose_template, shipped_template, template_body
+
+        body = template_body(bundle, z, joints)
+        posed = pose_template(bundle.sdf, z, joints, theta, None, body.vertices, body.weights, body.faces,
+                              neighbours=shipped_template().neighbours)
+        import trimesh
+
+        from ..core.model.extract import Mesh
+
+        v = posed.vertices.astype(np.float32)
+        normals = trimesh.Trimesh(v, body.faces, process=False).vertex_normals.astype(np.float32)
+        return Mesh(vertices=v, faces=body.faces, normals=normals, weights=body.weights, uvs=body.uvs)
     from ..core.model.extract import ExtractConfig, extract
 
-    return extract(bundle.sdf, z, joints, theta.astype(np.float32), cfg=ExtractConfig(resolution=resolution))
+    return extract(bundle.sdf, z, joints, theta, cfg=ExtractConfig(resolution=job.mesh_resolution))
 
 
 def _save_mesh(mesh, path: Path) -> str:
+    """PLY or GLB through trimesh; a template body's texture coordinates go with it (its vertices
+    split where the UV map has seams, as every exporter must)."""
+    import numpy as np
     import trimesh
 
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
-    trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_normals=mesh.normals, process=False).export(tmp)
+    if mesh.uvs is None:
+        out = trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_normals=mesh.normals, process=False)
+    else:
+        corners = np.concatenate([mesh.faces.reshape(-1, 1).astype(np.float64), mesh.uvs.reshape(-1, 2)], axis=1)
+        unique, inverse = np.unique(corners, axis=0, return_inverse=True)
+        out = trimesh.Trimesh(mesh.vertices[unique[:, 0].astype(np.int64)], inverse.reshape(-1, 3), process=False,
+                              visual=trimesh.visual.TextureVisuals(uv=unique[:, 1:]))
+    out.export(tmp)
     os.replace(tmp, path)
     return path.name
 

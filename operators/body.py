@@ -13,7 +13,6 @@ from ..blender.bodies import canonical_mesh
 from ..blender.model_cache import get_bundle
 from ..core.errors import UserInputError
 from ..core.io.codes import BodyCodes, load_codes, save_codes
-from ..core.model.extract import ExtractConfig, extract
 from ..core.progress import notify
 from .common import NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
 
@@ -129,63 +128,65 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
 
 
 class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
-    """Re-extract the body's SDF at its current pose (pose-dependent shape); over a frame range, bake a mesh sequence"""
+    """Move the body's own vertices onto its SDF at the current pose (the pose-dependent shape) as a shape key;
+    over a frame range, one key per frame, each on its own frame. The mesh is never replaced"""
 
     bl_idname = "latenthuman.refine_pose"
     bl_label = "Refine Pose"
     bl_options = {"REGISTER", "UNDO"}
     busy_label = "refining"
 
-    resolution: IntProperty(name="Resolution", default=96, min=16, max=1024)  # type: ignore[valid-type]
     frame_start: IntProperty(name="Start", default=-1, description="-1: the current frame only")  # type: ignore[valid-type]
     frame_end: IntProperty(name="End", default=-1)  # type: ignore[valid-type]
 
     def prepare(self, context):
+        from ..core.model.template import mesh_neighbours, pose_template
+
         arm = bodies.require_active_body(context)
+        mesh_obj = bodies.body_mesh(arm)
+        if mesh_obj is None:
+            raise UserInputError(f"{arm.name} has no body mesh to refine; make it again with Swap Shape or Add Body")
         bundle = get_bundle(context)
         codes = bodies.codes_of(arm)
         scene = context.scene
         frames = [scene.frame_current] if self.frame_start < 0 else list(range(self.frame_start, self.frame_end + 1))
         if not frames:
             raise UserInputError(f"empty frame range {self.frame_start}..{self.frame_end}")
-        # the poses are read here, on the main thread; the extraction runs in the worker
+        rest, faces = bodies.rest_geometry(mesh_obj.data)
+        weights = bodies.read_weights(mesh_obj)
+        # the poses and the rig's own bone matrices are read here, on the main thread (the worker
+        # only computes): the keys are made for what the Armature modifier does, exactly
         current = scene.frame_current
         poses = []
         try:
             for f in frames:
                 scene.frame_set(f)
-                poses.append((f, *bodies.read_theta(arm)))
+                poses.append((f, *bodies.read_theta(arm), bodies.bone_transforms(arm)))
         finally:
             scene.frame_set(current)
-        self._arm = arm
-        cfg = ExtractConfig(resolution=self.resolution)
+        self._arm, self._mesh, self._single = arm, mesh_obj, self.frame_start < 0
 
         def work(progress):
+            neighbours = mesh_neighbours(faces, len(rest))
             results = []
-            for i, (f, theta, root) in enumerate(poses):
-                results.append((f, extract(bundle.sdf, codes.shape_code, codes.joints, theta.astype(np.float32),
-                                           root.astype(np.float32), cfg=cfg)))
+            for i, (f, theta, root, transforms) in enumerate(poses):
+                results.append((f, pose_template(bundle.sdf, codes.shape_code, codes.joints, theta, root, rest, weights,
+                                                 faces, transforms, neighbours)))
                 notify(progress, i + 1, len(poses), f"frame {f}")
             return results
 
         return work
 
     def finish(self, context, results):
-        arm = self._arm
-        coll = bpy.data.collections.new(f"{arm.name}_refined")
-        context.scene.collection.children.link(coll)
-        for f, m in results:
-            me = bpy.data.meshes.new(f"{arm.name}_refined_{f:04d}")
-            bodies.fill_mesh(me, m.vertices, m.faces)
-            obj = bpy.data.objects.new(me.name, me)
-            coll.objects.link(obj)
-            obj.matrix_world = arm.matrix_world
-            if len(results) > 1:  # a mesh sequence: each mesh visible on its own frame only
-                for frame, hidden in ((f - 1, True), (f, False), (f + 1, True)):
-                    obj.hide_viewport = obj.hide_render = hidden
-                    obj.keyframe_insert("hide_viewport", frame=frame)
-                    obj.keyframe_insert("hide_render", frame=frame)
-        self.report({"INFO"}, f"Refined {len(results)} frame(s) of {arm.name} into {coll.name}")
+        arm, mesh_obj = self._arm, self._mesh
+        keyed = not self._single or bool(arm.animation_data and arm.animation_data.action)
+        names = bodies.add_pose_keys(mesh_obj, [(f, r.corrective) for f, r in results], keyed)
+        worst = max(r.fit.sdf_abs_p99_m for _, r in results)
+        median = float(np.median([r.fit.sdf_abs_median_m for _, r in results]))
+        self.report({"INFO"}, f"Refined {len(results)} frame(s) of {arm.name} as shape key(s) "
+                              f"{names[0]}{'' if len(names) == 1 else ' .. ' + names[-1]} "
+                              f"({'each on its own frame' if keyed else 'on'}; same {len(mesh_obj.data.vertices)} "
+                              f"vertices): |SDF| median {1000 * median:.2f} mm, 99 % {1000 * worst:.1f} mm")
         return {"FINISHED"}
 
 

@@ -49,3 +49,35 @@ def test_every_shape_gets_the_same_mesh_on_its_own_surface(shipped, template):
         fitted.append(res.vertices)
     assert fitted[0].shape == fitted[1].shape  # one topology: the same vertices, faces and UVs
     assert np.linalg.norm(fitted[0] - fitted[1], axis=1).mean() > 0.005  # two shapes, two bodies
+
+
+def test_a_refined_pose_moves_the_same_vertices_onto_the_posed_sdf(shipped, template):
+    """Refine Pose (core.model.template.pose_template): skinning alone leaves a deep bend off the
+    posed SDF; the same vertices are moved onto it, and the corrective (rest coordinates) skinned
+    by the same transforms lands on them: a shape key the Armature modifier reproduces."""
+    from latenthuman.core.model.kinematics import forward_kinematics
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.model.template import blend_transforms, pose_template, template_body
+
+    code, joints = shipped.train_codes[3].float(), shipped.train_joints[3].float()
+    body = template_body(shipped, code, joints, template)
+    theta = casual_apose().numpy()
+    theta[4] = (1.4, 0.0, 0.0)  # the right knee deeply bent
+    root = np.array([0.1, 0.0, 0.9], np.float32)
+    res = pose_template(shipped.sdf, code, joints, theta, root, body.vertices, body.weights, template.faces)
+    ev = BodyEvaluator(shipped.sdf, code, joints, theta, root)
+    skinned = ev.sdf(torch.from_numpy(res.skinned).float()).abs().numpy()
+    after = ev.sdf(torch.from_numpy(res.vertices).float()).abs().numpy()
+    assert np.median(after) <= 0.0005 and np.quantile(after, 0.99) <= 0.002, (np.median(after), np.quantile(after, 0.99))
+    assert np.quantile(after, 0.99) < 0.5 * np.quantile(skinned, 0.99)
+    assert folded_faces(res.skinned, res.vertices, template.faces) == 0
+    # the corrective, skinned with the model's own bone transforms, is the refined mesh
+    fk = forward_kinematics(torch.from_numpy(theta)[None].double(), joints[None].double(),
+                            torch.from_numpy(root)[None].double())
+    a = blend_transforms(body.weights, fk.bone_transforms[0].numpy())
+    again = np.einsum("vkl,vl->vk", a[:, :3, :3], res.corrective) + a[:, :3, 3]
+    np.testing.assert_allclose(again, res.vertices, atol=1e-6)
+    # a vertex with no weights stays where it is (as under Blender's Armature modifier)
+    w = body.weights.copy()
+    w[0] = 0
+    np.testing.assert_allclose(blend_transforms(w, fk.bone_transforms[0].numpy())[0], np.eye(4))

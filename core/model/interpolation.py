@@ -32,6 +32,7 @@ from .skeleton import NUM_JOINTS
 
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES", "eevee": "BLENDER_EEVEE"}
 PATHS = ("linear", "prior")
+BODY_MESHES = ("template", "marching-cubes")
 
 
 @dataclass
@@ -47,7 +48,10 @@ class Interpolation:
     width: int = 512
     height: int = 512
     samples: int = 16
-    mesh_resolution: int = 128
+    mesh_resolution: int = 128  #: the marching-cubes grid (body_mesh "marching-cubes")
+    #: "template": the body template (one topology and UV map for every step, posed onto the SDF);
+    #: "marching-cubes": a new surface per step (core.model.extract)
+    body_mesh: str = "template"
     meshes: list[str] = field(default_factory=list)  #: "ply" and/or "glb"
     mp4: bool = False
     fps: int = 12
@@ -63,6 +67,8 @@ class Interpolation:
             raise UserInputError(f"{self.name}: unknown path {self.through!r}; use linear or prior")
         if not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
             raise UserInputError(f"{self.name}: resolution {self.width}x{self.height} outside 16..8192")
+        if self.body_mesh not in BODY_MESHES:
+            raise UserInputError(f"{self.name}: unknown body mesh {self.body_mesh!r}; use {' or '.join(BODY_MESHES)}")
         if not 16 <= self.mesh_resolution <= 1024:
             raise UserInputError(f"{self.name}: mesh resolution must be 16..1024")
         if self.samples < 1:

@@ -101,10 +101,15 @@ class Template:
     @cached_property
     def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
         """(E, 2) the mesh's unique undirected edges and (V,) each vertex's valence (once per template)."""
-        e = np.concatenate([self.faces[:, [0, 1]], self.faces[:, [1, 2]], self.faces[:, [2, 0]]])
-        e = np.unique(np.sort(e, axis=1), axis=0)
-        valence = np.bincount(e.ravel(), minlength=len(self.vertices))
-        return e, valence
+        return mesh_neighbours(self.faces, len(self.vertices))
+
+
+def mesh_neighbours(faces: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(E, 2) a triangle mesh's unique undirected edges and (count,) each vertex's valence."""
+    faces = np.asarray(faces, np.int64)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    return e, np.bincount(e.ravel(), minlength=count)
 
 
 @dataclass
@@ -159,32 +164,54 @@ def _min_angles(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 
 def fit_template(model, shape_code, joints, template: Template, coefficients: np.ndarray | None = None,
-                 steps: int = 4, smooth: int = 4, max_step_m: float = 0.02, backtracks: int = 4,
-                 sliver_deg: float = 8.0, repairs: int = 6, tol_m: float = 5e-5) -> TemplateFit:
+                 **kwargs) -> TemplateFit:
     """Carry ``template`` onto the canonical (T-pose) surface of the body (``shape_code``, ``joints``);
-    ``coefficients``: the code's shape-space coordinates, for the predicted start mesh.
+    ``coefficients``: the code's shape-space coordinates, for the predicted start mesh;
+    ``kwargs``: :func:`project_onto_sdf`'s settings."""
+    from .posed_sdf import BodyEvaluator
+
+    t0 = time.perf_counter()
+    ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
+    start = retarget(template, np.asarray(joints), coefficients)
+    v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **kwargs)
+    return _measured(ev, v, start, t0, steps)
+
+
+def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int) -> TemplateFit:
+    a = ev.sdf(torch.from_numpy(v).float()).abs().numpy()
+    return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0,
+                       sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
+
+
+def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple[np.ndarray, np.ndarray] | None = None,
+                     steps: int = 4, smooth: int = 4,
+                     max_step_m: float = 0.02, backtracks: int = 4, sliver_deg: float = 8.0, repairs: int = 6,
+                     tol_m: float = 5e-5) -> tuple[np.ndarray, int]:
+    """((V, 3) vertices, steps): a mesh's vertices (``start``, its triangles ``faces``; ``neighbours``:
+    :func:`mesh_neighbours`, made when None) moved onto the zero level set of ``ev`` (a
+    :class:`.posed_sdf.BodyEvaluator`, canonical or posed), its triangles kept.
 
     Each step moves every vertex along the SDF gradient by its Newton step, the moves smoothed
     over the mesh (``smooth`` Jacobi passes: neighbouring vertices move alike, so the template's
     spacing - dense at the face and hands, where its texture needs it - is kept); a triangle that
     the step would fold over (its normal reversed from the start mesh's: where the SDF fuses what
     the template keeps apart, between fingers, in an armpit) has its vertices' moves halved, up to
-    ``backtracks`` times, and the rest stay where they were. Where the SDF is smoother than the
-    template (ear folds, toes, fingertips: the network's resolution) projection squashes triangles
-    into slivers; the vertices of triangles under ``sliver_deg`` then move toward their neighbours'
-    mean within the tangent plane and are projected again (``repairs`` rounds; only there, so the
-    texture does not slide elsewhere)."""
-    from .posed_sdf import BodyEvaluator
-
-    t0 = time.perf_counter()
-    ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
-    start = retarget(template, np.asarray(joints), coefficients)
-    v = torch.from_numpy(start).float()
-    faces = torch.from_numpy(template.faces)
-    edges, valence = template.neighbours
+    ``backtracks`` times, then cancelled, until no triangle folds (a cancelled move leaves the
+    triangle as it was, so this ends). Where the SDF is smoother than the template (ear folds,
+    toes, fingertips: the network's resolution) projection squashes triangles into slivers; the
+    vertices of triangles under ``sliver_deg`` then move toward their neighbours' mean within the
+    tangent plane and are projected again (``repairs`` rounds; only there, so the texture does not
+    slide elsewhere)."""
+    v = torch.from_numpy(np.asarray(start, np.float64)).float()
+    edges, valence = neighbours or mesh_neighbours(faces, len(v))
+    faces = torch.from_numpy(np.asarray(faces, np.int64))
     e = torch.from_numpy(edges)
     val = torch.from_numpy(np.maximum(valence, 1)).float()[:, None]
-    n_start = _face_normals(v, faces)
+    # the fold test in double precision: a near-degenerate triangle's float32 normal can flip by rounding
+    n_start = _face_normals(v.double(), faces)
+
+    def folds(x: torch.Tensor) -> torch.Tensor:
+        return (_face_normals(x.double(), faces) * n_start).sum(1) <= 0
 
     def neighbour_mean(x: torch.Tensor) -> torch.Tensor:
         return torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]]) / val
@@ -196,6 +223,7 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
         return out
 
     off = torch.ones(len(v), dtype=torch.bool)  # vertices not yet on the surface (all, at first)
+    folded_before = folds(v)  # a start that is already folded (a posed start's candy-wrapper): not ours to undo
 
     def step(v: torch.Tensor, active: torch.Tensor, relax: bool = False) -> torch.Tensor:
         # only the ``active`` vertices are evaluated (measured: after two steps 90 % are within
@@ -218,14 +246,17 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
             tangential[idx] = (lap - (lap * n).sum(1, keepdim=True) * n)[idx]
             move = move + 0.5 * tangential
         scale = torch.ones(len(v), 1)
-        for attempt in range(backtracks + 4):
+        attempt = 0
+        while True:
             trial = v + scale * move
-            folded = (_face_normals(trial, faces) * n_start).sum(1) <= 0
+            folded = folds(trial) & ~folded_before
             if not folded.any():
-                break
+                return trial
             bad = torch.unique(faces[folded].reshape(-1))
-            scale[bad] = scale[bad] * 0.5 if attempt < backtracks else 0.0  # then: those stay put
-        return trial
+            if attempt >= backtracks and not scale[bad].any():
+                return v  # cannot happen with an unfolded v; kept so that the loop surely ends
+            scale[bad] = scale[bad] * 0.5 if attempt < backtracks else 0.0
+            attempt += 1
 
     for i in range(steps):
         v = step(v, off if i == 0 else ring(off))
@@ -236,11 +267,62 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
         mask = torch.zeros(len(v), dtype=torch.bool)
         mask[torch.unique(faces[sliver].reshape(-1))] = True
         v = step(v, mask, relax=True)
-    with torch.no_grad():
-        s = ev.sdf(v)
-    a = s.abs().numpy()
-    return TemplateFit(vertices=v.numpy().astype(np.float64), start=start, seconds=time.perf_counter() - t0,
-                       sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
+    return v.numpy().astype(np.float64), steps
+
+
+@dataclass
+class PosedTemplate:
+    """A template body at one pose, on the posed SDF (Refine Pose, posed renders)."""
+
+    vertices: np.ndarray  #: (V, 3) on the posed surface (armature space)
+    skinned: np.ndarray  #: (V, 3) where linear blend skinning alone puts them
+    #: (V, 3) rest positions that the same skinning carries onto ``vertices``: a shape key's coordinates
+    corrective: np.ndarray
+    fit: TemplateFit
+
+
+def blend_transforms(weights: np.ndarray, bone_transforms: np.ndarray) -> np.ndarray:
+    """(V, 4, 4) each vertex's skinning transform: its weights' blend of the (24, 4, 4) bone
+    transforms (canonical -> posed), as Blender's Armature modifier does it (weights normalised;
+    a vertex without weights stays where it is)."""
+    w = np.asarray(weights, np.float64)
+    total = w.sum(1, keepdims=True)
+    a = np.einsum("vj,jkl->vkl", w / np.maximum(total, 1e-12), np.asarray(bone_transforms, np.float64))
+    a[total[:, 0] <= 1e-12] = np.eye(4)
+    return a
+
+
+def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndarray, weights: np.ndarray,
+                  faces: np.ndarray, bone_transforms: np.ndarray | None = None,
+                  neighbours: tuple[np.ndarray, np.ndarray] | None = None, **kwargs) -> PosedTemplate:
+    """A body mesh (``rest_vertices`` in the canonical pose, triangles ``faces``, skinned with
+    ``weights``; the template or any other) at pose (``theta``, ``root``), moved from where skinning
+    puts it onto the posed SDF: the paper's pose-dependent shape (section 3.2, the pose features'
+    effect) on the same vertices, never a new mesh. ``kwargs``: :func:`project_onto_sdf`'s settings
+    (here 8 steps, each smoothed twice: skinning leaves vertices centimetres off in deep bends).
+
+    ``bone_transforms`` (24, 4, 4), canonical -> posed: the rig's own (Blender's pose matrices,
+    so that the corrective matches the Armature modifier exactly); by default the model's
+    kinematics of ``theta``. The corrective is each projected vertex taken back through its own
+    blended transform: x_rest' = A_v^-1 x_posed (A_v invertible: a blend of near rotations)."""
+    from .kinematics import forward_kinematics
+    from .posed_sdf import BodyEvaluator
+
+    t0 = time.perf_counter()
+    theta = np.asarray(theta, np.float32).reshape(-1, 3)
+    root = None if root is None else np.asarray(root, np.float32).reshape(3)
+    ev = BodyEvaluator(model, shape_code, joints, theta, root)
+    if bone_transforms is None:
+        fk = forward_kinematics(torch.from_numpy(theta)[None].double(),
+                                torch.as_tensor(np.asarray(joints), dtype=torch.float64).reshape(1, -1, 3),
+                                None if root is None else torch.from_numpy(root)[None].double())
+        bone_transforms = fk.bone_transforms[0].numpy()
+    a = blend_transforms(weights, bone_transforms)
+    rest = np.asarray(rest_vertices, np.float64)
+    skinned = np.einsum("vkl,vl->vk", a[:, :3, :3], rest) + a[:, :3, 3]
+    v, steps = project_onto_sdf(ev, skinned, faces, neighbours, **{"steps": 8, "smooth": 2, **kwargs})
+    corrective = np.linalg.solve(a[:, :3, :3], (v - a[:, :3, 3])[..., None])[..., 0]
+    return PosedTemplate(vertices=v, skinned=skinned, corrective=corrective, fit=_measured(ev, v, skinned, t0, steps))
 
 
 def folded_faces(start: np.ndarray, fitted: np.ndarray, faces: np.ndarray) -> int:

@@ -135,26 +135,33 @@ def template_checks(bpy, bodies) -> dict:
     kq = np.empty(3 * len(keys["Q"].data), dtype=np.float32)
     keys["Q"].data.foreach_get("co", kq)
     out["key_is_q_m"] = float(np.abs(kq.reshape(-1, 3) - q_rest).max())
-    # Blender's glTF exporter and importer: an armature with a skinned, UV-mapped mesh and the keys
-    path = os.path.join(tempfile.mkdtemp(prefix="lh_gltf_"), "body.glb")
-    select(p, mp)
-    out["gltf_export"] = sorted(bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_format="GLB"))
-    before = set(bpy.data.objects)
-    out["gltf_import"] = sorted(bpy.ops.import_scene.gltf(filepath=path))
-    new_objects = [o for o in bpy.data.objects if o not in before]
-    arms = [o for o in new_objects if o.type == "ARMATURE"]
-    meshes = [o for o in new_objects if o.type == "MESH" and len(o.vertex_groups)]  # (the importer adds a bone shape)
-    out["gltf_armatures"], out["gltf_meshes"] = len(arms), len(meshes)
-    if meshes:
-        gm = meshes[0]
-        out["gltf_skinned"] = any(mod.type == "ARMATURE" and mod.object in arms for mod in gm.modifiers)
-        out["gltf_uv"] = len(gm.data.uv_layers) > 0
-        out["gltf_groups"] = sum(1 for g in gm.vertex_groups if g.name in bodies.JOINT_NAMES)
-        out["gltf_keys"] = [k.name for k in gm.data.shape_keys.key_blocks] if gm.data.shape_keys else []
-        out["gltf_vertices"] = len(gm.data.vertices)
-        out["gltf_bones"] = sorted(b.name for b in arms[0].data.bones) if arms else []
-    for o in new_objects:
-        bpy.data.objects.remove(o)
+    # Blender's glTF and FBX exporters and importers: an armature with a skinned, UV-mapped mesh and the keys
+    folder = tempfile.mkdtemp(prefix="lh_export_")
+    for fmt, export, load in (
+            ("gltf", lambda path: bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_format="GLB"),
+             lambda path: bpy.ops.import_scene.gltf(filepath=path)),
+            ("fbx", lambda path: bpy.ops.export_scene.fbx(filepath=path, use_selection=True, add_leaf_bones=False),
+             lambda path: bpy.ops.import_scene.fbx(filepath=path))):
+        path = os.path.join(folder, f"body.{'glb' if fmt == 'gltf' else 'fbx'}")
+        select(p, mp)
+        out[f"{fmt}_export"] = sorted(export(path))
+        before = set(bpy.data.objects)
+        out[f"{fmt}_import"] = sorted(load(path))
+        new_objects = [o for o in bpy.data.objects if o not in before]
+        arms = [o for o in new_objects if o.type == "ARMATURE"]
+        meshes = [o for o in new_objects if o.type == "MESH" and len(o.vertex_groups)]  # (glTF adds a bone shape)
+        out[f"{fmt}_armatures"], out[f"{fmt}_meshes"] = len(arms), len(meshes)
+        if meshes:
+            gm = meshes[0]
+            out[f"{fmt}_skinned"] = any(mod.type == "ARMATURE" and mod.object in arms for mod in gm.modifiers)
+            out[f"{fmt}_uv"] = len(gm.data.uv_layers) > 0
+            out[f"{fmt}_groups"] = sum(1 for g in gm.vertex_groups if g.name in bodies.JOINT_NAMES)
+            out[f"{fmt}_keys"] = [k.name for k in gm.data.shape_keys.key_blocks] if gm.data.shape_keys else []
+            out[f"{fmt}_vertices"] = len(gm.data.vertices)
+            out[f"{fmt}_bones"] = sorted(b.name for b in arms[0].data.bones) if arms else []
+        for o in new_objects:
+            bpy.data.objects.remove(o)
+    out["refine"] = refine_checks(bpy, bodies, q)
     # a marching-cubes body cannot take keys: refused, nothing changed
     bpy.ops.latenthuman.add_body(source="MEAN", name="M", body_mesh="MARCHING_CUBES", resolution=32)
     m = bpy.data.objects["M"]
@@ -162,6 +169,63 @@ def template_checks(bpy, bodies) -> dict:
     bpy.context.view_layer.objects.active = m
     out["keys_refused"] = refused(bpy.ops.latenthuman.add_shape_keys)
     out["m_has_no_keys"] = bodies.body_mesh(m).data.shape_keys is None
+    return out
+
+
+def refine_checks(bpy, bodies, q) -> dict:
+    """Refine Pose on a template body: the same vertices moved onto the posed SDF as shape keys,
+    measured on the mesh Blender itself deforms (depsgraph: keys, then the Armature modifier)."""
+    import torch
+    from latenthuman.core.model.bundle import ModelBundle
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.model.posed_sdf import BodyEvaluator
+
+    out: dict = {}
+    mq = bodies.body_mesh(q)
+    bundle = ModelBundle.load()
+    code, joints = (np.array(q[k], dtype=np.float32) for k in ("latenthuman_shape_code", "latenthuman_joints"))
+    a_pose = casual_apose().numpy()
+    bent = a_pose.copy()
+    bent[5] = (1.2, 0.0, 0.0)  # the left knee bent (a deep bend: skinning alone leaves the knee off the SDF)
+    bent[16] = (0.0, 0.0, -1.0)  # the left shoulder
+    scene = bpy.context.scene
+    for frame, theta in ((1, a_pose), (3, bent)):
+        scene.frame_set(frame)
+        bodies.write_theta(q, theta, np.array([0.0, 0.0, 0.95]))
+        for pb in q.pose.bones:
+            pb.keyframe_insert("rotation_quaternion" if pb.rotation_mode == "QUATERNION" else "rotation_euler",
+                               frame=frame)
+            pb.keyframe_insert("location", frame=frame)
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    q.select_set(True)
+    bpy.context.view_layer.objects.active = q
+    vertices = len(mq.data.vertices)
+    out["op"] = sorted(bpy.ops.latenthuman.refine_pose(frame_start=1, frame_end=3))
+    keys = mq.data.shape_keys.key_blocks if mq.data.shape_keys else []
+    out["keys"] = [k.name for k in keys]
+    out["same_vertices"] = len(mq.data.vertices) == vertices and all(len(k.data) == vertices for k in keys)
+
+    def deformed_sdf(frame: int, mute: bool) -> np.ndarray:
+        scene.frame_set(frame)
+        for k in keys[1:]:
+            k.mute = mute
+        dg = bpy.context.evaluated_depsgraph_get()
+        em = mq.evaluated_get(dg)
+        co = np.empty(3 * len(em.data.vertices), dtype=np.float32)
+        em.data.vertices.foreach_get("co", co)
+        theta, root = bodies.read_theta(q)
+        ev = BodyEvaluator(bundle.sdf, code, joints.reshape(24, 3), theta.astype(np.float32), root.astype(np.float32))
+        return ev.sdf(torch.from_numpy(co.reshape(-1, 3))).abs().numpy()
+
+    for frame in (2, 3):
+        scene.frame_set(frame)
+        out[f"values_{frame}"] = {k.name: round(k.value, 3) for k in keys[1:]}
+        on, off = deformed_sdf(frame, False), deformed_sdf(frame, True)
+        out[f"frame_{frame}"] = {"median_mm": 1000 * float(np.median(on)), "p99_mm": 1000 * float(np.quantile(on, 0.99)),
+                                 "skinned_p99_mm": 1000 * float(np.quantile(off, 0.99))}
+    for k in keys[1:]:
+        k.mute = False
     return out
 
 

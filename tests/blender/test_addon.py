@@ -50,13 +50,28 @@ def test_template_bodies_keep_one_topology_and_what_the_artist_added(scenario):
     assert t["shape_keys"] == ["Basis", "Smile"] and abs(t["shape_key_offset_m"] - 0.01 * 3**0.5) < 1e-5, t
     assert t["add_keys"] == ["FINISHED"] and t["keys_after"] == ["Basis", "Smile", "Q"] and t["key_is_q_m"] < 1e-4, t
     assert t["keys_refused"].startswith("ERROR") and "template" in t["keys_refused"] and t["m_has_no_keys"], t
-    # a glTF export (Blender's own exporter) re-imports as an armature with a skinned, UV-mapped mesh
+    # glTF and FBX exports (Blender's own exporters) re-import as an armature with a skinned, UV-mapped mesh
     from latenthuman.core.model.skeleton import JOINT_NAMES
 
-    assert t["gltf_export"] == ["FINISHED"] and t["gltf_import"] == ["FINISHED"], t
-    assert t["gltf_armatures"] == 1 and t["gltf_meshes"] == 1 and t["gltf_skinned"] and t["gltf_uv"], t
-    assert t["gltf_groups"] == 24 and t["gltf_bones"] == sorted(JOINT_NAMES), t
-    assert {"Smile", "Q"} <= set(t["gltf_keys"]) and t["gltf_vertices"] >= 13348, t  # split along UV seams
+    for fmt in ("gltf", "fbx"):
+        assert t[f"{fmt}_export"] == ["FINISHED"] and t[f"{fmt}_import"] == ["FINISHED"], (fmt, t)
+        assert t[f"{fmt}_armatures"] == 1 and t[f"{fmt}_meshes"] == 1 and t[f"{fmt}_skinned"] and t[f"{fmt}_uv"], (fmt, t)
+        assert t[f"{fmt}_groups"] == 24 and t[f"{fmt}_bones"] == sorted(JOINT_NAMES), (fmt, t)
+        assert {"Smile", "Q"} <= set(t[f"{fmt}_keys"]) and t[f"{fmt}_vertices"] >= 13348, (fmt, t)  # glTF: split at seams
+
+
+def test_refine_pose_moves_the_same_vertices_onto_the_posed_sdf(scenario):
+    r = scenario["template"]["refine"]
+    assert r["op"] == ["FINISHED"] and r["same_vertices"], r
+    assert r["keys"][1:] == ["Pose 0001", "Pose 0002", "Pose 0003"], r
+    # each key is on its own frame only
+    assert r["values_2"] == {"Pose 0001": 0.0, "Pose 0002": 1.0, "Pose 0003": 0.0}, r
+    assert r["values_3"] == {"Pose 0001": 0.0, "Pose 0002": 0.0, "Pose 0003": 1.0}, r
+    # on the mesh Blender deforms: on the posed SDF, where skinning alone was off (a deeply bent knee)
+    for frame in ("frame_2", "frame_3"):
+        f = r[frame]
+        assert f["median_mm"] <= 0.5 and f["p99_mm"] <= 2.0, (frame, f)
+    assert r["frame_3"]["skinned_p99_mm"] > 2 * r["frame_3"]["p99_mm"], r
 
 
 def test_amass_npz_import_export_round_trip(scenario):

@@ -71,6 +71,27 @@ def test_contact_sheet_and_manifest(workbench, codes):
     assert m["outputs"]["contact_sheet_size"] == [192, 88]
 
 
+def test_every_step_is_the_same_template_mesh_and_exports_with_its_uvs(workbench, codes, tmp_path):
+    import trimesh
+
+    steps = json.loads((workbench / "manifest.json").read_text())["steps"]
+    assert [s["vertices"] for s in steps] == [13348] * 3  # the body template (the default Body Mesh)
+    r = cli("render-interpolation", "--codes", *codes, "--steps", 2, "--resolution", 32, "--meshes", "glb", "ply",
+            "--out", tmp_path / "t")
+    assert r.returncode == 0, r.stderr[-2000:]
+    ply = trimesh.load(tmp_path / "t/step_001.ply", process=False)
+    glb = trimesh.load(tmp_path / "t/step_001.glb", force="mesh", process=False)
+    for mesh in (ply, glb):  # the template's triangles and texture coordinates (vertices split at the UV seams)
+        assert len(mesh.faces) == 26692 and len(mesh.vertices) > 13348, mesh
+        assert mesh.visual.uv is not None and len(mesh.visual.uv) == len(mesh.vertices), mesh
+    assert abs(glb.area - ply.area) < 1e-3 * ply.area  # the same surface
+    r = cli("render-interpolation", "--codes", *codes, "--steps", 2, "--resolution", 32, "--body-mesh",
+            "marching-cubes", "--mesh-resolution", 48, "--out", tmp_path / "mc")
+    assert r.returncode == 0, r.stderr[-2000:]
+    counts = [s["vertices"] for s in json.loads((tmp_path / "mc/manifest.json").read_text())["steps"]]
+    assert counts[0] != counts[1] and 13348 not in counts  # a new surface per step
+
+
 def test_farm_slices_equal_one_run(workbench, codes, tmp_path):
     out = tmp_path / "sliced"
     render(codes, out, "--range", "2:3")
@@ -107,6 +128,7 @@ def test_bad_input_exits_1_with_one_line(codes, tmp_path):
         "missing": (["--codes", codes[0], tmp_path / "nope.npz"], "does not exist"),
         "one step": (["--codes", *codes, "--steps", 1], "at least 2"),
         "engine": (["--codes", *codes, "--engine", "povray"], "unknown engine"),
+        "body mesh": (["--codes", *codes, "--body-mesh", "voxels"], "unknown body mesh"),
         "unwritable": (["--codes", *codes, "--out", blocker / "sub"], "cannot write"),
         "other model": (["--codes", codes[0], wrong], "another model"),
     }
