@@ -177,8 +177,8 @@ def refine_checks(bpy, bodies, q) -> dict:
     measured on the mesh Blender itself deforms (depsgraph: keys, then the Armature modifier)."""
     import torch
     from latenthuman.core.model.bundle import ModelBundle
-    from latenthuman.core.model.poses import casual_apose
     from latenthuman.core.model.posed_sdf import BodyEvaluator
+    from latenthuman.core.model.poses import casual_apose
 
     out: dict = {}
     mq = bodies.body_mesh(q)
