@@ -601,7 +601,34 @@ def run_template(args: argparse.Namespace) -> int:
               f"marching cubes 256^3 {row['chamfer_mm']:.2f} mm; min angle median {q['min_angle_deg_median']:.1f} deg, "
               f"1 % below {q['min_angle_deg_p01']:.1f}, smallest {q['min_angle_deg_min']:.2f}; {row['folded']} folded, "
               f"{q['degenerate']} degenerate; {res.seconds:.2f} s", flush=True)
-    out = {"template": own, "bodies": rows,
+    # the same vertices at a pose (Refine Pose, posed renders): skinning, then onto the posed SDF
+    import torch
+
+    from ..core.model.posed_sdf import BodyEvaluator
+    from ..core.model.poses import casual_apose, key_poses
+    from ..core.model.template import pose_template, template_body
+
+    posed_rows = []
+    for name, code, joints in bodies[:: max(args.limit, 1)]:  # one body of each kind
+        code, joints = code.float(), joints.float()
+        body = template_body(bundle, code, joints, template)
+        for pose_name, theta in (("A-pose", casual_apose().numpy()), ("seated", key_poses()[0].numpy()),
+                                 ("crouch", key_poses()[2].numpy())):
+            res = pose_template(bundle.sdf, code, joints, theta, None, body.vertices, body.weights, template.faces,
+                                neighbours=template.neighbours)
+            s = BodyEvaluator(bundle.sdf, code, joints, theta).sdf(torch.from_numpy(res.vertices).float()).numpy()
+            skinned = BodyEvaluator(bundle.sdf, code, joints, theta).sdf(torch.from_numpy(res.skinned).float()).abs()
+            row = {"body": name, "pose": pose_name, "seconds": res.fit.seconds,
+                   "skinned_p99_mm": 1000 * float(np.quantile(skinned.numpy(), 0.99)),
+                   "sdf_abs_median_mm": 1000 * res.fit.sdf_abs_median_m, "sdf_abs_p99_mm": 1000 * res.fit.sdf_abs_p99_m,
+                   "outside_2mm_pct": 100 * float((s > 0.002).mean()),
+                   "folded": folded_faces(res.skinned, res.vertices, template.faces)}
+            posed_rows.append(row)
+            print(f"{name}, {pose_name}: skinning alone 99 % {row['skinned_p99_mm']:.1f} mm off the posed SDF; refined "
+                  f"|SDF| median {row['sdf_abs_median_mm']:.3f} mm, 99 % {row['sdf_abs_p99_mm']:.2f} mm, "
+                  f"{row['outside_2mm_pct']:.2f} % more than 2 mm outside; {row['folded']} folded; "
+                  f"{res.fit.seconds:.2f} s", flush=True)
+    out = {"template": own, "bodies": rows, "posed": posed_rows,
            "worst": {k: max(r[k] for r in rows) for k in ("seconds", "sdf_abs_median_mm", "sdf_abs_p99_mm", "chamfer_mm",
                                                         "folded", "degenerate")}}
     print("worst: " + ", ".join(f"{k} {v:.3g}" for k, v in out["worst"].items()))

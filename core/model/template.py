@@ -20,6 +20,10 @@ set of any body's canonical SDF:
 The result is posed by the armature as every body is (its skinning weights are the model's part
 weights at the vertices, :meth:`BodyEvaluator.part_weights`), and a shape swap moves the same
 vertices: texture coordinates, materials, vertex groups and shape keys stay.
+
+3. **Pose** (:func:`pose_template`): any body mesh skinned to a pose and projected the same way
+   onto the posed SDF (the pose-dependent shape), returned also as rest coordinates that the same
+   skinning carries onto it: a shape key (Refine Pose), never a new mesh.
 """
 
 from __future__ import annotations
