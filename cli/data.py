@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--samples-per-shard", type=int, default=64)
     b.add_argument("--children", action="store_true", help="include teens and children (age 5+)")
     b.add_argument("--no-local-changes", action="store_true", help="phenotypes only")
+    b.add_argument("--raw", action="store_true", help="simulated raw scans (depth views, holes, noise; no signed "
+                                                      "distances) instead of the watertight meshes")
+    b.add_argument("--raw-views", type=int, default=3, help="depth views per raw scan (0: the whole surface)")
+    b.add_argument("--raw-noise-mm", type=float, default=3.0, help="raw scans' noise (std, mm)")
+    b.add_argument("--raw-holes", type=int, default=3, help="holes (5-12 cm) cut into each raw scan")
     b.set_defaults(func=run_build)
+    r = dsub.add_parser("import-scans", help="a folder of raw scans (a sub-folder per person) as a raw dataset: each "
+                                             "fitted for its pose, joints and code (resumes; bad files skipped)")
+    r.add_argument("folder", help="scans (PLY/OBJ/PCD/NPY), directly or in a folder per person")
+    r.add_argument("--out", required=True, help="dataset folder")
+    r.add_argument("--checkpoint", help="model that fits the scans (default: the shipped one)")
+    r.add_argument("--surface-points", type=int, default=4000, help="M (as data build; the same to mix datasets)")
+    r.add_argument("--box-points", type=int, default=800, help="Q (as data build)")
+    r.add_argument("--statue-scale", type=float, default=1.0, help="as fit: a statue's size relative to a person")
+    r.set_defaults(func=run_import)
     s = dsub.add_parser("show", help="render a sample's surface points coloured by part")
     s.add_argument("file", help="a dataset folder or one of its shard .npz files")
     s.add_argument("--index", type=int, default=0, help="sample index inside the shard")
@@ -46,6 +61,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_build(args: argparse.Namespace) -> int:
     from ..core.io.files import ensure_writable_dir
     from ..core.training.dataset import BuildConfig, build
+    from ..core.training.raw_data import RawScanConfig
     from ..core.training.sdf_samples import SamplingConfig
     from .progress import bar
 
@@ -59,6 +75,8 @@ def run_build(args: argparse.Namespace) -> int:
         samples_per_shard=args.samples_per_shard, pose_offset=args.pose_offset, children=args.children,
         local_changes=not args.no_local_changes,
         sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points),
+        raw=RawScanConfig(views=args.raw_views, noise_m=args.raw_noise_mm / 1000, holes=args.raw_holes) if args.raw
+        else None,
     )
     ensure_writable_dir(args.out)
     mocap = None
@@ -83,6 +101,28 @@ def run_build(args: argparse.Namespace) -> int:
     size = sum(f.stat().st_size for f in Path(args.out).glob("shard_*.npz"))
     print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards, {size / 2**20:.1f} MiB; "
           f"made {stats['made']} in {stats['seconds']:.1f} s ({stats['samples_per_s']:.2f} samples/s)")
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from ..core.fitting.config import FitConfig
+    from ..core.model.bundle import ModelBundle
+    from ..core.training.import_scans import ImportConfig, import_scans, scan_files
+    from ..core.training.sdf_samples import SamplingConfig
+    from .progress import bar
+
+    files = scan_files(args.folder)
+    bundle = ModelBundle.load(args.checkpoint)
+    cfg = ImportConfig(sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points))
+    with bar(len(files), "importing scans", unit="scan") as pbar:
+        def progress(done: int, _total: int, _what: str = "") -> None:
+            pbar.n = done
+            pbar.refresh()
+
+        manifest = import_scans(args.folder, args.out, bundle, cfg, FitConfig(statue_scale=args.statue_scale),
+                                progress, log=lambda m: print(m, file=sys.stderr))
+    print(f"{manifest['samples']} scans of {len(manifest['identities'])} people in {args.out} "
+          f"({len(manifest['skipped'])} skipped); train or fine-tune on it: latenthuman finetune --data {args.out} ...")
     return 0
 
 

@@ -9,7 +9,8 @@ Arrays of a shard (S samples, M surface points, Q box points): ``identity`` (S,)
 ``theta`` (S, 24, 3) float32 (project frame), ``joints`` (S, 24, 3) canonical joints,
 ``phenotype`` (S, 6) in :data:`~latenthuman.core.training.anny.PHENOTYPES` order, ``pose_source``
 (S,) 0 = procedural, 1 = mocap, and the supervision of :func:`~latenthuman.core.training.sdf_samples.sample_body`
-(``surf_*`` (S, M, ...), ``near_*`` (S, M, ...), ``box_*`` (S, Q, ...)). Bodies are in their
+(``surf_*`` (S, M, ...), ``near_*`` (S, M, ...), ``box_*`` (S, Q, ...); raw datasets, flagged
+``"supervision": "raw"`` in the manifest, have NaN signed distances: core.training.raw_data). Bodies are in their
 canonical root placement (pelvis rotation zero, no translation), as LEAP and NASA train.
 
 Every sample is a pure function of (seed, identity, pose index), so a build is deterministic
@@ -35,6 +36,7 @@ from ..model.poses import sample_procedural
 from ..progress import Progress, notify
 from .anny import PHENOTYPES, AnnyRig
 from .identities import sample_identity, test_identities, train_identities
+from .raw_data import RawScanConfig, simulated_raw_sample
 from .sdf_samples import SamplingConfig, sample_body
 
 FORMAT = "latenthuman-dataset/1"
@@ -52,6 +54,8 @@ class BuildConfig:
     mocap_fraction: float = 0.5  #: share of poses from the mocap corpus when one is given
     pose_offset: int = 0  #: first pose index (held-out motions of seen identities use an offset)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    #: simulated raw scans instead of watertight meshes (core.training.raw_data): no signed distances
+    raw: RawScanConfig | None = None
 
     def identity_indices(self) -> list[int]:
         if self.split == "train":
@@ -85,7 +89,8 @@ def build(
     out = ensure_writable_dir(out_dir)
     manifest_path = out / "manifest.json"
     params = {"build": asdict(cfg), "mocap_poses": 0 if mocap_poses is None else int(len(mocap_poses))}
-    manifest = {"format": FORMAT, "params": params, "shards": [], "samples": 0}
+    manifest = {"format": FORMAT, "params": params, "shards": [], "samples": 0,
+                "supervision": "watertight" if cfg.raw is None else "raw"}
     if manifest_path.exists():
         old = json.loads(manifest_path.read_text())
         if old.get("format") != FORMAT or old.get("params") != params:
@@ -114,7 +119,10 @@ def build(
             theta, source = _pose_for(cfg, identity, pose_index, mocap_poses)
             verts, _ = body.pose(theta)
             rng = np.random.default_rng([cfg.seed, identity, pose_index, 4])
-            sup = sample_body(verts[0].numpy(), body.faces, body.weights.numpy(), cfg.sampling, rng)
+            if cfg.raw is None:
+                sup = sample_body(verts[0].numpy(), body.faces, body.weights.numpy(), cfg.sampling, rng)
+            else:
+                sup = simulated_raw_sample(verts[0].numpy(), body.faces, body.weights.numpy(), cfg.raw, cfg.sampling, rng)
             sup.update(
                 identity=np.int32(identity), pose_index=np.int32(pose_index), pose_source=np.uint8(source),
                 theta=theta.numpy().astype(np.float32), joints=body.joints.numpy().astype(np.float32),

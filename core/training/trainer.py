@@ -29,6 +29,7 @@ from ..model.skeleton import NUM_JOINTS
 from ..progress import Progress, notify, terms_text
 from .dataset import load_all
 from .losses import LossWeights, training_losses
+from .raw_data import is_raw
 
 STATE_FILE = "train_state.pt"
 LOSS_NAMES = ("total", "manifold", "dual_manifold", "normal", "eikonal", "non_manifold", "one_sided",
@@ -37,7 +38,7 @@ LOSS_NAMES = ("total", "manifold", "dual_manifold", "normal", "eikonal", "non_ma
 
 @dataclass
 class TrainConfig:
-    data: str = "data_cache/train"
+    data: str | list = "data_cache/train"  #: a dataset folder, or several (comma-separated or a list): raw and watertight mix
     steps: int = 4000
     bodies_per_step: int = 8
     surface_per_body: int = 400
@@ -88,8 +89,21 @@ class Batch:
 class TrainingData:
     """A dataset held in memory as float32 tensors, with a sampler of training batches."""
 
-    def __init__(self, path: str | Path) -> None:
-        arrays = load_all(path)
+    def __init__(self, path: str | Path | list) -> None:
+        paths = dataset_paths(path)
+        parts = [load_all(p) for p in paths]
+        shapes = {k: {a[k].shape[1:] for a in parts} for k in parts[0]}
+        mixed = [k for k, v in shapes.items() if len(v) > 1]
+        if mixed or any(set(a) != set(parts[0]) for a in parts):
+            raise UserInputError(f"the datasets {', '.join(paths)} cannot be mixed: they were built with other point "
+                                 f"counts ({', '.join(mixed) or 'arrays'} differ); build them with the same "
+                                 "--surface-points and --box-points")
+        arrays = {k: np.concatenate([a[k] for a in parts]) for k in parts[0]}
+        raw = is_raw(arrays)
+        #: what the data can supervise (the checkpoint records it): raw samples have no signed distances,
+        #: so the SDF regression and the part bound's hinge see only the watertight ones (paper section 3.3)
+        self.supervision = {"datasets": paths, "raw_samples": int(raw.sum()), "watertight_samples": int((~raw).sum()),
+                            "kind": "raw" if raw.all() else "watertight" if not raw.any() else "mixed"}
         self.n = len(arrays["identity"])
         self.t = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in arrays.items()}
         ids = np.unique(arrays["identity"])
@@ -198,7 +212,9 @@ def choose_parts(model: LatentHumanSDF, batch: Batch, skel_bones: torch.Tensor, 
 
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, rank: int = 0, world: int = 1,
-                 data: TrainingData | None = None) -> None:
+                 data: TrainingData | None = None, base=None, init_codes: torch.Tensor | None = None) -> None:
+        """``base``: a :class:`~latenthuman.core.model.bundle.ModelBundle` to start from (fine-tuning:
+        its network and part radii; ``init_codes`` (I, 64) the dataset identities' first codes)."""
         self.cfg, self.out, self.rank, self.world = cfg, Path(out_dir), rank, world
         self.out.mkdir(parents=True, exist_ok=True)
         if cfg.threads:
@@ -206,8 +222,13 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.data = data or TrainingData(cfg.data)
         self.model = LatentHumanSDF(cfg.model)
-        self.model.part_radius.copy_(self.data.part_radii())
+        if base is None:
+            self.model.part_radius.copy_(self.data.part_radii())
+        else:  # the base network, trainable again (a loaded bundle is frozen)
+            self.model.load_state_dict(base.sdf.state_dict())
         self.codes = torch.nn.Parameter(torch.randn(len(self.data.identities), cfg.model.shape_dim) * cfg.code_init_std)
+        if init_codes is not None:
+            self.codes.data.copy_(torch.as_tensor(init_codes, dtype=torch.float32))
         self.opt = torch.optim.Adam([
             {"params": list(self.model.parameters()), "lr": cfg.lr, "name": "net"},
             {"params": [self.codes], "lr": cfg.lr_codes, "name": "codes"},
@@ -349,8 +370,28 @@ class Trainer:
         tensors["codes.train"] = self.codes.detach()
         tensors["codes.identities"] = torch.from_numpy(self.data.identities.astype(np.int64))
         header = {"model": asdict(self.cfg.model), "train": {**asdict(self.cfg), "model": None},
-                  "steps": self.step, "train_seconds": self.elapsed, "world_size": self.world}
+                  "steps": self.step, "train_seconds": self.elapsed, "world_size": self.world,
+                  "supervision": {**self.data.supervision, "losses": losses_used(self.cfg, self.data.supervision)}}
         save_checkpoint(path, tensors, header)
+
+
+def dataset_paths(data: str | Path | list) -> list[str]:
+    """A config's ``data``: one folder, a comma-separated list, or a JSON list (mixed raw and watertight)."""
+    items = data if isinstance(data, list) else str(data).split(",")
+    paths = [str(p).strip() for p in items if str(p).strip()]
+    if not paths:
+        raise UserInputError("no training dataset given")
+    return paths
+
+
+def losses_used(cfg: TrainConfig, supervision: dict) -> list[str]:
+    """The loss terms that act in a run: weighted above zero and possible with its data (raw data
+    has no signed distance: no SDF regression, and the part bound keeps only its one-sided half)."""
+    w = cfg.losses.to_dict()
+    names = [n for n in LOSS_NAMES[1:] if w.get(n, 0) > 0 and (n != "part_bound" or cfg.far_parts)]
+    if not supervision["watertight_samples"]:
+        names = [n + " (one-sided half)" if n == "part_bound" else n for n in names if n != "sdf"]
+    return names
 
 
 #: settings that do not change which steps are taken: a run may resume with other values

@@ -1,0 +1,38 @@
+"""``latenthuman finetune --data DATASET --out FILE``: adapt a model (the shipped one by default) to new
+people from their scans (core.training.finetune); resumable."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("finetune", help="adapt the model to new people from their (raw) scans: new identity codes, "
+                                        "optionally the part MLPs (resumes)")
+    p.add_argument("--data", required=True, help="dataset folder(s), comma-separated (data import-scans / data build)")
+    p.add_argument("--out", required=True, help="the fine-tuned model (.safetensors; its run state in OUT.state/)")
+    p.add_argument("--checkpoint", help="base model (default: the shipped one)")
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--network-lr", type=float, default=2e-5, help="the part MLPs' learning rate (0: codes only)")
+    p.add_argument("--lr-codes", type=float, default=2e-3)
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.training.finetune import FinetuneConfig, finetune
+    from .progress import bar
+
+    cfg = FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes, threads=args.threads)
+    with bar(cfg.steps, "fine-tuning", unit="step") as pbar:
+        def progress(step: int, _total: int, terms: str = "") -> None:
+            pbar.n = step
+            pbar.set_postfix_str(terms, refresh=False)
+            pbar.refresh()
+
+        res = finetune(args.checkpoint, args.data, args.out, cfg, progress)
+    sup = res["supervision"]
+    print(f"fine-tuned {res['identities']} identities for {res['step']} steps in {res['seconds'] / 60:.1f} min on "
+          f"{sup['raw_samples']} raw and {sup['watertight_samples']} watertight samples (losses: "
+          f"{', '.join(sup['losses'])}); wrote {args.out}")
+    return 0

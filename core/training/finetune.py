@@ -1,0 +1,128 @@
+"""``latenthuman finetune``: a model adapted to new people from their (raw) scans.
+
+The paper's auto-decoder (section 3.3) learns one shape code per identity with the network; here
+the base model's network is the start (the shipped one by default), each identity of the data
+gets a code (from its scans' fits when the data was imported: the manifest's mean fitted code;
+else the base's own code for a base identity, else the mean code) and the codes, and the part
+MLPs with a small learning rate (0 keeps the network: codes only), are trained on the data's
+losses (raw data: the paper's terms only, :mod:`.raw_data`). The result is a complete model file
+(the base's priors, its training identities with their codes, joints and VJointer latents, and
+the new identities appended), so every command and the add-on load it as they load the shipped
+one. Resumable: the run's state lives beside the output (``OUT.state/``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import UserInputError
+from ..model.checkpoint import save_checkpoint
+from ..model.network import ModelConfig
+from ..progress import Progress
+from .dataset import open_dataset
+from .losses import LossWeights
+from .trainer import TrainConfig, Trainer, TrainingData, dataset_paths, losses_used
+
+
+@dataclass
+class FinetuneConfig:
+    steps: int = 300
+    network_lr: float = 2e-5  #: the part MLPs' learning rate (0: only the codes move)
+    lr_codes: float = 2e-3
+    bodies_per_step: int = 4
+    surface_per_body: int = 400
+    near_per_body: int = 300
+    box_per_body: int = 100
+    seed: int = 0
+    threads: int = 0
+    checkpoint_minutes: float = 2.0
+
+
+def initial_codes(bundle, data: TrainingData, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """((I, 64) first codes, (I, 24, 3) joints) of the data's identities."""
+    fitted: dict[int, dict] = {}
+    for p in paths:
+        for entry in open_dataset(p).get("identities", {}).values():
+            fitted[int(entry["id"])] = entry
+    base_ids = bundle.train_identities.tolist()
+    codes, joints = [], []
+    for k in data.identities.tolist():
+        mine = data.code_index == len(codes)
+        joints.append(data.t["joints"][mine].double().mean(0).numpy())
+        if k in fitted:
+            codes.append(np.asarray(fitted[k]["code"], np.float64))
+        elif k in base_ids:
+            codes.append(bundle.train_codes[base_ids.index(k)].double().numpy())
+        else:
+            codes.append(bundle.mean_code.double().numpy())
+    return np.stack(codes), np.stack(joints)
+
+
+def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: FinetuneConfig | None = None,
+             progress: Progress | None = None) -> dict:
+    """Fine-tune ``base_path`` (None: the shipped model) on ``data``; write the model file ``out``."""
+    from ..model.bundle import ModelBundle
+
+    cfg = cfg or FinetuneConfig()
+    if cfg.steps < 1 or cfg.network_lr < 0 or cfg.lr_codes <= 0:
+        raise UserInputError("--steps must be at least 1, --network-lr at least 0 and --lr-codes above 0")
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        raise UserInputError(f"{out}: the fine-tuned model is a .safetensors file")
+    bundle = ModelBundle.load(base_path)
+    paths = dataset_paths(data)
+    td = TrainingData(paths)
+    codes, joints = initial_codes(bundle, td, paths)
+    tc = TrainConfig(data=paths, steps=cfg.steps, bodies_per_step=cfg.bodies_per_step,
+                     surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
+                     box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
+                     pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
+                     model=ModelConfig(**bundle.header["model"]), losses=LossWeights())
+    trainer = Trainer(tc, Path(str(out) + ".state"), data=td, base=bundle, init_codes=torch.from_numpy(codes))
+    result = trainer.run(progress)
+    tensors, header = merged_model(bundle, trainer, joints, base_path, cfg)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, tensors, header)
+    return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"]}
+
+
+def merged_model(bundle, trainer: Trainer, joints: np.ndarray, base_path, cfg: FinetuneConfig) -> tuple[dict, dict]:
+    """The base model's tensors with the fine-tuned network, its identities' codes replaced where the
+    data had them and the data's new identities appended (codes, joints, VJointer latents)."""
+    tensors = dict(bundle.tensors)
+    for k, v in trainer.model.state_dict().items():
+        tensors[f"sdf.{k}"] = v.detach().clone()
+    ids = bundle.train_identities.clone()
+    train = bundle.train_codes.clone()
+    base_joints = bundle.train_joints.clone() if bundle.train_joints is not None else None
+    new_codes, new_ids, new_joints = [], [], []
+    for i, k in enumerate(trainer.data.identities.tolist()):
+        hit = (ids == k).nonzero()
+        if len(hit):
+            train[int(hit[0, 0])] = trainer.codes.detach()[i]
+        else:
+            new_codes.append(trainer.codes.detach()[i])
+            new_ids.append(k)
+            new_joints.append(torch.from_numpy(joints[i]).float())
+    if new_codes:
+        train = torch.cat([train, torch.stack(new_codes)])
+        ids = torch.cat([ids, torch.tensor(new_ids, dtype=ids.dtype)])
+        if base_joints is not None:
+            base_joints = torch.cat([base_joints, torch.stack(new_joints)])
+    tensors["codes.train"], tensors["codes.identities"] = train, ids
+    if base_joints is not None:
+        tensors["codes.joints"] = base_joints
+        if bundle.joint_prior is not None:
+            with torch.no_grad():
+                tensors["codes.joint_latents"] = bundle.joint_prior.encode(base_joints)[0]
+    header = json.loads(json.dumps(bundle.header))
+    header["finetune"] = {"base": str(base_path or "shipped"), "config": asdict(cfg), "steps": trainer.step,
+                          "seconds": trainer.elapsed, "new_identities": new_ids,
+                          "supervision": {**trainer.data.supervision,
+                                          "losses": losses_used(trainer.cfg, trainer.data.supervision)}}
+    return tensors, header

@@ -1,0 +1,175 @@
+"""``latenthuman data import-scans DIR --out DATASET``: a folder of raw scans as a raw dataset.
+
+Each scan (PLY / OBJ / PCD / NPY: open, holed, noisy, in any units) is fitted with a model (the
+shipped one by default; core.fitting.fit) for its pose, joints and a first shape code, then
+moved into the dataset convention (the pelvis unrotated at the fitted skeleton's canonical pelvis,
+as core.training.dataset keeps Anny's bodies) and turned into raw supervision
+(:func:`.raw_data.raw_supervision`): the scan's points within a few centimetres of the fitted
+body (a floor, a pedestal, stray points left out; clothes kept: they are what the scan shows),
+their normals (the file's, else estimated and turned along the fitted body's SDF gradient) and
+the fitted body's SoftMin part weights at them. No signed distances.
+
+Identities: a sub-folder per person (``DIR/anna/*.ply``: every scan of it one identity) or a file
+directly in ``DIR`` (its own identity). Identity numbers start at :data:`FIRST_IDENTITY`, away
+from Anny's training identities, so that raw and Anny datasets mix. The manifest records each
+identity's label, its scans, the mean of its fitted codes and joints (the fine-tune's start) and
+every scan it skipped with the reason; a scan is one shard, written once it is done, so an
+interrupted import resumes at the next scan.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import LatentHumanError, UserInputError
+from ..io.files import ensure_writable_dir, write_json
+from ..io.scans import SUFFIXES, read_cloud
+from ..progress import Progress, notify
+from .dataset import FORMAT
+from .raw_data import estimate_normals, raw_supervision
+from .sdf_samples import SamplingConfig
+
+FIRST_IDENTITY = 1_000_000  #: imported identities are numbered from here (Anny's are 0 ..)
+
+
+@dataclass
+class ImportConfig:
+    keep_within_m: float = 0.03  #: scan points farther from the fitted body are left out
+    seed: int = 0
+    sampling: SamplingConfig = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.sampling is None:
+            self.sampling = SamplingConfig()
+
+
+def scan_files(folder: str | Path) -> list[tuple[Path, str]]:
+    """(file, identity label) of every scan: files in ``folder`` (each its own identity, labelled
+    by its name) and in its sub-folders (labelled by the sub-folder), in name order."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserInputError(f"{folder} is not a folder of scans")
+    out = []
+    for p in sorted(folder.iterdir()):
+        if p.is_file() and p.suffix.lower() in SUFFIXES:
+            out.append((p, p.stem))
+        elif p.is_dir():
+            out += [(q, p.name) for q in sorted(p.iterdir()) if q.is_file() and q.suffix.lower() in SUFFIXES]
+    if not out:
+        raise UserInputError(f"{folder} holds no scans ({', '.join(SUFFIXES)}), directly or in a folder per person")
+    return out
+
+
+def canonical_placement(points: np.ndarray, normals: np.ndarray | None, theta: np.ndarray, root: np.ndarray,
+                        joints: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Scan points of a fitted body moved into the dataset's root placement: the inverse of the
+    root transform x = R0 (x_c - J0) + root (core.model.kinematics) applied, theta's root zeroed."""
+    from ..model.rotations import axis_angle_to_matrix
+
+    r0 = axis_angle_to_matrix(torch.from_numpy(np.asarray(theta[0], np.float64))[None])[0].numpy()
+    pts = (np.asarray(points, np.float64) - root) @ r0 + joints[0]
+    nrm = None if normals is None else np.asarray(normals, np.float64) @ r0
+    theta_c = np.array(theta, np.float64)
+    theta_c[0] = 0.0
+    return pts, nrm, theta_c
+
+
+def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig, fit_cfg=None):
+    """(shard arrays of one scan, its fit: code, joints and report)."""
+    from ..fitting.config import FitConfig
+    from ..fitting.fit import fit
+    from ..model.posed_sdf import BodyEvaluator
+    from ..model.template import _sdf_and_gradient
+
+    points, normals = read_cloud(path)
+    res = fit(bundle, points, normals, fit_cfg or FitConfig(), extract_mesh=False)
+    pts_m = np.asarray(points, np.float64) * res.scale_to_m
+    ok = np.isfinite(pts_m).all(1)
+    pts, nrm, theta = canonical_placement(pts_m[ok], None if normals is None else np.asarray(normals)[ok],
+                                          res.theta, res.root, res.joints)
+    ev = BodyEvaluator(bundle.sdf, res.shape_code, res.joints, theta.astype(np.float32))
+    sdf, grad = _sdf_and_gradient(ev, torch.from_numpy(pts).float())
+    dist = sdf.abs().numpy()
+    near = dist <= cfg.keep_within_m
+    if near.sum() < 500:
+        raise UserInputError(f"only {int(near.sum())} points of {path.name} lie within "
+                             f"{100 * cfg.keep_within_m:.0f} cm of the fitted body: the fit failed on it")
+    pts, grad = pts[near], grad.numpy()[near]
+    nrm = estimate_normals(pts, reference=grad) if nrm is None else nrm[near]
+    weights = ev.part_weights(torch.from_numpy(pts).float()).numpy()
+    rng = np.random.default_rng([cfg.seed, identity, index])
+    sample = raw_supervision(pts, nrm, weights, cfg.sampling, rng)
+    sample.update(identity=np.int32(identity), pose_index=np.int32(index), pose_source=np.uint8(2),
+                  theta=theta.astype(np.float32), joints=np.asarray(res.joints, np.float32),
+                  phenotype=np.full(6, np.nan, np.float32))
+    res.report["scan_to_body_median_m"] = float(np.median(dist))  # every point, the left-out ones too
+    return sample, res
+
+
+def import_scans(folder: str | Path, out_dir: str | Path, bundle, cfg: ImportConfig | None = None, fit_cfg=None,
+                 progress: Progress | None = None, log=print) -> dict:
+    """Import (or resume importing) every scan of ``folder`` into the raw dataset ``out_dir``."""
+    cfg = cfg or ImportConfig()
+    files = scan_files(folder)
+    out = ensure_writable_dir(out_dir)
+    manifest_path = out / "manifest.json"
+    labels = sorted({label for _, label in files})
+    params = {"import": {"folder": str(Path(folder).resolve()), **asdict(cfg)},
+              "model": bundle.header.get("train", {}).get("data", "") if bundle.header else ""}
+    manifest = {"format": FORMAT, "supervision": "raw", "params": params, "shards": [], "samples": 0, "skipped": [],
+                "identities": {}}
+    if manifest_path.exists():
+        old = json.loads(manifest_path.read_text())
+        if old.get("format") != FORMAT or old.get("params") != params:
+            raise UserInputError(f"{out} holds another dataset; use an empty --out folder")
+        manifest = old
+    done = {s["source"] for s in manifest["shards"]} | {s["source"] for s in manifest["skipped"]}
+    for i, (path, label) in enumerate(files):
+        source = str(path.relative_to(folder))
+        if source in done:
+            notify(progress, i + 1, len(files), source)
+            continue
+        identity = FIRST_IDENTITY + labels.index(label)
+        try:
+            sample, res = scan_sample(bundle, path, identity, i, cfg, fit_cfg)
+        except (LatentHumanError, OSError, ValueError) as exc:
+            log(f"skipped {source}: {exc}")
+            manifest["skipped"].append({"source": source, "reason": str(exc)})
+        else:
+            name = f"scan_{i:05d}.npz"
+            tmp = out / (name + ".partial")
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **{k: np.asarray(v)[None] for k, v in sample.items()})
+            os.replace(tmp, out / name)
+            s2m = res.report["scan_to_body_median_m"]
+            manifest["shards"].append({"file": name, "samples": 1, "source": source, "identity": identity,
+                                       "fit_d_s2m_m": s2m, "code": [float(x) for x in res.shape_code],
+                                       "joints": np.asarray(res.joints, float).round(6).tolist()})
+            log(f"{source}: identity {label!r}, fitted at {1000 * s2m:.1f} mm")
+        manifest["samples"] = len(manifest["shards"])
+        manifest["identities"] = _identities(manifest, labels)
+        write_json(manifest_path, manifest)
+        notify(progress, i + 1, len(files), source)
+    manifest["complete"] = True
+    write_json(manifest_path, manifest)
+    if not manifest["shards"]:
+        raise UserInputError(f"no scan of {folder} could be imported ({len(manifest['skipped'])} skipped)")
+    return manifest
+
+
+def _identities(manifest: dict, labels: list[str]) -> dict:
+    """label -> {id, scans, code (mean fitted code), joints (mean fitted joints)}."""
+    out = {}
+    for k, label in enumerate(labels):
+        mine = [s for s in manifest["shards"] if s["identity"] == FIRST_IDENTITY + k]
+        if mine:
+            out[label] = {"id": FIRST_IDENTITY + k, "scans": len(mine),
+                          "code": np.mean([s["code"] for s in mine], axis=0).tolist(),
+                          "joints": np.mean([s["joints"] for s in mine], axis=0).tolist()}
+    return out

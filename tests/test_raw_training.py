@@ -1,0 +1,130 @@
+"""Training and fine-tuning on raw, non-watertight scans (paper section 3.3; core.training.raw_data,
+import_scans, finetune): the three commands on a tiny raw dataset made here."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def cli(*args, timeout=900):
+    return subprocess.run([sys.executable, "-m", "latenthuman", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_raw_supervision_has_the_papers_inputs_and_no_signed_distance():
+    from latenthuman.core.training.raw_data import estimate_normals, is_raw, raw_supervision
+    from latenthuman.core.training.sdf_samples import SamplingConfig
+
+    rng = np.random.default_rng(0)
+    # a holed sphere of radius 10 cm (a one-sided, open cloud), weights on two "parts" by height
+    p = rng.normal(size=(3000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    p = p[p[:, 2] < 0.7] * 0.1
+    n = estimate_normals(p, reference=p)  # turned outward by the reference
+    assert np.mean(np.abs((n * p / 0.1).sum(1))) > 0.98 and (n * p).sum(1).min() > 0
+    w = np.zeros((len(p), 24))
+    w[:, 0] = p[:, 2] < 0
+    w[:, 3] = 1 - w[:, 0]
+    sup = raw_supervision(p, n, w, SamplingConfig(surface_points=500, box_points=48), rng)
+    assert sup["surf_points"].shape == (500, 3) and sup["box_points"].shape == (48, 3)
+    assert np.isnan(sup["near_sdf"]).all() and np.isnan(sup["box_sdf"]).all()
+    assert set(np.unique(sup["box_parts"])) == {0, 3}  # the parts the scan has share the boxes
+    assert is_raw({k: v[None] for k, v in sup.items()}).all()
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory):
+    """Raw scans as a studio has them: two of one person (depth views, holes, noise, in mm, PLY and
+    NPY), one of another, and a broken file."""
+    pytest.importorskip("anny")
+    import trimesh
+    from latenthuman.core.evaluation.synthetic_scans import ScanConfig, held_out_body, simulate_scan
+    from latenthuman.core.training.anny import AnnyRig
+
+    d = tmp_path_factory.mktemp("scans")
+    (d / "anna").mkdir()
+    rig = AnnyRig()
+    cfg = ScanConfig(views=3, noise_m=0.002, holes=2, points=6000)
+    for i, (identity, where) in enumerate(((0, "anna/a.ply"), (0, "anna/b.npy"), (1, "ben.ply"))):
+        h = held_out_body(rig, identity, n=i, rng=np.random.default_rng(i))
+        pts, nrm = simulate_scan(h.vertices, h.body.faces, cfg, h.rng)
+        if where.endswith(".npy"):
+            np.save(d / where, pts * 1000)
+        else:
+            trimesh.PointCloud(pts * 1000).export(d / where)
+    (d / "anna" / "c.ply").write_bytes(b"ply\nformat nonsense\n")
+    return d
+
+
+@pytest.fixture(scope="module")
+def imported(scans, tmp_path_factory):
+    out = tmp_path_factory.mktemp("raw") / "studio"
+    r = cli("data", "import-scans", scans, "--out", out, "--surface-points", 1000, "--box-points", 240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    return out, r
+
+
+def test_import_scans_fits_each_scan_and_skips_the_broken_one(imported):
+    out, r = imported
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["supervision"] == "raw" and m["samples"] == 3 and m["complete"]
+    assert [s["source"] for s in m["skipped"]] == ["anna/c.ply"] and "skipped anna/c.ply" in r.stderr
+    assert sorted(m["identities"]) == ["anna", "ben"] and m["identities"]["anna"]["scans"] == 2
+    assert all(s["fit_d_s2m_m"] < 0.01 for s in m["shards"]), m["shards"]
+    with np.load(out / m["shards"][0]["file"]) as z:
+        assert np.isnan(z["near_sdf"]).all() and z["surf_points"].shape == (1, 1000, 3)
+        assert np.abs(z["theta"][0, 0]).max() == 0  # the dataset's root placement
+        # the scan in metres around the fitted skeleton (it was in millimetres)
+        assert 1.2 < np.ptp(z["surf_points"][0, :, 2]) < 2.1
+    # resumed: nothing is fitted again
+    r2 = cli("data", "import-scans", m["params"]["import"]["folder"], "--out", out, "--surface-points", 1000, "--box-points", 240)
+    assert r2.returncode == 0 and "fitted at" not in r2.stderr, r2.stderr[-1000:]
+
+
+def test_training_on_raw_data_uses_only_the_losses_it_allows(imported, tiny_dataset, tmp_path):
+    from latenthuman.core.model.checkpoint import load_checkpoint
+
+    out, _ = imported
+    cfg = tmp_path / "raw.json"
+    cfg.write_text(json.dumps({"data": str(out), "steps": 3, "bodies_per_step": 2, "surface_per_body": 50,
+                               "near_per_body": 30, "box_per_body": 20, "far_parts": 2, "threads": 1}))
+    r = cli("train", "--config", cfg, "--out", tmp_path / "run")
+    assert r.returncode == 0, r.stderr[-2000:]
+    _, header = load_checkpoint(tmp_path / "run" / "latenthuman.safetensors")
+    sup = header["supervision"]
+    assert sup["kind"] == "raw" and sup["raw_samples"] == 3 and sup["watertight_samples"] == 0
+    assert "sdf" not in sup["losses"] and {"manifold", "normal", "eikonal", "non_manifold", "one_sided"} <= set(sup["losses"])
+    # raw and Anny data mix when their point counts agree, and say why not when they do not
+    r = cli("train", "--config", cfg, "--out", tmp_path / "mixed", "--data", f"{out},{tiny_dataset}")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert load_checkpoint(tmp_path / "mixed" / "latenthuman.safetensors")[1]["supervision"]["kind"] == "mixed"
+    other = tmp_path / "other"
+    assert cli("data", "build", "--out", other, "--identities", 1, "--poses-per-identity", 1, "--surface-points", 500,
+               "--box-points", 240).returncode == 0
+    r = cli("train", "--config", cfg, "--out", tmp_path / "bad", "--data", f"{out},{other}")
+    assert r.returncode == 1 and "cannot be mixed" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1000:]
+
+
+def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tmp_path):
+    from latenthuman.core.model.bundle import ModelBundle
+
+    out, _ = imported
+    model = tmp_path / "studio.safetensors"
+    r = cli("finetune", "--data", out, "--out", model, "--steps", 4, "--threads", 1)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "fine-tuned 2 identities" in r.stdout and "raw" in r.stdout
+    b = ModelBundle.load(model)
+    assert len(b.train_codes) == len(shipped.train_codes) + 2 and b.train_joints.shape[0] == len(b.train_codes)
+    assert b.pose_prior is not None and b.joint_prior is not None  # a complete model, as the shipped one
+    assert b.header["finetune"]["supervision"]["kind"] == "raw"
+    anna = b.identity_code(1_000_000)
+    assert not np.allclose(anna.numpy(), shipped.mean_code.numpy())  # started from the scans' fits
+    # every command loads it: a body of the new person, written as a code file
+    r = cli("codes", "--checkpoint", model, "--identity", 1_000_000, "--out", tmp_path / "anna.npz")
+    assert r.returncode == 0, r.stderr[-1000:]
+    # resumable: a second run with more steps continues from the state beside the output
+    r = cli("finetune", "--data", out, "--out", model, "--steps", 6, "--threads", 1)
+    assert r.returncode == 0 and "for 6 steps" in r.stdout, r.stdout + r.stderr[-1000:]
