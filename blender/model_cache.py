@@ -30,3 +30,13 @@ def get_bundle(context=None):
         _cache.clear()
         _cache[key] = ModelBundle.load(path or None)
     return _cache[key]
+
+
+def model_id(bundle) -> str:
+    """The loaded model's file identifier (core.io.codes.checkpoint_id), stored on the bodies made with it."""
+    if "_file_id" not in bundle.__dict__:
+        from ..core.io.codes import checkpoint_id
+        from ..core.model.checkpoint import DEFAULT_CHECKPOINT
+
+        bundle.__dict__["_file_id"] = checkpoint_id(bundle.path or DEFAULT_CHECKPOINT)
+    return bundle.__dict__["_file_id"]

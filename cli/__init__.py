@@ -24,7 +24,8 @@ from .. import __version__
 from ..core.errors import LatentHumanError
 
 #: subcommand modules, in the order ``--help`` lists them
-COMMAND_MODULES: tuple[str, ...] = ("info", "data", "train", "finetune", "priors", "evaluate", "fit", "codes", "render", "retarget",
+COMMAND_MODULES: tuple[str, ...] = ("info", "data", "train", "finetune", "priors", "evaluate", "fit", "codes", "render",
+                                     "retarget",
                                      "bench", "demo")
 
 

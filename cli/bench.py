@@ -82,6 +82,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tp.add_argument("--checkpoint")
     tp.add_argument("--json", dest="json_out")
     tp.set_defaults(func=run_template)
+    ft = bsub.add_parser("finetune", help="fine-tuning on raw scans of an unseen person: the two-sided fit error on "
+                                          "other scans of them, base model vs fine-tuned")
+    ft.add_argument("--identity", type=int, default=0, help="test identity (an unseen person)")
+    ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
+    ft.add_argument("--steps", type=int, default=300)
+    ft.add_argument("--network-lr", type=float, default=5e-5)
+    ft.add_argument("--work", default="runs/bench_finetune", help="folder for the scans, dataset and model")
+    ft.add_argument("--checkpoint")
+    ft.add_argument("--json", dest="json_out")
+    ft.set_defaults(func=run_finetune)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
@@ -634,4 +644,68 @@ def run_template(args: argparse.Namespace) -> int:
     print("worst: " + ", ".join(f"{k} {v:.3g}" for k, v in out["worst"].items()))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+def run_finetune(args: argparse.Namespace) -> int:
+    """Fine-tuning on raw scans (core.training.finetune): ``--scans`` raw scans of an unseen Anny person
+    (three depth views, two holes, 2 mm noise, in millimetres) imported and fine-tuned on; as many other
+    scans of them (other poses) fitted with the base and with the fine-tuned model; the error is
+    two-sided against the true body: its surface to the fitted body, and the fitted body to it."""
+    import numpy as np
+
+    from ..core.evaluation.metrics import point_to_mesh_distance
+    from ..core.evaluation.synthetic_scans import ScanConfig, held_out_body, simulate_scan
+    from ..core.fitting.config import FitConfig
+    from ..core.fitting.fit import fit
+    from ..core.model.bundle import ModelBundle
+    from ..core.training.anny import AnnyRig
+    from ..core.training.finetune import FinetuneConfig, finetune
+    from ..core.training.import_scans import import_scans
+    from ..core.training.sdf_samples import sample_surface
+
+    work = Path(args.work)
+    folder = work / "scans" / "person"
+    folder.mkdir(parents=True, exist_ok=True)
+    rig = AnnyRig()
+    cfg = ScanConfig(views=3, noise_m=0.002, holes=2, points=6000)
+    bodies = []
+    for i in range(2 * args.scans):
+        h = held_out_body(rig, args.identity, n=i, rng=np.random.default_rng([args.identity, i]))
+        pts, _ = simulate_scan(h.vertices, h.body.faces, cfg, h.rng)
+        bodies.append((h, pts))
+        if i < args.scans:
+            np.save(folder / f"scan_{i:02d}.npy", (pts * 1000).astype(np.float32))
+    base = ModelBundle.load(args.checkpoint)
+    t0 = time.perf_counter()
+    import_scans(work / "scans", work / "dataset", base, log=lambda m: print(m, flush=True))
+    t1 = time.perf_counter()
+    model = work / "finetuned.safetensors"
+    res = finetune(args.checkpoint, str(work / "dataset"), model,
+                   FinetuneConfig(steps=args.steps, network_lr=args.network_lr))
+    t2 = time.perf_counter()
+    print(f"imported {args.scans} scans in {t1 - t0:.0f} s, fine-tuned {res['step']} steps in {t2 - t1:.0f} s", flush=True)
+    tuned = ModelBundle.load(model)
+    rows = []
+    for i, (h, pts) in enumerate(bodies[args.scans:], start=args.scans):
+        truth = sample_surface(h.vertices, h.body.faces, np.zeros((len(h.vertices), 1)), 20_000,
+                               np.random.default_rng(i))["points"]
+        row = {"scan": i}
+        for name, bundle in (("base", base), ("finetuned", tuned)):
+            r = fit(bundle, pts * 1000, None, FitConfig())
+            v, f = np.asarray(r.mesh.vertices, np.float64), r.mesh.faces  # metres, the scan's frame
+            a = point_to_mesh_distance(truth, v, f)
+            b = point_to_mesh_distance(v, h.vertices, h.body.faces)
+            row[name] = {"truth_to_body_mm": 1000 * float(a.mean()), "body_to_truth_mm": 1000 * float(b.mean()),
+                         "two_sided_mm": 1000 * float(0.5 * (a.mean() + b.mean()))}
+        rows.append(row)
+        print(f"scan {i}: two-sided {row['base']['two_sided_mm']:.2f} mm with the base model, "
+              f"{row['finetuned']['two_sided_mm']:.2f} mm fine-tuned", flush=True)
+    mb = float(np.mean([r["base"]["two_sided_mm"] for r in rows]))
+    mf = float(np.mean([r["finetuned"]["two_sided_mm"] for r in rows]))
+    print(f"mean two-sided error on {len(rows)} other scans of the person: base {mb:.2f} mm, fine-tuned {mf:.2f} mm "
+          f"({100 * (1 - mf / mb):.0f} % lower)")
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps({"rows": rows, "base_mm": mb, "finetuned_mm": mf,
+                                                   "import_seconds": t1 - t0, "finetune_seconds": t2 - t1}, indent=1))
     return 0
