@@ -84,13 +84,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tp.set_defaults(func=run_template)
     ft = bsub.add_parser("finetune", help="fine-tuning on raw scans of an unseen person: the two-sided fit error on "
                                           "other scans of them, base model vs fine-tuned")
-    ft.add_argument("--identity", type=int, default=0, help="test identity (an unseen person)")
+    ft.add_argument("--identity", type=int, default=89, help="an unseen (test) Anny identity; 89: a very thin woman, "
+                                                              "far from the training shapes")
     ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
     ft.add_argument("--steps", type=int, default=300)
     ft.add_argument("--network-lr", type=float, default=5e-5)
     ft.add_argument("--work", default="runs/bench_finetune", help="folder for the scans, dataset and model")
     ft.add_argument("--checkpoint")
     ft.add_argument("--json", dest="json_out")
+    ft.add_argument("--picture", help="PNG: the first held-out scan's fits, base and fine-tuned, coloured by error")
     ft.set_defaults(func=run_finetune)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
@@ -698,6 +700,16 @@ def run_finetune(args: argparse.Namespace) -> int:
             b = point_to_mesh_distance(v, h.vertices, h.body.faces)
             row[name] = {"truth_to_body_mm": 1000 * float(a.mean()), "body_to_truth_mm": 1000 * float(b.mean()),
                          "two_sided_mm": 1000 * float(0.5 * (a.mean() + b.mean()))}
+            row[f"_{name}"] = (v, 1000 * b)
+        if args.picture and not rows:
+            from ..core.plots import error_views
+
+            error_views([("the scan (raw: 3 views, holes, noise)", pts, None),
+                         (f"base model: {row['base']['two_sided_mm']:.1f} mm", *row["_base"]),
+                         (f"fine-tuned on {args.scans} other scans: {row['finetuned']['two_sided_mm']:.1f} mm",
+                          *row["_finetuned"])],
+                        args.picture, title="An unseen person's scan fitted (two-sided error to the true body)")
+        row.pop("_base"), row.pop("_finetuned")
         rows.append(row)
         print(f"scan {i}: two-sided {row['base']['two_sided_mm']:.2f} mm with the base model, "
               f"{row['finetuned']['two_sided_mm']:.2f} mm fine-tuned", flush=True)

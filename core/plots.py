@@ -43,6 +43,29 @@ def show_sample(points: np.ndarray, parts: np.ndarray, out: str | Path, title: s
     plt.close(fig)
 
 
+def error_views(panels: list[tuple[str, np.ndarray, np.ndarray | None]], out: str | Path, max_mm: float = 15.0,
+                title: str = "") -> None:
+    """Front views of point sets side by side, each coloured by its per-point error (mm, 0 to
+    ``max_mm``; grey where None): ``panels`` are (label, points (N, 3), error_mm (N,) or None)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 5.2))
+    for ax, (label, pts, err) in zip(np.atleast_1d(axes), panels, strict=True):
+        order = np.argsort(pts[:, 1])[::-1]  # painter's order: the far side first
+        if err is None:
+            ax.scatter(pts[order, 0], pts[order, 2], c="0.55", s=1.2, linewidths=0)
+        else:
+            sc = ax.scatter(pts[order, 0], pts[order, 2], c=err[order], s=1.2, linewidths=0, cmap="inferno_r",
+                            vmin=0, vmax=max_mm)
+        ax.set_aspect("equal")
+        ax.invert_xaxis()
+        ax.set_title(label, fontsize=9)
+        ax.axis("off")
+    fig.colorbar(sc, ax=list(np.atleast_1d(axes)), shrink=0.6, label="distance to the true body (mm)")
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 def loss_curves(columns: dict[str, np.ndarray], steps: np.ndarray, out: str | Path) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
