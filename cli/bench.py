@@ -89,6 +89,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
     ft.add_argument("--steps", type=int, default=300)
     ft.add_argument("--network-lr", type=float, default=5e-5)
+    ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--work", default="runs/bench_finetune", help="folder for the scans, dataset and model")
     ft.add_argument("--checkpoint")
     ft.add_argument("--json", dest="json_out")
@@ -683,8 +684,11 @@ def run_finetune(args: argparse.Namespace) -> int:
     import_scans(work / "scans", work / "dataset", base, log=lambda m: print(m, flush=True))
     t1 = time.perf_counter()
     model = work / "finetuned.safetensors"
+    import shutil
+
+    shutil.rmtree(str(model) + ".state", ignore_errors=True)  # a measurement starts afresh (the import is reused)
     res = finetune(args.checkpoint, str(work / "dataset"), model,
-                   FinetuneConfig(steps=args.steps, network_lr=args.network_lr))
+                   FinetuneConfig(steps=args.steps, network_lr=args.network_lr, dual_manifold=args.dual_manifold))
     t2 = time.perf_counter()
     print(f"imported {args.scans} scans in {t1 - t0:.0f} s, fine-tuned {res['step']} steps in {t2 - t1:.0f} s", flush=True)
     tuned = ModelBundle.load(model)

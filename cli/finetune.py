@@ -15,6 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--network-lr", type=float, default=2e-5, help="the part MLPs' learning rate (0: codes only)")
     p.add_argument("--lr-codes", type=float, default=2e-3)
+    p.add_argument("--dual-manifold", type=float, default=0.3, help="the dual manifold loss weight (raw data: below "
+                                                                       "the blend's 1; see core/training/losses.py)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)
 
@@ -23,7 +25,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.training.finetune import FinetuneConfig, finetune
     from .progress import bar
 
-    cfg = FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes, threads=args.threads)
+    cfg = FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes, threads=args.threads,
+                         dual_manifold=args.dual_manifold)
     with bar(cfg.steps, "fine-tuning", unit="step") as pbar:
         def progress(step: int, _total: int, terms: str = "") -> None:
             pbar.n = step

@@ -41,6 +41,8 @@ class FinetuneConfig:
     seed: int = 0
     threads: int = 0
     checkpoint_minutes: float = 2.0
+    #: the dual manifold's weight (losses.LossWeights): below the blend's manifold weight on raw data, see there
+    dual_manifold: float = 0.3
 
 
 def initial_codes(bundle, data: TrainingData, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -82,7 +84,7 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
-                     model=ModelConfig(**bundle.header["model"]), losses=LossWeights())
+                     model=ModelConfig(**bundle.header["model"]), losses=LossWeights(dual_manifold=cfg.dual_manifold))
     trainer = Trainer(tc, Path(str(out) + ".state"), data=td, base=bundle, init_codes=torch.from_numpy(codes))
     result = trainer.run(progress)
     tensors, header = merged_model(bundle, trainer, joints, base_path, cfg)

@@ -4,7 +4,14 @@ Distances enter in the network's scaled units (metres / ``coord_scale_m``, a par
 so the weights are comparable with IGR's (manifold 1, normals 1, eikonal 0.1, latent 1e-3).
 Why each default weight (:class:`LossWeights`):
 
-* ``manifold`` 1 and ``dual_manifold`` 1: the zero level set is the main signal (IGR: 1).
+* ``manifold`` 1 and ``dual_manifold`` 1: the zero level set is the main signal (IGR: 1). On raw
+  data (no signed distance) set ``dual_manifold`` below the blend's weight (0.3 in the raw configs
+  and ``finetune``): where two parts meet at a surface point and both are at zero, the SoftMin blend
+  there is -ln 2 / lambda = -14 mm, so the two L1 terms at equal weight have a flat optimum anywhere
+  between the parts' surface and the blend's, and the blend (the body) drifts outward. The SDF
+  regression pins the blend on watertight data; without it the blend's manifold must outweigh the
+  parts'. Measured (24 identities x 8 poses, 800 steps, eval seen --limit 12): IoU 89.6 % at 1,
+  92.9 % at 0.3 (watertight: 94.7 %).
 * ``normal`` 1: IGR's value; it fixes the orientation of the level set from few points. Eq. 6
   is applied to the *normalised* gradient (1 - cos): with the raw gradient the term is
   unbounded below and training blows the gradient up (measured: |grad| ~ 2000 after 90 steps).
