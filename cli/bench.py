@@ -90,6 +90,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--steps", type=int, default=300)
     ft.add_argument("--network-lr", type=float, default=5e-5)
     ft.add_argument("--dual-manifold", type=float, default=0.3)
+    ft.add_argument("--keep-base-cm", type=float, default=2.0)
     ft.add_argument("--work", default="runs/bench_finetune", help="folder for the scans, dataset and model")
     ft.add_argument("--checkpoint")
     ft.add_argument("--json", dest="json_out")
@@ -688,7 +689,8 @@ def run_finetune(args: argparse.Namespace) -> int:
 
     shutil.rmtree(str(model) + ".state", ignore_errors=True)  # a measurement starts afresh (the import is reused)
     res = finetune(args.checkpoint, str(work / "dataset"), model,
-                   FinetuneConfig(steps=args.steps, network_lr=args.network_lr, dual_manifold=args.dual_manifold))
+                   FinetuneConfig(steps=args.steps, network_lr=args.network_lr, dual_manifold=args.dual_manifold,
+                                  keep_base_m=args.keep_base_cm / 100))
     t2 = time.perf_counter()
     print(f"imported {args.scans} scans in {t1 - t0:.0f} s, fine-tuned {res['step']} steps in {t2 - t1:.0f} s", flush=True)
     tuned = ModelBundle.load(model)

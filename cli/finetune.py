@@ -17,6 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr-codes", type=float, default=2e-3)
     p.add_argument("--dual-manifold", type=float, default=0.3, help="the dual manifold loss weight (raw data: below "
                                                                        "the blend's 1; see core/training/losses.py)")
+    p.add_argument("--keep-base-cm", type=float, default=2.0, help="off-surface points farther than this from the "
+                                                                     "scans keep the base model's SDF (0: off)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)
 
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from .progress import bar
 
     cfg = FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes, threads=args.threads,
-                         dual_manifold=args.dual_manifold)
+                         dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100)
     with bar(cfg.steps, "fine-tuning", unit="step") as pbar:
         def progress(step: int, _total: int, terms: str = "") -> None:
             pbar.n = step
@@ -37,5 +39,6 @@ def run(args: argparse.Namespace) -> int:
     sup = res["supervision"]
     print(f"fine-tuned {res['identities']} identities for {res['step']} steps in {res['seconds'] / 60:.1f} min on "
           f"{sup['raw_samples']} raw and {sup['watertight_samples']} watertight samples (losses: "
-          f"{', '.join(sup['losses'])}); wrote {args.out}")
+          f"{', '.join(sup['losses'])}; {res['anchored_points']} off-surface points held to the base model where "
+          f"the scans saw nothing); wrote {args.out}")
     return 0

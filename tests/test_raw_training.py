@@ -120,6 +120,7 @@ def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tm
     assert len(b.train_codes) == len(shipped.train_codes) + 2 and b.train_joints.shape[0] == len(b.train_codes)
     assert b.pose_prior is not None and b.joint_prior is not None  # a complete model, as the shipped one
     assert b.header["finetune"]["supervision"]["kind"] == "raw"
+    assert b.header["finetune"]["anchored_points"] > 0  # where the three views saw nothing, the base model holds
     anna = b.identity_code(1_000_000)
     assert not np.allclose(anna.numpy(), shipped.mean_code.numpy())  # started from the scans' fits
     # every command loads it: a body of the new person, written as a code file

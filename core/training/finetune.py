@@ -43,6 +43,10 @@ class FinetuneConfig:
     checkpoint_minutes: float = 2.0
     #: the dual manifold's weight (losses.LossWeights): below the blend's manifold weight on raw data, see there
     dual_manifold: float = 0.3
+    #: raw samples' off-surface points farther than this from every point of their scan take the base
+    #: model's SDF as their target: where the scans saw nothing (soles, under the arms) the base stays
+    #: (0: off)
+    keep_base_m: float = 0.02
 
 
 def initial_codes(bundle, data: TrainingData, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -80,6 +84,7 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     paths = dataset_paths(data)
     td = TrainingData(paths)
     codes, joints = initial_codes(bundle, td, paths)
+    anchored = anchor_to_base(bundle, td, codes, cfg.keep_base_m) if cfg.keep_base_m > 0 else 0
     tc = TrainConfig(data=paths, steps=cfg.steps, bodies_per_step=cfg.bodies_per_step,
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
@@ -88,9 +93,40 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     trainer = Trainer(tc, Path(str(out) + ".state"), data=td, base=bundle, init_codes=torch.from_numpy(codes))
     result = trainer.run(progress)
     tensors, header = merged_model(bundle, trainer, joints, base_path, cfg)
+    if anchored:
+        header["finetune"]["anchored_points"] = anchored
+        header["finetune"]["supervision"]["losses"].append("sdf (the base model's, where the scans saw nothing)")
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, tensors, header)
-    return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"]}
+    return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"],
+            "anchored_points": anchored}
+
+
+def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: float) -> int:
+    """Give the raw samples' near and box points farther than ``keep_base_m`` from every point of
+    their scan the base model's SDF (its blend, at the sample's pose, with the identity's first
+    code) as a regression target, in place; returns how many. A raw scan says nothing there, and a
+    network fine-tuned on it alone drifts where no camera looked (measured: the soles and the
+    shoulders of a person seen by three depth views)."""
+    from scipy.spatial import cKDTree
+
+    from ..model.posed_sdf import BodyEvaluator
+    from .raw_data import is_raw
+
+    t = data.t
+    raw = is_raw({"near_sdf": t["near_sdf"].numpy()})
+    count = 0
+    for i in np.flatnonzero(raw):
+        tree = cKDTree(t["surf_points"][i].numpy())
+        ev = BodyEvaluator(bundle.sdf, torch.from_numpy(codes[int(data.code_index[i])]).float(), t["joints"][i],
+                           t["theta"][i])
+        for pts_key, sdf_key in (("near_points", "near_sdf"), ("box_points", "box_sdf")):
+            pts = t[pts_key][i]
+            far = torch.from_numpy(tree.query(pts.numpy())[0] > keep_base_m)
+            if far.any():
+                t[sdf_key][i, far] = ev.sdf(pts[far])
+                count += int(far.sum())
+    return count
 
 
 def merged_model(bundle, trainer: Trainer, joints: np.ndarray, base_path, cfg: FinetuneConfig) -> tuple[dict, dict]:
