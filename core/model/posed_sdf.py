@@ -63,14 +63,16 @@ class BodyEvaluator:
             return torch.arange(self.k).expand(n, self.k)
         return candidate_parts(points, self.seg_start, self.seg_end, self.model.part_radius, self.k)
 
-    def part_values(self, points: torch.Tensor, need_grad: bool = False, parts: torch.Tensor | None = None):
+    def part_values(self, points: torch.Tensor, need_grad: bool = False, parts: torch.Tensor | None = None,
+                    create_graph: bool = True):
         """(N, 3) -> (part SDFs (N, K), part indices (N, K), gradients or None). ``parts`` (N, K)
-        overrides the capsule choice (-1 = skip; its value is +inf)."""
+        overrides the capsule choice (-1 = skip; its value is +inf); ``create_graph`` False when
+        only the gradients' values are needed."""
         if parts is None:
             parts = self.parts_for(points)
         bidx = torch.zeros(points.shape[0], dtype=torch.long)
         s, g = self.model.part_sdf(points, bidx, parts, self.code, self.joints, self.skel.bone_transforms,
-                                   self.feat, need_grad=need_grad)
+                                   self.feat, need_grad=need_grad, create_graph=create_graph)
         self.evaluations += int((parts >= 0).sum())
         return s, parts, g
 
@@ -83,6 +85,19 @@ class BodyEvaluator:
             s, _, _ = self.part_values(points[i : i + chunk])
             out[i : i + chunk] = self.model.blend(s)[0]
         return out
+
+    def sdf_and_gradient(self, points: torch.Tensor, chunk: int = 16384) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 3) posed points -> ((N,) body SDF, (N, 3) its gradient: the SoftMin blend of the parts'
+        analytic gradients)."""
+        points = torch.as_tensor(points, dtype=torch.float32)
+        s_out, g_out = torch.empty(len(points)), torch.empty(len(points), 3)
+        for i in range(0, len(points), chunk):
+            s, _, g = self.part_values(points[i : i + chunk], need_grad=True, create_graph=False)
+            with torch.no_grad():
+                value, w = self.model.blend(s.detach())
+                s_out[i : i + chunk] = value
+                g_out[i : i + chunk] = (w.unsqueeze(-1) * torch.nan_to_num(g.detach(), posinf=0.0, neginf=0.0)).sum(1)
+        return s_out, g_out
 
     @torch.no_grad()
     def part_weights(self, points: torch.Tensor, chunk: int = 32768) -> torch.Tensor:

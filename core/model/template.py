@@ -136,21 +136,6 @@ def retarget(template: Template, joints: np.ndarray, coefficients: np.ndarray | 
     return verts + template.weights.astype(np.float64) @ (joints - own)
 
 
-def _sdf_and_gradient(ev, points: torch.Tensor, chunk: int = 16384) -> tuple[torch.Tensor, torch.Tensor]:
-    """(N,) body SDF and (N, 3) its gradient (the SoftMin blend of the parts' analytic gradients)."""
-    s_out, g_out = torch.empty(len(points)), torch.empty(len(points), 3)
-    for i in range(0, len(points), chunk):
-        p = points[i : i + chunk]
-        parts = ev.parts_for(p)
-        s, g = ev.model.part_sdf(p, torch.zeros(len(p), dtype=torch.long), parts, ev.code, ev.joints,
-                                 ev.skel.bone_transforms, ev.feat, need_grad=True, create_graph=False)
-        with torch.no_grad():
-            value, w = ev.model.blend(s.detach())
-            s_out[i : i + chunk] = value
-            g_out[i : i + chunk] = (w.unsqueeze(-1) * torch.nan_to_num(g.detach(), posinf=0.0, neginf=0.0)).sum(1)
-    return s_out, g_out
-
-
 def _face_normals(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     tri = v[faces]
     return torch.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=1)
@@ -211,11 +196,10 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
     faces = torch.from_numpy(np.asarray(faces, np.int64))
     e = torch.from_numpy(edges)
     val = torch.from_numpy(np.maximum(valence, 1)).float()[:, None]
-    # the fold test in double precision: a near-degenerate triangle's float32 normal can flip by rounding
     n_start = _face_normals(v.double(), faces)
 
     def folds(x: torch.Tensor) -> torch.Tensor:
-        return (_face_normals(x.double(), faces) * n_start).sum(1) <= 0
+        return _reversed(n_start, x, faces)
 
     def neighbour_mean(x: torch.Tensor) -> torch.Tensor:
         return torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]]) / val
@@ -233,7 +217,7 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
         # only the ``active`` vertices are evaluated (measured: after two steps 90 % are within
         # tol_m and need no network evaluation); the others do not move by themselves
         idx = torch.nonzero(active).squeeze(1)
-        s, g_a = _sdf_and_gradient(ev, v[idx])
+        s, g_a = ev.sdf_and_gradient(v[idx])
         off[:] = False
         off[idx] = s.abs() > tol_m
         g = torch.zeros_like(v)
@@ -329,12 +313,17 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
     return PosedTemplate(vertices=v, skinned=skinned, corrective=corrective, fit=_measured(ev, v, skinned, t0, steps))
 
 
+def _reversed(reference_normals: torch.Tensor, v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F,) which triangles of ``v`` face against ``reference_normals`` (folded over). In double
+    precision: a near-degenerate triangle's float32 normal can flip by rounding."""
+    return (_face_normals(v.double(), faces) * reference_normals.double()).sum(1) <= 0
+
+
 def folded_faces(start: np.ndarray, fitted: np.ndarray, faces: np.ndarray) -> int:
     """Triangles whose normal reversed between the start mesh and the fitted one (folded over)."""
     f = torch.from_numpy(np.asarray(faces))
-    a = _face_normals(torch.from_numpy(np.asarray(start, np.float64)), f)
-    b = _face_normals(torch.from_numpy(np.asarray(fitted, np.float64)), f)
-    return int(((a * b).sum(1) <= 0).sum())
+    return int(_reversed(_face_normals(torch.from_numpy(np.asarray(start, np.float64)), f),
+                         torch.from_numpy(np.asarray(fitted, np.float64)), f).sum())
 
 
 def triangle_quality(vertices: np.ndarray, faces: np.ndarray) -> dict:

@@ -85,7 +85,6 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
     from ..fitting.config import FitConfig
     from ..fitting.fit import fit
     from ..model.posed_sdf import BodyEvaluator
-    from ..model.template import _sdf_and_gradient
 
     points, normals = read_cloud(path)
     res = fit(bundle, points, normals, fit_cfg or FitConfig(), extract_mesh=False)
@@ -94,7 +93,7 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
     pts, nrm, theta = canonical_placement(pts_m[ok], None if normals is None else np.asarray(normals)[ok],
                                           res.theta, res.root, res.joints)
     ev = BodyEvaluator(bundle.sdf, res.shape_code, res.joints, theta.astype(np.float32))
-    sdf, grad = _sdf_and_gradient(ev, torch.from_numpy(pts).float())
+    sdf, grad = ev.sdf_and_gradient(torch.from_numpy(pts).float())
     dist = sdf.abs().numpy()
     near = dist <= cfg.keep_within_m
     if near.sum() < 500:
