@@ -111,12 +111,10 @@ def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: f
     from scipy.spatial import cKDTree
 
     from ..model.posed_sdf import BodyEvaluator
-    from .raw_data import is_raw
 
     t = data.t
-    raw = is_raw({"near_sdf": t["near_sdf"].numpy()})
     count = 0
-    for i in np.flatnonzero(raw):
+    for i in np.flatnonzero(data.raw):
         tree = cKDTree(t["surf_points"][i].numpy())
         ev = BodyEvaluator(bundle.sdf, torch.from_numpy(codes[int(data.code_index[i])]).float(), t["joints"][i],
                            t["theta"][i])

@@ -100,6 +100,7 @@ class TrainingData:
                                  "--surface-points and --box-points")
         arrays = {k: np.concatenate([a[k] for a in parts]) for k in parts[0]}
         raw = is_raw(arrays)
+        self.raw = raw  #: (S,) the samples that carry no signed distances
         #: what the data can supervise (the checkpoint records it): raw samples have no signed distances,
         #: so the SDF regression and the part bound's hinge see only the watertight ones (paper section 3.3)
         self.supervision = {"datasets": paths, "raw_samples": int(raw.sum()), "watertight_samples": int((~raw).sum()),
