@@ -630,8 +630,9 @@ def run_template(args: argparse.Namespace) -> int:
                                  ("crouch", key_poses()[2].numpy())):
             res = pose_template(bundle.sdf, code, joints, theta, None, body.vertices, body.weights, template.faces,
                                 neighbours=template.neighbours)
-            s = BodyEvaluator(bundle.sdf, code, joints, theta).sdf(torch.from_numpy(res.vertices).float()).numpy()
-            skinned = BodyEvaluator(bundle.sdf, code, joints, theta).sdf(torch.from_numpy(res.skinned).float()).abs()
+            ev = BodyEvaluator(bundle.sdf, code, joints, theta)
+            s = ev.sdf(torch.from_numpy(res.vertices).float()).numpy()
+            skinned = ev.sdf(torch.from_numpy(res.skinned).float()).abs()
             row = {"body": name, "pose": pose_name, "seconds": res.fit.seconds,
                    "skinned_p99_mm": 1000 * float(np.quantile(skinned.numpy(), 0.99)),
                    "sdf_abs_median_mm": 1000 * res.fit.sdf_abs_median_m, "sdf_abs_p99_mm": 1000 * res.fit.sdf_abs_p99_m,
