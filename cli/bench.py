@@ -148,7 +148,7 @@ def run_extract_one(args: argparse.Namespace) -> int:
     memory = {} if peak_kb is None else {"peak_mb": round(peak_kb / 1024, 1),
                                          "extraction_peak_increase_mb": round((peak_kb - base_kb) / 1024, 1)}
     print(json.dumps({"seconds": round(seconds, 3), "evaluations": mesh.stats["evaluations"], **memory,
-                      "vertices": mesh.stats["vertices"]}))
+                      "vertices": mesh.stats["vertices"], "stages": mesh.stats["stage_seconds"]}))
     return 0
 
 

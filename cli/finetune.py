@@ -41,4 +41,7 @@ def run(args: argparse.Namespace) -> int:
           f"{sup['raw_samples']} raw and {sup['watertight_samples']} watertight samples (losses: "
           f"{', '.join(sup['losses'])}; {res['anchored_points']} off-surface points held to the base model where "
           f"the scans saw nothing); wrote {args.out}")
+    if res["people"]:
+        print("people (fit a new scan of one with: latenthuman fit SCAN --checkpoint "
+              f"{args.out} --person ID): " + ", ".join(f"{k} = {v}" for k, v in res["people"].items()))
     return 0

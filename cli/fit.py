@@ -31,6 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pose-space", choices=("latent", "direct", "hybrid"), default="hybrid",
                    help="the pose prior with per-joint corrections (default), the prior's latent alone "
                         "(the paper) or 6D rotations directly (its Table 4 ablation)")
+    p.add_argument("--person", type=int,
+                   help="a person the model knows (an identity of 'latenthuman codes --list', e.g. one added by "
+                        "'latenthuman finetune'): their own shape and skeleton, held close; the pose is fitted")
     p.add_argument("--mesh", help="also write the fitted mesh here (.ply/.obj)")
     p.add_argument("--report", help="write the fit report (JSON) here")
     p.add_argument("--seed", type=int, default=0)
@@ -65,7 +68,8 @@ def run_fit(args: argparse.Namespace) -> int:
     scan = read_scan(args.scan)
     bundle = ModelBundle.load(args.checkpoint)
     cfg = FitConfig(units=args.units, up_axis=args.up, pose_space=args.pose_space, seed=args.seed, threads=args.threads,
-                    viewpoint=args.viewpoint, remove_supports=not args.keep_props, statue_scale=args.statue_scale)
+                    viewpoint=args.viewpoint, remove_supports=not args.keep_props, statue_scale=args.statue_scale,
+                    person=args.person)
     with bar(100, "fitting", unit="%") as pbar:
         def progress(done: int, total: int, stage: str) -> None:
             pbar.n = int(100 * done / max(total, 1))
@@ -106,6 +110,9 @@ def fit_text(r: dict) -> str:
     lines.append(f"plausibility: shape at {r['shape_radius_relative']:.2f} x the training bodies' radius, bones "
                  f"symmetric within {100 * r['bone_asymmetry']:.1f} % - "
                  + ("plausible" if r["plausible"] else "NOT plausible"))
+    if r.get("person") is not None:
+        lines.append(f"person {r['person']}: the shape moved {r['person_shift_relative']:.2f} x the training bodies' "
+                     "radius from theirs")
     found = [f"units {r['units']} (x{r['scale_to_m']:g} to metres)"]
     if r["depth_view"]:
         found.append("a depth view")

@@ -56,6 +56,11 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
                                   ("direct", "6D Rotations", "Rotations per joint, no prior")),
         default="hybrid")
 
+    person: IntProperty(  # type: ignore[valid-type]
+        name="Known Person", default=-1, min=-1,
+        description="A person the model knows (an identity added by 'latenthuman finetune': 1000000 and up, or a "
+                    "training identity): the fit keeps their shape and skeleton and finds the pose. -1: anyone")
+
     def _config(self, context) -> FitConfig:
         viewpoint = self.viewpoint
         if viewpoint == "camera":
@@ -65,7 +70,7 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
             viewpoint = ",".join(f"{x:.6f}" for x in cam.matrix_world.translation)
         return FitConfig(units=self.units, up_axis=self.up_axis, seed=self.seed, mesh_resolution=self.resolution,
                          pose_space=self.pose_space, remove_supports=self.ignore_props, viewpoint=viewpoint,
-                         statue_scale=self.statue_scale)
+                         statue_scale=self.statue_scale, person=None if self.person < 0 else self.person)
 
     def prepare(self, context):
         self._scan = context.active_object

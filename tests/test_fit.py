@@ -195,3 +195,32 @@ def test_fit_an_arbitrary_pose_scan(shipped):
     assert hybrid.report["d_s2m_m"] < 0.006, hybrid.report
     latent = fit(shipped, pts, None, FitConfig(seed=1, pose_space="latent"))
     assert latent.report["d_s2m_m"] > 2 * hybrid.report["d_s2m_m"], (latent.report, hybrid.report)
+
+
+def test_a_known_person_keeps_their_shape(shipped):
+    """FitConfig.person: a scan of a person the model knows (here a training identity) is fitted with
+    their own code and skeleton, held near them: the fitted code stays close to theirs (the anyone-fit
+    of the same scan lands farther off), the report names them and judges plausibility by the shift.
+    An identity the model lacks is one clear error."""
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import sample_identity
+
+    k = int(shipped.train_identities[3])
+    rig = AnnyRig()
+    ident = sample_identity(k, 0, rig.local_change_labels)
+    body = rig.canonical(ident.phenotype, ident.local_changes)
+    theta = casual_apose(np.random.default_rng(4), jitter=0.05)
+    theta[0] = torch.from_numpy(Rotation.from_euler("z", 40, degrees=True).as_rotvec())
+    pts, _, _ = _scan(body, theta, [0.1, -0.3, 0.95], 1500, 3)
+    quick = dict(pose_steps=60, shape_steps=40, joint_steps=60, pose_search=False)
+    code, joints, _ = shipped.person(k)
+    known = fit(shipped, pts, None, FitConfig(person=k, **quick), extract_mesh=False)
+    anyone = fit(shipped, pts, None, FitConfig(**quick), extract_mesh=False)
+    r = known.report
+    assert r["person"] == k and r["plausible"] and r["person_shift_relative"] < 0.2, r
+    moved = np.linalg.norm(known.shape_code - code.numpy())
+    assert moved < 0.5 * np.linalg.norm(anyone.shape_code - code.numpy()), moved
+    assert np.abs(known.joints - joints.numpy()).max() < 0.02
+    with pytest.raises(UserInputError, match="not a training identity"):
+        fit(shipped, pts, None, FitConfig(person=123_456_789), extract_mesh=False)

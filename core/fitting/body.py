@@ -41,7 +41,8 @@ class Body(torch.nn.Module):
         self.shape_coeffs = torch.nn.Parameter(
             space.coefficients(shape_code).float() if space is not None else torch.zeros(0))
         self.z_joint = torch.nn.Parameter(joint_latent.clone().float())
-        self.mean_code = bundle.mean_code.float()
+        self.mean_code = bundle.mean_code.float()  #: the centre of the free code's prior
+        self.prior_joint = torch.zeros_like(self.z_joint.detach())  #: the centre of the skeleton latent's prior
 
     def shape_code(self) -> torch.Tensor:
         return self.space.code(self.shape_coeffs) if self.space is not None else self.z_shape
@@ -139,9 +140,14 @@ def prior_loss(body: Body, cfg) -> torch.Tensor:
             c = body.shape_coeffs
             bound = cfg.shape_bound * body.space.train_radius
             out = out + cfg.shape_prior_weight * (c**2).sum() + 10.0 * torch.relu(c.norm() - bound) ** 2
-        else:
-            out = out + cfg.shape_prior_weight * ((body.z_shape - body.mean_code) ** 2).sum()
-        out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()
+        else:  # the free code: near the mean code, or near a known person's (cfg.person)
+            person = cfg.person is not None
+            out = out + (cfg.person_prior_weight if person else cfg.shape_prior_weight) * \
+                ((body.z_shape - body.mean_code) ** 2).sum()
+            if person:
+                out = out + cfg.person_prior_weight * ((body.z_joint - body.prior_joint) ** 2).sum()
+        if cfg.person is None:
+            out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()
         if cfg.symmetry_weight:
             out = out + cfg.symmetry_weight * (bone_asymmetry(body.joints()) ** 2).sum()
         if body.up is not None and cfg.upright_weight:

@@ -68,6 +68,14 @@ class FitConfig(OptimConfig):
     #: the fitted shape may reach this multiple of the training codes' largest Mahalanobis radius
     shape_bound: float = 1.25
     symmetry_weight: float = 1.0  #: left/right bone lengths kept equal (squared relative difference)
+    #: a person the model knows (an identity of its training set, or one added by ``latenthuman
+    #: finetune``): the shape code and the skeleton start from theirs and are held near them (the free
+    #: 64-d code under an L2 prior centred on the person's, weight person_prior_weight); None: anyone
+    person: int | None = None
+    person_prior_weight: float = 1.0
+    #: a known person's fit is implausible when its code moved farther from theirs than this fraction of
+    #: the training codes' largest Mahalanobis radius (another person scanned under their name)
+    person_shift_bound: float = 0.5
     #: scan points *outside* the body (clothing, hair, noise) pull with this weight through a
     #: redescending (Geman-McClure) loss; points inside the body push with 1 (Cauchy): the body
     #: settles inside loose clothes instead of swelling to fill them

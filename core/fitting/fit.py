@@ -80,9 +80,16 @@ def fit(
     info["free_space_points"] = 0 if free is None else len(free)
     g = torch.Generator().manual_seed(cfg.seed)
     pose_prior, joint_prior = bundle.require_priors()
-    space = bundle.shape_space(cfg.shape_components) if cfg.shape_space == "pca" else None
-    with torch.no_grad():
-        z_joint0 = joint_prior.encode(bundle.mean_joints[None].float())[0][0]
+    if cfg.person is not None:
+        # a known person: their own code and skeleton, the code free (the PCA space of the training
+        # codes need not hold a fine-tuned person's code) and held near theirs
+        code0, _, z_joint0 = (t.float() for t in bundle.person(cfg.person))
+        space = None
+    else:
+        code0 = bundle.mean_code
+        space = bundle.shape_space(cfg.shape_components) if cfg.shape_space == "pca" else None
+        with torch.no_grad():
+            z_joint0 = joint_prior.encode(bundle.mean_joints[None].float())[0][0]
     apose = casual_apose().float()
     ups = up_candidates(pts_np, cfg.up_axis, prep.up_hint)
     total = len(ups) * cfg.headings * cfg.align_steps + cfg.pose_steps + \
@@ -121,8 +128,10 @@ def fit(
         known_up = torch.from_numpy(ups[0]).float()
 
     def new_body(orient, trans, theta0) -> Body:
-        b = Body(bundle, cfg.pose_space, orient, trans, theta0, bundle.mean_code, z_joint0, space)
+        b = Body(bundle, cfg.pose_space, orient, trans, theta0, code0, z_joint0, space)
         b.up = known_up
+        if cfg.person is not None:
+            b.mean_code, b.prior_joint = code0.clone(), z_joint0.clone()
         return b
 
     # (1) global alignment: the up candidates x several headings, A-pose, mean shape; a partial scan
@@ -204,8 +213,15 @@ def fit(
     fit_seconds = time.perf_counter() - t0
     report = {**info, "fit_seconds": fit_seconds, "pose_space": cfg.pose_space, "shape_space": cfg.shape_space,
               "initial_pose": initial_pose}
-    report.update(plausibility(bundle.shape_space(cfg.shape_components), result.shape_code, result.joints,
-                               cfg.shape_bound * 1.02))
+    pca = bundle.shape_space(cfg.shape_components)
+    report.update(plausibility(pca, result.shape_code, result.joints, cfg.shape_bound * 1.02))
+    if cfg.person is not None:
+        # a known person's own code may lie outside the training people's space (a fine-tuned one):
+        # the fit is judged by how far it moved from them (in the same Mahalanobis units)
+        moved = torch.from_numpy(result.shape_code).double() - code0.double() + pca.mean
+        report["person"] = cfg.person
+        report["person_shift_relative"] = shift = round(pca.radius(moved) / pca.train_radius, 3)
+        report["plausible"] = bool(report["bone_asymmetry"] <= 0.10 and shift <= cfg.person_shift_bound)
     if extract_mesh:
         from ..model.extract import ExtractConfig, extract
         from .quality import body_up, fit_quality

@@ -72,6 +72,20 @@ class ModelBundle:
             raise UserInputError(f"identity {k} is not a training identity of this model")
         return self.train_joints[int(hits[0, 0])]
 
+    def person(self, k: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(shape code (64,), canonical joints (24, 3), VJointer latent) of identity ``k``: a training
+        identity or a person added by fine-tuning (core.training.finetune). The latent is the stored
+        one (``codes.joint_latents``), else the joints encoded by VJointer."""
+        code, joints = self.identity_code(k), self.identity_joints(k)
+        stored = self.tensors.get("codes.joint_latents") if self.tensors else None
+        if stored is not None and len(stored) == len(self.train_identities):
+            latent = stored[int((self.train_identities == k).nonzero()[0, 0])]
+        else:
+            _, joint_prior = self.require_priors()
+            with torch.no_grad():
+                latent = joint_prior.encode(joints[None].float())[0][0]
+        return code, joints, latent
+
     def sample_shape(self, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A random body of the shape space: (shape code, canonical joints). The surface code is
         drawn from a Gaussian fitted to the training codes, the skeleton from VJointer's prior."""

@@ -141,6 +141,8 @@ class PartMLPs(nn.Module):
         the 24 parts (measured: the loop and its per-part weight normalisation were most of a
         tracking step's time). Padding rows are computed and dropped."""
         ws = self.weights()
+        if not torch.is_grad_enabled() or not (enc.requires_grad or cond.requires_grad or ws[0].requires_grad):
+            return self._forward_sorted(enc, groups, cond, coord_dims, ws)
         P = ws[0].shape[0]
         dest, block_group, block = grouped_layout(groups, cond.shape[0])
         nb = len(block_group)
@@ -151,6 +153,52 @@ class PartMLPs(nn.Module):
             h = nn.functional.softplus(h, beta=self.beta)
             h = torch.baddbmm(self.b[li][block_part][:, None, :], h, ws[li][block_part])
         return h.reshape(-1)[dest]
+
+    def _forward_sorted(self, enc: torch.Tensor, groups: torch.Tensor, cond: torch.Tensor, coord_dims: int,
+                        ws: list[torch.Tensor]) -> torch.Tensor:
+        """:meth:`forward_grouped` without autograd (extraction, metrics, previews): rows sorted by group,
+        each layer one matrix product per group on its contiguous rows, written into one buffer, and
+        the activation applied to the whole buffer at once. No padding rows (the blocks' padding was
+        up to a third of the work) and no copies into blocks.
+
+        The softplus's beta is folded into the weights: with u = beta z the hidden layers carry
+        a = softplus_1(u) = beta softplus_beta(z), so the first layer's weights and conditioning are
+        scaled by beta, the hidden biases by beta, the last weights by 1 / beta, and the activation is
+        :func:`softplus1_` (five vectorised passes; torch's softplus kernel, whose log1p is not
+        vectorised on this build, took 13.8 ns an element against 9.1 for the unfolded form)."""
+        P, beta = ws[0].shape[0], self.beta
+        order = torch.argsort(groups)
+        counts = torch.bincount(groups, minlength=cond.shape[0]).tolist()
+        spans = []
+        start = 0
+        for g, c in enumerate(counts):
+            if c:
+                spans.append((g, g % P, start, start + c))
+                start += c
+        x = enc[order]
+        last = len(ws) - 1
+        w0, c0 = ws[0][:, :coord_dims] * beta, cond * beta
+        h = enc.new_empty(len(enc), ws[0].shape[-1])
+        for g, p, a, b in spans:
+            torch.addmm(c0[g], x[a:b], w0[p], out=h[a:b])
+        for li in range(1, len(ws)):
+            softplus1_(h)
+            w, bias = (ws[li] / beta, self.b[li]) if li == last else (ws[li], self.b[li] * beta)
+            nxt = h.new_empty(len(h), w.shape[-1])
+            for _, p, a, b in spans:
+                torch.addmm(bias[p], h[a:b], w[p], out=nxt[a:b])
+            h = nxt
+        out = torch.empty_like(h[:, 0])
+        out[order] = h[:, 0]
+        return out
+
+
+def softplus1_(u: torch.Tensor) -> torch.Tensor:
+    """log(1 + exp(u)) in place, as max(log(1 + exp(min(u, 20))), u): exact to float precision
+    (log(1 + e^u) >= u, and above 20 the two differ by < 3e-9), in five vectorised passes."""
+    t = u.clamp(max=20.0)
+    t.exp_().add_(1.0).log_()
+    return torch.maximum(t, u, out=u)
 
 
 def grouped_layout(groups: torch.Tensor, num_groups: int, block: int | None = None

@@ -98,8 +98,9 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
         header["finetune"]["supervision"]["losses"].append("sdf (the base model's, where the scans saw nothing)")
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, tensors, header)
+    people = {label: int(e["id"]) for p in paths for label, e in open_dataset(p).get("identities", {}).items()}
     return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"],
-            "anchored_points": anchored}
+            "anchored_points": anchored, "people": people}
 
 
 def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: float) -> int:
