@@ -91,6 +91,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--network-lr", type=float, default=5e-5)
     ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--keep-base-cm", type=float, default=2.0)
+    ft.add_argument("--mesh-resolution", type=int, default=256,
+                    help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "
+                         "meshing error to both models)")
+    ft.add_argument("--anyone", action="store_true",
+                    help="also fit the held-out scans with the fine-tuned model as an unknown person")
     ft.add_argument("--work", default="runs/bench_finetune", help="folder for the scans, dataset and model")
     ft.add_argument("--checkpoint")
     ft.add_argument("--json", dest="json_out")
@@ -656,7 +661,10 @@ def run_finetune(args: argparse.Namespace) -> int:
     """Fine-tuning on raw scans (core.training.finetune): ``--scans`` raw scans of an unseen Anny person
     (three depth views, two holes, 2 mm noise, in millimetres) imported and fine-tuned on; as many other
     scans of them (other poses) fitted with the base and with the fine-tuned model; the error is
-    two-sided against the true body: its surface to the fitted body, and the fitted body to it."""
+    two-sided against the true body: its surface to the fitted body, and the fitted body to it. The
+    base model fits each scan as anyone's (what it can do); the fine-tuned one as the person it now
+    knows (``fit --person``: the studio knows who stands in its booth), and with ``--anyone`` also as
+    anyone's."""
     import numpy as np
 
     from ..core.evaluation.metrics import point_to_mesh_distance
@@ -700,8 +708,11 @@ def run_finetune(args: argparse.Namespace) -> int:
         truth = sample_surface(h.vertices, h.body.faces, np.zeros((len(h.vertices), 1)), 20_000,
                                np.random.default_rng(i))["points"]
         row = {"scan": i}
-        for name, bundle in (("base", base), ("finetuned", tuned)):
-            r = fit(bundle, pts * 1000, None, FitConfig())
+        person = res["people"]["person"]
+        runs = [("base", base, None), ("finetuned", tuned, person)] + \
+            ([("finetuned_anyone", tuned, None)] if args.anyone else [])
+        for name, bundle, who in runs:
+            r = fit(bundle, pts * 1000, None, FitConfig(person=who, mesh_resolution=args.mesh_resolution))
             v, f = np.asarray(r.mesh.vertices, np.float64), r.mesh.faces  # metres, the scan's frame
             a = point_to_mesh_distance(truth, v, f)
             b = point_to_mesh_distance(v, h.vertices, h.body.faces)
@@ -716,15 +727,22 @@ def run_finetune(args: argparse.Namespace) -> int:
                          (f"fine-tuned on {args.scans} other scans: {row['finetuned']['two_sided_mm']:.1f} mm",
                           *row["_finetuned"])],
                         args.picture, title="An unseen person's scan fitted (two-sided error to the true body)")
-        row.pop("_base"), row.pop("_finetuned")
+        for name, _, _ in runs:
+            row.pop(f"_{name}")
         rows.append(row)
         print(f"scan {i}: two-sided {row['base']['two_sided_mm']:.2f} mm with the base model, "
-              f"{row['finetuned']['two_sided_mm']:.2f} mm fine-tuned", flush=True)
+              f"{row['finetuned']['two_sided_mm']:.2f} mm fine-tuned (as the known person)"
+              + (f", {row['finetuned_anyone']['two_sided_mm']:.2f} mm fine-tuned as anyone" if args.anyone else ""),
+              flush=True)
     mb = float(np.mean([r["base"]["two_sided_mm"] for r in rows]))
     mf = float(np.mean([r["finetuned"]["two_sided_mm"] for r in rows]))
     print(f"mean two-sided error on {len(rows)} other scans of the person: base {mb:.2f} mm, fine-tuned {mf:.2f} mm "
-          f"({100 * (1 - mf / mb):.0f} % lower)")
+          f"as the known person ({100 * (1 - mf / mb):.0f} % lower)")
+    extra = {}
+    if args.anyone:
+        extra["finetuned_anyone_mm"] = ma = float(np.mean([r["finetuned_anyone"]["two_sided_mm"] for r in rows]))
+        print(f"fine-tuned, fitted as anyone: {ma:.2f} mm ({100 * (1 - ma / mb):.0f} % lower)")
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps({"rows": rows, "base_mm": mb, "finetuned_mm": mf,
+        Path(args.json_out).write_text(json.dumps({"rows": rows, "base_mm": mb, "finetuned_mm": mf, **extra,
                                                    "import_seconds": t1 - t0, "finetune_seconds": t2 - t1}, indent=1))
     return 0

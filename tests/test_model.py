@@ -197,6 +197,9 @@ def test_grouped_part_mlps_match_the_per_part_loop():
                 h = torch.nn.functional.softplus(h, beta=mlps.beta) @ ws[li][part] + mlps.b[li][part]
             ref = ref.index_put((rows,), h[:, 0])
         assert torch.allclose(out, ref, atol=1e-5), float((out - ref).abs().max())
+        with torch.no_grad():  # the no-grad path: rows sorted by group, beta folded into the weights
+            fast = mlps.forward_grouped(enc, groups, cond, 39)
+        assert torch.allclose(fast, ref, atol=1e-5), float((fast - ref).abs().max())
         (go,) = torch.autograd.grad(out.sum(), enc)
         (gr,) = torch.autograd.grad(ref.sum(), enc)
         assert torch.allclose(go, gr, atol=1e-4)
@@ -228,3 +231,15 @@ def test_bone_segments_of_leaves_extend_the_parent_bone():
     for b, c in enumerate(BONE_TAIL_CHILD):
         want = j[:, c] if c >= 0 else j[:, b] + 0.6 * (j[:, b] - j[:, PARENTS[b]])
         assert torch.allclose(end[:, b], want)
+
+
+def test_softplus_in_place_matches_torch():
+    """softplus1_ (max(log(1 + exp(min(u, 20))), u), in place) against torch's softplus over the whole
+    float range, including where exp overflows."""
+    from latenthuman.core.model.network import softplus1_
+
+    u = torch.cat([torch.linspace(-120, 120, 200_001), torch.tensor([-1e30, 1e30, 0.0])])
+    ref = torch.nn.functional.softplus(u)
+    got = softplus1_(u.clone())
+    assert torch.isfinite(got).all()
+    assert torch.allclose(got, ref, rtol=1e-6, atol=1e-7), float((got - ref).abs().max())

@@ -175,28 +175,28 @@ class PartMLPs(nn.Module):
             if c:
                 spans.append((g, g % P, start, start + c))
                 start += c
-        x = enc[order]
+        x = enc.index_select(0, order)
         last = len(ws) - 1
         w0, c0 = ws[0][:, :coord_dims] * beta, cond * beta
-        h = enc.new_empty(len(enc), ws[0].shape[-1])
+        layers = [(ws[li], self.b[li] * beta) for li in range(1, last)] + [(ws[last] / beta, self.b[last])]
+        out = enc.new_empty(len(enc))
+        # one group's rows through every layer before the next group's: its activations (a few
+        # thousand rows x 64) stay in the cache through the activation's passes
         for g, p, a, b in spans:
-            torch.addmm(c0[g], x[a:b], w0[p], out=h[a:b])
-        for li in range(1, len(ws)):
-            softplus1_(h)
-            w, bias = (ws[li] / beta, self.b[li]) if li == last else (ws[li], self.b[li] * beta)
-            nxt = h.new_empty(len(h), w.shape[-1])
-            for _, p, a, b in spans:
-                torch.addmm(bias[p], h[a:b], w[p], out=nxt[a:b])
-            h = nxt
-        out = torch.empty_like(h[:, 0])
-        out[order] = h[:, 0]
-        return out
+            h = torch.addmm(c0[g], x[a:b], w0[p])
+            for w, bias in layers:
+                h = torch.addmm(bias[p], softplus1_(h), w[p])
+            out[a:b] = h[:, 0]
+        return torch.empty_like(out).index_put_((order,), out)
 
 
 def softplus1_(u: torch.Tensor) -> torch.Tensor:
-    """log(1 + exp(u)) in place, as max(log(1 + exp(min(u, 20))), u): exact to float precision
-    (log(1 + e^u) >= u, and above 20 the two differ by < 3e-9), in five vectorised passes."""
-    t = u.clamp(max=20.0)
+    """log(1 + exp(u)) in place, as max(log(1 + exp(clamp(u, -80, 20))), u): exact to float precision
+    (log(1 + e^u) >= u, and above 20 the two differ by < 3e-9; below -80 log(1 + e^u) is 0 in float32),
+    in five vectorised passes. The lower clamp keeps exp's results normal: most pre-activations times
+    beta lie far below -87, where exp gives denormals, which cost this CPU ~6x an ordinary result
+    (measured: 63 ms for 6.4 million elements against 10)."""
+    t = u.clamp(-80.0, 20.0)
     t.exp_().add_(1.0).log_()
     return torch.maximum(t, u, out=u)
 
@@ -255,9 +255,11 @@ class LatentHumanSDF(nn.Module):
         L = self.cfg.pe_frequencies
         freqs = (2.0 ** torch.arange(L, dtype=local.dtype, device=local.device)) * math.pi
         ang = local[:, :, None] * freqs  # (n, 3, L)
-        j = torch.arange(L, dtype=local.dtype, device=local.device)
-        window = (1 - torch.cos(math.pi * (self.pe_alpha - j).clamp(0, 1))) / 2  # Nerfies' annealing
-        enc = torch.cat([torch.sin(ang) * window, torch.cos(ang) * window], dim=-1)
+        enc = torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
+        if float(self.pe_alpha) < L:  # Nerfies' annealing while training; afterwards every window is 1
+            j = torch.arange(L, dtype=local.dtype, device=local.device)
+            window = (1 - torch.cos(math.pi * (self.pe_alpha - j).clamp(0, 1))) / 2
+            enc = enc * window.repeat(2)
         return torch.cat([local, enc.reshape(local.shape[0], -1)], dim=1)
 
     def set_pe_progress(self, fraction: float) -> None:
