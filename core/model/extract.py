@@ -228,6 +228,9 @@ def extract(
     t_eval = time.perf_counter()
     flat, parts_prev, vals_prev = _evaluate(ev, model, pts, parts0)
     seconds = {"network": time.perf_counter() - t_eval, "culling": 0.0}
+    # the range of every evaluated value: the others are interpolations of them, so the volume has a
+    # zero crossing exactly when this range has one (no pass over the dense finest grid)
+    v_range = [float(flat.min()), float(flat.max())]
     values = flat.reshape([int(c) + 1 for c in coarse_cells])
     rows_prev = torch.arange(values.numel(), dtype=torch.int64).reshape(values.shape)
     step = hc
@@ -261,10 +264,12 @@ def extract(
         # reproduces those values exactly; their part lists are supersets of what they would
         # inherit): no point is evaluated twice, as in Occupancy Networks' MISE
         done = torch.zeros(shape, dtype=torch.bool)
-        done[::2, ::2, ::2] = rows_prev >= 0
         flat_done = done.view(-1)
-        shared = rows_prev[rows_prev >= 0]  # row-major on both grids: the same order
-        rows[done] = torch.arange(len(shared))
+        coarse_lin = (rows_prev.view(-1) >= 0).nonzero()[:, 0]  # row-major on both grids: the same order
+        shared = rows_prev.view(-1)[coarse_lin]
+        fine_lin = _ravel(_unravel(coarse_lin, rows_prev.shape) * 2, shape)  # no dense mask over the fine grid
+        flat_rows[fine_lin] = torch.arange(len(shared))
+        flat_done[fine_lin] = True
         level_parts, level_vals, touched = [parts_prev[shared]], [vals_prev[shared]], []
         while True:
             new = todo[~flat_done[todo]]  # sorted linear indices: row-major, as the rows above
@@ -288,6 +293,7 @@ def extract(
             new_vals, pp, pv = _evaluate(ev, model, p, parts)
             seconds["network"] += time.perf_counter() - t_eval
             flat_values[new] = new_vals
+            v_range = [min(v_range[0], float(new_vals.min())), max(v_range[1], float(new_vals.max()))]
             flat_rows[new] = torch.arange(len(new)) + sum(len(x) for x in level_parts)
             level_parts.append(pp)
             level_vals.append(pv)
@@ -312,7 +318,7 @@ def extract(
         final_cells = _union(crossing, torch.cat(touched) if touched else crossing, shape)
         final_cells = final_cells[_crosses(_corner_values(flat_values, final_cells, shape))]
     vol = values.numpy()
-    if not (vol < 0).any() or not (vol > 0).any():
+    if not (v_range[0] < 0 < v_range[1]):
         raise UserInputError("the SDF has no zero crossing in the body's box (an empty or a full volume); "
                              "check the shape code and pose")
     # marching cubes makes faces only in cells with a sign change; scikit-image's mask is on grid
