@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 
 def cli(*args, timeout=900):
@@ -116,6 +117,7 @@ def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tm
     r = cli("finetune", "--data", out, "--out", model, "--steps", 4, "--threads", 1)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "fine-tuned 2 identities" in r.stdout and "raw" in r.stdout
+    assert "anna = 1000000" in r.stdout and "--person ID" in r.stdout  # how to fit them next
     b = ModelBundle.load(model)
     assert len(b.train_codes) == len(shipped.train_codes) + 2 and b.train_joints.shape[0] == len(b.train_codes)
     assert b.pose_prior is not None and b.joint_prior is not None  # a complete model, as the shipped one
@@ -123,6 +125,8 @@ def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tm
     assert b.header["finetune"]["anchored_points"] > 0  # where the three views saw nothing, the base model holds
     anna = b.identity_code(1_000_000)
     assert not np.allclose(anna.numpy(), shipped.mean_code.numpy())  # started from the scans' fits
+    code, joints, latent = b.person(1_000_000)  # what fit --person starts from
+    assert torch.equal(code, anna) and joints.shape == (24, 3) and latent.shape == (b.joint_prior.cfg.latent,)
     # every command loads it: a body of the new person, written as a code file
     r = cli("codes", "--checkpoint", model, "--identity", 1_000_000, "--out", tmp_path / "anna.npz")
     assert r.returncode == 0, r.stderr[-1000:]

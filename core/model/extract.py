@@ -131,8 +131,9 @@ def _near_or_crossing(values: torch.Tensor, threshold: float) -> torch.Tensor:
     v = values[None, None]
     pool = torch.nn.functional.max_pool3d
     hi, lo = pool(v, 2, stride=1)[0, 0], -pool(-v, 2, stride=1)[0, 0]
-    nearest = -pool(-v.abs(), 2, stride=1)[0, 0]
-    return ((hi > 0) & (lo <= 0)) | (nearest < threshold)
+    # a crossing cell has lo <= 0 < hi; otherwise the nearest |value| is lo (all positive) or -hi (all
+    # non-positive): every case is one test on lo and one on hi (two poolings, not three)
+    return ((lo < threshold) | (lo <= 0)) & (hi > -threshold)
 
 
 def _fine_cells(coarse_cells: torch.Tensor) -> torch.Tensor:
