@@ -87,8 +87,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--identity", type=int, default=89, help="an unseen (test) Anny identity; 89: a very thin woman, "
                                                               "far from the training shapes")
     ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
+    ft.add_argument("--noise-mm", type=float, default=2.0, help="the scans' noise (sigma; 1: a body scanner, "
+                                                                "2-5: depth cameras)")
     ft.add_argument("--steps", type=int, default=300)
-    ft.add_argument("--network-lr", type=float, default=5e-5)
+    ft.add_argument("--network-lr", type=float, default=0.0,
+                    help="the part MLPs' rate (0, the default here: codes only; adapted MLPs carried the noise's "
+                         "bumps in the measured runs)")
     ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--keep-base-cm", type=float, default=2.0)
     ft.add_argument("--mesh-resolution", type=int, default=256,
@@ -659,7 +663,7 @@ def run_template(args: argparse.Namespace) -> int:
 
 def run_finetune(args: argparse.Namespace) -> int:
     """Fine-tuning on raw scans (core.training.finetune): ``--scans`` raw scans of an unseen Anny person
-    (three depth views, two holes, 2 mm noise, in millimetres) imported and fine-tuned on; as many other
+    (three depth views, two holes, ``--noise-mm`` noise, in millimetres) imported and fine-tuned on; as many other
     scans of them (other poses) fitted with the base and with the fine-tuned model; the error is
     two-sided against the true body: its surface to the fitted body, and the fitted body to it. The
     base model fits each scan as anyone's (what it can do); the fine-tuned one as the person it now
@@ -681,7 +685,7 @@ def run_finetune(args: argparse.Namespace) -> int:
     folder = work / "scans" / "person"
     folder.mkdir(parents=True, exist_ok=True)
     rig = AnnyRig()
-    cfg = ScanConfig(views=3, noise_m=0.002, holes=2, points=6000)
+    cfg = ScanConfig(views=3, noise_m=args.noise_mm / 1000, holes=2, points=6000)
     bodies = []
     for i in range(2 * args.scans):
         h = held_out_body(rig, args.identity, n=i, rng=np.random.default_rng([args.identity, i]))

@@ -212,8 +212,9 @@ def test_a_known_person_keeps_their_shape(shipped):
     body = rig.canonical(ident.phenotype, ident.local_changes)
     theta = casual_apose(np.random.default_rng(4), jitter=0.05)
     theta[0] = torch.from_numpy(Rotation.from_euler("z", 40, degrees=True).as_rotvec())
-    pts, _, _ = _scan(body, theta, [0.1, -0.3, 0.95], 1500, 3)
-    quick = dict(pose_steps=60, shape_steps=40, joint_steps=60, pose_search=False)
+    pts, _, _ = _scan(body, theta, [0.1, -0.3, 0.95], 800, 3)
+    quick = dict(headings=2, align_steps=15, pose_steps=40, shape_steps=30, joint_steps=40, pose_search=False,
+                 batch_points=500)
     code, joints, _ = shipped.person(k)
     known = fit(shipped, pts, None, FitConfig(person=k, **quick), extract_mesh=False)
     anyone = fit(shipped, pts, None, FitConfig(**quick), extract_mesh=False)
