@@ -90,9 +90,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--noise-mm", type=float, default=2.0, help="the scans' noise (sigma; 1: a body scanner, "
                                                                 "2-5: depth cameras)")
     ft.add_argument("--steps", type=int, default=300)
-    ft.add_argument("--network-lr", type=float, default=0.0,
-                    help="the part MLPs' rate (0, the default here: codes only; adapted MLPs carried the noise's "
-                         "bumps in the measured runs)")
+    ft.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' rate (0: codes only)")
     ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--keep-base-cm", type=float, default=2.0)
     ft.add_argument("--mesh-resolution", type=int, default=256,

@@ -43,6 +43,12 @@ class FinetuneConfig:
     checkpoint_minutes: float = 2.0
     #: the dual manifold's weight (losses.LossWeights): below the blend's manifold weight on raw data, see there
     dual_manifold: float = 0.3
+    #: the normal and eikonal terms' weights (losses.LossWeights; the paper's 1.0 and 0.1). A raw scan's
+    #: normals are estimated from a few thousand noisy points: at full weight the adapted part MLPs
+    #: followed their roughness (small bumps, a larger error on a 256^3 mesh than on a 128^3 one); a
+    #: tenth of it with a five times stronger eikonal term keeps the surface smooth (bench finetune)
+    normal_weight: float = 0.1
+    eikonal_weight: float = 0.5
     #: raw samples' off-surface points farther than this from every point of their scan take the base
     #: model's SDF as their target: where the scans saw nothing (soles, under the arms) the base stays
     #: (0: off)
@@ -89,7 +95,9 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
-                     model=ModelConfig(**bundle.header["model"]), losses=LossWeights(dual_manifold=cfg.dual_manifold))
+                     model=ModelConfig(**bundle.header["model"]),
+                     losses=LossWeights(dual_manifold=cfg.dual_manifold, normal=cfg.normal_weight,
+                                        eikonal=cfg.eikonal_weight))
     trainer = Trainer(tc, Path(str(out) + ".state"), data=td, base=bundle, init_codes=torch.from_numpy(codes))
     result = trainer.run(progress)
     tensors, header = merged_model(bundle, trainer, joints, base_path, cfg)
