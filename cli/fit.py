@@ -32,8 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the pose prior with per-joint corrections (default), the prior's latent alone "
                         "(the paper) or 6D rotations directly (its Table 4 ablation)")
     p.add_argument("--person", type=int,
-                   help="a person the model knows (an identity of 'latenthuman codes --list', e.g. one added by "
-                        "'latenthuman finetune'): their own shape and skeleton, held close; the pose is fitted")
+                   help="a person the model knows (a training identity, or one 'latenthuman finetune' added and "
+                        "printed): their own shape and skeleton, held close; the pose is fitted")
     p.add_argument("--mesh", help="also write the fitted mesh here (.ply/.obj)")
     p.add_argument("--report", help="write the fit report (JSON) here")
     p.add_argument("--seed", type=int, default=0)

@@ -141,13 +141,11 @@ def prior_loss(body: Body, cfg) -> torch.Tensor:
             bound = cfg.shape_bound * body.space.train_radius
             out = out + cfg.shape_prior_weight * (c**2).sum() + 10.0 * torch.relu(c.norm() - bound) ** 2
         else:  # the free code: near the mean code, or near a known person's (cfg.person)
-            person = cfg.person is not None
-            out = out + (cfg.person_prior_weight if person else cfg.shape_prior_weight) * \
+            out = out + (cfg.shape_prior_weight if cfg.person is None else cfg.person_prior_weight) * \
                 ((body.z_shape - body.mean_code) ** 2).sum()
-            if person:
-                out = out + cfg.person_prior_weight * ((body.z_joint - body.prior_joint) ** 2).sum()
-        if cfg.person is None:
-            out = out + cfg.joint_prior_weight * (body.z_joint**2).sum()
+        # the skeleton latent near zero (VJointer's prior), or near a known person's
+        out = out + (cfg.joint_prior_weight if cfg.person is None else cfg.person_prior_weight) * \
+            ((body.z_joint - body.prior_joint) ** 2).sum()
         if cfg.symmetry_weight:
             out = out + cfg.symmetry_weight * (bone_asymmetry(body.joints()) ** 2).sum()
         if body.up is not None and cfg.upright_weight:

@@ -157,9 +157,9 @@ class PartMLPs(nn.Module):
     def _forward_sorted(self, enc: torch.Tensor, groups: torch.Tensor, cond: torch.Tensor, coord_dims: int,
                         ws: list[torch.Tensor]) -> torch.Tensor:
         """:meth:`forward_grouped` without autograd (extraction, metrics, previews): rows sorted by group,
-        each layer one matrix product per group on its contiguous rows, written into one buffer, and
-        the activation applied to the whole buffer at once. No padding rows (the blocks' padding was
-        up to a third of the work) and no copies into blocks.
+        each group's contiguous rows through every layer (one matrix product per layer) before the
+        next group's. No padding rows (the blocks' padding was up to a third of the work) and no
+        copies into blocks.
 
         The softplus's beta is folded into the weights: with u = beta z the hidden layers carry
         a = softplus_1(u) = beta softplus_beta(z), so the first layer's weights and conditioning are

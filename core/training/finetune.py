@@ -55,12 +55,14 @@ class FinetuneConfig:
     keep_base_m: float = 0.02
 
 
-def initial_codes(bundle, data: TrainingData, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """((I, 64) first codes, (I, 24, 3) joints) of the data's identities."""
-    fitted: dict[int, dict] = {}
-    for p in paths:
-        for entry in open_dataset(p).get("identities", {}).values():
-            fitted[int(entry["id"])] = entry
+def dataset_people(paths: list[str]) -> list[tuple[str, dict]]:
+    """(label, manifest entry: id, scans, mean fitted code and joints) of the datasets' imported people."""
+    return [(label, e) for p in paths for label, e in open_dataset(p).get("identities", {}).items()]
+
+
+def initial_codes(bundle, data: TrainingData, people: list[tuple[str, dict]]) -> tuple[np.ndarray, np.ndarray]:
+    """((I, 64) first codes, (I, 24, 3) joints) of the data's identities (``people``: :func:`dataset_people`)."""
+    fitted = {int(entry["id"]): entry for _, entry in people}
     base_ids = bundle.train_identities.tolist()
     codes, joints = [], []
     for k in data.identities.tolist():
@@ -89,7 +91,8 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     bundle = ModelBundle.load(base_path)
     paths = dataset_paths(data)
     td = TrainingData(paths)
-    codes, joints = initial_codes(bundle, td, paths)
+    people = dataset_people(paths)
+    codes, joints = initial_codes(bundle, td, people)
     anchored = anchor_to_base(bundle, td, codes, cfg.keep_base_m) if cfg.keep_base_m > 0 else 0
     tc = TrainConfig(data=paths, steps=cfg.steps, bodies_per_step=cfg.bodies_per_step,
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
@@ -106,9 +109,9 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
         header["finetune"]["supervision"]["losses"].append("sdf (the base model's, where the scans saw nothing)")
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, tensors, header)
-    people = {label: int(e["id"]) for p in paths for label, e in open_dataset(p).get("identities", {}).items()}
     return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"],
-            "anchored_points": anchored, "people": people}
+            "anchored_points": anchored,
+            "people": {label: int(e["id"]) for label, e in people}}
 
 
 def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: float) -> int:
