@@ -134,24 +134,32 @@ def test_sparse_narrow_band_helpers_match_dense_masks():
     want = ((corners > 0).any(0) & (corners <= 0).any(0)) | (corners.abs().amin(0) < th)
     assert torch.equal(ex._near_or_crossing(values, th), want)
     assert torch.equal(ex._near_or_crossing(values, 0.0), ex._cell_mask(values, 0.0))
-    cells = want.nonzero()
+    cells = ex._ravel(want.nonzero(), values.shape)  # cell sets are linear indices into the points' grid
     flat = values.reshape(-1)
     cv = ex._corner_values(flat, cells, values.shape)
-    assert torch.equal(cv, corners.reshape(8, -1).T[ex._ravel(cells, (8, 6, 7))])
+    assert torch.equal(cv, corners.reshape(8, -1).T[ex._ravel(want.nonzero(), (8, 6, 7))])
     assert torch.equal(ex._crosses(cv), ((corners > 0).any(0) & (corners <= 0).any(0))[want])
-    pts = torch.tensor([[0, 0, 0], [3, 4, 5], [8, 6, 7]])
-    touching = ex._touching_cells(pts, values.shape)
+    pts = torch.tensor([[0, 0, 0], [3, 4, 5], [8, 6, 7], [8, 0, 3]])
+    touching = ex._touching_cells(pts, ex._ravel(pts, values.shape), values.shape)
     dense = torch.zeros(8, 6, 7, dtype=torch.bool)
     for p in pts.tolist():
         for o in np.ndindex(2, 2, 2):
             c = [p[i] - o[i] for i in range(3)]
             if all(0 <= c[i] < dense.shape[i] for i in range(3)):
                 dense[tuple(c)] = True
-    assert torch.equal(touching, dense.nonzero())
+    assert torch.equal(ex._unravel(touching, values.shape), dense.nonzero())
     pts_of = ex._unravel(ex._corners(touching, values.shape), values.shape)
     assert len(pts_of) == len({tuple(x) for x in pts_of.tolist()}) and {(3, 4, 5)} <= {tuple(x) for x in pts_of.tolist()}
-    fine = ex._fine_cells(torch.tensor([[1, 2, 3]]))
+    fine_shape = (17, 13, 15)
+    fine = ex._unravel(ex._fine_cells(torch.tensor([[1, 2, 3]]), fine_shape), fine_shape)
     assert sorted(map(tuple, fine.tolist())) == [(2 + a, 4 + b, 6 + c) for a, b, c in np.ndindex(2, 2, 2)]
+    # the dense helpers: the cells' corner range (two poolings) and the trilinear upsampling
+    pool = torch.nn.functional.max_pool3d
+    lo, hi = ex._cell_range(values)
+    assert torch.equal(hi, pool(values[None, None], 2, stride=1)[0, 0])
+    assert torch.equal(lo, -pool(-values[None, None], 2, stride=1)[0, 0])
+    up = torch.nn.functional.interpolate(values[None, None], size=fine_shape, mode="trilinear", align_corners=True)
+    assert torch.allclose(ex._upsample(values), up[0, 0], atol=1e-6, rtol=0)
 
 
 def test_every_crossing_cell_is_meshed(shipped, body):

@@ -233,6 +233,31 @@ def test_bone_segments_of_leaves_extend_the_parent_bone():
         assert torch.allclose(end[:, b], want)
 
 
+def test_part_sdf_without_autograd_matches_the_autograd_path(body_joints):
+    """part_sdf's no-grad path (pairs sorted by (body, part), each group's points transformed with
+    one product) gives the autograd path's values, for two bodies, skipped (-1) slots and a part
+    that no point uses."""
+    m = _random_model(5)
+    g = torch.Generator().manual_seed(1)
+    joints = torch.as_tensor(body_joints, dtype=torch.float32)[None].expand(2, -1, -1)
+    theta = 0.3 * torch.randn(2, 24, 3, generator=g)
+    skel, feat = m.pose(theta, joints)
+    codes = torch.randn(2, 64, generator=g)
+    pts = 0.5 * torch.randn(3000, 3, generator=g)
+    bidx = (torch.rand(3000, generator=g) < 0.4).long()
+    parts = torch.randint(0, 23, (3000, 4), generator=g)  # part 23 unused
+    parts[::7, 2:] = -1
+    ref, _ = m.part_sdf(pts, bidx, parts, codes, joints, skel.bone_transforms, feat)  # parameters need grad
+    with torch.no_grad():
+        fast, _ = m.part_sdf(pts, bidx, parts, codes, joints, skel.bone_transforms, feat)
+        full, _ = m.part_sdf(pts, bidx, parts[:, :2], codes, joints, skel.bone_transforms, feat)
+    assert torch.isinf(fast[::7, 2:]).all() and torch.isfinite(fast[:, :2]).all()
+    ok = torch.isfinite(ref)
+    assert torch.equal(ok, torch.isfinite(fast))
+    assert torch.allclose(fast[ok], ref[ok].detach(), atol=1e-5), float((fast[ok] - ref[ok]).abs().max())
+    assert torch.allclose(full, ref[:, :2].detach(), atol=1e-5)
+
+
 def test_softplus_in_place_matches_torch():
     """softplus1_ (max(log(1 + exp(min(u, 20))), u), in place) against torch's softplus over the whole
     float range, including where exp overflows."""

@@ -125,20 +125,55 @@ def _cell_mask(values: torch.Tensor, threshold: float, every_corner: bool = Fals
 _OFFSETS = torch.tensor(list(np.ndindex(2, 2, 2)), dtype=torch.int64)  # (8, 3) a cell's corner offsets
 
 
+def _cell_range(values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Dense (n-1)^3 minimum and maximum of every cell's 2x2x2 corners: pairwise along each axis in
+    turn (six elementwise passes; measured at 256^3 a fifth of the time of two max poolings, which
+    also compute their indices)."""
+    lo = hi = values
+    for axis in range(3):
+        n = lo.shape[axis]
+        lo = torch.minimum(lo.narrow(axis, 0, n - 1), lo.narrow(axis, 1, n - 1))
+        hi = torch.maximum(hi.narrow(axis, 0, n - 1), hi.narrow(axis, 1, n - 1))
+    return lo, hi
+
+
 def _near_or_crossing(values: torch.Tensor, threshold: float) -> torch.Tensor:
-    """Dense (n-1)^3 cell mask: a sign change, or a corner with |value| < threshold (max pooling of
-    the 2x2x2 corners)."""
-    v = values[None, None]
-    pool = torch.nn.functional.max_pool3d
-    hi, lo = pool(v, 2, stride=1)[0, 0], -pool(-v, 2, stride=1)[0, 0]
+    """Dense (n-1)^3 cell mask: a sign change, or a corner with |value| < threshold."""
+    lo, hi = _cell_range(values)
     # a crossing cell has lo <= 0 < hi; otherwise the nearest |value| is lo (all positive) or -hi (all
-    # non-positive): every case is one test on lo and one on hi (two poolings, not three)
+    # non-positive): every case is one test on lo and one on hi
     return ((lo < threshold) | (lo <= 0)) & (hi > -threshold)
 
 
-def _fine_cells(coarse_cells: torch.Tensor) -> torch.Tensor:
-    """(M, 3) cells of a grid -> (8M, 3) the cells of the grid twice as fine inside them."""
-    return (coarse_cells[:, None, :] * 2 + _OFFSETS[None]).reshape(-1, 3)
+def _upsample(values: torch.Tensor) -> torch.Tensor:
+    """Trilinear upsampling of a grid of values to the grid twice as fine (2n - 1 points along each
+    axis, the old points kept), one axis at a time: a new point is the mean of its two neighbours
+    along the axis. Equal to ``interpolate(..., mode="trilinear", align_corners=True)`` up to float
+    rounding (the values it makes are only compared with the band's thresholds and signs)."""
+    out = values
+    for axis in range(3):
+        n = out.shape[axis]
+        shape = list(out.shape)
+        shape[axis] = 2 * n - 1
+        fine = out.new_empty(shape)
+        even, odd = [slice(None)] * 3, [slice(None)] * 3
+        even[axis], odd[axis] = slice(0, None, 2), slice(1, None, 2)
+        fine[tuple(even)] = out
+        torch.add(out.narrow(axis, 0, n - 1), out.narrow(axis, 1, n - 1), out=fine[tuple(odd)]).mul_(0.5)
+        out = fine
+    return out
+
+
+def _offsets(shape) -> torch.Tensor:
+    """(8,) a cell's corner offsets as linear indices into a grid of ``shape`` (cells are indexed
+    by their first corner, in the points' grid: every cell set below is a set of linear indices)."""
+    return _ravel(_OFFSETS, shape)
+
+
+def _fine_cells(coarse_cells: torch.Tensor, shape) -> torch.Tensor:
+    """(M, 3) cells of a grid -> (8M,) the cells of the grid twice as fine (``shape``: its points)
+    inside them."""
+    return (_ravel(coarse_cells * 2, shape)[:, None] + _offsets(shape)[None]).reshape(-1)
 
 
 def _ravel(idx: torch.Tensor, shape) -> torch.Tensor:
@@ -150,8 +185,8 @@ def _unravel(lin: torch.Tensor, shape) -> torch.Tensor:
 
 
 def _corner_values(flat_values: torch.Tensor, cells: torch.Tensor, shape) -> torch.Tensor:
-    """(M, 3) cells -> (M, 8) the values at their corners."""
-    return flat_values[_ravel(cells[:, None, :] + _OFFSETS[None], shape)]
+    """(M,) cells -> (M, 8) the values at their corners."""
+    return flat_values[cells[:, None] + _offsets(shape)[None]]
 
 
 def _crosses(corner_values: torch.Tensor) -> torch.Tensor:
@@ -170,21 +205,23 @@ def _unique(lin: torch.Tensor, shape) -> torch.Tensor:
     return mark.nonzero()[:, 0]
 
 
-def _touching_cells(points: torch.Tensor, shape) -> torch.Tensor:
-    """(M, 3) grid points -> the cells that have one of them as a corner (unique, row-major)."""
-    cells = (points[:, None, :] - _OFFSETS[None]).reshape(-1, 3)
-    limit = torch.tensor([s - 1 for s in shape])
-    cells = cells[((cells >= 0) & (cells < limit)).all(1)]
-    return _unravel(_unique(_ravel(cells, shape), shape), shape)
+def _touching_cells(points: torch.Tensor, lin: torch.Tensor, shape) -> torch.Tensor:
+    """Grid points ((M, 3) and their (M,) linear indices) -> the cells that have one of them as a
+    corner (unique, sorted)."""
+    # the cell p - o exists when, along every axis, p - o >= 0 (o = 1: p >= 1) and p - o < n - 1
+    # (o = 0: p < n - 1)
+    ok = torch.stack([points < torch.tensor(shape) - 1, points >= 1], dim=2)  # (M, 3, [o = 0, o = 1])
+    valid = ok[:, torch.arange(3)[None, :], _OFFSETS].all(2)  # (M, 8)
+    return _unique((lin[:, None] - _offsets(shape)[None])[valid], shape)
 
 
 def _union(a: torch.Tensor, b: torch.Tensor, shape) -> torch.Tensor:
-    return _unravel(_unique(torch.cat([_ravel(a, shape), _ravel(b, shape)]), shape), shape)
+    return _unique(torch.cat([a, b]), shape)
 
 
 def _corners(cells: torch.Tensor, shape) -> torch.Tensor:
-    """(M, 3) cells -> the sorted, unique linear indices of their corner points."""
-    return _unique(_ravel(cells[:, None, :] + _OFFSETS[None], shape).reshape(-1), shape)
+    """(M,) cells -> the sorted, unique linear indices of their corner points."""
+    return _unique((cells[:, None] + _offsets(shape)[None]).reshape(-1), shape)
 
 
 def extract(
@@ -241,9 +278,7 @@ def extract(
     for level in range(levels):
         step /= 2
         coarse = values
-        values = torch.nn.functional.interpolate(
-            values[None, None], size=[2 * s - 1 for s in values.shape], mode="trilinear", align_corners=True
-        )[0, 0]
+        values = _upsample(values)
         shape = values.shape
         flat_values = values.view(-1)
         seed_threshold = band * step * np.sqrt(3)
@@ -251,7 +286,7 @@ def extract(
         # have a corner within the threshold: trilinear upsampling keeps every other fine value between
         # its coarse cell's corner values, so no other fine cell can be near or crossing
         # (only these cells are looked at: the dense 256^3 masks were most of the extraction's time)
-        candidates = _fine_cells(_near_or_crossing(coarse, seed_threshold).nonzero())
+        candidates = _fine_cells(_near_or_crossing(coarse, seed_threshold).nonzero(), shape)
         corner_values = _corner_values(flat_values, candidates, shape)
         any_rule = not grow or level < cfg.any_corner_levels  # MISE's rule on the coarsest level(s)
         near = (corner_values.abs().amin(1) if any_rule else corner_values.abs().amax(1)) < seed_threshold
@@ -298,7 +333,7 @@ def extract(
             flat_rows[new] = torch.arange(len(new)) + sum(len(x) for x in level_parts)
             level_parts.append(pp)
             level_vals.append(pv)
-            touched.append(_touching_cells(idx, shape))  # the only cells whose corners changed
+            touched.append(_touching_cells(idx, new, shape))  # the only cells whose corners changed
             flat_done[new] = True
             if not grow:
                 break
@@ -325,7 +360,7 @@ def extract(
     # marching cubes makes faces only in cells with a sign change; scikit-image's mask is on grid
     # points and wants every corner of such a cell marked
     if final_cells is None:
-        final_cells = _cell_mask(values, 0.0).nonzero()
+        final_cells = _ravel(_cell_mask(values, 0.0).nonzero(), values.shape)
     mask_pts = np.zeros(vol.size, dtype=bool)
     mask_pts[_corners(final_cells, vol.shape).numpy()] = True
     mask_pts = mask_pts.reshape(vol.shape)
@@ -420,64 +455,47 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
     only the first parent's list, as before, let a point keep no part at all when the parts that
     prove its list distant were evaluated at another parent: its value became +inf and marching
     cubes returned NaN vertices, for bodies far from the training shapes.) Points with no
-    evaluated parent are returned in ``missing`` (for capsule candidates)."""
-    m = len(idx)
-    lower = torch.full((m, num_parts + 1), -float("inf"))  # the last column collects -1 slots
-    upper = torch.full((m,), float("inf"))
-    best = torch.zeros(m, dtype=torch.int64)  # the part whose value gives ``upper``
-    member = torch.zeros(m, num_parts + 1, dtype=torch.bool)
+    evaluated parent are returned in ``missing`` (for capsule candidates).
+
+    A fine point's distinct parents differ from it by one fine step along each axis where its index
+    is odd (2, 4 or 8 of them, 3.7 on average), all at the same distance d = step sqrt(#odd axes),
+    so the bounds are max_c f_j(c) - d and min_c min_i f_i(c) + d. The parents' part lists are
+    gathered as one ragged list of (point, part, value) entries (the valid entries only: 2.6 a row
+    where the padded width is 11) and reduced by scatters."""
+    m, P = len(idx), num_parts
+    odd = (idx & 1).bool()
+    # (point, offset) pairs with the offset only along the point's odd axes: its distinct parents
+    pt, off = (~(_OFFSETS.bool()[None] & ~odd[:, None, :]).any(2)).nonzero(as_tuple=True)
+    r = rows_prev.reshape(-1)[_ravel((idx[pt] >> 1) + _OFFSETS[off], rows_prev.shape)]
+    evaluated = r >= 0
+    pt, r = pt[evaluated], r[evaluated]
     seen = torch.zeros(m, dtype=torch.bool)
-    shape = torch.tensor(rows_prev.shape)
-    # a sentinel row (no parts, infinite values) stands for parents that were not evaluated, so every
-    # step below works on all points at once
-    sentinel = len(parts_prev)
-    parts_ext = torch.cat([parts_prev, torch.full((1, parts_prev.shape[1]), -1, dtype=parts_prev.dtype)])
-    vals_ext = torch.cat([vals_prev, torch.full((1, vals_prev.shape[1]), float("inf"), dtype=vals_prev.dtype)])
-    flat_rows = rows_prev.reshape(-1)
-    odd = idx % 2 == 1
-    for off in np.ndindex(2, 2, 2):
-        # along an axis where the point's index is even, offsets 0 and 1 give the same parent: each
-        # point visits its distinct parents only (2-8 of them, 3.7 on average for a level's new points)
-        rows = None
-        if any(off):
-            rows = (odd | torch.tensor([o == 0 for o in off])).all(1).nonzero()[:, 0]
-            if not len(rows):
-                continue
-        at = idx if rows is None else idx[rows]
-        parent = torch.minimum((at + torch.tensor(off)) // 2, shape - 1)
-        r = flat_rows[(parent[:, 0] * shape[1] + parent[:, 1]) * shape[2] + parent[:, 2]]
-        evaluated = r >= 0
-        if not bool(evaluated.any()):
-            continue
-        r = torch.where(evaluated, r, torch.full_like(r, sentinel))
-        pp, pv = parts_ext[r], vals_ext[r]
-        dist = ((parent * 2 - at).double().norm(dim=1) * step).float()
-        slot = torch.where(pp >= 0, pp, torch.full_like(pp, num_parts))
-        finite = torch.isfinite(pv)
-        # only evaluated values bound a part (an absent part was dropped at c with no slack left)
-        low = torch.full((len(at), num_parts + 1), -float("inf")).scatter_(
-            1, slot, torch.where(finite, pv - dist[:, None], torch.full_like(pv, -float("inf"))))
-        vmin, arg = pv.min(dim=1)
-        up = vmin + dist
-        hit = torch.zeros(len(at), num_parts + 1, dtype=torch.bool).scatter_(1, slot, finite)
-        if rows is None:
-            torch.maximum(lower, low, out=lower)
-            better = up < upper
-            upper = torch.where(better, up, upper)
-            best = torch.where(better, pp.gather(1, arg[:, None])[:, 0], best)
-            member |= hit
-            seen |= evaluated
-        else:
-            lower[rows] = torch.maximum(lower[rows], low)
-            better = up < upper[rows]
-            upper[rows] = torch.where(better, up, upper[rows])
-            best[rows] = torch.where(better, pp.gather(1, arg[:, None])[:, 0], best[rows])
-            member[rows] |= hit
-            seen[rows] |= evaluated
-    keep = member[:, :num_parts] & ~(lower[:, :num_parts] > upper[:, None] + margin)
-    keep[seen.nonzero()[:, 0], best[seen]] = True
+    seen[pt] = True
+    d = (odd.sum(1).double().sqrt() * step).float()  # (M,)
+    # the parents' valid entries (an evaluated row's valid parts come first, -1 padding after)
+    count = (parts_prev >= 0).sum(1)[r]
+    total = int(count.sum())
+    first = torch.cumsum(count, 0) - count
+    e_pt = pt.repeat_interleave(count, output_size=total)
+    e_row = r.repeat_interleave(count, output_size=total)
+    e_col = torch.arange(total) - first.repeat_interleave(count, output_size=total)
+    e_part, e_val = parts_prev[e_row, e_col], vals_prev[e_row, e_col]
+    lower = torch.full((m * P,), -float("inf")).scatter_reduce_(0, e_pt * P + e_part, e_val, "amax").view(m, P)
+    member = lower > -float("inf")
+    lower -= d[:, None]
+    # the best upper bound and the part that gives it (the first such parent, in offset order)
+    row_min, row_arg = vals_prev.min(dim=1)
+    pair_min = row_min[r]
+    upper = torch.full((m,), float("inf")).scatter_reduce_(0, pt, pair_min, "amin")
+    pair = torch.arange(len(pt))
+    first_best = torch.full((m,), len(pt)).scatter_reduce_(
+        0, pt, torch.where(pair_min == upper[pt], pair, len(pt)), "amin")
+    upper += d
+    keep = member & ~(lower > upper[:, None] + margin)
+    at = seen.nonzero()[:, 0]
+    keep[at, parts_prev[r[first_best[at]], row_arg[r[first_best[at]]]]] = True
     width = max(int(keep.sum(1).max()), 1) if m else 1
-    key = torch.where(keep, lower[:, :num_parts], torch.full_like(lower[:, :num_parts], float("inf")))
+    key = torch.where(keep, lower, torch.full_like(lower, float("inf")))
     order = key.topk(width, dim=1, largest=False).indices
     parts = torch.where(keep.gather(1, order), order, torch.full_like(order, -1))
     return parts, ~seen

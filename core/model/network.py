@@ -157,9 +157,18 @@ class PartMLPs(nn.Module):
     def _forward_sorted(self, enc: torch.Tensor, groups: torch.Tensor, cond: torch.Tensor, coord_dims: int,
                         ws: list[torch.Tensor]) -> torch.Tensor:
         """:meth:`forward_grouped` without autograd (extraction, metrics, previews): rows sorted by group,
-        each group's contiguous rows through every layer (one matrix product per layer) before the
-        next group's. No padding rows (the blocks' padding was up to a third of the work) and no
-        copies into blocks.
+        then :meth:`forward_spans`."""
+        order, spans = group_spans(groups, cond.shape[0])
+        out = self.forward_spans(enc.index_select(0, order), spans, cond, coord_dims, ws)
+        return torch.empty_like(out).index_put_((order,), out)
+
+    def forward_spans(self, x: torch.Tensor, spans: list[tuple[int, int, int]], cond: torch.Tensor, coord_dims: int,
+                      ws: list[torch.Tensor], encode=None) -> torch.Tensor:
+        """Rows sorted by group, ``spans`` (group, first row, end row), without autograd: each group's
+        contiguous rows through every layer (one matrix product per layer) before the next group's,
+        while its activations (a few thousand rows x 64) stay in the cache. No padding rows (the
+        blocks' padding was up to a third of the work) and no copies into blocks. ``encode(group,
+        rows)`` makes a span's first-layer input from its rows of ``x`` (None: x is that input).
 
         The softplus's beta is folded into the weights: with u = beta z the hidden layers carry
         a = softplus_1(u) = beta softplus_beta(z), so the first layer's weights and conditioning are
@@ -167,27 +176,29 @@ class PartMLPs(nn.Module):
         :func:`softplus1_` (five vectorised passes; torch's softplus kernel, whose log1p is not
         vectorised on this build, took 13.8 ns an element against 9.1 for the unfolded form)."""
         P, beta = ws[0].shape[0], self.beta
-        order = torch.argsort(groups)
-        counts = torch.bincount(groups, minlength=cond.shape[0]).tolist()
-        spans = []
-        start = 0
-        for g, c in enumerate(counts):
-            if c:
-                spans.append((g, g % P, start, start + c))
-                start += c
-        x = enc.index_select(0, order)
         last = len(ws) - 1
         w0, c0 = ws[0][:, :coord_dims] * beta, cond * beta
         layers = [(ws[li], self.b[li] * beta) for li in range(1, last)] + [(ws[last] / beta, self.b[last])]
-        out = enc.new_empty(len(enc))
-        # one group's rows through every layer before the next group's: its activations (a few
-        # thousand rows x 64) stay in the cache through the activation's passes
-        for g, p, a, b in spans:
-            h = torch.addmm(c0[g], x[a:b], w0[p])
+        out = x.new_empty(len(x))
+        for g, a, b in spans:
+            p = g % P
+            h = torch.addmm(c0[g], x[a:b] if encode is None else encode(g, x[a:b]), w0[p])
             for w, bias in layers:
                 h = torch.addmm(bias[p], softplus1_(h), w[p])
             out[a:b] = h[:, 0]
-        return torch.empty_like(out).index_put_((order,), out)
+        return out
+
+
+def group_spans(groups: torch.Tensor, num_groups: int) -> tuple[torch.Tensor, list[tuple[int, int, int]]]:
+    """(n,) group of every row -> (the order that sorts the rows by group, [(group, first, end)] of the
+    sorted rows' non-empty groups)."""
+    order = torch.argsort(groups)
+    spans, start = [], 0
+    for g, c in enumerate(torch.bincount(groups, minlength=num_groups).tolist()):
+        if c:
+            spans.append((g, start, start + c))
+            start += c
+    return order, spans
 
 
 def softplus1_(u: torch.Tensor) -> torch.Tensor:
@@ -297,6 +308,11 @@ class LatentHumanSDF(nn.Module):
             row, col = valid.nonzero(as_tuple=True)
             pi = parts[row, col]
         bi = batch_index[row]
+        if not need_grad and not torch.is_grad_enabled():
+            flat = self._part_sdf_sorted(points, row, bi, pi, shape_codes, joints, bone_transforms, pose_feat)
+            if all_valid:
+                return flat.reshape(n, k), None
+            return torch.full((n, k), float("inf"), dtype=points.dtype).index_put((row, col), flat), None
         inv = invert_rigid(bone_transforms)[bi, pi]  # (P, 4, 4)
         x = points[row]
         if need_grad and not x.requires_grad:
@@ -322,6 +338,34 @@ class LatentHumanSDF(nn.Module):
         if grad_flat is not None:
             grad = torch.zeros(n, k, 3, dtype=points.dtype, device=points.device).index_put((row, col), grad_flat)
         return sdf, grad
+
+    def _part_sdf_sorted(self, points: torch.Tensor, row: torch.Tensor, bi: torch.Tensor, pi: torch.Tensor,
+                         shape_codes: torch.Tensor, joints: torch.Tensor, bone_transforms: torch.Tensor,
+                         pose_feat: torch.Tensor) -> torch.Tensor:
+        """:meth:`part_sdf`'s values (metres) of the pairs (points[row], part pi of body bi) without
+        autograd: the pairs sorted by (body, part) group, and each group's points taken into the
+        part's frame (one (n, 3) x (3, 3) product with the group's own transform), encoded and run
+        through its MLP in turn (:meth:`PartMLPs.forward_spans`), instead of gathering a 4 x 4
+        transform per pair and multiplying them one by one, and encoded once for all groups."""
+        P, scale = self.cfg.num_parts, self.cfg.coord_scale_m
+        inv = invert_rigid(bone_transforms).reshape(-1, 4, 4)
+        start, end = bone_segments(joints)
+        rot_t = inv[:, :3, :3].transpose(1, 2)
+        shift = inv[:, :3, 3] - 0.5 * (start + end).reshape(-1, 3)  # the part's frame, centred on its bone
+        groups = bi * P + pi
+        order, spans = group_spans(groups, len(inv))
+        ws = self.mlps.weights()
+        cond = self.mlps.conditioning(
+            torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, P, -1)], dim=-1), 3 + self.pe_dims
+        ).reshape(len(inv), -1)
+
+        xs = points.index_select(0, row.index_select(0, order))
+        local = torch.empty_like(xs)
+        for g, a, b in spans:
+            torch.addmm(shift[g], xs[a:b], rot_t[g], out=local[a:b])
+        # encoded all at once: the elementwise passes of one large tensor run on every thread
+        out = self.mlps.forward_spans(self.encode(local.div_(scale)), spans, cond, 3 + self.pe_dims, ws)
+        return torch.empty_like(out).index_put_((order,), out.mul_(scale))
 
     def blend(self, part_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """SoftMin over the last axis (Eq. 3): returns (s, weights)."""
