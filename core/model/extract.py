@@ -412,31 +412,43 @@ def _evaluate(ev: BodyEvaluator, model: LatentHumanSDF, points: torch.Tensor, pa
 def _grid_weights(model: LatentHumanSDF, verts: np.ndarray, lo: np.ndarray, step: float,
                   rows: torch.Tensor, parts: torch.Tensor, vals: torch.Tensor) -> np.ndarray:
     """Per-vertex 24-part SoftMin weights (Eq. 3), interpolated from the finest grid's evaluated
-    corners instead of evaluating the network again: a marching-cubes vertex lies on a grid edge,
-    between two corners of a cell the surface crosses. Rows with no evaluated corner are 0."""
+    corners instead of evaluating the network again. A marching-cubes vertex lies on a grid edge,
+    between two corners of a cell the surface crosses: the linear interpolation of their weights
+    along the edge (the other axes' fractions are zero up to rounding). The few vertices that
+    Lewiner's ambiguity resolution puts inside a cell (3 of 8,151 at 128^3) take the trilinear
+    interpolation of its eight corners. Corners that were not evaluated do not count; rows with
+    no evaluated corner are 0."""
     f = (verts - lo) / step
     base = np.floor(f + 1e-6).astype(np.int64)
     frac = np.clip(f - base, 0.0, 1.0)
     shape = np.array(rows.shape)
-    rows_np = rows.numpy()
-    corners = []
-    for off in np.ndindex(2, 2, 2):
-        o = np.array(off)
-        idx = np.minimum(base + o, shape - 1)
-        corners.append((np.prod(np.where(o, frac, 1.0 - frac), axis=1), rows_np[idx[:, 0], idx[:, 1], idx[:, 2]]))
-    # the weights of the evaluated points the vertices need only (a few per vertex, not the whole band)
-    need = np.unique(np.concatenate([r[(r >= 0) & (tri > 0)] for tri, r in corners]))
+    inside = np.flatnonzero((frac > 1e-5).sum(1) > 1)
+    edge = np.setdiff1d(np.arange(len(verts)), inside)
+    axis = frac[edge].argmax(1)  # the edge's axis (any, for a vertex on a grid point: its fraction is 0)
+    t = frac[edge, axis]
+    off = np.array(list(np.ndindex(2, 2, 2)))
+    corners = np.concatenate([
+        np.stack([base[edge], base[edge] + np.eye(3, dtype=np.int64)[axis]], axis=1).reshape(-1, 3),
+        (base[inside][:, None, :] + off[None]).reshape(-1, 3)])
+    weight = np.concatenate([
+        np.stack([1.0 - t, t], axis=1).reshape(-1),
+        np.prod(np.where(off[None], frac[inside][:, None, :], 1.0 - frac[inside][:, None, :]), axis=2).reshape(-1)])
+    vertex = np.concatenate([np.repeat(edge, 2), np.repeat(inside, 8)])
+    corners = np.minimum(corners, shape - 1)
+    r = rows.numpy()[corners[:, 0], corners[:, 1], corners[:, 2]]  # their evaluated rows (-1: none)
+    use = (r >= 0) & (weight > 0)
+    r, weight, vertex = r[use], weight[use], vertex[use]
+    # the weights of the evaluated points the vertices need only (two per vertex, not the whole band)
+    need, at = np.unique(r, return_inverse=True)
     sel = torch.from_numpy(need)
-    p_need, v_need = parts[sel], vals[sel]
-    w = model.blend(v_need)[1]
-    w = torch.where(p_need >= 0, w, torch.zeros_like(w))
-    pp = torch.zeros(len(need), model.cfg.num_parts).scatter_add_(1, p_need.clamp_min(0), w).numpy()
-    out = np.zeros((len(verts), model.cfg.num_parts))
-    total = np.zeros(len(verts))
-    for tri, r in corners:
-        use = (r >= 0) & (tri > 0)
-        out[use] += tri[use, None] * pp[np.searchsorted(need, r[use])]
-        total[use] += tri[use]
+    p_need = parts[sel]
+    w = model.blend(vals[sel])[1]
+    w = torch.where(p_need >= 0, w, torch.zeros_like(w)).double()
+    pp = torch.zeros(len(need), model.cfg.num_parts, dtype=torch.float64).scatter_add_(1, p_need.clamp_min(0), w)
+    wt = torch.from_numpy(weight)
+    out = torch.zeros(len(verts), model.cfg.num_parts, dtype=torch.float64).index_add_(
+        0, torch.from_numpy(vertex), wt[:, None] * pp[torch.from_numpy(at.reshape(-1))]).numpy()
+    total = np.bincount(vertex, weights=weight, minlength=len(verts))
     ok = total > 0
     out[ok] /= total[ok, None]
     return out.astype(np.float32)
