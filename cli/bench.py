@@ -89,7 +89,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
     ft.add_argument("--noise-mm", type=float, default=2.0, help="the scans' noise (sigma; 1: a body scanner, "
                                                                 "2-5: depth cameras)")
-    ft.add_argument("--steps", type=int, default=300)
+    ft.add_argument("--steps", type=int, default=600)
     ft.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' rate (0: codes only)")
     ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--keep-base-cm", type=float, default=2.0)

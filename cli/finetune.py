@@ -12,8 +12,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="dataset folder(s), comma-separated (data import-scans / data build)")
     p.add_argument("--out", required=True, help="the fine-tuned model (.safetensors; its run state in OUT.state/)")
     p.add_argument("--checkpoint", help="base model (default: the shipped one)")
-    p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--network-lr", type=float, default=2e-5, help="the part MLPs' learning rate (0: codes only)")
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' learning rate (0: codes only)")
     p.add_argument("--lr-codes", type=float, default=2e-3)
     p.add_argument("--dual-manifold", type=float, default=0.3, help="the dual manifold loss weight (raw data: below "
                                                                        "the blend's 1; see core/training/losses.py)")

@@ -31,8 +31,8 @@ from .trainer import TrainConfig, Trainer, TrainingData, dataset_paths, losses_u
 
 @dataclass
 class FinetuneConfig:
-    steps: int = 300
-    network_lr: float = 2e-5  #: the part MLPs' learning rate (0: only the codes move)
+    steps: int = 600  #: bench finetune (identity 29, 1 mm): 27 % lower fit error at 300 steps, 28 % at 600
+    network_lr: float = 5e-5  #: the part MLPs' learning rate (0: only the codes move; bench finetune measures 5e-5)
     lr_codes: float = 2e-3
     bodies_per_step: int = 4
     surface_per_body: int = 400
