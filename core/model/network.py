@@ -163,12 +163,11 @@ class PartMLPs(nn.Module):
         return torch.empty_like(out).index_put_((order,), out)
 
     def forward_spans(self, x: torch.Tensor, spans: list[tuple[int, int, int]], cond: torch.Tensor, coord_dims: int,
-                      ws: list[torch.Tensor], encode=None) -> torch.Tensor:
+                      ws: list[torch.Tensor]) -> torch.Tensor:
         """Rows sorted by group, ``spans`` (group, first row, end row), without autograd: each group's
         contiguous rows through every layer (one matrix product per layer) before the next group's,
         while its activations (a few thousand rows x 64) stay in the cache. No padding rows (the
-        blocks' padding was up to a third of the work) and no copies into blocks. ``encode(group,
-        rows)`` makes a span's first-layer input from its rows of ``x`` (None: x is that input).
+        blocks' padding was up to a third of the work) and no copies into blocks.
 
         The softplus's beta is folded into the weights: with u = beta z the hidden layers carry
         a = softplus_1(u) = beta softplus_beta(z), so the first layer's weights and conditioning are
@@ -182,7 +181,7 @@ class PartMLPs(nn.Module):
         out = x.new_empty(len(x))
         for g, a, b in spans:
             p = g % P
-            h = torch.addmm(c0[g], x[a:b] if encode is None else encode(g, x[a:b]), w0[p])
+            h = torch.addmm(c0[g], x[a:b], w0[p])
             for w, bias in layers:
                 h = torch.addmm(bias[p], softplus1_(h), w[p])
             out[a:b] = h[:, 0]
@@ -343,10 +342,10 @@ class LatentHumanSDF(nn.Module):
                          shape_codes: torch.Tensor, joints: torch.Tensor, bone_transforms: torch.Tensor,
                          pose_feat: torch.Tensor) -> torch.Tensor:
         """:meth:`part_sdf`'s values (metres) of the pairs (points[row], part pi of body bi) without
-        autograd: the pairs sorted by (body, part) group, and each group's points taken into the
-        part's frame (one (n, 3) x (3, 3) product with the group's own transform), encoded and run
-        through its MLP in turn (:meth:`PartMLPs.forward_spans`), instead of gathering a 4 x 4
-        transform per pair and multiplying them one by one, and encoded once for all groups."""
+        autograd: the pairs sorted by (body, part) group once; each group's points taken into the
+        part's frame with one (n, 3) x (3, 3) product of the group's own transform (instead of a
+        gathered 4 x 4 transform per pair multiplied one by one), all of them encoded at once, and
+        each group run through its MLP in turn (:meth:`PartMLPs.forward_spans`)."""
         P, scale = self.cfg.num_parts, self.cfg.coord_scale_m
         inv = invert_rigid(bone_transforms).reshape(-1, 4, 4)
         start, end = bone_segments(joints)
@@ -358,7 +357,6 @@ class LatentHumanSDF(nn.Module):
         cond = self.mlps.conditioning(
             torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, P, -1)], dim=-1), 3 + self.pe_dims
         ).reshape(len(inv), -1)
-
         xs = points.index_select(0, row.index_select(0, order))
         local = torch.empty_like(xs)
         for g, a, b in spans:
