@@ -133,7 +133,7 @@ def test_sparse_narrow_band_helpers_match_dense_masks():
     corners = torch.stack([values[a:a + 8, b:b + 6, c:c + 7] for a, b, c in np.ndindex(2, 2, 2)])
     want = ((corners > 0).any(0) & (corners <= 0).any(0)) | (corners.abs().amin(0) < th)
     assert torch.equal(ex._near_or_crossing(values, th), want)
-    assert torch.equal(ex._near_or_crossing(values, 0.0), ex._cell_mask(values, 0.0))
+    assert torch.equal(ex._near_or_crossing(values, 0.0), (corners > 0).any(0) & (corners <= 0).any(0))
     cells = ex._ravel(want.nonzero(), values.shape)  # cell sets are linear indices into the points' grid
     flat = values.reshape(-1)
     cv = ex._corner_values(flat, cells, values.shape)

@@ -99,29 +99,6 @@ def _grid_shape(lo: np.ndarray, hi: np.ndarray, resolution: int) -> tuple[float,
     return h, cells
 
 
-def _cell_mask(values: torch.Tensor, threshold: float, every_corner: bool = False) -> torch.Tensor:
-    """Cells (n-1)^3 with a sign change, or with any (``every_corner``: every) corner's
-    |value| < threshold. ``threshold`` 0 gives the sign changes only."""
-    v = values
-    shape = [s - 1 for s in v.shape]
-    mn = torch.full(shape, float("inf"))
-    mx = torch.zeros(shape)
-    sgn_pos = torch.zeros(shape, dtype=torch.bool)
-    sgn_neg = torch.zeros(shape, dtype=torch.bool)
-    for dx in (0, 1):
-        for dy in (0, 1):
-            for dz in (0, 1):
-                c = v[dx : v.shape[0] - 1 + dx, dy : v.shape[1] - 1 + dy, dz : v.shape[2] - 1 + dz]
-                if every_corner:
-                    mx = torch.maximum(mx, c.abs())
-                else:
-                    mn = torch.minimum(mn, c.abs())
-                sgn_pos |= c > 0
-                sgn_neg |= c <= 0
-    near = (mx < threshold) if every_corner else (mn < threshold)
-    return near | (sgn_pos & sgn_neg)
-
-
 _OFFSETS = torch.tensor(list(np.ndindex(2, 2, 2)), dtype=torch.int64)  # (8, 3) a cell's corner offsets
 
 
@@ -360,7 +337,7 @@ def extract(
     # marching cubes makes faces only in cells with a sign change; scikit-image's mask is on grid
     # points and wants every corner of such a cell marked
     if final_cells is None:
-        final_cells = _ravel(_cell_mask(values, 0.0).nonzero(), values.shape)
+        final_cells = _ravel(_near_or_crossing(values, 0.0).nonzero(), values.shape)  # the sign changes
     mask_pts = np.zeros(vol.size, dtype=bool)
     mask_pts[_corners(final_cells, vol.shape).numpy()] = True
     mask_pts = mask_pts.reshape(vol.shape)
