@@ -320,11 +320,8 @@ class LatentHumanSDF(nn.Module):
         centre = 0.5 * (start + end)[bi, pi]
         local = ((inv[:, :3, :3] @ x[:, :, None]).squeeze(-1) + inv[:, :3, 3] - centre) / self.cfg.coord_scale_m
         enc = self.encode(local)
-        cond_all = self.mlps.conditioning(
-            torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, self.cfg.num_parts, -1)], dim=-1), enc.shape[1]
-        )  # (B, 24, H)
         groups = bi * self.cfg.num_parts + pi
-        flat = self.mlps.forward_grouped(enc, groups, cond_all.reshape(-1, cond_all.shape[-1]), enc.shape[1])
+        flat = self.mlps.forward_grouped(enc, groups, self._group_conditioning(shape_codes, pose_feat), enc.shape[1])
         flat = flat * self.cfg.coord_scale_m
         grad_flat = torch.autograd.grad(flat.sum(), x, create_graph=create_graph)[0] if need_grad else None
         if not create_graph:
@@ -337,6 +334,14 @@ class LatentHumanSDF(nn.Module):
         if grad_flat is not None:
             grad = torch.zeros(n, k, 3, dtype=points.dtype, device=points.device).index_put((row, col), grad_flat)
         return sdf, grad
+
+    def _group_conditioning(self, shape_codes: torch.Tensor, pose_feat: torch.Tensor) -> torch.Tensor:
+        """(B * 24, H) the first-layer conditioning of every (body, part) group: its pose feature and
+        shape code through the first layer (:meth:`PartMLPs.conditioning`), group = body * 24 + part."""
+        P = self.cfg.num_parts
+        cond = self.mlps.conditioning(torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, P, -1)], dim=-1),
+                                      3 + self.pe_dims)
+        return cond.reshape(-1, cond.shape[-1])
 
     def _part_sdf_sorted(self, points: torch.Tensor, row: torch.Tensor, bi: torch.Tensor, pi: torch.Tensor,
                          shape_codes: torch.Tensor, joints: torch.Tensor, bone_transforms: torch.Tensor,
@@ -354,9 +359,7 @@ class LatentHumanSDF(nn.Module):
         groups = bi * P + pi
         order, spans = group_spans(groups, len(inv))
         ws = self.mlps.weights()
-        cond = self.mlps.conditioning(
-            torch.cat([pose_feat, shape_codes[:, None, :].expand(-1, P, -1)], dim=-1), 3 + self.pe_dims
-        ).reshape(len(inv), -1)
+        cond = self._group_conditioning(shape_codes, pose_feat)
         xs = points.index_select(0, row.index_select(0, order))
         local = torch.empty_like(xs)
         for g, a, b in spans:
