@@ -225,3 +225,27 @@ def test_a_known_person_keeps_their_shape(shipped):
     assert np.abs(known.joints - joints.numpy()).max() < 0.02
     with pytest.raises(UserInputError, match="not a training identity"):
         fit(shipped, pts, None, FitConfig(person=123_456_789), extract_mesh=False)
+
+
+def test_a_stage_run_in_pieces_takes_the_same_steps():
+    """fit's alignment runs its candidates' stages in two pieces (12 steps, then the survivors' other
+    13): with one optimizer throughout, the pieces take exactly the steps of the whole stage (the
+    learning rate and the robust scale follow the 25-step schedule, not two short ones)."""
+    from latenthuman.core.fitting.stages import run_stage
+
+    target = torch.tensor([0.3, -1.2, 2.0])
+
+    def stage(spans):
+        x = torch.zeros(3, requires_grad=True)
+        opt = torch.optim.Adam([x], lr=0.05)
+
+        def loss(scale):
+            return torch.log1p(((x - target) / scale) ** 2).sum()
+
+        for span in spans:
+            run_stage(opt, 25, 0.05, 0.1, 0.015, 0.08, loss, span=span)
+        return x.detach()
+
+    whole = stage([None])
+    assert torch.equal(stage([(0, 12), (12, 25)]), whole)
+    assert not torch.allclose(stage([(0, 12), (0, 13)]), whole)  # two short schedules differ

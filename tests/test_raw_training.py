@@ -34,6 +34,11 @@ def test_raw_supervision_has_the_papers_inputs_and_no_signed_distance():
     assert np.isnan(sup["near_sdf"]).all() and np.isnan(sup["box_sdf"]).all()
     assert set(np.unique(sup["box_parts"])) == {0, 3}  # the parts the scan has share the boxes
     assert is_raw({k: v[None] for k, v in sup.items()}).all()
+    # a scan with fewer points than M gives every point before repeating any (drawing M with
+    # replacement would leave e^-1 of a scan of M points out)
+    small = raw_supervision(p[:300], n[:300], w[:300], SamplingConfig(surface_points=500, box_points=48), rng)
+    rows = {tuple(x) for x in small["surf_points"].round(6).tolist()}
+    assert len(rows) == 300
 
 
 @pytest.fixture(scope="module")

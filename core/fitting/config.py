@@ -40,6 +40,12 @@ class FitConfig(OptimConfig):
     up_axis: str = "auto"  #: "auto" or one of x, y, z, -x, -y, -z
     headings: int = 4  #: initial headings tried about the up axis
     align_steps: int = 25
+    #: after this many alignment steps only the align_keep best candidates (of up axes x headings) go on
+    #: (a whole body; a partial scan keeps them all). Measured (4 synthetic conditions x 3 unseen bodies,
+    #: 8 candidates each): the candidate best after 25 steps was the best after 12 in 12 of 12 fits (and
+    #: after 8 in 11); pruning 8 to 2 at step 12 saves 78 of the A-pose fit's ~500 steps
+    align_prune_steps: int = 12
+    align_keep: int = 2
     #: a partial scan (a bust) also refines the best body facing the other way for this many steps
     #: with pose and shape free, and keeps the better (0: the best aligned body only)
     partial_heading_steps: int = 60

@@ -109,10 +109,13 @@ def fit(
 
     outside_weight = [cfg.outside_weight]  # lowered for a clothed scan once the pose is found (below)
 
-    def run(body: Body, params: list, steps: int, stage: str, normals_on: bool = True,
-            gen: torch.Generator | None = None, decay: float = 1.0) -> float:
+    def stage_runner(body: Body, params: list, steps: int, stage: str, normals_on: bool = True,
+                     gen: torch.Generator | None = None, decay: float = 1.0):
+        """A stage of ``steps`` Adam steps on ``params``, run in pieces: ``advance(first, stop)``
+        takes those steps of its schedule (one optimizer throughout) and returns the last loss."""
         shape = {id(p) for p in body.shape_params()} if body.space is not None else set()
         groups = [{"params": [p], "scale": cfg.shape_lr_scale if id(p) in shape else 1.0} for p in params]
+        opt = torch.optim.Adam(groups, lr=cfg.lr)
 
         def step_loss(scale: float) -> torch.Tensor:
             p, n, f = batch(gen or g)
@@ -120,8 +123,14 @@ def fit(
                                 outside_weight[0], f, cfg.free_space_weight)
             return loss + prior_loss(body, cfg)
 
-        return run_stage(torch.optim.Adam(groups, lr=cfg.lr), steps, cfg.lr, decay, cfg.robust_scale_m,
-                         cfg.coarse_scale_m, step_loss, lambda: tick(stage))
+        def advance(first: int, stop: int) -> float:
+            return run_stage(opt, steps, cfg.lr, decay, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss,
+                             lambda: tick(stage), span=(first, stop))
+
+        return advance
+
+    def run(body: Body, params: list, steps: int, stage: str, **kw) -> float:
+        return stage_runner(body, params, steps, stage, **kw)(0, steps)
 
     known_up = None
     if cfg.up_axis != "auto" or prep.up_hint is not None:
@@ -140,7 +149,10 @@ def fit(
     partial = float(robust_extent(pts_np).max()) < 1.1
     if partial:
         total += len(ups) * cfg.headings * cfg.align_steps
-    tried = []
+    # a whole body's candidates are pruned to the best align_keep after align_prune_steps (successive
+    # halving); a partial scan keeps every candidate (the opposite heading is refined below)
+    first = min(cfg.align_prune_steps, cfg.align_steps)
+    started = []
     for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
         starts = [centroid]
         if partial:
@@ -148,8 +160,13 @@ def fit(
             starts.append(_head_at_top(bundle, pts_np, up, centroid))
         for start in starts:
             body = new_body(orient, start, apose)
-            tried.append((run(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False), body))
-    tried.sort(key=lambda t: t[0])
+            advance = stage_runner(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
+            started.append((advance(0, first), body, advance))
+    started.sort(key=lambda t: t[0])
+    keep = len(started) if partial else max(1, cfg.align_keep)
+    total -= max(0, len(started) - keep) * (cfg.align_steps - first)
+    tried = sorted(((advance(first, cfg.align_steps), body) for _, body, advance in started[:keep]),
+                   key=lambda t: t[0])
     best = tried[0]
 
     if partial and cfg.partial_heading_steps:

@@ -25,12 +25,15 @@ def decay_lr(opt: torch.optim.Optimizer, lr: float, final: float, step: int, ste
 
 
 def run_stage(opt: torch.optim.Optimizer, steps: int, lr: float, lr_final: float, fine: float, coarse: float,
-              step_loss: Callable[[float], torch.Tensor], after_step: Callable[[], None] | None = None) -> float:
+              step_loss: Callable[[float], torch.Tensor], after_step: Callable[[], None] | None = None,
+              span: tuple[int, int] | None = None) -> float:
     """``steps`` Adam steps on ``step_loss(robust_scale)``: the learning rate decays from ``lr`` to
     ``lr * lr_final``, the robust scale shrinks from ``coarse`` to ``fine`` (annealed_scale).
-    Returns the last loss; ``after_step`` runs after every step (progress, cancellation)."""
+    Returns the last loss; ``after_step`` runs after every step (progress, cancellation). ``span``
+    (first, stop): only those steps of the schedule, so that a stage can be run in pieces with the
+    same optimizer (the alignment's candidates are pruned half-way: fit.fit)."""
     last = 0.0
-    for i in range(steps):
+    for i in range(*(span or (0, steps))):
         decay_lr(opt, lr, lr_final, i, steps)
         loss = step_loss(annealed_scale(i, steps, fine, coarse))
         opt.zero_grad()

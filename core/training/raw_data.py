@@ -53,20 +53,28 @@ def estimate_normals(points: np.ndarray, k: int = 16, reference: np.ndarray | No
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
+def every_point(n: int, m: int, rng: np.random.Generator) -> np.ndarray:
+    """(m,) indices into n points that use each point as evenly as m allows: a random subset when
+    m <= n, else every point floor(m / n) or ceil(m / n) times. Drawing m with replacement from n
+    leaves e^(-m/n) of the points out (a third of a scan at m = n)."""
+    reps = -(-m // n)
+    return np.concatenate([rng.permutation(n) for _ in range(reps)])[:m]
+
+
 def raw_supervision(points: np.ndarray, normals: np.ndarray, weights: np.ndarray, cfg: SamplingConfig,
                     rng: np.random.Generator) -> dict[str, np.ndarray]:
     """The supervision of one raw scan, in a shard's arrays (as :func:`.sdf_samples.sample_body`):
     ``points`` (N, 3) in the body's canonical root placement, ``normals`` (N, 3), ``weights``
     (N, 24) each point's part weights. Surface points are drawn from the scan (with repetition when
-    it has fewer than M); near points are other scan points moved N(0, sigma) along their normals;
+    it has fewer than M: every point once before any twice, :func:`every_point`); near points are
+    other scan points moved N(0, sigma) along their normals;
     box points are uniform in the padded boxes of the points each part owns (parts the scan missed
     give their share to the others). Signed distances are unknown: NaN."""
     pts, nrm, w = (np.asarray(a, np.float64) for a in (points, normals, weights))
     m, n = cfg.surface_points, len(pts)
     top = np.argsort(-w, axis=1)[:, :2]
     top_w = np.take_along_axis(w, top, axis=1)
-    sel = rng.choice(n, m, replace=n < m)
-    near_sel = rng.choice(n, m, replace=n < m)
+    sel, near_sel = every_point(n, m, rng), every_point(n, m, rng)
     near = pts[near_sel] + rng.normal(scale=cfg.near_sigma_m, size=(m, 1)) * nrm[near_sel]
     labels = top[:, 0]
     present = [b for b in range(NUM_JOINTS) if (labels == b).sum() >= 8]
