@@ -93,6 +93,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' rate (0: codes only)")
     ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--keep-base-cm", type=float, default=2.0)
+    ft.add_argument("--tangent-mm", type=float, default=8.0, help="as finetune --tangent-mm (0: off)")
     ft.add_argument("--mesh-resolution", type=int, default=256,
                     help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "
                          "meshing error to both models)")
@@ -701,7 +702,7 @@ def run_finetune(args: argparse.Namespace) -> int:
     shutil.rmtree(str(model) + ".state", ignore_errors=True)  # a measurement starts afresh (the import is reused)
     res = finetune(args.checkpoint, str(work / "dataset"), model,
                    FinetuneConfig(steps=args.steps, network_lr=args.network_lr, dual_manifold=args.dual_manifold,
-                                  keep_base_m=args.keep_base_cm / 100))
+                                  keep_base_m=args.keep_base_cm / 100, tangent_sdf_m=args.tangent_mm / 1000))
     t2 = time.perf_counter()
     print(f"imported {args.scans} scans in {t1 - t0:.0f} s, fine-tuned {res['step']} steps in {t2 - t1:.0f} s", flush=True)
     tuned = ModelBundle.load(model)

@@ -19,6 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                                                        "the blend's 1; see core/training/losses.py)")
     p.add_argument("--keep-base-cm", type=float, default=2.0, help="off-surface points farther than this from the "
                                                                      "scans keep the base model's SDF (0: off)")
+    p.add_argument("--tangent-mm", type=float, default=8.0, help="near points within this of the scans take the "
+                                                                  "signed distance to their tangent planes (0: off)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)
 
@@ -28,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
     from .progress import bar
 
     cfg = FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes, threads=args.threads,
-                         dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100)
+                         dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
+                         tangent_sdf_m=args.tangent_mm / 1000)
     with bar(cfg.steps, "fine-tuning", unit="step") as pbar:
         def progress(step: int, _total: int, terms: str = "") -> None:
             pbar.n = step
@@ -40,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"fine-tuned {res['identities']} identities for {res['step']} steps in {res['seconds'] / 60:.1f} min on "
           f"{sup['raw_samples']} raw and {sup['watertight_samples']} watertight samples (losses: "
           f"{', '.join(sup['losses'])}; {res['anchored_points']} off-surface points held to the base model where "
-          f"the scans saw nothing); wrote {args.out}")
+          f"the scans saw nothing, {res['tangent_points']} near points given the distance to the scans' tangent "
+          f"planes); wrote {args.out}")
     if res["people"]:
         print("people (fit a new scan of one with: latenthuman fit SCAN --checkpoint "
               f"{args.out} --person ID): " + ", ".join(f"{k} = {v}" for k, v in res["people"].items()))

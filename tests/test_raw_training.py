@@ -128,6 +128,7 @@ def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tm
     assert b.pose_prior is not None and b.joint_prior is not None  # a complete model, as the shipped one
     assert b.header["finetune"]["supervision"]["kind"] == "raw"
     assert b.header["finetune"]["anchored_points"] > 0  # where the three views saw nothing, the base model holds
+    assert b.header["finetune"]["tangent_points"] > 0  # near the scans, the distance to their tangent planes
     anna = b.identity_code(1_000_000)
     assert not np.allclose(anna.numpy(), shipped.mean_code.numpy())  # started from the scans' fits
     code, joints, latent = b.person(1_000_000)  # what fit --person starts from
@@ -138,3 +139,31 @@ def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tm
     # resumable: a second run with more steps continues from the state beside the output
     r = cli("finetune", "--data", out, "--out", model, "--steps", 6, "--threads", 1)
     assert r.returncode == 0 and "for 6 steps" in r.stdout, r.stdout + r.stderr[-1000:]
+
+
+def test_tangent_plane_targets_are_the_signed_distance_near_the_scan():
+    """finetune's near-point targets (Hoppe et al.'s distance to the scan's tangent planes, averaged
+    over the nearest points) on a noisy, holed sphere: within half a millimetre (median) of the true
+    signed distance near the scan, and none beyond the hole's edge."""
+    from types import SimpleNamespace
+
+    from latenthuman.core.training.finetune import tangent_targets
+
+    rng = np.random.default_rng(3)
+    r = 0.1
+    d = rng.normal(size=(6000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = d[d[:, 2] < 0.8]  # a hole at the top
+    pts = d * r + rng.normal(scale=0.001, size=(len(d), 1)) * d  # 1 mm noise
+    near_dir = rng.normal(size=(3000, 3))
+    near_dir /= np.linalg.norm(near_dir, axis=1, keepdims=True)
+    near = near_dir * (r + rng.normal(scale=0.01, size=(3000, 1)))
+    t = {"surf_points": torch.from_numpy(pts[None]).float(), "surf_normals": torch.from_numpy(d[None]).float(),
+         "near_points": torch.from_numpy(near[None]).float(), "near_sdf": torch.full((1, 3000), float("nan"))}
+    count = tangent_targets(SimpleNamespace(t=t, raw=np.array([True])), 0.008)
+    got = t["near_sdf"][0].numpy()
+    has = np.isfinite(got)
+    assert count == has.sum() and 0.3 * 3000 < count < 0.7 * 3000  # |offset| within ~8 mm, outside the hole
+    true = np.linalg.norm(near, axis=1) - r
+    assert np.median(np.abs(got[has] - true[has])) < 5e-4 and np.abs(got[has] - true[has]).max() < 2.5e-3
+    assert not has[near_dir[:, 2] > 0.9].any()  # over the hole: no scan point near, no target

@@ -5,7 +5,9 @@ the base model's network is the start (the shipped one by default), each identit
 gets a code (from its scans' fits when the data was imported: the manifest's mean fitted code;
 else the base's own code for a base identity, else the mean code) and the codes, and the part
 MLPs with a small learning rate (0 keeps the network: codes only), are trained on the data's
-losses (raw data: the paper's terms only, :mod:`.raw_data`). The result is a complete model file
+losses (raw data: the paper's terms, :mod:`.raw_data`, and two signed-distance targets the scans
+give without a watertight mesh: near them the distance to their tangent planes, far from them the
+base model's own SDF). The result is a complete model file
 (the base's priors, its training identities with their codes, joints and VJointer latents, and
 the new identities appended), so every command and the add-on load it as they load the shipped
 one. Resumable: the run's state lives beside the output (``OUT.state/``).
@@ -53,6 +55,10 @@ class FinetuneConfig:
     #: model's SDF as their target: where the scans saw nothing (soles, under the arms) the base stays
     #: (0: off)
     keep_base_m: float = 0.02
+    #: raw samples' near points within this of their scan take Hoppe et al.'s (1992) signed distance
+    #: to the scan's tangent planes as their target (averaged over the nearest scan points: IMLS);
+    #: the points farther along a plane than this from every scan point keep no target (0: off)
+    tangent_sdf_m: float = 0.008  #: bench finetune (identity 29, 1 mm): held-out scan 5 1.56 -> 1.41 mm at 8 mm
 
 
 def dataset_people(paths: list[str]) -> list[tuple[str, dict]]:
@@ -94,6 +100,7 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     people = dataset_people(paths)
     codes, joints = initial_codes(bundle, td, people)
     anchored = anchor_to_base(bundle, td, codes, cfg.keep_base_m) if cfg.keep_base_m > 0 else 0
+    tangent = tangent_targets(td, cfg.tangent_sdf_m) if cfg.tangent_sdf_m > 0 else 0
     tc = TrainConfig(data=paths, steps=cfg.steps, bodies_per_step=cfg.bodies_per_step,
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
@@ -107,10 +114,13 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     if anchored:
         header["finetune"]["anchored_points"] = anchored
         header["finetune"]["supervision"]["losses"].append("sdf (the base model's, where the scans saw nothing)")
+    if tangent:
+        header["finetune"]["tangent_points"] = tangent
+        header["finetune"]["supervision"]["losses"].append("sdf (to the scans' tangent planes, near them)")
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, tensors, header)
     return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"],
-            "anchored_points": anchored,
+            "anchored_points": anchored, "tangent_points": tangent,
             "people": {label: int(e["id"]) for label, e in people}}
 
 
@@ -136,6 +146,28 @@ def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: f
             if far.any():
                 t[sdf_key][i, far] = ev.sdf(pts[far])
                 count += int(far.sum())
+    return count
+
+
+def tangent_targets(data: TrainingData, within_m: float, k: int = 8) -> int:
+    """Give the raw samples' near points that lie within ``within_m`` of their scan's surface a
+    signed distance target, in place: the mean over their ``k`` nearest scan points p_i of
+    (x - p_i) . n_i, the distance to those points' tangent planes (Hoppe et al. 1992; averaged as
+    implicit moving least squares do, which smooths the scan's noise). A point whose nearest scan
+    point is farther than ``within_m`` (beyond a hole's edge, off the side) keeps none. Returns how many."""
+    from scipy.spatial import cKDTree
+
+    t = data.t
+    count = 0
+    for i in np.flatnonzero(data.raw):
+        pts, nrm = t["surf_points"][i].double().numpy(), t["surf_normals"][i].double().numpy()
+        tree = cKDTree(pts)
+        x = t["near_points"][i].double().numpy()
+        dist, idx = tree.query(x, k=k)
+        plane = np.einsum("nkc,nkc->nk", x[:, None, :] - pts[idx], nrm[idx]).mean(1)
+        ok = (dist[:, 0] <= within_m) & np.isnan(t["near_sdf"][i].numpy())
+        t["near_sdf"][i, ok] = torch.from_numpy(plane[ok]).float()
+        count += int(ok.sum())
     return count
 
 
