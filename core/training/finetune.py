@@ -58,7 +58,8 @@ class FinetuneConfig:
     #: raw samples' near points within this of their scan take Hoppe et al.'s (1992) signed distance
     #: to the scan's tangent planes as their target (averaged over the nearest scan points: IMLS);
     #: the points farther along a plane than this from every scan point keep no target (0: off)
-    tangent_sdf_m: float = 0.008  #: bench finetune (identity 29, 1 mm): held-out scan 5 1.56 -> 1.41 mm at 8 mm
+    #: bench finetune (identity 29, 1 mm): 28 % lower fit error without, 29.9 % with 8 mm (the model card)
+    tangent_sdf_m: float = 0.008
 
 
 def dataset_people(paths: list[str]) -> list[tuple[str, dict]]:
