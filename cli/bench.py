@@ -93,7 +93,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' rate (0: codes only)")
     ft.add_argument("--dual-manifold", type=float, default=0.3)
     ft.add_argument("--keep-base-cm", type=float, default=2.0)
-    ft.add_argument("--tangent-mm", type=float, default=8.0, help="as finetune --tangent-mm (0: off)")
+    ft.add_argument("--tangent-mm", type=float, default=5.0, help="as finetune --tangent-mm (0: off)")
     ft.add_argument("--mesh-resolution", type=int, default=256,
                     help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "
                          "meshing error to both models)")

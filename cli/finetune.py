@@ -19,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                                                        "the blend's 1; see core/training/losses.py)")
     p.add_argument("--keep-base-cm", type=float, default=2.0, help="off-surface points farther than this from the "
                                                                      "scans keep the base model's SDF (0: off)")
-    p.add_argument("--tangent-mm", type=float, default=8.0, help="near points within this of the scans take the "
+    p.add_argument("--tangent-mm", type=float, default=5.0, help="near points within this of the scans take the "
                                                                   "signed distance to their tangent planes (0: off)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)

@@ -160,10 +160,10 @@ def test_tangent_plane_targets_are_the_signed_distance_near_the_scan():
     near = near_dir * (r + rng.normal(scale=0.01, size=(3000, 1)))
     t = {"surf_points": torch.from_numpy(pts[None]).float(), "surf_normals": torch.from_numpy(d[None]).float(),
          "near_points": torch.from_numpy(near[None]).float(), "near_sdf": torch.full((1, 3000), float("nan"))}
-    count = tangent_targets(SimpleNamespace(t=t, raw=np.array([True])), 0.008)
+    count = tangent_targets(SimpleNamespace(t=t, raw=np.array([True])), 0.005)
     got = t["near_sdf"][0].numpy()
     has = np.isfinite(got)
-    assert count == has.sum() and 0.3 * 3000 < count < 0.7 * 3000  # |offset| within ~8 mm, outside the hole
+    assert count == has.sum() and 0.2 * 3000 < count < 0.6 * 3000  # |offset| within ~5 mm, outside the hole
     true = np.linalg.norm(near, axis=1) - r
     assert np.median(np.abs(got[has] - true[has])) < 5e-4 and np.abs(got[has] - true[has]).max() < 2.5e-3
     assert not has[near_dir[:, 2] > 0.9].any()  # over the hole: no scan point near, no target

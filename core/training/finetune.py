@@ -58,8 +58,10 @@ class FinetuneConfig:
     #: raw samples' near points within this of their scan take Hoppe et al.'s (1992) signed distance
     #: to the scan's tangent planes as their target (averaged over the nearest scan points: IMLS);
     #: the points farther along a plane than this from every scan point keep no target (0: off)
-    #: bench finetune (identity 29, 1 mm): 28 % lower fit error without, 29.9 % with 8 mm (the model card)
-    tangent_sdf_m: float = 0.008
+    #: bench finetune (identity 29, 1 mm; the model card): 28 % lower fit error without, 29.9 % with 8 mm
+    #: and 8 neighbours (a thin ear smoothed away), held-out scans 6 / 8 / 5 1.65 / 1.72 / 1.43 -> 1.59 /
+    #: 1.49 / 1.39 mm with 5 mm and 4
+    tangent_sdf_m: float = 0.005
 
 
 def dataset_people(paths: list[str]) -> list[tuple[str, dict]]:
@@ -150,7 +152,7 @@ def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: f
     return count
 
 
-def tangent_targets(data: TrainingData, within_m: float, k: int = 8) -> int:
+def tangent_targets(data: TrainingData, within_m: float, k: int = 4) -> int:
     """Give the raw samples' near points that lie within ``within_m`` of their scan's surface a
     signed distance target, in place: the mean over their ``k`` nearest scan points p_i of
     (x - p_i) . n_i, the distance to those points' tangent planes (Hoppe et al. 1992; averaged as
