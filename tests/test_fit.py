@@ -249,3 +249,68 @@ def test_a_stage_run_in_pieces_takes_the_same_steps():
     whole = stage([None])
     assert torch.equal(stage([(0, 12), (12, 25)]), whole)
     assert not torch.allclose(stage([(0, 12), (0, 13)]), whole)  # two short schedules differ
+
+
+def test_the_alignment_grid_is_the_rigidly_moved_body(shipped):
+    """The alignment's grid (the mean A-pose body sampled once in its own frame) gives the network's
+    SDF of the body moved by any rotation and root: within a few millimetres near the surface, the
+    right sign everywhere but at the surface itself, a gradient that moves the body onto a point, and
+    the distance to its box beyond it."""
+    from latenthuman.core.fitting.body import Body, body_sdf, posed_state
+    from latenthuman.core.fitting.rigid_grid import RigidBodyGrid, alignment_grid
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.model.rotations import axis_angle_to_matrix
+
+    _, jp = shipped.require_priors()
+    with torch.no_grad():
+        zj = jp.encode(shipped.mean_joints[None].float())[0][0]
+    apose = casual_apose().float()
+    grid = alignment_grid(shipped, Body(shipped, "hybrid", np.zeros(3), np.zeros(3), apose, shipped.mean_code, zj))
+    assert isinstance(grid, RigidBodyGrid)
+    assert alignment_grid(shipped, Body(shipped, "hybrid", np.zeros(3), np.zeros(3), apose, shipped.mean_code, zj)) is grid
+    orient, trans = torch.tensor([0.4, -1.9, 0.7]), torch.tensor([0.3, 1.2, -0.5])
+    moved = Body(shipped, "hybrid", orient.numpy(), trans.numpy(), apose, shipped.mean_code, zj)
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        posed = posed_state(shipped, moved)
+        ends = torch.cat([posed[3], posed[4]])
+        pts = ends[torch.randint(len(ends), (3000,), generator=g)] + 0.08 * torch.randn(3000, 3, generator=g)
+        true = body_sdf(shipped, moved, posed, pts)[0]
+        got = grid(pts, axis_angle_to_matrix(orient), trans)
+    near = true.abs() < 0.05
+    err = (got - true).abs()
+    assert near.sum() > 500
+    assert float(err[near].median()) < 0.003 and float(err[near].quantile(0.9)) < 0.008
+    assert ((got > 0) == (true > 0))[true.abs() > 0.01].float().mean() > 0.99
+    # the gradient in the root: the network's (central differences of the moved body) at points 4-10 cm out
+    few = pts[(true > 0.04) & (true < 0.10)][:20]
+    t = trans.clone().requires_grad_(True)
+    grid(few, axis_angle_to_matrix(orient), t).sum().backward()
+    with torch.no_grad():
+        fd = torch.stack([(body_sdf(shipped, moved, posed_state(shipped, moved, trans=trans + 0.01 * e), few)[0]
+                           - body_sdf(shipped, moved, posed_state(shipped, moved, trans=trans - 0.01 * e), few)[0]).sum()
+                          / 0.02 for e in torch.eye(3)])
+    assert float(torch.nn.functional.cosine_similarity(t.grad, fd, dim=0)) > 0.95, (t.grad, fd)
+    far = torch.tensor([[50.0, 0.0, 0.0]])  # beyond the box: its face's value plus the distance to it
+    assert 50.0 - float(grid.hi[0]) < float(grid(far, torch.eye(3), torch.zeros(3))) < 50.0 - float(grid.lo[0])
+
+
+def test_a_stage_holds_what_it_does_not_optimise(shipped):
+    """A stage's fixed part of the body (the skeleton while the pose is fitted) is decoded once and
+    kept, without a gradient, until its parameter changes; while it is optimised it is decoded anew."""
+    from latenthuman.core.fitting.body import Body
+    from latenthuman.core.model.poses import casual_apose
+
+    body = Body(shipped, "hybrid", np.zeros(3), np.zeros(3), casual_apose().float(), shipped.mean_code,
+                torch.zeros(shipped.require_priors()[1].cfg.latent))
+    live = body.joints()
+    assert live.requires_grad and body.joints() is not live
+    body.z_joint.requires_grad_(False)
+    kept = body.joints()
+    assert not kept.requires_grad and body.joints() is kept
+    with torch.no_grad():
+        body.z_joint.add_(0.5)
+    changed = body.joints()
+    assert changed is not kept and not torch.allclose(changed, kept)
+    body.z_joint.requires_grad_(True)
+    assert body.joints().requires_grad

@@ -268,3 +268,45 @@ def test_softplus_in_place_matches_torch():
     got = softplus1_(u.clone())
     assert torch.isfinite(got).all()
     assert torch.allclose(got, ref, rtol=1e-6, atol=1e-7), float((got - ref).abs().max())
+
+
+def test_frozen_network_gradients_match_the_autograd_path(body_joints, monkeypatch):
+    """With the weights fixed (fitting, tracking) the part MLPs run as one autograd node
+    (_FrozenBlocks: beta folded in, the activation's derivative kept from its forward pass): the same
+    SDF values and the same gradients in the points, the shape codes and the pose as the layer-by-layer
+    autograd path (taken when a second derivative is needed), for two bodies and skipped (-1) slots."""
+    from latenthuman.core.model import network
+
+    m = _random_model(5)
+    for p in m.parameters():
+        p.requires_grad_(False)
+    used = []
+    apply = network._FrozenBlocks.apply
+    monkeypatch.setattr(network._FrozenBlocks, "apply", lambda *a: used.append(1) or apply(*a))
+    g = torch.Generator().manual_seed(2)
+    joints = torch.as_tensor(body_joints, dtype=torch.float32)[None].expand(2, -1, -1)
+    theta0, codes0 = 0.3 * torch.randn(2, 24, 3, generator=g), torch.randn(2, 64, generator=g)
+    pts0 = 0.5 * torch.randn(2000, 3, generator=g)
+    bidx = (torch.rand(2000, generator=g) < 0.4).long()
+    parts = torch.randint(0, 24, (2000, 4), generator=g)
+    parts[::5, 3:] = -1
+    weights = torch.randn(2000, 4, generator=g)
+
+    def run(twice):
+        theta, codes, pts = (t.clone().requires_grad_(True) for t in (theta0, codes0, pts0))
+        skel, feat = m.pose(theta, joints)
+        s, _ = m.part_sdf(pts, bidx, parts, codes, joints, skel.bone_transforms, feat, need_grad=twice)
+        ok = torch.isfinite(s)
+        loss = (torch.where(ok, s, 0.0).sin() * weights).sum()
+        return (s.detach(), *torch.autograd.grad(loss, [pts, codes, theta]))
+
+    ref = run(True)
+    assert not used
+    fast = run(False)
+    assert used
+    assert torch.equal(torch.isfinite(ref[0]), torch.isfinite(fast[0]))
+    ok = torch.isfinite(ref[0])
+    assert torch.allclose(fast[0][ok], ref[0][ok], atol=1e-5)
+    for name, a, b in zip(("points", "codes", "theta"), ref[1:], fast[1:], strict=True):
+        assert a.abs().max() > 0, name
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * float(a.abs().max())), (name, float((a - b).abs().max()))

@@ -43,9 +43,31 @@ class Body(torch.nn.Module):
         self.z_joint = torch.nn.Parameter(joint_latent.clone().float())
         self.mean_code = bundle.mean_code.float()  #: the centre of the free code's prior
         self.prior_joint = torch.zeros_like(self.z_joint.detach())  #: the centre of the skeleton latent's prior
+        self._constants: dict[str, tuple] = {}  #: see _constant()
+
+    def _constant(self, name: str, params: list[torch.Tensor], compute):
+        """``compute()``, kept while none of ``params`` requires a gradient and none has changed (their
+        version counters): a stage that holds part of the body fixed (the skeleton while the pose is
+        fitted, the pose while the shape is) neither decodes it again every step nor differentiates
+        through it (measured on an A-pose fit: the skeleton and pose decoders, forward and backward,
+        were ~15 % of a step)."""
+        if any(p.requires_grad for p in params):
+            return compute()
+        key = tuple((id(p), p._version) for p in params)
+        kept = self._constants.get(name)
+        if kept is None or kept[0] != key:
+            with torch.no_grad():
+                kept = self._constants[name] = (key, compute())
+        return kept[1]
+
+    def own_parameters(self) -> list[torch.nn.Parameter]:
+        """The body's own parameters (latents, rotations, orientation, root, shape), not its priors'."""
+        return list(self.parameters(recurse=False))
 
     def shape_code(self) -> torch.Tensor:
-        return self.space.code(self.shape_coeffs) if self.space is not None else self.z_shape
+        if self.space is not None:
+            return self._constant("code", [self.shape_coeffs], lambda: self.space.code(self.shape_coeffs))
+        return self.z_shape
 
     def shape_params(self) -> list[torch.nn.Parameter]:
         return [self.shape_coeffs] if self.space is not None else [self.z_shape]
@@ -64,26 +86,31 @@ class Body(torch.nn.Module):
         """(24, 3, 3) local rotation matrices of :meth:`theta`, without going through axis-angle
         (what the forward kinematics of every optimisation step uses)."""
         root = axis_angle_to_matrix(self.orient)[None]
+        return torch.cat([root, self._constant("body_rotations", self.pose_params(), self._body_rotations)], dim=0)
+
+    def _body_rotations(self) -> torch.Tensor:
         if self.pose_space == "latent":
-            body = self.pose_prior.decode_matrices(self.z_pose[None])[0]
-        elif self.pose_space == "hybrid":
-            body = self.pose_prior.decode_matrices(self.z_pose[None])[0] @ axis_angle_to_matrix(self.residual)
-        else:
-            body = rot6d_to_matrix(self.rot6d)
-        return torch.cat([root, body], dim=0)
+            return self.pose_prior.decode_matrices(self.z_pose[None])[0]
+        if self.pose_space == "hybrid":
+            return self.pose_prior.decode_matrices(self.z_pose[None])[0] @ axis_angle_to_matrix(self.residual)
+        return rot6d_to_matrix(self.rot6d)
 
     def joints(self) -> torch.Tensor:
-        return self.joint_prior.decode(self.z_joint[None])[0]
+        return self._constant("joints", [self.z_joint], lambda: self.joint_prior.decode(self.z_joint[None])[0])
 
     def pose_params(self) -> list[torch.nn.Parameter]:
         return {"latent": [self.z_pose], "hybrid": [self.z_pose, self.residual], "direct": [self.rot6d]}[self.pose_space]
 
 
-def posed_state(bundle: ModelBundle, body: Body):
-    """(joints, skeleton, pose features, posed capsule starts, ends) of the body as it is now."""
+def posed_state(bundle: ModelBundle, body: Body, rotations: torch.Tensor | None = None,
+                trans: torch.Tensor | None = None):
+    """(joints, skeleton, pose features, posed capsule starts, ends) of the body as it is now (or with
+    these local ``rotations`` (24, 3, 3) and root ``trans``)."""
     model = bundle.sdf
     joints = body.joints()
-    skel, feat = model.pose(None, joints[None], body.trans[None], rotations=body.rotations()[None])
+    rotations = body.rotations() if rotations is None else rotations
+    trans = body.trans if trans is None else trans
+    skel, feat = model.pose(None, joints[None], trans[None], rotations=rotations[None])
     with torch.no_grad():
         start, end = bone_segments(joints[None])
         rot, tr = skel.bone_transforms[0, :, :3, :3], skel.bone_transforms[0, :, :3, 3]
@@ -105,19 +132,24 @@ def body_sdf(bundle: ModelBundle, body: Body, posed, pts: torch.Tensor, need_gra
 
 def data_loss(bundle: ModelBundle, body: Body, pts: torch.Tensor, nrm: torch.Tensor | None, scale: float,
                normal_weight: float, outside_weight: float = 1.0, free: torch.Tensor | None = None,
-               free_weight: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+               free_weight: float = 0.0, grid=None) -> tuple[torch.Tensor, torch.Tensor]:
     """The paper's manifold term made robust at ``scale``, on the scan points: points inside the
     body push (Cauchy), points outside pull with ``outside_weight`` through a redescending loss. With
     ``free`` points (known free space), the body's SDF there must be positive (a hinge through
-    the same robust loss). With normals, the normal term aligns the SDF gradient with them."""
+    the same robust loss). With normals, the normal term aligns the SDF gradient with them.
+    ``grid`` (a :class:`.rigid_grid.RigidBodyGrid` of the body's fixed shape and pose): the body only
+    moves rigidly, and its SDF comes from the grid (no normal term)."""
+    if grid is not None:
+        rotation = axis_angle_to_matrix(body.orient)
+        blend = grid(pts, rotation, body.trans)
+        loss = _robust(blend, scale, outside_weight)
+        if free is not None and len(free) and free_weight > 0:
+            loss = loss + free_weight * _free_space(grid(free, rotation, body.trans), scale)
+        return loss, blend.detach()
     posed = posed_state(bundle, body)
     need_grad = nrm is not None and normal_weight > 0
     blend, w, g = body_sdf(bundle, body, posed, pts, need_grad)
-    x2 = (blend / scale) ** 2
-    # inside the body (the body bulges out of the scan): Cauchy; outside (clothing, hair, a loose
-    # dress): Geman-McClure, whose pull vanishes with distance (~ 1/r^3), so a skirt 20 cm away
-    # does not drag the legs out while a tight sleeve still holds the arm
-    loss = torch.where(blend.detach() > 0, outside_weight * x2 / (1 + x2), torch.log1p(x2)).mean()
+    loss = _robust(blend, scale, outside_weight)
     if need_grad:
         grad = (w[..., None] * g).sum(1)
         cos = torch.nn.functional.cosine_similarity(grad, nrm, dim=-1)
@@ -125,8 +157,22 @@ def data_loss(bundle: ModelBundle, body: Body, pts: torch.Tensor, nrm: torch.Ten
         loss = loss + normal_weight * ((1 - cos) * near).mean() / scale * 0.01
     if free is not None and len(free) and free_weight > 0:
         s_free, _, _ = body_sdf(bundle, body, posed, free)
-        loss = loss + free_weight * torch.log1p((torch.relu(0.002 - s_free) / scale) ** 2).mean()
+        loss = loss + free_weight * _free_space(s_free, scale)
     return loss, blend.detach()
+
+
+def _robust(sdf: torch.Tensor, scale: float, outside_weight: float) -> torch.Tensor:
+    """The robust manifold term of the scan points' SDF values. Inside the body (the body bulges out
+    of the scan): Cauchy; outside (clothing, hair, a loose dress): Geman-McClure, whose pull vanishes
+    with distance (~ 1/r^3), so a skirt 20 cm away does not drag the legs out while a tight sleeve
+    still holds the arm."""
+    x2 = (sdf / scale) ** 2
+    return torch.where(sdf.detach() > 0, outside_weight * x2 / (1 + x2), torch.log1p(x2)).mean()
+
+
+def _free_space(sdf: torch.Tensor, scale: float) -> torch.Tensor:
+    """Known free space: the body's SDF there must be positive (a hinge through the Cauchy loss)."""
+    return torch.log1p((torch.relu(0.002 - sdf) / scale) ** 2).mean()
 
 
 def prior_loss(body: Body, cfg) -> torch.Tensor:

@@ -29,6 +29,7 @@ from ..progress import Progress, notify
 from .body import Body, body_sdf, data_loss, posed_state, prior_loss
 from .config import FitConfig
 from .quality import root_axis
+from .rigid_grid import alignment_grid
 from .scan_prep import free_space_points, inliers, orientations, prepare_scan, robust_extent, up_candidates
 from .search import pose_search
 from .stages import run_stage
@@ -110,9 +111,10 @@ def fit(
     outside_weight = [cfg.outside_weight]  # lowered for a clothed scan once the pose is found (below)
 
     def stage_runner(body: Body, params: list, steps: int, stage: str, normals_on: bool = True,
-                     gen: torch.Generator | None = None, decay: float = 1.0):
+                     gen: torch.Generator | None = None, decay: float = 1.0, grid=None):
         """A stage of ``steps`` Adam steps on ``params``, run in pieces: ``advance(first, stop)``
-        takes those steps of its schedule (one optimizer throughout) and returns the last loss."""
+        takes those steps of its schedule (one optimizer throughout) and returns the last loss.
+        ``grid``: the body moves only rigidly and its SDF comes from this grid (data_loss)."""
         shape = {id(p) for p in body.shape_params()} if body.space is not None else set()
         groups = [{"params": [p], "scale": cfg.shape_lr_scale if id(p) in shape else 1.0} for p in params]
         opt = torch.optim.Adam(groups, lr=cfg.lr)
@@ -120,12 +122,23 @@ def fit(
         def step_loss(scale: float) -> torch.Tensor:
             p, n, f = batch(gen or g)
             loss, _ = data_loss(bundle, body, p, n if normals_on else None, scale, cfg.normal_weight,
-                                outside_weight[0], f, cfg.free_space_weight)
+                                outside_weight[0], f, cfg.free_space_weight, grid)
             return loss + prior_loss(body, cfg)
 
         def advance(first: int, stop: int) -> float:
-            return run_stage(opt, steps, cfg.lr, decay, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss,
-                             lambda: tick(stage), span=(first, stop))
+            # what the stage does not optimise is held fixed: no gradient through it, and the body
+            # keeps its decoded skeleton / pose instead of decoding them every step (Body._constant)
+            stage_params = {id(p) for p in params}
+            own = body.own_parameters()
+            before = [p.requires_grad for p in own]
+            for p in own:
+                p.requires_grad_(id(p) in stage_params)
+            try:
+                return run_stage(opt, steps, cfg.lr, decay, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss,
+                                 lambda: tick(stage), span=(first, stop))
+            finally:
+                for p, flag in zip(own, before, strict=True):
+                    p.requires_grad_(flag)
 
         return advance
 
@@ -153,6 +166,9 @@ def fit(
     # halving); a partial scan keeps every candidate (the opposite heading is refined below)
     first = min(cfg.align_prune_steps, cfg.align_steps)
     started = []
+    # the candidates move the same body rigidly: its SDF is sampled once (rigid_grid); the pose stages
+    # below evaluate the network itself
+    grid = alignment_grid(bundle, new_body(np.zeros(3), np.zeros(3), apose)) if cfg.align_grid else None
     for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
         starts = [centroid]
         if partial:
@@ -160,7 +176,8 @@ def fit(
             starts.append(_head_at_top(bundle, pts_np, up, centroid))
         for start in starts:
             body = new_body(orient, start, apose)
-            advance = stage_runner(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False)
+            advance = stage_runner(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False,
+                                   grid=grid)
             started.append((advance(0, first), body, advance))
     started.sort(key=lambda t: t[0])
     keep = len(started) if partial else max(1, cfg.align_keep)

@@ -28,6 +28,8 @@ class ModelBundle:
     pose_prior: PoseVAE | None = None
     joint_prior: VJointer | None = None
     train_joints: torch.Tensor | None = None  #: (I, 24, 3) canonical joints of the identities
+    #: what fitting keeps between fits of this model (core.fitting.rigid_grid.alignment_grid)
+    fit_cache: dict = field(repr=False, default_factory=dict)
 
     @staticmethod
     def load(path: str | Path | None = None) -> ModelBundle:

@@ -143,16 +143,30 @@ class PartMLPs(nn.Module):
         ws = self.weights()
         if not torch.is_grad_enabled() or not (enc.requires_grad or cond.requires_grad or ws[0].requires_grad):
             return self._forward_sorted(enc, groups, cond, coord_dims, ws)
-        P = ws[0].shape[0]
         dest, block_group, block = grouped_layout(groups, cond.shape[0])
-        nb = len(block_group)
-        block_part = block_group % P
-        x = enc.new_zeros(nb * block, enc.shape[1]).index_copy(0, dest, enc).view(nb, block, -1)
+        x = enc.new_zeros(len(block_group) * block, enc.shape[1]).index_copy(0, dest, enc)
+        return self.forward_blocks(x.view(len(block_group), block, -1), block_group, cond, coord_dims, ws)[dest]
+
+    def forward_blocks(self, x: torch.Tensor, block_group: torch.Tensor, cond: torch.Tensor,
+                       coord_dims: int, ws: list[torch.Tensor] | None = None, twice: bool = True) -> torch.Tensor:
+        """x (blocks, rows, E) already laid out in blocks of one group each (:func:`grouped_layout`),
+        block_group (blocks,) -> (blocks * rows,): one ``baddbmm`` per layer, differentiable.
+        With the weights fixed (fitting, tracking) and no second derivative needed (``twice`` False),
+        :class:`_FrozenBlocks` gives the same values and gradients with the activation's derivative
+        kept from the forward pass."""
+        ws = self.weights() if ws is None else ws
+        block_part = block_group % ws[0].shape[0]
+        if not twice and not any(w.requires_grad for w in ws) and not any(b.requires_grad for b in self.b):
+            beta, last = self.beta, len(ws) - 1
+            layers = [(ws[0][:, :coord_dims][block_part] * beta, None)]
+            layers += [(ws[li][block_part], self.b[li][block_part][:, None, :] * beta) for li in range(1, last)]
+            layers.append((ws[last][block_part] / beta, self.b[last][block_part][:, None, :]))
+            return _FrozenBlocks.apply(x, cond[block_group][:, None, :] * beta, layers).reshape(-1)
         h = torch.baddbmm(cond[block_group][:, None, :], x, ws[0][:, :coord_dims][block_part])
         for li in range(1, len(ws)):
             h = nn.functional.softplus(h, beta=self.beta)
             h = torch.baddbmm(self.b[li][block_part][:, None, :], h, ws[li][block_part])
-        return h.reshape(-1)[dest]
+        return h.reshape(-1)
 
     def _forward_sorted(self, enc: torch.Tensor, groups: torch.Tensor, cond: torch.Tensor, coord_dims: int,
                         ws: list[torch.Tensor]) -> torch.Tensor:
@@ -186,6 +200,44 @@ class PartMLPs(nn.Module):
                 h = torch.addmm(bias[p], softplus1_(h), w[p])
             out[a:b] = h[:, 0]
         return out
+
+
+class _FrozenBlocks(torch.autograd.Function):
+    """The part MLPs on blocks of rows (:meth:`PartMLPs.forward_blocks`) with fixed weights, as one
+    autograd node: softplus's beta folded into the weights as in :meth:`PartMLPs.forward_spans`
+    (u = beta z, the activation softplus_1(u) by :func:`softplus1_`), and its derivative
+    sigmoid(u) = e / (1 + e) kept from the same exp, so the backward pass is one product and one
+    multiplication a layer. Gradients for the rows and the conditioning (the pose feature and shape
+    code's first-layer term) only; first derivatives only (a normal or eikonal term, which needs the
+    gradient's own gradient, takes the autograd path). Measured on this build: softplus forward and
+    backward 5.3 ns an element, this activation with its derivative 2.8."""
+
+    @staticmethod
+    def forward(ctx, x, cond, layers):
+        (w0, _), rest = layers[0], layers[1:]
+        h = torch.baddbmm(cond, x, w0)
+        slopes = []
+        for w, bias in rest:
+            e = h.clamp(-80.0, 20.0).exp_()
+            d = e + 1.0
+            slopes.append(e.div_(d))
+            a = torch.maximum(d.log_(), h, out=h)  # softplus_1(h), in h's storage
+            h = torch.baddbmm(bias, a, w)
+        ctx.save_for_backward(*slopes)
+        ctx.weights = [w for w, _ in layers]
+        ctx.needs = ctx.needs_input_grad[:2]
+        return h
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        slopes, ws = ctx.saved_tensors, ctx.weights
+        g = grad
+        for w, slope in zip(reversed(ws[1:]), reversed(slopes), strict=True):
+            g = torch.bmm(g, w.transpose(1, 2)).mul_(slope)
+        gx = torch.bmm(g, ws[0].transpose(1, 2)) if ctx.needs[0] else None
+        gc = g.sum(1, keepdim=True) if ctx.needs[1] else None
+        return gx, gc, None
 
 
 def group_spans(groups: torch.Tensor, num_groups: int) -> tuple[torch.Tensor, list[tuple[int, int, int]]]:
@@ -312,17 +364,25 @@ class LatentHumanSDF(nn.Module):
             if all_valid:
                 return flat.reshape(n, k), None
             return torch.full((n, k), float("inf"), dtype=points.dtype).index_put((row, col), flat), None
-        inv = invert_rigid(bone_transforms)[bi, pi]  # (P, 4, 4)
-        x = points[row]
+        # the rows laid out in blocks of one (body, part) group each (grouped_layout) before anything
+        # else: every block's points go into its part's frame with one (rows, 3) x (3, 3) product of the
+        # group's transform, instead of a 4 x 4 transform gathered per row (whose backward, an
+        # accumulating scatter into 24 transforms, was ~5 % of a fitting step)
+        x = points[:, None, :].expand(n, k, 3).reshape(-1, 3) if all_valid else points[row]
         if need_grad and not x.requires_grad:
             x = x.detach().requires_grad_(True)
+        G = shape_codes.shape[0] * self.cfg.num_parts
+        inv = invert_rigid(bone_transforms).reshape(G, 4, 4)
         start, end = bone_segments(joints)
-        centre = 0.5 * (start + end)[bi, pi]
-        local = ((inv[:, :3, :3] @ x[:, :, None]).squeeze(-1) + inv[:, :3, 3] - centre) / self.cfg.coord_scale_m
-        enc = self.encode(local)
-        groups = bi * self.cfg.num_parts + pi
-        flat = self.mlps.forward_grouped(enc, groups, self._group_conditioning(shape_codes, pose_feat), enc.shape[1])
-        flat = flat * self.cfg.coord_scale_m
+        shift = inv[:, :3, 3] - 0.5 * (start + end).reshape(G, 3)  # the part's frame, centred on its bone
+        dest, block_group, block = grouped_layout(bi * self.cfg.num_parts + pi, G)
+        nb = len(block_group)
+        xb = x.new_zeros(nb * block, 3).index_copy(0, dest, x).view(nb, block, 3)
+        local = torch.baddbmm(shift[block_group][:, None, :], xb, inv[block_group, :3, :3].transpose(1, 2))
+        enc = self.encode(local.reshape(-1, 3) / self.cfg.coord_scale_m).view(nb, block, -1)
+        cond = self._group_conditioning(shape_codes, pose_feat)
+        flat = self.mlps.forward_blocks(enc, block_group, cond, enc.shape[-1],
+                                        twice=need_grad and create_graph)[dest] * self.cfg.coord_scale_m
         grad_flat = torch.autograd.grad(flat.sum(), x, create_graph=create_graph)[0] if need_grad else None
         if not create_graph:
             flat = flat.detach()
