@@ -11,8 +11,10 @@ once (at ``voxel_m``, with the network's no-autograd path) and interpolates tril
 box is added, so a far point still pulls the body towards it.
 
 Measured on an A-pose fit (2-core EPYC): the alignment's 122 network steps (8 candidates x 12, the
-best 2 x 13 more) were ~25 % of the fit; a grid step costs about a millisecond. The grid is kept
-on the bundle for the next fit of the same body (:func:`alignment_grid`).
+best 2 x 13 more) took ~6 s at ~50 ms a step, a quarter of the fit; with the grid a step takes
+~6 ms (the priors and Adam around it), the grid itself 0.4 s (~22,000 samples at 3 cm), kept on
+the bundle for the next fit of the same body (:func:`alignment_grid`). The grid is within 1.2 mm
+of the network near the surface (median; 5.5 mm at the 95th percentile, the fingers).
 """
 
 from __future__ import annotations
