@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from . import CommandError
+from .finetune import add_finetune_options
 
 MODES = {
     "ours": {},
@@ -89,11 +90,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
     ft.add_argument("--noise-mm", type=float, default=2.0, help="the scans' noise (sigma; 1: a body scanner, "
                                                                 "2-5: depth cameras)")
-    ft.add_argument("--steps", type=int, default=600)
-    ft.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' rate (0: codes only)")
-    ft.add_argument("--dual-manifold", type=float, default=0.3)
-    ft.add_argument("--keep-base-cm", type=float, default=2.0)
-    ft.add_argument("--tangent-mm", type=float, default=5.0, help="as finetune --tangent-mm (0: off)")
+    add_finetune_options(ft)
     ft.add_argument("--mesh-resolution", type=int, default=256,
                     help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "
                          "meshing error to both models)")
@@ -676,9 +673,10 @@ def run_finetune(args: argparse.Namespace) -> int:
     from ..core.fitting.fit import fit
     from ..core.model.bundle import ModelBundle
     from ..core.training.anny import AnnyRig
-    from ..core.training.finetune import FinetuneConfig, finetune
+    from ..core.training.finetune import finetune
     from ..core.training.import_scans import import_scans
     from ..core.training.sdf_samples import sample_surface
+    from .finetune import finetune_config
 
     work = Path(args.work)
     folder = work / "scans" / "person"
@@ -700,9 +698,7 @@ def run_finetune(args: argparse.Namespace) -> int:
     import shutil
 
     shutil.rmtree(str(model) + ".state", ignore_errors=True)  # a measurement starts afresh (the import is reused)
-    res = finetune(args.checkpoint, str(work / "dataset"), model,
-                   FinetuneConfig(steps=args.steps, network_lr=args.network_lr, dual_manifold=args.dual_manifold,
-                                  keep_base_m=args.keep_base_cm / 100, tangent_sdf_m=args.tangent_mm / 1000))
+    res = finetune(args.checkpoint, str(work / "dataset"), model, finetune_config(args))
     t2 = time.perf_counter()
     print(f"imported {args.scans} scans in {t1 - t0:.0f} s, fine-tuned {res['step']} steps in {t2 - t1:.0f} s", flush=True)
     tuned = ModelBundle.load(model)

@@ -12,26 +12,44 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="dataset folder(s), comma-separated (data import-scans / data build)")
     p.add_argument("--out", required=True, help="the fine-tuned model (.safetensors; its run state in OUT.state/)")
     p.add_argument("--checkpoint", help="base model (default: the shipped one)")
-    p.add_argument("--steps", type=int, default=600)
-    p.add_argument("--network-lr", type=float, default=5e-5, help="the part MLPs' learning rate (0: codes only)")
-    p.add_argument("--lr-codes", type=float, default=2e-3)
-    p.add_argument("--dual-manifold", type=float, default=0.3, help="the dual manifold loss weight (raw data: below "
-                                                                       "the blend's 1; see core/training/losses.py)")
-    p.add_argument("--keep-base-cm", type=float, default=2.0, help="off-surface points farther than this from the "
-                                                                     "scans keep the base model's SDF (0: off)")
-    p.add_argument("--tangent-mm", type=float, default=5.0, help="near points within this of the scans take the "
-                                                                  "signed distance to their tangent planes (0: off)")
+    add_finetune_options(p)
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)
 
 
+def add_finetune_options(p: argparse.ArgumentParser) -> None:
+    """The fine-tune's options (``finetune``, ``bench finetune``), their defaults FinetuneConfig's."""
+    from ..core.training.finetune_config import FinetuneConfig as C
+
+    p.add_argument("--steps", type=int, default=C.steps, help="(default: %(default)s)")
+    p.add_argument("--network-lr", type=float, default=C.network_lr,
+                   help="the part MLPs' learning rate (0: codes only; default: %(default)s)")
+    p.add_argument("--lr-codes", type=float, default=C.lr_codes, help="(default: %(default)s)")
+    p.add_argument("--dual-manifold", type=float, default=C.dual_manifold,
+                   help="the dual manifold loss weight (raw data: below the blend's 1; see core/training/losses.py; "
+                        "default: %(default)s)")
+    p.add_argument("--keep-base-cm", type=float, default=round(C.keep_base_m * 100, 6),
+                   help="off-surface points farther than this from the scans keep the base model's SDF (0: off; "
+                        "default: %(default)s)")
+    p.add_argument("--tangent-mm", type=float, default=round(C.tangent_sdf_m * 1000, 6),
+                   help="near points within this of the scans take the signed distance to their tangent planes "
+                        "(0: off; default: %(default)s)")
+
+
+def finetune_config(args: argparse.Namespace, **more):
+    """FinetuneConfig from :func:`add_finetune_options`' options (and ``more`` fields)."""
+    from ..core.training.finetune_config import FinetuneConfig
+
+    return FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes,
+                          dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
+                          tangent_sdf_m=args.tangent_mm / 1000, **more)
+
+
 def run(args: argparse.Namespace) -> int:
-    from ..core.training.finetune import FinetuneConfig, finetune
+    from ..core.training.finetune import finetune
     from .progress import bar
 
-    cfg = FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes, threads=args.threads,
-                         dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
-                         tangent_sdf_m=args.tangent_mm / 1000)
+    cfg = finetune_config(args, threads=args.threads)
     with bar(cfg.steps, "fine-tuning", unit="step") as pbar:
         def progress(step: int, _total: int, terms: str = "") -> None:
             pbar.n = step

@@ -8,9 +8,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from . import CommandError
 
 
@@ -32,6 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_priors(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
     from ..core.model.checkpoint import save_checkpoint
     from ..core.model.poses import sample_procedural
     from ..core.model.priors import (
@@ -115,6 +115,8 @@ def run_priors(args: argparse.Namespace) -> int:
 
 
 def run_ship(args: argparse.Namespace) -> int:
+    import torch
+
     from ..core.model.checkpoint import load_checkpoint, save_checkpoint
     from ..core.model.priors import load_priors
     from ..core.training.anny import AnnyRig

@@ -87,3 +87,24 @@ def test_progress_in_a_log_is_a_line_every_few_seconds(monkeypatch):
     assert lines[-1].startswith("fitting: 1000/1000 step (100 %)") and "stage=pose" in lines[-1]
     monkeypatch.setattr(progress_mod.sys.stderr, "isatty", lambda: False)
     assert isinstance(progress_mod.bar(3, "x"), progress_mod.LineProgress)  # what the commands get in a log
+
+
+def test_finetune_options_default_to_the_config_and_build_the_parser_without_torch():
+    """`finetune` and `bench finetune` take their defaults from FinetuneConfig (one place; the
+    command line's centimetres and millimetres converted), given options reach the config, and
+    building the parser imports no torch (`--help` stays instant)."""
+    code = (
+        "import sys; from latenthuman.cli import build_parser; p = build_parser(); "
+        "assert 'torch' not in sys.modules, 'torch imported'; "
+        "from latenthuman.cli.finetune import finetune_config; "
+        "from latenthuman.core.training.finetune_config import FinetuneConfig; "
+        "a = p.parse_args(['finetune', '--data', 'd', '--out', 'o']); "
+        "b = p.parse_args(['bench', 'finetune']); "
+        "assert finetune_config(a, threads=a.threads) == FinetuneConfig(), finetune_config(a); "
+        "assert finetune_config(b) == FinetuneConfig(), finetune_config(b); "
+        "c = finetune_config(p.parse_args(['finetune', '--data', 'd', '--out', 'o', '--tangent-mm', '8', "
+        "'--keep-base-cm', '3'])); "
+        "assert abs(c.tangent_sdf_m - 0.008) < 1e-12 and abs(c.keep_base_m - 0.03) < 1e-12, c; print('ok')"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
