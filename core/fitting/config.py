@@ -46,8 +46,9 @@ class FitConfig(OptimConfig):
     #: after 8 in 11); pruning 8 to 2 at step 12 saves 78 of the A-pose fit's ~500 steps
     align_prune_steps: int = 12
     align_keep: int = 2
-    #: the alignment's body (fixed shape and pose, moved rigidly) is sampled once on a grid
-    #: (core.fitting.rigid_grid) instead of evaluating the network every step; False: the network
+    #: a whole body's alignment (fixed shape and pose, moved rigidly) samples the body once on a grid
+    #: (core.fitting.rigid_grid) instead of evaluating the network every step; a partial scan (a bust)
+    #: always uses the network (the grid gave the real bust 11.2 mm instead of 5.9); False: the network
     align_grid: bool = True
     #: a partial scan (a bust) also refines the best body facing the other way for this many steps
     #: with pose and shape free, and keeps the better (0: the best aligned body only)

@@ -167,8 +167,11 @@ def fit(
     first = min(cfg.align_prune_steps, cfg.align_steps)
     started = []
     # the candidates move the same body rigidly: its SDF is sampled once (rigid_grid); the pose stages
-    # below evaluate the network itself
-    grid = alignment_grid(bundle, new_body(np.zeros(3), np.zeros(3), apose)) if cfg.align_grid else None
+    # below evaluate the network itself. A partial scan (a bust) keeps the network: measured on the real
+    # bust, the grid's alignment left the body 11.2 mm from it (median; flagged poor) against 5.9 mm
+    # (tests/blender/test_real_bust.py); a head alone puts its candidates' losses a few percent apart
+    grid = alignment_grid(bundle, new_body(np.zeros(3), np.zeros(3), apose)) if cfg.align_grid and not partial \
+        else None
     for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
         starts = [centroid]
         if partial:

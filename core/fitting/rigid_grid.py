@@ -14,7 +14,8 @@ Measured on an A-pose fit (2-core EPYC): the alignment's 122 network steps (8 ca
 best 2 x 13 more) took ~6 s at ~50 ms a step, a quarter of the fit; with the grid a step takes
 ~6 ms (the priors and Adam around it), the grid itself 0.4 s (~22,000 samples at 3 cm), kept on
 the bundle for the next fit of the same body (:func:`alignment_grid`). The grid is within 1.2 mm
-of the network near the surface (median; 5.5 mm at the 95th percentile, the fingers).
+of the network near the surface (median; 5.5 mm at the 95th percentile, the fingers). Whole bodies
+only: a partial scan's alignment (a bust) keeps the network (fit.fit; measured on the real bust).
 """
 
 from __future__ import annotations
