@@ -49,8 +49,8 @@ class Body(torch.nn.Module):
         """``compute()``, kept while none of ``params`` requires a gradient and none has changed (their
         version counters): a stage that holds part of the body fixed (the skeleton while the pose is
         fitted, the pose while the shape is) neither decodes it again every step nor differentiates
-        through it (measured on an A-pose fit: the skeleton and pose decoders, forward and backward,
-        were ~15 % of a step)."""
+        through it (profiled on an A-pose fit's step of ~82 ms: the skeleton decoder, the pose decoder
+        and its rotations ~3.5 ms forward, and their backward)."""
         if any(p.requires_grad for p in params):
             return compute()
         key = tuple((id(p), p._version) for p in params)
