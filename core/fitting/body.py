@@ -141,38 +141,33 @@ def data_loss(bundle: ModelBundle, body: Body, pts: torch.Tensor, nrm: torch.Ten
     moves rigidly, and its SDF comes from the grid (no normal term)."""
     if grid is not None:
         rotation = axis_angle_to_matrix(body.orient)
-        blend = grid(pts, rotation, body.trans)
-        loss = _robust(blend, scale, outside_weight)
-        if free is not None and len(free) and free_weight > 0:
-            loss = loss + free_weight * _free_space(grid(free, rotation, body.trans), scale)
-        return loss, blend.detach()
-    posed = posed_state(bundle, body)
-    need_grad = nrm is not None and normal_weight > 0
-    blend, w, g = body_sdf(bundle, body, posed, pts, need_grad)
-    loss = _robust(blend, scale, outside_weight)
+
+        def sdf_at(x: torch.Tensor) -> torch.Tensor:
+            return grid(x, rotation, body.trans)
+
+        need_grad = False
+        blend = sdf_at(pts)
+    else:
+        posed = posed_state(bundle, body)
+
+        def sdf_at(x: torch.Tensor) -> torch.Tensor:
+            return body_sdf(bundle, body, posed, x)[0]
+
+        need_grad = nrm is not None and normal_weight > 0
+        blend, w, g = body_sdf(bundle, body, posed, pts, need_grad)
+    x2 = (blend / scale) ** 2
+    # inside the body (the body bulges out of the scan): Cauchy; outside (clothing, hair, a loose
+    # dress): Geman-McClure, whose pull vanishes with distance (~ 1/r^3), so a skirt 20 cm away
+    # does not drag the legs out while a tight sleeve still holds the arm
+    loss = torch.where(blend.detach() > 0, outside_weight * x2 / (1 + x2), torch.log1p(x2)).mean()
     if need_grad:
         grad = (w[..., None] * g).sum(1)
         cos = torch.nn.functional.cosine_similarity(grad, nrm, dim=-1)
         near = (blend.detach().abs() < 2 * scale).float()
         loss = loss + normal_weight * ((1 - cos) * near).mean() / scale * 0.01
     if free is not None and len(free) and free_weight > 0:
-        s_free, _, _ = body_sdf(bundle, body, posed, free)
-        loss = loss + free_weight * _free_space(s_free, scale)
+        loss = loss + free_weight * torch.log1p((torch.relu(0.002 - sdf_at(free)) / scale) ** 2).mean()
     return loss, blend.detach()
-
-
-def _robust(sdf: torch.Tensor, scale: float, outside_weight: float) -> torch.Tensor:
-    """The robust manifold term of the scan points' SDF values. Inside the body (the body bulges out
-    of the scan): Cauchy; outside (clothing, hair, a loose dress): Geman-McClure, whose pull vanishes
-    with distance (~ 1/r^3), so a skirt 20 cm away does not drag the legs out while a tight sleeve
-    still holds the arm."""
-    x2 = (sdf / scale) ** 2
-    return torch.where(sdf.detach() > 0, outside_weight * x2 / (1 + x2), torch.log1p(x2)).mean()
-
-
-def _free_space(sdf: torch.Tensor, scale: float) -> torch.Tensor:
-    """Known free space: the body's SDF there must be positive (a hinge through the Cauchy loss)."""
-    return torch.log1p((torch.relu(0.002 - sdf) / scale) ** 2).mean()
 
 
 def prior_loss(body: Body, cfg) -> torch.Tensor:

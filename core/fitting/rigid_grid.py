@@ -56,8 +56,6 @@ class RigidBodyGrid:
             fine[near] = sample(_nodes(lo, hi, counts)[near])
         self.values = fine.reshape(1, 1, *counts.flip(0).tolist())  # (1, 1, z, y, x) for grid_sample
         self.lo, self.hi = lo, hi
-        self.voxel_m = voxel_m
-        self.samples = int((half + 1).prod()) + int(near.sum())
 
     def __call__(self, points: torch.Tensor, rotation: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
         """SDF (N,) at posed ``points`` (N, 3) of the body moved by ``rotation`` (3, 3) and ``trans`` (3,)

@@ -83,6 +83,15 @@ def candidate_parts(
     return nearest_parts(capsule_gaps(points, posed_start, posed_end, radius), k)
 
 
+def _part_frames(bone_transforms: torch.Tensor, joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 24, 4, 4) bone transforms, (B, 24, 3) canonical joints -> every (body, part) group's frame
+    (group = body * 24 + part) as (rotation^T (G, 3, 3), shift (G, 3)): a posed point x (a row) is at
+    x @ rotation^T + shift in its part's canonical frame, centred on the part's bone."""
+    inv = invert_rigid(bone_transforms).reshape(-1, 4, 4)
+    start, end = bone_segments(joints)
+    return inv[:, :3, :3].transpose(1, 2), inv[:, :3, 3] - 0.5 * (start + end).reshape(-1, 3)
+
+
 class PartMLPs(nn.Module):
     """24 weight-normalised MLPs evaluated as one batched module (weights (P, in, out))."""
 
@@ -157,11 +166,9 @@ class PartMLPs(nn.Module):
         ws = self.weights() if ws is None else ws
         block_part = block_group % ws[0].shape[0]
         if not twice and not any(w.requires_grad for w in ws) and not any(b.requires_grad for b in self.b):
-            beta, last = self.beta, len(ws) - 1
-            layers = [(ws[0][:, :coord_dims][block_part] * beta, None)]
-            layers += [(ws[li][block_part], self.b[li][block_part][:, None, :] * beta) for li in range(1, last)]
-            layers.append((ws[last][block_part] / beta, self.b[last][block_part][:, None, :]))
-            return _FrozenBlocks.apply(x, cond[block_group][:, None, :] * beta, layers).reshape(-1)
+            w0, c0, layers = self._folded(ws, cond, coord_dims)
+            layers = [(w0[block_part], None)] + [(w[block_part], b[block_part][:, None, :]) for w, b in layers]
+            return _FrozenBlocks.apply(x, c0[block_group][:, None, :], layers).reshape(-1)
         h = torch.baddbmm(cond[block_group][:, None, :], x, ws[0][:, :coord_dims][block_part])
         for li in range(1, len(ws)):
             h = nn.functional.softplus(h, beta=self.beta)
@@ -176,6 +183,14 @@ class PartMLPs(nn.Module):
         out = self.forward_spans(enc.index_select(0, order), spans, cond, coord_dims, ws)
         return torch.empty_like(out).index_put_((order,), out)
 
+    def _folded(self, ws: list[torch.Tensor], cond: torch.Tensor, coord_dims: int):
+        """Softplus's beta folded into the layers (:meth:`forward_spans`): (first weights x beta (P, E, H),
+        conditioning x beta, [(weights, bias) of every later layer]: hidden biases x beta, the last
+        weights / beta)."""
+        beta, last = self.beta, len(ws) - 1
+        layers = [(ws[li], self.b[li] * beta) for li in range(1, last)] + [(ws[last] / beta, self.b[last])]
+        return ws[0][:, :coord_dims] * beta, cond * beta, layers
+
     def forward_spans(self, x: torch.Tensor, spans: list[tuple[int, int, int]], cond: torch.Tensor, coord_dims: int,
                       ws: list[torch.Tensor]) -> torch.Tensor:
         """Rows sorted by group, ``spans`` (group, first row, end row), without autograd: each group's
@@ -188,10 +203,8 @@ class PartMLPs(nn.Module):
         scaled by beta, the hidden biases by beta, the last weights by 1 / beta, and the activation is
         :func:`softplus1_` (five vectorised passes; torch's softplus kernel, whose log1p is not
         vectorised on this build, took 13.8 ns an element against 9.1 for the unfolded form)."""
-        P, beta = ws[0].shape[0], self.beta
-        last = len(ws) - 1
-        w0, c0 = ws[0][:, :coord_dims] * beta, cond * beta
-        layers = [(ws[li], self.b[li] * beta) for li in range(1, last)] + [(ws[last] / beta, self.b[last])]
+        P = ws[0].shape[0]
+        w0, c0, layers = self._folded(ws, cond, coord_dims)
         out = x.new_empty(len(x))
         for g, a, b in spans:
             p = g % P
@@ -371,14 +384,11 @@ class LatentHumanSDF(nn.Module):
         x = points[:, None, :].expand(n, k, 3).reshape(-1, 3) if all_valid else points[row]
         if need_grad and not x.requires_grad:
             x = x.detach().requires_grad_(True)
-        G = shape_codes.shape[0] * self.cfg.num_parts
-        inv = invert_rigid(bone_transforms).reshape(G, 4, 4)
-        start, end = bone_segments(joints)
-        shift = inv[:, :3, 3] - 0.5 * (start + end).reshape(G, 3)  # the part's frame, centred on its bone
-        dest, block_group, block = grouped_layout(bi * self.cfg.num_parts + pi, G)
+        rot_t, shift = _part_frames(bone_transforms, joints)
+        dest, block_group, block = grouped_layout(bi * self.cfg.num_parts + pi, len(shift))
         nb = len(block_group)
         xb = x.new_zeros(nb * block, 3).index_copy(0, dest, x).view(nb, block, 3)
-        local = torch.baddbmm(shift[block_group][:, None, :], xb, inv[block_group, :3, :3].transpose(1, 2))
+        local = torch.baddbmm(shift[block_group][:, None, :], xb, rot_t[block_group])
         enc = self.encode(local.reshape(-1, 3) / self.cfg.coord_scale_m).view(nb, block, -1)
         cond = self._group_conditioning(shape_codes, pose_feat)
         flat = self.mlps.forward_blocks(enc, block_group, cond, enc.shape[-1],
@@ -412,12 +422,9 @@ class LatentHumanSDF(nn.Module):
         gathered 4 x 4 transform per pair multiplied one by one), all of them encoded at once, and
         each group run through its MLP in turn (:meth:`PartMLPs.forward_spans`)."""
         P, scale = self.cfg.num_parts, self.cfg.coord_scale_m
-        inv = invert_rigid(bone_transforms).reshape(-1, 4, 4)
-        start, end = bone_segments(joints)
-        rot_t = inv[:, :3, :3].transpose(1, 2)
-        shift = inv[:, :3, 3] - 0.5 * (start + end).reshape(-1, 3)  # the part's frame, centred on its bone
+        rot_t, shift = _part_frames(bone_transforms, joints)
         groups = bi * P + pi
-        order, spans = group_spans(groups, len(inv))
+        order, spans = group_spans(groups, len(shift))
         ws = self.mlps.weights()
         cond = self._group_conditioning(shape_codes, pose_feat)
         xs = points.index_select(0, row.index_select(0, order))
