@@ -1,5 +1,6 @@
 # LatentHuman for Blender: every set-up step a fresh clone needs.
-#   make test     create .venv if missing, install everything, run the default tests
+#   make test     create .venv if missing, install everything, run the default tests (<= 10 min on 2 cores)
+#   make test-all the same with the slow tier (full fits, fine-tuning, real data)
 #   make demo     the main job: run the whole product headless (see README)
 PYTHON ?= python3.11
 VENV ?= .venv
@@ -17,10 +18,10 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25
 
 test-all: setup
-	$(PY) -m pytest -q -m ''
+	$(PY) -m pytest -q -m '' --durations=25
 
 # the Blender tests (tests/blender) on every supported Blender: one cached venv per LTS bpy wheel
 # (major.minor:exact), then 5.0 in the main venv

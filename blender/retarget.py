@@ -148,8 +148,9 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     worst = max(errors.values()) if errors else float("nan")
     action["latenthuman_max_direction_error_deg"] = worst
     by_shape = [j for j, h in how.items() if h == "shape"]
+    overridden = [j for j, h in how.items() if h == "shape, overriding the name"]
     summary = {"action": action.name, "frames": len(res.basis), "keyed": len(res.keyed), "kind": kind.label,
-               "by_shape": by_shape,
+               "by_shape": by_shape, "overridden": overridden,
                "worst_deg": worst, "scale": res.scale, "seconds": time.perf_counter() - t0,
                "unmapped": missing_joints({j: b for j, b in tmap.items() if j in smap}),
                "switched": list(action["latenthuman_switched_to_quaternion"])}
@@ -175,6 +176,9 @@ def summary_text(s: dict, source: str, target: str) -> str:
         msg += f"; feet on the floor (median {100 * s['floor_error_m']:.1f} cm off the source's contact)"
     if s["switched"]:
         msg += f"; {len(s['switched'])} axis-angle bones switched to quaternions"
+    if s.get("overridden"):
+        msg += (f"; the skeleton's structure overrode the names for {', '.join(s['overridden'])} (the pelvis is where "
+                "the legs and spine meet, the chest where the arms do)")
     if s.get("by_shape"):
         msg += f"; {len(s['by_shape'])} joints mapped from the rig's shape, not its names (check the Bone Map)"
     if s["unmapped"]:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..blender import extension
-from . import cli_command, handlers, late, panels, preferences, properties, site_packages
+from ..blender import extension, schema
+from . import cli_command, handlers, late, panels, preferences, site_packages
 
 #: the classes registered by register(), in order (unregistered in reverse)
 _registered: list[type] = []
@@ -20,11 +20,11 @@ def register() -> None:
     site_packages.activate()  # packages installed from the preferences, before the operators look for them
     from .. import operators
 
-    classes = (*properties.CLASSES, *preferences.CLASSES, *operators.classes(), *panels.CLASSES)
+    schema.register()  # blender/'s data schema first: the operators and panels read it
+    classes = (*preferences.CLASSES, *operators.classes(), *panels.CLASSES)
     for cls in classes:
         bpy.utils.register_class(cls)
         _registered.append(cls)
-    properties.register_pointers()
     handlers.register()
     cli_command.register()
     extension.set_installed_hook(late.installed_hook(tuple(_registered)))
@@ -35,8 +35,8 @@ def unregister() -> None:
     late.unregister()
     cli_command.unregister()
     handlers.unregister()
-    properties.unregister_pointers()
     for cls in reversed(_registered):
         bpy.utils.unregister_class(cls)
     _registered.clear()
+    schema.unregister()
     site_packages.deactivate()

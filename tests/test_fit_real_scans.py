@@ -69,6 +69,7 @@ def test_a_depth_view_in_camera_coordinates_fits_upright_behind_what_was_seen(sh
     assert quality["outside_silhouette_fraction"] > 0.3, quality
 
 
+@pytest.mark.slow
 def test_a_long_dress_on_a_pedestal_keeps_the_body_inside(shipped, person):
     from latenthuman.core.model.poses import casual_apose
     from latenthuman.core.training.sdf_samples import inside

@@ -73,6 +73,7 @@ def imported(scans, tmp_path_factory):
     return out, r
 
 
+@pytest.mark.slow
 def test_import_scans_fits_each_scan_and_skips_the_broken_one(imported):
     out, r = imported
     m = json.loads((out / "manifest.json").read_text())
@@ -90,6 +91,7 @@ def test_import_scans_fits_each_scan_and_skips_the_broken_one(imported):
     assert r2.returncode == 0 and "fitted at" not in r2.stderr, r2.stderr[-1000:]
 
 
+@pytest.mark.slow
 def test_training_on_raw_data_uses_only_the_losses_it_allows(imported, tiny_dataset, tmp_path):
     from latenthuman.core.model.checkpoint import load_checkpoint
 
@@ -114,6 +116,7 @@ def test_training_on_raw_data_uses_only_the_losses_it_allows(imported, tiny_data
     assert r.returncode == 1 and "cannot be mixed" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1000:]
 
 
+@pytest.mark.slow
 def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tmp_path):
     from latenthuman.core.model.bundle import ModelBundle
 

@@ -9,11 +9,11 @@ from latenthuman.core.fitting.scan_prep import (
     PreparedScan,
     detect_scale,
     free_space_points,
-    remove_supports,
-    sensor_viewpoint,
     surface_samples,
     view_silhouette,
 )
+from latenthuman.core.fitting.sensor import sensor_viewpoint
+from latenthuman.core.fitting.supports import remove_supports
 from latenthuman.core.io.scans import read_scan, write_pcd
 
 

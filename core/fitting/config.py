@@ -33,6 +33,9 @@ class OptimConfig:
 @dataclass
 class FitConfig(OptimConfig):
     max_points: int = 20_000  #: clouds are subsampled to this many points (bounded memory)
+    #: a point cloud is thinned on a voxel grid to about this many points before anything else looks at it
+    #: (floors, props, silhouette, quality): time and memory then depend on it, not on the sensor's density
+    prep_points: int = 150_000
     units: str = "auto"  #: "auto" (from the extent), "m", "cm" or "mm"
     #: a statue's size relative to a person (1.6: its head is 1.6 times a person's): the scan is fitted at
     #: 1 / statue_scale of the size its units give, and the body comes back at the statue's size
@@ -113,6 +116,9 @@ class FitConfig(OptimConfig):
     silhouette: bool = True
     silhouette_margin_m: float = 0.03
     poor_fit_m: float = 0.01  #: a median scan-to-body distance above this flags the fit as poor
+    #: the other direction: a median body-to-scan distance (where the scan covers the body) above this flags it
+    #: too - a body far from a scan that lies on it (a wrong scale, a body beside a depth view) is no fit
+    poor_body_to_scan_m: float = 0.03
     #: a depth view whose observed points the body hides (more than 1 cm in front of them) beyond this fraction is poor
     poor_occluded_fraction: float = 0.05
     #: a closed scan with more than this fraction of the body surface outside it (by 1 cm) is poor

@@ -261,7 +261,7 @@ def fit(
         report["plausible"] = bool(report["bone_asymmetry"] <= 0.10 and shift <= cfg.person_shift_bound)
     if extract_mesh:
         from ..model.extract import ExtractConfig, extract
-        from .quality import body_up, fit_quality
+        from .quality import body_up, fit_quality, poor_fit_reasons
 
         mesh = extract(bundle.sdf, result.shape_code, result.joints, result.theta, result.root,
                        cfg=ExtractConfig(resolution=cfg.mesh_resolution, largest_component=False,
@@ -270,24 +270,10 @@ def fit(
         quality, result.residuals_m = fit_quality(bundle, result, prep, vertices)
         report.update(quality)
         report["up_axis"] = body_up(result.theta).round(3).tolist()
-        reasons = []
         # a closed scan of loose clothes stands off the body by construction (the scan's median is the
-        # coat's distance from the legs): there the tightest quarter of the scan (head, hands, arms)
-        # and the body's staying inside the clothes judge the fit
-        report["clothed"] = clothed = info["closed_scan"] and info.get("clothed_fraction", 0.0) > cfg.clothed_fraction
-        if clothed and report["d_s2m_p25_m"] > cfg.poor_fit_m:
-            reasons.append(f"the closest quarter of the clothed scan is {report['d_s2m_p25_m'] * 1000:.0f} mm from the body")
-        elif not clothed and report["d_s2m_median_m"] > cfg.poor_fit_m:
-            reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
-        if report.get("occluded_fraction", 0.0) > cfg.poor_occluded_fraction:
-            reasons.append(f"the body hides {100 * report['occluded_fraction']:.0f} % of what the camera saw")
-        if report.get("outside_silhouette_fraction", 0.0) > cfg.poor_silhouette_fraction:
-            reasons.append(f"{100 * report['outside_silhouette_fraction']:.0f} % of the body the camera would see "
-                           "is where it saw no person")
-        if report.get("outside_fraction", 0.0) > cfg.poor_outside_fraction:
-            reasons.append(f"{100 * report['outside_fraction']:.0f} % of the body is outside the scan")
-        if not report["plausible"]:
-            reasons.append("the body is not a plausible person (shape outside the learnt space or asymmetric bones)")
+        # coat's distance from the legs): there the tightest quarter of the scan judges the fit
+        report["clothed"] = info["closed_scan"] and info.get("clothed_fraction", 0.0) > cfg.clothed_fraction
+        reasons = poor_fit_reasons(report, cfg)
         report["poor_fit"] = bool(reasons)
         report["poor_fit_reasons"] = reasons
     report["seconds"] = time.perf_counter() - t0

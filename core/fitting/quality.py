@@ -134,3 +134,34 @@ def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20
     if out.get("covered_body_fraction") is None:
         out.pop("covered_body_fraction")
     return out, residuals
+
+
+def poor_fit_reasons(report: dict, cfg) -> list[str]:
+    """Why a fit is poor, in words (empty: a good fit), from its report (:func:`fit_quality`'s figures,
+    ``plausible``, ``clothed``) and the FitConfig's bars. Both directions judge: a body is never called
+    good when the scan is far from it *or* it is far from the scan where the scan covers it (a wrong
+    scale, a body beside a depth view: scan to body 1.5 mm, body to scan 245 mm)."""
+    reasons = []
+    clothed = report.get("clothed", False)
+    # a closed scan of loose clothes stands off the body by construction (the scan's median is the coat's
+    # distance from the legs): there the tightest quarter of the scan (head, hands, arms) and the body's
+    # staying inside the clothes judge the fit, and the body-to-scan bar is twice as far
+    if clothed and report["d_s2m_p25_m"] > cfg.poor_fit_m:
+        reasons.append(f"the closest quarter of the clothed scan is {report['d_s2m_p25_m'] * 1000:.0f} mm from the body")
+    elif not clothed and report["d_s2m_median_m"] > cfg.poor_fit_m:
+        reasons.append(f"the scan is {report['d_s2m_median_m'] * 1000:.0f} mm from the body (median)")
+    m2s = report.get("d_m2s_median_m")
+    if m2s is None:
+        reasons.append("no part of the body lies where the scan is")
+    elif m2s > cfg.poor_body_to_scan_m * (2.0 if clothed else 1.0):
+        reasons.append(f"the body is {m2s * 1000:.0f} mm from the scan where the scan covers it (median)")
+    if report.get("occluded_fraction", 0.0) > cfg.poor_occluded_fraction:
+        reasons.append(f"the body hides {100 * report['occluded_fraction']:.0f} % of what the camera saw")
+    if report.get("outside_silhouette_fraction", 0.0) > cfg.poor_silhouette_fraction:
+        reasons.append(f"{100 * report['outside_silhouette_fraction']:.0f} % of the body the camera would see "
+                       "is where it saw no person")
+    if report.get("outside_fraction", 0.0) > cfg.poor_outside_fraction:
+        reasons.append(f"{100 * report['outside_fraction']:.0f} % of the body is outside the scan")
+    if not report["plausible"]:
+        reasons.append("the body is not a plausible person (shape outside the learnt space or asymmetric bones)")
+    return reasons

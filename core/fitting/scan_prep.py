@@ -14,7 +14,7 @@ deterministic, does the steps before the optimisation:
   down, z forward, as PCD files and depth sensors write them) lie in front of the origin; the
   camera (a PCD ``VIEWPOINT`` or the origin) gives free space along every ray and the camera's up
   (-y) as the default up.
-* **Props and floors** (:func:`remove_supports`): large planar patches (a floor, the faces of a
+* **Props and floors** (:mod:`.supports`): large planar patches (a floor, the faces of a
   pedestal, a box chair or a stool) are found by RANSAC and removed, then every point cluster
   detached from the largest one. A body has no flat patch of that size.
 * **Free space** (:func:`free_space_points`): points known to be outside the person - along the
@@ -35,6 +35,17 @@ import numpy as np
 
 from ..errors import UserInputError
 from .config import FitConfig
+from .sensor import (
+    camera_axes,
+    depth_noise_m,
+    drop_veil_points,
+    drop_zero_returns,
+    sensor_units,
+    sensor_viewpoint,
+    thin_cloud,
+    up_from_planes,
+)
+from .supports import remove_supports
 
 #: factor to metres -> name, in the order a tie is broken
 SCALE_FACTORS: tuple[tuple[float, str], ...] = ((1.0, "m"), (0.01, "cm"), (0.001, "mm"), (100.0, "x100 (FBX 0.01)"))
@@ -205,218 +216,23 @@ def detect_scale(points: np.ndarray, units: str = "auto") -> tuple[float, str]:
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0):
     """Area-uniform (points, normals) of a mesh scan and whether it is closed (watertight)."""
-    import trimesh
-
-    from ..training.sdf_samples import sample_surface
+    from ..training.sdf_samples import closed_and_consistent, face_areas, sample_surface, signed_volume
 
     faces = np.asarray(faces, dtype=np.int64)
     verts = np.asarray(vertices, dtype=np.float64)
-    tri = verts[faces]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(verts, faces)
     ok = np.isfinite(area) & (area > 0)
     if not ok.any():
         raise UserInputError("the mesh has no faces with an area")
     # closed or not is a property of every face: a marching-cubes scan has a few zero-area faces, and
     # leaving them out of the test opens holes in a watertight mesh (a closed skirt-and-floor scan
     # then lost its free space and a leg wandered out of the skirt)
-    mesh = trimesh.Trimesh(verts, faces, process=False)
-    closed = bool(mesh.is_watertight) and bool(mesh.is_winding_consistent)
+    closed = closed_and_consistent(faces, len(verts))
+    inward = closed and signed_volume(verts, faces) < 0
     faces = faces[ok]
-    s = sample_surface(verts, faces, np.zeros((len(verts), 1)), count, np.random.default_rng(seed))
-    normals = s["normals"]
-    if closed and mesh.volume < 0:  # inward-facing winding: flip the sample normals
-        normals = -normals
+    s = sample_surface(verts, faces, np.zeros((len(verts), 1), dtype=np.float32), count, np.random.default_rng(seed))
+    normals = -s["normals"] if inward else s["normals"]  # inward-facing winding: flip the sample normals
     return s["points"], normals, closed
-
-
-def sensor_viewpoint(points: np.ndarray, viewpoint: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """(camera centre, up) of a depth-sensor cloud, or (None, None) for any other cloud.
-
-    A PCD ``VIEWPOINT`` is the camera. Without it a cloud is taken as sensor data when it lies in
-    front of the origin along +z, within a camera's field of view (every point z > 0 and within
-    60 degrees of the axis): the origin is the camera and -y its up (OpenCV/PCL camera axes)."""
-    default = viewpoint is not None and np.allclose(np.asarray(viewpoint, dtype=np.float64)[:7], [0, 0, 0, 1, 0, 0, 0])
-    if viewpoint is not None and not default:  # PCL writes the identity for every cloud: that one proves nothing
-        vp = np.asarray(viewpoint, dtype=np.float64)
-        # PCD's VIEWPOINT is a pose: translation (3) and a quaternion (w, x, y, z); the camera's up is -y in its frame
-        return vp[:3], -_camera_axes(vp)[1]  # the camera's -y (its axes' rows: right, down, forward)
-    z = points[:, 2]
-    if len(points) == 0 or not (z > 0.05 * np.abs(points).max()).all():
-        return None, None
-    off_axis = np.linalg.norm(points[:, :2], axis=1) / z
-    if np.quantile(off_axis, 0.99) > np.tan(np.radians(60)):
-        return None, None
-    return np.zeros(3), np.array([0.0, -1.0, 0.0])
-
-
-def _plane_from(p: np.ndarray) -> tuple[np.ndarray, float] | None:
-    n = np.cross(p[1] - p[0], p[2] - p[0])
-    norm = np.linalg.norm(n)
-    if norm < 1e-9:
-        return None
-    n = n / norm
-    return n, float(n @ p[0])
-
-
-def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float = 0.008, min_extent_m: float = 0.3,
-                min_fraction: float = 0.02, max_planes: int = 8, iterations: int = 300) -> list[dict]:
-    """Large planar patches of a cloud (RANSAC, one plane at a time, inliers removed): each
-    {normal, offset, inliers (indices), extent (m, m)}. A patch counts only if its inliers span
-    ``min_extent_m`` in both directions of the plane after dropping stray inliers (the largest
-    connected piece) and fill at least half of that extent: a floor, a table top, the faces of a
-    box; never a body part, nor a plane slicing a body along thin curves."""
-    from scipy.spatial import cKDTree
-
-    rng = np.random.default_rng(seed)
-    remaining = np.arange(len(points))
-    planes: list[dict] = []
-    for _ in range(max_planes):
-        if len(remaining) < 100:
-            break
-        pts = points[remaining]
-        best, best_count = None, 0
-        # local triples (a seed and two of its 40 nearest neighbours) find a face of a box that
-        # holds a few percent of the points, where uniform triples almost never do
-        seeds = rng.integers(0, len(pts), size=iterations)
-        nbrs = cKDTree(pts).query(pts[seeds], k=min(40, len(pts)))[1]
-        picks = np.stack([seeds, *(nbrs[np.arange(iterations), rng.integers(1, nbrs.shape[1], iterations)]
-                                   for _ in range(2))], axis=1)
-        for tri in picks:
-            plane = _plane_from(pts[tri])
-            if plane is None:
-                continue
-            count = int((np.abs(pts @ plane[0] - plane[1]) < threshold_m).sum())
-            if count > best_count:
-                best, best_count = plane, count
-        if best is None or best_count < max(min_fraction * len(points), 50):
-            break
-        n, d = best
-        inl = np.flatnonzero(np.abs(pts @ n - d) < threshold_m)
-        # refine by least squares on the inliers, then keep the largest connected piece of the patch
-        c = pts[inl].mean(0)
-        n = np.linalg.svd(pts[inl] - c, full_matrices=False)[2][2]
-        d = float(n @ c)
-        inl = np.flatnonzero(np.abs(pts @ n - d) < threshold_m)
-        spacing = float(np.median(cKDTree(pts[inl]).query(pts[inl], k=2)[0][:, 1])) if len(inl) > 2 else threshold_m
-        inl = inl[_largest_cluster(pts[inl], max(4 * spacing, 0.02))]
-        u = np.linalg.svd(pts[inl] - pts[inl].mean(0), full_matrices=False)[2]
-        proj = (pts[inl] - pts[inl].mean(0)) @ u[:2].T
-        extent = np.percentile(proj, 98, axis=0) - np.percentile(proj, 2, axis=0)
-        # a prop's face fills its extent; a plane that slices a body meets it along thin curves
-        cell = max(0.03, 3 * spacing)
-        occupied = len(np.unique(np.floor((proj - proj.min(0)) / cell).astype(np.int64), axis=0))
-        fill = occupied / max(1.0, float(np.prod(np.ceil(extent / cell))))
-        if extent.min() < min_extent_m or fill < 0.5:
-            # the best plane is not a prop: the remaining points have no large flat patch
-            break
-        planes.append({"normal": n, "offset": d, "inliers": remaining[inl], "extent": extent.tolist(), "fill": fill})
-        remaining = np.delete(remaining, inl)
-    return planes
-
-
-def _largest_cluster(points: np.ndarray, radius: float) -> np.ndarray:
-    """Indices of the largest connected cluster (points within ``radius`` are connected)."""
-    labels = cluster_labels(points, radius)
-    return np.flatnonzero(labels == np.bincount(labels).argmax())
-
-
-def cluster_labels(points: np.ndarray, radius: float) -> np.ndarray:
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
-    n = len(points)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(graph, directed=False)[1]
-
-
-def _hem(points: np.ndarray, normals: np.ndarray, plane: dict, others: np.ndarray, rest: np.ndarray) -> bool:
-    """Whether a plane is the underside of the person's clothes rather than a prop: its outward side
-    (the scan's normals there) faces away from the rest of the scan, and scan points hang just
-    beyond it within its patch - the bottom of a coat, skirt or dress with the legs below it. A
-    prop's underside (a floor slab's or pedestal's bottom) has nothing below it; a support's top
-    faces the person. Removing a hem as a support cut the legs below it off as a stray cluster.
-    ``others``: the points on no plane; ``rest``: their median."""
-    from scipy.spatial import cKDTree
-
-    inl = points[plane["inliers"]]
-    n = plane["normal"] * np.sign(float(np.mean(normals[plane["inliers"]] @ plane["normal"])) or 1.0)
-    centre = inl.mean(0)
-    to_rest = rest - centre
-    # a hem has the rest of the scan straight behind it (within ~35 degrees); a floor, a pedestal's
-    # top or a seat faces the person, and a prop's side face (a chair's front, legs before it) has it aside
-    if float(to_rest @ -n) < 0.8 * float(np.linalg.norm(to_rest)):
-        return False
-    h = (others - centre) @ n
-    near = (h > 0.015) & (h < 0.06)
-    if not near.any():
-        return False
-    foot = others[near] - h[near, None] * n  # projected onto the plane
-    under = cKDTree(inl).query(foot, distance_upper_bound=0.03)[0] < 0.03
-    return int(under.sum()) >= max(30, int(0.01 * len(inl)))
-
-
-def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.1,
-                    normals: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
-    """Boolean mask of the person's points: large planes removed (floor, pedestal, chair, stool
-    faces) with a margin, then every cluster smaller than ``keep_fraction`` of the largest and
-    more than 10 cm from it (a prop's leftovers, a stray object). With oriented ``normals`` (a mesh
-    scan), the flat bottom of a garment with legs below it is no support (:func:`_hem`): it joins the
-    legs to the person while the clusters are found, then its own points go. Returns (mask, report)."""
-    planes = find_planes(points, seed=seed)
-    hem_planes = []
-    if normals is not None and planes:
-        in_planes = np.zeros(len(points), dtype=bool)
-        for pl in planes:
-            in_planes[pl["inliers"]] = True
-        others = points[~in_planes]
-        if len(others) >= 100:
-            rest = np.median(others, axis=0)
-            hem = [_hem(points, normals, pl, others, rest) for pl in planes]
-            hem_planes = [pl for pl, h in zip(planes, hem, strict=True) if h]
-            planes = [pl for pl, h in zip(planes, hem, strict=True) if not h]
-    keep = np.ones(len(points), dtype=bool)
-    for pl in planes:
-        # the plane itself, a finger's width thick: what touches it (soles, a seat) loses a few mm
-        keep &= ~((np.abs(points @ pl["normal"] - pl["offset"]) < 0.012) & _near(points, points[pl["inliers"]], 0.02))
-    # a hem's own points are the garment's closing surface, not the body: they go too, but only
-    # after the clusters are found, through them the legs below stay joined to the person
-    hem_points = np.zeros(len(points), dtype=bool)
-    for pl in hem_planes:
-        hem_points[pl["inliers"]] = keep[pl["inliers"]]
-    clusters = 0
-    if keep.sum() >= 100:
-        idx = np.flatnonzero(keep)
-        from scipy.spatial import cKDTree
-
-        spacing = float(np.median(cKDTree(points[idx]).query(points[idx], k=2)[0][:, 1]))
-        labels = cluster_labels(points[idx], max(5 * spacing, 0.03))
-        sizes = np.bincount(labels)
-        big = sizes >= keep_fraction * sizes.max()
-        # a small cluster near the person is the person (a hand seen apart from the body in a depth
-        # view, a foot on the other side of a removed seat); only far ones are props or strays
-        from scipy.spatial import cKDTree
-
-        main = cKDTree(points[idx[labels == sizes.argmax()]])
-        for c in np.flatnonzero(~big):
-            if main.query(points[idx[labels == c]])[0].min() < 0.1:
-                big[c] = True
-        clusters = int((~big).sum())
-        keep[idx[~big[labels]]] = False
-    keep &= ~hem_points
-    report = {"planes": [{"normal": pl["normal"].round(3).tolist(), "offset": round(float(pl["offset"]), 4),
-                          "points": int(len(pl["inliers"])),
-                          "extent_m": [round(e, 2) for e in pl["extent"]], "fill": round(pl["fill"], 2)}
-                         for pl in planes],
-              "removed_points": int((~keep).sum()), "removed_clusters": clusters, "garment_hems": len(hem_planes)}
-    return keep, report
-
-
-def _near(points: np.ndarray, patch: np.ndarray, radius: float) -> np.ndarray:
-    from scipy.spatial import cKDTree
-
-    return cKDTree(patch).query(points, distance_upper_bound=radius)[0] < radius
 
 
 def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, margin_m: float = 0.01) -> np.ndarray:
@@ -481,25 +297,36 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         if normals.shape != pts.shape:
             raise UserInputError("normals must have the shape of the points")
         finite &= np.isfinite(normals).all(1)
+    mesh_scan = faces is not None and len(faces) > 0
+    if not mesh_scan:
+        finite &= drop_zero_returns(np.nan_to_num(pts))  # a depth driver's pixels with no return
     dropped = int((~finite).sum())
     if finite.sum() < 100:
         raise UserInputError(f"the cloud has {int(finite.sum())} valid points; at least 100 are needed")
     if not (math.isfinite(cfg.statue_scale) and 0.1 <= cfg.statue_scale <= 10.0):
         raise UserInputError(f"the statue scale must be between 0.1 and 10 (1: life size), got {cfg.statue_scale}")
-    # a statue's units are found at life size (a 2.8 m statue 1.6 times life is a 1.75 m person)
-    scale, units = detect_scale(pts[finite] / cfg.statue_scale, cfg.units)
+    # a depth sensor's frame (the room around the person) has its units from its depth, any other
+    # scan from a person's size; a statue's units are found at life size (a 2.8 m statue 1.6 times
+    # life is a 1.75 m person)
+    sensor_cam = None
+    if not mesh_scan and cfg.viewpoint == "auto":
+        sensor_cam = sensor_viewpoint(pts[finite], viewpoint)[0]
+    if sensor_cam is not None and cfg.units == "auto" and cfg.statue_scale == 1.0:
+        scale, units = sensor_units(pts[finite], sensor_cam)
+    else:
+        scale, units = detect_scale(pts[finite] / cfg.statue_scale, cfg.units)
     if cfg.statue_scale != 1.0:
         scale /= cfg.statue_scale
         units = f"{units}, statue x{cfg.statue_scale:g}"
     vertices = np.where(finite[:, None], pts, np.nan) * scale  # every input row, for the per-vertex residuals
     extent = np.sort(robust_extent(vertices[finite]))
-    if extent[-1] < 0.15 or extent[-1] > 3.0:
+    if extent[-1] < 0.15 or (extent[-1] > 3.0 and sensor_cam is None):
         raise UserInputError(f"the cloud is {extent[-1]:.2f} m across in {units}; a body is 0.3-2.5 m. "
                              "Set the units (or a factor to metres) explicitly")
     if extent[0] < 0.01 * extent[-1]:
         raise UserInputError("the cloud is flat or degenerate (all points on a line or plane)")
-    closed_mesh = None
-    if faces is not None and len(faces):
+    closed_mesh, voxel = None, None
+    if mesh_scan:
         faces = np.asarray(faces, dtype=np.int64)
         if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(pts):
             raise UserInputError("faces must be (F, 3) indices of the points")
@@ -508,13 +335,15 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
                                                  cfg.seed)
         closed_mesh = (np.nan_to_num(vertices), faces[good]) if closed and good.all() else None
     else:
-        cloud, cloud_n = vertices[finite], None if normals is None else normals[finite]
+        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud)
+        cloud, cloud_n, voxel = thin_cloud(vertices[finite], None if normals is None else normals[finite],
+                                           cfg.prep_points, cfg.seed)
     vp_given = None
     if viewpoint is not None:
         vp_given = np.asarray(viewpoint, dtype=np.float64).copy()
         vp_given[:3] *= scale
     cam, up_hint = (None, None) if cfg.viewpoint == "none" else sensor_viewpoint(cloud, vp_given)
-    view_axes = None if cam is None else _camera_axes(vp_given)  # None: a bare x,y,z below has no orientation
+    view_axes = None if cam is None else camera_axes(vp_given)  # None: a bare x,y,z below has no orientation
     if cfg.viewpoint not in ("auto", "none"):
         try:
             cam = np.array([float(v) for v in cfg.viewpoint.split(",")]) * scale
@@ -524,12 +353,22 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         view_axes = None
     removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
-        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n)
+        noise = depth_noise_m(cloud, cam) if cam is not None and not mesh_scan else 0.0
+        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise)
         if keep.sum() < 100:
             raise UserInputError("after removing the floor and props fewer than 100 points are left; "
                                  "turn off prop removal if the scan is only the person")
         cloud = cloud[keep]
         cloud_n = None if cloud_n is None else cloud_n[keep]
+    up_from = None
+    if cam is not None and up_hint is not None:
+        up_hint, up_from = up_from_planes(removal["planes"], up_hint)
+    seen = cloud  # what the camera saw of the person, flying pixels and grazing flanks included: its silhouette
+    veil = 0
+    if cam is not None and not mesh_scan:
+        keep = drop_veil_points(cloud, cam)
+        veil = int((~keep).sum())
+        cloud, cloud_n = cloud[keep], None if cloud_n is None else cloud_n[keep]
     rng = np.random.default_rng(cfg.seed)
     if len(cloud) > cfg.max_points:
         sel = rng.choice(len(cloud), cfg.max_points, replace=False)
@@ -539,26 +378,18 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     if nrm_s is not None:
         nrm_s = nrm_s / np.linalg.norm(nrm_s, axis=1, keepdims=True).clip(1e-12)
     info = {"input_points": int(len(finite)), "dropped_nonfinite": dropped, "units": units, "scale_to_m": scale,
-            "used_points": len(pts_s), "mesh_scan": faces is not None and len(faces) > 0,
+            "used_points": len(pts_s), "mesh_scan": mesh_scan,
+            "units_from": "sensor depth" if sensor_cam is not None and cfg.units == "auto" and cfg.statue_scale == 1.0
+            else ("given" if cfg.units != "auto" else "body size"),
+            "thinned_voxel_m": None if voxel is None else round(voxel, 4), "flying_pixels": veil, "up_from": up_from,
             "closed_scan": closed_mesh is not None, "depth_view": cam is not None, "supports": removal}
     silhouette = None
     if cam is not None and cfg.silhouette:
-        silhouette = view_silhouette(cloud, cam, view_axes, cfg.silhouette_margin_m, seed=cfg.seed)
+        silhouette = view_silhouette(seen, cam, view_axes, cfg.silhouette_margin_m, seed=cfg.seed)
         info["view_empty_fraction"] = silhouette.empty_fraction()
     return PreparedScan(points=pts_s, all_points=cloud, normals=nrm_s, scale_to_m=scale, units=units, viewpoint=cam,
                         up_hint=up_hint, closed_mesh=closed_mesh,
                         info={**info, "_vertices": vertices, "planes": removal["planes"]}, silhouette=silhouette)
-
-
-def _camera_axes(viewpoint: np.ndarray | None) -> np.ndarray:
-    """The camera's axes (rows right, down, forward) of a sensor-space cloud (the identity: its
-    frame is the camera's) or of a PCD VIEWPOINT's quaternion (w, x, y, z)."""
-    if viewpoint is None or len(viewpoint) < 7 or not np.abs(viewpoint[3:7]).sum() > 0:
-        return np.eye(3)
-    from scipy.spatial.transform import Rotation
-
-    w, x, y, z = viewpoint[3:7]
-    return Rotation.from_quat([x, y, z, w]).as_matrix().T
 
 
 def up_candidates(points: np.ndarray, up_axis: str, up_hint: np.ndarray | None = None) -> list[np.ndarray]:

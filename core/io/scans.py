@@ -43,8 +43,9 @@ def read_scan(path: str | Path) -> Scan:
             if isinstance(geom, trimesh.Scene):
                 geom = geom.to_geometry() if hasattr(geom, "to_geometry") else geom.dump(concatenate=True)
             if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
-                return Scan(np.asarray(geom.vertices, dtype=np.float64), np.asarray(geom.vertex_normals),
-                            np.asarray(geom.faces, dtype=np.int64))
+                # no vertex normals: a mesh scan is sampled by area with its faces' normals (computing
+                # them for a 3.4 M-vertex mesh doubled the read's memory)
+                return Scan(np.asarray(geom.vertices, dtype=np.float64), None, np.asarray(geom.faces, dtype=np.int64))
         except Exception as exc:
             raise UserInputError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from exc
     points, normals = read_cloud(path)
@@ -133,19 +134,41 @@ def _read_pcd(path: Path, with_viewpoint: bool = False):
 
 
 def write_pcd(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None,
-              viewpoint: tuple[float, ...] | None = None) -> None:
-    """ASCII PCD (for tests and the demo); ``viewpoint``: tx ty tz qw qx qy qz."""
+              viewpoint: tuple[float, ...] | None = None, rgb: np.ndarray | None = None,
+              width: int | None = None, height: int = 1, binary: bool = False) -> None:
+    """A PCD file as PCL writes it (for tests, benchmarks and the demo): ``viewpoint`` tx ty tz qw
+    qx qy qz; ``rgb`` (N,) packed 0x00RRGGBB, stored as PCL's float field; ``width`` x ``height``
+    for an organised cloud (NaN rows where a sensor had no return); ASCII or binary."""
     points = np.asarray(points, dtype=np.float64)
-    fields = "x y z" + (" normal_x normal_y normal_z" if normals is not None else "")
-    k = 3 if normals is None else 6
-    data = points if normals is None else np.concatenate([points, normals], axis=1)
-    head = (f"VERSION .7\nFIELDS {fields}\nSIZE {' '.join(['4'] * k)}\nTYPE {' '.join(['F'] * k)}\n"
-            f"COUNT {' '.join(['1'] * k)}\nWIDTH {len(points)}\nHEIGHT 1\n"
-            + (f"VIEWPOINT {' '.join(f'{x:g}' for x in viewpoint)}\n" if viewpoint is not None else "")
-            + f"POINTS {len(points)}\nDATA ascii\n")
-    with open(path, "w") as fh:
-        fh.write(head)
-        np.savetxt(fh, data, fmt="%.6f")
+    cols = [points.astype(np.float32)]
+    fields = ["x", "y", "z"]
+    if normals is not None:
+        cols.append(np.asarray(normals, dtype=np.float32))
+        fields += ["normal_x", "normal_y", "normal_z"]
+    if rgb is not None:
+        cols.append(np.asarray(rgb, dtype=np.uint32).view(np.float32)[:, None])
+        fields.append("rgb")
+    data = np.concatenate(cols, axis=1)
+    k = len(fields)
+    width = len(points) if width is None else int(width)
+    if width * height != len(points):
+        raise ValueError(f"width x height ({width} x {height}) is not the number of points ({len(points)})")
+    head = (f"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {' '.join(fields)}\n"
+            f"SIZE {' '.join(['4'] * k)}\nTYPE {' '.join(['F'] * k)}\nCOUNT {' '.join(['1'] * k)}\n"
+            f"WIDTH {width}\nHEIGHT {height}\n"
+            + f"VIEWPOINT {' '.join(f'{x:g}' for x in (viewpoint if viewpoint is not None else (0, 0, 0, 1, 0, 0, 0)))}\n"
+            + f"POINTS {len(points)}\nDATA {'binary' if binary else 'ascii'}\n")
+    with open(path, "wb") as fh:
+        fh.write(head.encode("ascii"))
+        if binary:
+            fh.write(np.ascontiguousarray(data, dtype="<f4").tobytes())
+        else:
+            text = [data[:, :k - 1] if rgb is not None else data]
+            body = np.char.mod("%.6g", text[0].astype(np.float64))
+            rows = [" ".join(r) for r in body]
+            if rgb is not None:  # PCL prints the packed colour as the float whose bits it is
+                rows = [f"{r} {c:.9g}" for r, c in zip(rows, data[:, -1].astype(np.float64), strict=True)]
+            fh.write(("\n".join(rows) + "\n").encode("ascii"))
 
 
 def read_cloud_folder(folder: str | Path) -> list[np.ndarray | None]:

@@ -11,7 +11,6 @@ root = J_0 + L_0 loc. Everything here is numpy so the operators only copy number
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .skeleton import BONE_TAIL_CHILD, NUM_JOINTS, PARENTS
 
@@ -36,11 +35,15 @@ def bone_tails(joints: np.ndarray, leaf_fraction: float = 0.5) -> np.ndarray:
 def theta_from_local(rest: np.ndarray, local: np.ndarray) -> np.ndarray:
     """rest (24, 3, 3) bone rest rotations, local (..., 24, 3, 3) pose-bone rotations -> theta (..., 24, 3)."""
     m = rest @ local @ np.swapaxes(rest, -1, -2)
+    from scipy.spatial.transform import Rotation  # here, not at load: the add-on enables without scipy
+
     return Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec().reshape(*m.shape[:-2], 3)
 
 
 def local_from_theta(rest: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """theta (..., 24, 3) -> pose-bone local rotation matrices (..., 24, 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
     r = Rotation.from_rotvec(theta.reshape(-1, 3)).as_matrix().reshape(*theta.shape[:-1], 3, 3)
     return np.swapaxes(rest, -1, -2) @ r @ rest
 

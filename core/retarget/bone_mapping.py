@@ -168,13 +168,61 @@ def auto_map_detail(bone_names: Sequence[str], parents: Sequence[int], heads: np
             if k is not None:
                 found[joint] = spine[k]
     how = {j: "name" for j in found}
-    if heads is not None and any(j not in found for j in JOINT_NAMES if not j.endswith(("_hand", "_foot"))):
+    if heads is not None:
         helpers = [i for i, (base, _) in enumerate(info) if re.search("twist|roll|bend", base)]
-        for joint, i in structural_map(parents, heads, skip=helpers, tails=tails).items():
+        shape = structural_map(parents, heads, skip=helpers, tails=tails)
+        by_name = dict(found)
+        _confirm_by_structure(found, shape, parents)
+        how = {j: "name" if by_name.get(j) == i else ("shape" if j not in by_name else "shape, overriding the name")
+               for j, i in found.items()}
+        for joint, i in shape.items():
             if joint not in found and i not in found.values():
                 found[joint] = i
                 how[joint] = "shape"
     return {j: bone_names[found[j]] for j in JOINT_NAMES if j in found}, {j: how.get(j, "name") for j in found}
+
+
+_TRUNK = ("pelvis", "spine1", "spine2", "spine3", "neck", "head")
+
+
+def _confirm_by_structure(found: dict[str, int], shape: dict[str, int], parents: Sequence[int]) -> None:
+    """Names are hints that the skeleton must agree with (changes ``found`` in place; returns the
+    joints it overrode). The pelvis is the bone where both leg chains and the spine meet, whatever
+    the names say: a rig whose chest is called ``torso_joint_3`` above a root ``Skeleton_torso_joint_1``
+    that carries the legs had its chest taken for the pelvis, the legs hanging from a bone that no
+    longer moved with the hips, and its skin torn. When the structure's pelvis differs, its whole trunk
+    (pelvis, spine, neck, head) replaces the names'; then every named leg joint must hang below the
+    pelvis and every named arm joint below the chest (the bone both arms hang from), or the
+    structure's bone replaces it."""
+    overridden: list[str] = []
+    if "pelvis" not in shape:
+        return overridden
+
+    def put(joint: str, bone: int | None) -> None:
+        if found.get(joint) == bone:
+            return
+        if joint in found:
+            overridden.append(joint)
+        if bone is None:
+            found.pop(joint, None)
+        else:
+            for other in [j for j, b in found.items() if b == bone and j != joint]:
+                found.pop(other)  # a bone plays one joint
+                overridden.append(other)
+            found[joint] = bone
+
+    if found.get("pelvis") != shape["pelvis"]:
+        for joint in _TRUNK:
+            put(joint, shape.get(joint))
+    pelvis = found["pelvis"]
+    chest = shape.get("spine3")
+    for joint in [j for j in found if j.endswith(("_hip", "_knee", "_ankle", "_foot"))]:
+        if not _is_ancestor(pelvis, found[joint], parents):
+            put(joint, shape.get(joint))
+    if chest is not None:
+        for joint in [j for j in found if j.endswith(("_collar", "_shoulder", "_elbow", "_wrist", "_hand"))]:
+            if found[joint] != chest and not _is_ancestor(chest, found[joint], parents):
+                put(joint, shape.get(joint))
 
 
 def _settle_by_geometry(found: dict[str, int], candidates: dict[str, list[int]], info, parents: Sequence[int],

@@ -43,20 +43,54 @@ def inside(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.nd
     return np.asarray(w) > 0.5
 
 
+def face_areas(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """(F,) twice the area of each triangle (the norm of its edge cross product), a million faces at
+    a time: a 7 M-face photogrammetry mesh's (F, 3, 3) corner array alone is 500 MB."""
+    out = np.empty(len(faces))
+    for i in range(0, len(faces), chunk):
+        t = vertices[faces[i:i + chunk]]
+        out[i:i + chunk] = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    return out
+
+
+def closed_and_consistent(faces: np.ndarray, n_vertices: int) -> bool:
+    """Whether a triangle mesh is watertight and consistently wound: every directed edge occurs once
+    and its reverse once (trimesh's is_watertight and is_winding_consistent, in 1-D integer sorts:
+    a 7 M-face mesh in ~0.5 GB where trimesh's edge grouping took several)."""
+    f = np.asarray(faces, dtype=np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    directed = np.sort(a * n_vertices + b)
+    if len(directed) == 0 or (directed[1:] == directed[:-1]).any():
+        return False
+    return bool(np.array_equal(directed, np.sort(b * n_vertices + a)))
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 20) -> float:
+    """The signed volume of a closed mesh (positive when its faces wind outward), chunked."""
+    total = 0.0
+    for i in range(0, len(faces), chunk):
+        t = vertices[faces[i:i + chunk]]
+        total += float(np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])))
+    return total / 6.0
+
+
 def sample_surface(
     vertices: np.ndarray, faces: np.ndarray, weights: np.ndarray, count: int, rng: np.random.Generator
 ) -> dict[str, np.ndarray]:
-    """Area-uniform surface points with face normals and barycentric skinning weights."""
-    tri = vertices[faces]  # (F, 3, 3)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = np.linalg.norm(cross, axis=1)
+    """Area-uniform surface points with face normals and barycentric skinning weights (only the
+    sampled faces' corners are gathered: memory grows with ``count``, not with the mesh)."""
+    faces = np.asarray(faces)
+    area = face_areas(vertices, faces)
     face = rng.choice(len(faces), size=count, p=area / area.sum())
+    tri = vertices[faces[face]]  # (count, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     u, v = rng.random(count), rng.random(count)
     flip = u + v > 1
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     bary = np.stack([1 - u - v, u, v], axis=1)
-    points = np.einsum("nk,nkd->nd", bary, tri[face])
-    normals = cross[face] / np.maximum(area[face, None], 1e-20)
+    points = np.einsum("nk,nkd->nd", bary, tri)
+    normals = cross / np.maximum(area[face, None], 1e-20)
     w = np.einsum("nk,nkj->nj", bary, weights[faces[face]])
     top = np.argsort(-w, axis=1)[:, :2]
     top_w = np.take_along_axis(w, top, axis=1)

@@ -1,4 +1,4 @@
-"""Fixtures of the headless Blender tests: the extension zip built by Blender's own tool."""
+"""Fixtures of the headless Blender tests: the extension zip built by Blender's own tool, once a run."""
 
 import pathlib
 import subprocess
@@ -16,7 +16,7 @@ def _blender_ext() -> pathlib.Path:
     return found[-1]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def extension_zip(repo_root, tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("dist") / "latenthuman.zip"
     tool = _blender_ext()

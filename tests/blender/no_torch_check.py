@@ -1,4 +1,5 @@
-"""Run by test_extension.py: the extension in a Blender whose Python cannot import torch.
+"""Run by test_extension.py: the extension in a stock Blender, whose Python cannot import the
+packages named in argv[2] (comma-separated; torch, scipy, scikit-image and trimesh by default).
 The add-on must still enable, its panels must register and the dependency check must say
 what is missing; the model operators are not registered. Prints one RESULT line."""
 
@@ -7,14 +8,16 @@ import os
 import sys
 import tempfile
 
-sys.modules["torch"] = None  # type: ignore[assignment]  (import torch now raises ImportError)
+HIDDEN = tuple((sys.argv[2] if len(sys.argv) > 2 else "torch,scipy,skimage,trimesh").split(","))
+for _name in HIDDEN:
+    sys.modules[_name] = None  # type: ignore[assignment]  (importing it now raises ImportError)
 import importlib.util  # noqa: E402
 
 _real_find_spec = importlib.util.find_spec
 
 
-def _find_spec(name, *args, **kwargs):  # what core.dependencies asks: torch is "not installed"
-    if name == "torch" or name.startswith("torch."):
+def _find_spec(name, *args, **kwargs):  # what core.dependencies asks: the hidden ones are "not installed"
+    if name.split(".")[0] in HIDDEN:
         return None
     return _real_find_spec(name, *args, **kwargs)
 
@@ -49,7 +52,7 @@ def main() -> None:
     import lhprobe
 
     print("RESULT " + json.dumps({"install": sorted(result), "enabled": enabled, "operators": ops, "panels": panels,
-                                  "torch_imported": "torch" in sys.modules and sys.modules["torch"] is not None,
+                                  "imported": sorted(n for n in HIDDEN if sys.modules.get(n) is not None),
                                   "report": report, "offline": offline, "installed": installed,
                                   "probe_path": lhprobe.__file__, "user_dir": os.environ["BLENDER_USER_RESOURCES"]}))
 

@@ -37,15 +37,19 @@ def test_install_enable_disable_leaves_nothing(extension_zip):
     assert r["after"]["operators"] == [] and r["after"]["panels"] == [] and r["after"]["handlers"] == []
 
 
-def test_without_torch_the_addon_loads_and_says_what_is_missing(extension_zip):
-    r, output = run_scenario(HERE / "no_torch_check.py", extension_zip, timeout=300)
+def test_in_a_stock_blender_the_addon_loads_and_says_what_is_missing(extension_zip):
+    """A zip from ``make extension`` in a Blender without torch, scipy, scikit-image or trimesh."""
+    r, output = run_scenario(HERE / "no_torch_check.py", extension_zip, "torch,scipy,skimage,trimesh", timeout=300)
     assert r["install"] == ["FINISHED"] and r["enabled"]
     assert "LATENTHUMAN_PT_main" in r["panels"]
     # only the dependency check is registered; model operators refuse by not existing
     assert r["operators"] == ["check_dependencies", "install_dependencies"], r["operators"]
-    assert not r["torch_imported"]
+    assert r["imported"] == [], r["imported"]
     # the dependency check reports (a warning in the status bar; printed in background mode)
-    assert "Missing: torch (torch==2.13.0)" in output
+    missing = next(line for line in output.splitlines() if "Missing: " in line)
+    for requirement in ("torch (torch==2.13.0)", "scipy (scipy>=1.11)", "skimage (scikit-image>=0.22)",
+                        "trimesh (trimesh>=4.0)"):
+        assert requirement in missing, missing
     # Install Dependencies: refused without online access or a wheels folder ...
     assert "online access" in r["offline"], r["offline"]
     # ... and from a folder of wheels it installs into the extension's own user folder

@@ -9,6 +9,7 @@ import pytest
 pytestmark = pytest.mark.blender
 
 
+@pytest.mark.slow
 def test_fit_to_scan_uses_a_fine_tuned_checkpoint(extension_zip, shipped, tmp_path):
     pytest.importorskip("anny")
     from latenthuman.core.io.codes import checkpoint_id

@@ -15,6 +15,7 @@ import pytest
 BUST = Path(__file__).resolve().parents[3] / "shared" / "data" / "scans" / "statue_bust_man_wreath.fbx"
 
 
+@pytest.mark.slow
 def test_the_real_bust_is_fitted_head_to_head(repo_root, tmp_path):
     if not BUST.exists():
         pytest.skip("the real bust is in ../shared/data/scans")

@@ -1,4 +1,6 @@
-"""Properties saved in the .blend: per-object body settings and per-scene tool settings.
+"""The add-on's data schema, saved in the .blend: per-object body settings and per-scene tool
+settings. ``blender/`` owns it (its modules read ``obj.latenthuman`` and ``scene.latenthuman``);
+the registration package only calls :func:`register` first and :func:`unregister` last.
 
 Shape codes themselves are stored as ID properties on the body's armature (arrays of any
 length, saved with the file); these property groups hold the small, typed settings.
@@ -9,7 +11,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
 
-from ..blender.bodies import TOPOLOGIES
+from .bodies import TOPOLOGIES
 
 
 class LatentHumanBoneMapItem(bpy.types.PropertyGroup):
@@ -65,11 +67,15 @@ class LatentHumanSceneProperties(bpy.types.PropertyGroup):
 CLASSES: tuple[type, ...] = (LatentHumanBoneMapItem, LatentHumanBodyProperties, LatentHumanSceneProperties)
 
 
-def register_pointers() -> None:
+def register() -> None:
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
     bpy.types.Object.latenthuman = PointerProperty(type=LatentHumanBodyProperties)
     bpy.types.Scene.latenthuman = PointerProperty(type=LatentHumanSceneProperties)
 
 
-def unregister_pointers() -> None:
+def unregister() -> None:
     del bpy.types.Scene.latenthuman
     del bpy.types.Object.latenthuman
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,162 @@
+"""Depth-sensor clouds and clouds of any density (docs/fit-a-scan.md, "Real scans").
+
+* **Which clouds are sensor data** (:func:`sensor_viewpoint`): points in camera coordinates (x
+  right, y down, z forward, as PCD files and depth sensors write them) lie in front of the origin;
+  a PCD ``VIEWPOINT`` other than PCL's identity is the camera itself.
+* **Their units from depth** (:func:`sensor_units`): a frame holds the room as well as the person,
+  so its extent says nothing of the units; depth sensors work at 0.3-8 m, and their files are in
+  metres (PCL, Open3D) or millimetres (raw depth).
+* **Pixels with no return** (:func:`drop_zero_returns`): drivers write (0, 0, 0) for them.
+* **Flying pixels** (:func:`drop_veil_points`): at a depth edge a time-of-flight or structured-light
+  pixel mixes the foreground and the background and lands between them, on a veil along the
+  camera's rays; such points are removed by the angle between their local surface and the ray, as
+  PCL's ShadowPoints filter does.
+* **Bounded density** (:func:`thin_cloud`): a Kinect frame (300,000 points ~1.5 mm apart), a dense
+  photogrammetry cloud (1-5 M points) is thinned on a voxel grid to a fixed count before any
+  neighbourhood is built, so that memory and time depend on the count, not on the sensor: the
+  same surface at any density gives the same cloud to fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import UserInputError
+
+#: the working range of depth sensors (Kinect v1/v2, RealSense, Azure Kinect): 0.3-8 m
+SENSOR_RANGE_M = (0.3, 8.0)
+
+
+def sensor_viewpoint(points: np.ndarray, viewpoint: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(camera centre, up) of a depth-sensor cloud, or (None, None) for any other cloud.
+
+    A PCD ``VIEWPOINT`` is the camera. Without it a cloud is taken as sensor data when it lies in
+    front of the origin along +z, within a camera's field of view (every point z > 0 and within
+    60 degrees of the axis): the origin is the camera and -y its up (OpenCV/PCL camera axes)."""
+    default = viewpoint is not None and np.allclose(np.asarray(viewpoint, dtype=np.float64)[:7], [0, 0, 0, 1, 0, 0, 0])
+    if viewpoint is not None and not default:  # PCL writes the identity for every cloud: that one proves nothing
+        vp = np.asarray(viewpoint, dtype=np.float64)
+        # PCD's VIEWPOINT is a pose: translation (3) and a quaternion (w, x, y, z); the camera's up is -y in its frame
+        return vp[:3], -camera_axes(vp)[1]  # the camera's -y (its axes' rows: right, down, forward)
+    z = points[:, 2]
+    if len(points) == 0 or not (z > 0.05 * np.abs(points).max()).all():
+        return None, None
+    off_axis = np.linalg.norm(points[:, :2], axis=1) / z
+    if np.quantile(off_axis, 0.99) > np.tan(np.radians(60)):
+        return None, None
+    return np.zeros(3), np.array([0.0, -1.0, 0.0])
+
+
+def camera_axes(viewpoint: np.ndarray | None) -> np.ndarray:
+    """The camera's axes (rows right, down, forward) of a sensor-space cloud (the identity: its
+    frame is the camera's) or of a PCD VIEWPOINT's quaternion (w, x, y, z)."""
+    if viewpoint is None or len(viewpoint) < 7 or not np.abs(viewpoint[3:7]).sum() > 0:
+        return np.eye(3)
+    from scipy.spatial.transform import Rotation
+
+    w, x, y, z = viewpoint[3:7]
+    return Rotation.from_quat([x, y, z, w]).as_matrix().T
+
+
+def sensor_units(points: np.ndarray, camera: np.ndarray) -> tuple[float, str]:
+    """(factor to metres, its name) of a depth sensor's cloud: the unit (m, mm, cm) that puts its
+    median depth (distance from ``camera``) inside the sensor range. A frame's room makes its
+    extent several metres: read by human size it would be taken for centimetres."""
+    depth = float(np.median(np.linalg.norm(points - np.asarray(camera, dtype=np.float64)[:3], axis=1)))
+    lo, hi = SENSOR_RANGE_M
+    for factor, name in ((1.0, "m"), (0.001, "mm"), (0.01, "cm")):
+        if lo <= depth * factor <= hi:
+            return factor, name
+    raise UserInputError(f"the depth view's points are {depth:.4g} units from the camera, which no unit (m, mm, cm) "
+                         f"puts in a depth sensor's range ({lo}-{hi} m); give the units explicitly")
+
+
+def depth_noise_m(points: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """(N,) three standard deviations of a depth sensor's error at each point's depth, with half its
+    depth step: sigma = 1.2 mm + 1.9 mm (z - 0.4 m)^2 (Nguyen et al. 2012, Kinect), step 2.85e-3 z^2 m
+    (Khoshelham & Oude Elberink 2012). 11 mm at 1 m, 46 mm at 2.5 m: a far wall is a thick plane."""
+    z = np.linalg.norm(points - np.asarray(camera, dtype=np.float64)[:3], axis=1)
+    return 3.0 * (0.0012 + 0.0019 * np.maximum(z - 0.4, 0.0) ** 2) + 0.5 * 2.85e-3 * z**2
+
+
+def up_from_planes(planes: list[dict], up: np.ndarray) -> tuple[np.ndarray, str]:
+    """(up, where it came from) of a depth view whose camera's up is ``up``, from the planes found
+    around the person (the removal report's): two walls that are not parallel (planes within 40
+    degrees of vertical) give the vertical as their common direction; else the largest floor (a
+    plane within 35 degrees of horizontal) gives its normal, with one wall's normal taken out of it
+    (walls are vertical: a noisy far floor's tilt goes); else one wall takes the camera's pitch out of
+    its up. A camera pitched down 30 degrees at a person would otherwise lean the body 30 degrees."""
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    by_size = sorted(planes, key=lambda pl: -pl["points"])
+    normals = [np.asarray(pl["normal"], dtype=np.float64) / np.linalg.norm(pl["normal"]) for pl in by_size]
+    floors = [n * np.sign(float(n @ up)) for n in normals if abs(float(n @ up)) > np.cos(np.radians(35))]
+    walls = [n for n in normals if abs(float(n @ up)) < np.sin(np.radians(40))]
+    pairs = [(a, b) for i, a in enumerate(walls) for b in walls[i + 1:] if np.linalg.norm(np.cross(a, b)) > 0.5]
+    if pairs:
+        u = np.cross(*pairs[0])
+        return u / np.linalg.norm(u) * np.sign(float(u @ up)), "walls"
+    u, source = (floors[0], "floor") if floors else (up, "camera")
+    if walls:
+        u = u - (u @ walls[0]) * walls[0]
+        source = "floor and wall" if floors else "wall"
+    return u / np.linalg.norm(u), source
+
+
+def drop_zero_returns(points: np.ndarray) -> np.ndarray:
+    """Boolean mask without the rows exactly at (0, 0, 0) when there are several: the pixels a depth
+    driver writes with no return (a real surface is not sampled twice at one exact point)."""
+    zero = (points == 0.0).all(1)
+    return ~zero if zero.sum() > 1 else np.ones(len(points), dtype=bool)
+
+
+def voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
+    """(N,) one int64 per voxel of side ``size`` of non-negative coordinates (sorting 1-D keys is
+    ~10x faster than ``np.unique(axis=0)`` on rows)."""
+    cells = np.floor(points / size).astype(np.int64)
+    span = cells.max(0) + 1
+    return (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+
+
+def thin_cloud(points: np.ndarray, normals: np.ndarray | None, count: int, seed: int = 0
+               ) -> tuple[np.ndarray, np.ndarray | None, float | None]:
+    """(points, normals, voxel size in m or None) with at most ~``count`` points: one random point
+    of every cell of a voxel grid whose size is chosen so that about ``count`` cells are occupied.
+    A cloud of ``count`` points or fewer is returned as it is. Voxels, not a random subset: a depth
+    frame is ~10x denser near the camera than on the far wall, and a subset would keep that bias."""
+    n = len(points)
+    if n <= count:
+        return points, normals, None
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(n)
+    pts = points[order]
+    lo = pts.min(0)
+    extent = np.ptp(pts, axis=0)
+    # a surface of area A holds A / s^2 cells of size s: start from the box's largest face, correct by the count
+    voxel = float(np.sqrt(np.sort(extent)[1:].prod() / count)) or 1e-3
+    for _ in range(8):
+        first = np.unique(voxel_keys(pts - lo, voxel), return_index=True)[1]
+        ratio = len(first) / count
+        if 0.8 <= ratio <= 1.0:
+            break
+        voxel *= float(np.clip(np.sqrt(ratio), 0.5, 2.0)) * (1.02 if ratio > 1.0 else 1.0)
+    if len(first) > count:  # the last step still over: a random subset of the cells
+        first = rng.choice(first, count, replace=False)
+    keep = order[np.sort(first)]
+    return points[keep], None if normals is None else normals[keep], voxel
+
+
+def drop_veil_points(points: np.ndarray, camera: np.ndarray, max_cos: float = 0.1, k: int = 12) -> np.ndarray:
+    """Boolean mask without a depth view's flying pixels: points whose local surface (the principal
+    plane of their ``k`` nearest neighbours) lies along the camera's ray (|cos| of the normal and the
+    ray below ``max_cos``: beyond ~84 degrees, where sensors return almost nothing of a real surface)
+    - the veil of mixed pixels between a foreground edge and the background (PCL's ShadowPoints)."""
+    from scipy.spatial import cKDTree
+
+    if len(points) <= k:
+        return np.ones(len(points), dtype=bool)
+    nbr = points[cKDTree(points).query(points, k=k)[1]]
+    centred = nbr - nbr.mean(1, keepdims=True)
+    normal = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))[1][:, :, 0]
+    ray = points - np.asarray(camera, dtype=np.float64)[:3]
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True).clip(1e-9)
+    return np.abs((normal * ray).sum(1)) >= max_cos

@@ -1,0 +1,134 @@
+"""Sensor data at full size (core.fitting.sensor, core.fitting.supports, core.evaluation.sensor_frames): a
+Kinect v1 frame of a person in a room as PCL writes it, dense clouds, bounded neighbourhoods, and the
+two-sided verdict of the report. Fast and bpy-free; the full fits are in `latenthuman bench sensor`."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from latenthuman.core.errors import UserInputError
+from latenthuman.core.fitting.config import FitConfig
+from latenthuman.core.fitting.quality import poor_fit_reasons
+from latenthuman.core.fitting.sensor import sensor_units, thin_cloud, up_from_planes
+from latenthuman.core.fitting.supports import cluster_labels
+
+
+@pytest.fixture(scope="module")
+def frame(tmp_path_factory):
+    """A 640 x 480 Kinect frame of a held-out body in a room, written as an organised ASCII PCD with rgb."""
+    pytest.importorskip("anny")
+    from latenthuman.core.evaluation.sensor_frames import kinect_frame
+    from latenthuman.core.evaluation.synthetic_scans import held_out_body
+    from latenthuman.core.io.scans import write_pcd
+    from latenthuman.core.training.anny import AnnyRig
+
+    hb = held_out_body(AnnyRig(), 9, 0, "apose", on_floor=True, placed=False)
+    fr = kinect_frame(hb.vertices, hb.body.faces, np.random.default_rng(0))
+    path = tmp_path_factory.mktemp("kinect") / "frame.pcd"
+    write_pcd(path, fr.points, rgb=fr.rgb, width=fr.width, height=fr.height)
+    return fr, path
+
+
+def test_a_kinect_frame_is_read_and_prepared_in_bounded_memory(frame):
+    """The frame that grew the fit to 17 GB: read as PCL writes it (organised, NaN where no return, rgb),
+    recognised as a depth view in metres (not centimetres: the room makes it 4 m across), the room
+    removed (walls, floor, table, flying pixels), upright from the room's planes, in a few hundred MB."""
+    fr, path = frame
+    code = f"""
+import json, resource
+from latenthuman.core.io.scans import read_scan
+from latenthuman.core.fitting.config import FitConfig
+from latenthuman.core.fitting.scan_prep import prepare_scan
+sc = read_scan({str(path)!r})
+prep = prepare_scan(sc.points, sc.normals, FitConfig(), None, sc.viewpoint)
+import numpy as np
+np.save({str(path.with_suffix(".npy"))!r}, prep.all_points)
+info = {{k: v for k, v in prep.info.items() if not k.startswith("_") and k != "planes"}}
+rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print("RESULT " + json.dumps({{**info, "up": prep.up_hint.tolist(), "rss_mb": rss_mb}}))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    info = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT "))[7:])
+    assert info["input_points"] == 640 * 480 and info["depth_view"] and info["units"] == "m", info
+    assert info["units_from"] == "sensor depth" and info["flying_pixels"] > 0, info
+    assert info["rss_mb"] < 1500, info
+    assert len(info["supports"]["planes"]) >= 3, info  # back wall, side wall, floor or the table's faces
+    up_err = np.degrees(np.arccos(np.clip(np.dot(info["up"], fr.up), -1, 1)))
+    assert up_err < 5, (up_err, info["up_from"])  # the camera is pitched down ~30 degrees: its -y is not up
+    kept = np.load(path.with_suffix(".npy"))
+    from scipy.spatial import cKDTree
+
+    person = fr.points[fr.person]
+    d, _ = cKDTree(person).query(kept)
+    assert (d < 0.01).mean() > 0.95, (d < 0.01).mean()  # what is left is the person
+    d2, _ = cKDTree(kept).query(person[::7])
+    assert (d2 < 0.02).mean() > 0.97, (d2 < 0.02).mean()  # and all of the person is left
+
+
+def test_a_depth_driver_in_millimetres_and_its_no_return_pixels():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(5000, 3)) * [300, 400, 100] + [0, 0, 1500]  # millimetres, 1.5 m away
+    assert sensor_units(pts, np.zeros(3)) == (0.001, "mm")
+    assert sensor_units(pts / 1000, np.zeros(3)) == (1.0, "m")
+    with pytest.raises(UserInputError, match="depth sensor"):
+        sensor_units(pts * 1000, np.zeros(3))
+    from latenthuman.core.fitting.scan_prep import prepare_scan
+
+    person = np.concatenate([pts, np.zeros((3000, 3))])  # a driver's (0, 0, 0) rows
+    prep = prepare_scan(person, None, FitConfig(remove_supports=False))
+    assert prep.info["depth_view"] and prep.info["units"] == "mm" and prep.info["dropped_nonfinite"] == 3000
+
+
+def test_dense_clouds_are_thinned_evenly_before_anything_else():
+    rng = np.random.default_rng(1)
+    # a dense patch near the camera and a sparse one far away, as a depth frame has them
+    near = np.c_[rng.uniform(0, 1, (400_000, 2)), np.zeros(400_000)]
+    far = np.c_[rng.uniform(2, 3, (40_000, 2)), np.zeros(40_000)]
+    pts = np.concatenate([near, far])
+    thin, _, voxel = thin_cloud(pts, None, 20_000)
+    assert 16_000 <= len(thin) <= 20_000 and voxel is not None
+    share_far = (thin[:, 0] >= 2).mean()
+    assert 0.4 < share_far < 0.6, share_far  # equal areas, equal shares: the density bias is gone
+    same, _, none = thin_cloud(pts[:1000], None, 20_000)
+    assert none is None and len(same) == 1000
+
+
+def test_clusters_join_within_the_radius_with_bounded_work():
+    """A dense sheet (1 mm apart: ~2,800 points in a 3 cm disc) is one cluster without building every
+    pair; two sheets 2.5 cm apart join at 3 cm, 6 cm apart stay two."""
+    g = np.arange(0, 0.6, 0.001)
+    sheet = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    a = np.c_[sheet, np.zeros(len(sheet))]
+    for gap, clusters in ((0.025, 1), (0.06, 2)):
+        b = a + [0.6 + gap - 0.001, 0, 0]
+        labels = cluster_labels(np.concatenate([a, b]), 0.03)
+        assert len(np.unique(labels)) == clusters, (gap, np.unique(labels))
+
+
+def test_up_from_the_rooms_planes():
+    up = np.array([0.0, -1.0, 0.0])  # the camera's up; the true up is pitched 30 degrees from it
+    true = np.array([0.0, -np.cos(np.radians(30)), -np.sin(np.radians(30))])
+    wall = np.cross(true, [1.0, 0.0, 0.0])
+    side = np.array([1.0, 0.0, 0.0])
+    planes = [{"normal": -true, "points": 900}, {"normal": wall, "points": 5000}, {"normal": side, "points": 100}]
+    got, source = up_from_planes(planes, up)
+    assert source == "walls" and np.degrees(np.arccos(got @ true)) < 0.1
+    got, source = up_from_planes(planes[:1], up)
+    assert source == "floor" and np.allclose(got, true)
+    assert up_from_planes([], up)[1] == "camera"
+
+
+def test_a_fit_is_poor_when_either_direction_says_so():
+    cfg = FitConfig()
+    good = {"d_s2m_median_m": 0.002, "d_s2m_p25_m": 0.001, "d_m2s_median_m": 0.004, "plausible": True}
+    assert poor_fit_reasons(good, cfg) == []
+    # the Kinect frame read as centimetres: every scan point on the body, the body 245 mm from the scan
+    wrong = {**good, "d_s2m_median_m": 0.0015, "d_m2s_median_m": 0.245}
+    assert any("245 mm from the scan" in r for r in poor_fit_reasons(wrong, cfg))
+    assert poor_fit_reasons({**good, "d_m2s_median_m": None}, cfg)  # a body nowhere near the scan
+    # a body inside a loose coat stands off it: twice the bar
+    assert poor_fit_reasons({**good, "clothed": True, "d_m2s_median_m": 0.045}, cfg) == []
+    assert poor_fit_reasons({**good, "clothed": True, "d_m2s_median_m": 0.07}, cfg)
