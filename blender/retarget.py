@@ -5,9 +5,7 @@ constraints included) at a few frames; clip import and clean-up for batches."""
 
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import bpy
 import numpy as np
@@ -17,7 +15,7 @@ from ..core.model.skeleton import JOINT_NAMES
 from ..core.retarget.bone_mapping import auto_map_detail, missing_joints
 from ..core.retarget.rig_presets import RigKind, detect
 from ..core.retarget.transfer import FOOT_JOINTS, direction_errors_deg, motion_quality, retarget, source_leg_length
-from . import armature_io
+from . import armature_io, skin_check
 
 _GROUND = {"FEET": "feet", "PELVIS": "pelvis", "REST": "none"}
 #: bone segments the Blender check measures (SMPL joint -> joint)
@@ -116,7 +114,7 @@ def check_in_blender(source_motion, smap: dict[str, str], target: bpy.types.Obje
                     angles.append(float(np.degrees(np.arccos(np.clip(ds @ dt / n, -1, 1)))))
             if feet and result.target_clearance is not None:
                 low = min(head[n][2] - rest_h[n] for n in feet)
-                feet_dev.append(abs(low - result.target_clearance[k]))
+                feet_dev.append(abs(low - result.target_clearance[k] - result.floor_offset))
     finally:
         scene.frame_set(current)
     return {"frames": len(frames), "median_deg": float(np.median(angles)) if angles else float("nan"),
@@ -141,8 +139,13 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
         raise UserInputError(f"{target.name} does not look humanoid: no bones found for {', '.join(lacking)} "
                              "(map them in the Retarget panel)")
     controls = {j: c for j, c in kind.controls.items() if tmap.get(j) == kind.geometry.get(j)}
+    # the character's floor from its skin (its soles, or its origin's plane when its rest pose floats),
+    # and how far its own animation stretches its skin, before the bake replaces that animation
+    own = skin_check.own_animation(target)
+    floor = skin_check.character_floor(target, own_lowest=own[0] if own else None)
+    own = own[1] if own else None
     res = retarget(motion, smap, rig, tmap, in_place=in_place, foot_cleanup=foot_cleanup, ground=_GROUND[ground],
-                   controls=controls or None, foot_ik=foot_ik)
+                   controls=controls or None, foot_ik=foot_ik, floor_offset=floor["offset"] if floor else 0.0)
     errors = direction_errors_deg(motion, smap, rig, tmap, res.pose_world)
     action = armature_io.bake_action(target, rig, res, frame_start, name, switches=kind.switches)
     worst = max(errors.values()) if errors else float("nan")
@@ -160,6 +163,8 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     if check:
         summary["check"] = check_in_blender(motion, smap, target, tmap, frame_start, res)
         action["latenthuman_checked_median_deg"] = summary["check"]["median_deg"]
+        summary["skin"] = skin_check.skin_report(target, motion, smap, tmap, frame_start, len(res.basis), _deform_name,
+                                                 floor=floor, own=own)
     return summary
 
 
@@ -183,69 +188,4 @@ def summary_text(s: dict, source: str, target: str) -> str:
         msg += f"; {len(s['by_shape'])} joints mapped from the rig's shape, not its names (check the Bone Map)"
     if s["unmapped"]:
         msg += f"; not mapped (left at rest): {', '.join(s['unmapped'])}"
-    return msg
-
-
-_IMPORTED = ("objects", "armatures", "actions", "meshes", "materials")
-
-
-def import_clip(path: Path) -> tuple[bpy.types.Object, list]:
-    """Import a BVH or FBX clip with Blender's importer into the current scene: (its armature,
-    every data-block the import made, to remove afterwards). Keys land on the scene's frame rate."""
-    suffix = path.suffix.lower()
-    before = {c: set(getattr(bpy.data, c)) for c in _IMPORTED}
-    try:
-        if suffix == ".bvh":
-            bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=False, update_scene_duration=False,
-                                    use_fps_scale=True)
-        elif suffix == ".fbx":
-            bpy.ops.import_scene.fbx(filepath=str(path))
-        else:
-            raise UserInputError(f"{path.name}: not a BVH or FBX file")
-    except RuntimeError as exc:  # the importer's own failure: a damaged or foreign file
-        last = [ln.strip() for ln in str(exc).splitlines() if ln.strip()][-2:]
-        raise UserInputError(f"{path.name}: Blender's importer could not read it ({' '.join(last)[:160]})") from None
-    finally:
-        made = [d for c, old in before.items() for d in getattr(bpy.data, c) if d not in old]
-        if sys.exc_info()[0] is not None:
-            remove_data(made)
-    arms = [d for d in made if isinstance(d, bpy.types.Object) and d.type == "ARMATURE"]
-    if not arms:
-        remove_data(made)
-        raise UserInputError(f"{path.name} holds no armature")
-    return max(arms, key=lambda o: len(o.data.bones)), made
-
-
-def remove_data(blocks: list) -> None:
-    """Remove data-blocks an import made (objects before the data they use)."""
-    kinds = (("objects", bpy.types.Object), ("armatures", bpy.types.Armature), ("actions", bpy.types.Action),
-             ("meshes", bpy.types.Mesh), ("materials", bpy.types.Material))
-    for coll, cls in kinds:
-        for d in blocks:
-            try:
-                if isinstance(d, cls):
-                    getattr(bpy.data, coll).remove(d)
-            except (ReferenceError, RuntimeError):
-                pass
-
-
-def clip_files(directory: str) -> list[Path]:
-    folder = Path(bpy.path.abspath(directory))
-    if not folder.is_dir():
-        raise UserInputError(f"{folder} is not a folder of BVH/FBX clips")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".bvh", ".fbx"))
-    if not files:
-        raise UserInputError(f"{folder} holds no .bvh or .fbx clips")
-    return files
-
-
-def stack_nla(target: bpy.types.Object, actions: list, gap: int = 10) -> None:
-    """One NLA track per clip, the strips one after another, so the clips play in sequence."""
-    ad = target.animation_data_create()
-    start = bpy.context.scene.frame_start
-    for action in actions:
-        track = ad.nla_tracks.new()
-        track.name = action.name
-        strip = track.strips.new(action.name, int(start), action)
-        start = strip.frame_end + gap
-    ad.action = None
+    return msg + skin_check.skin_text(s.get("skin", {}))

@@ -79,3 +79,18 @@ def unregister() -> None:
     del bpy.types.Object.latenthuman
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
+
+
+class registered:  # noqa: N801 (used as a context manager, like contextlib's)
+    """``with schema.registered():`` the schema for a script or CLI command that uses blender/ without
+    the add-on (``latenthuman retarget`` headless); a no-op inside a Blender whose extension has it."""
+
+    def __enter__(self):
+        self._mine = not hasattr(bpy.types.Object, "latenthuman")
+        if self._mine:
+            register()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._mine:
+            unregister()

@@ -4,8 +4,9 @@
 ``--sources`` takes BVH/FBX files and folders of them; ``--target`` a .blend (its humanoid
 armature, or ``--armature NAME``), a .glb/.gltf or an .fbx character imported with Blender's
 importers. Every clip becomes one named action on the character (``--nla``: also NLA strips one
-after another), through the same operator as the add-on's Retarget panel (feet on the floor,
-generated Rigify rigs on their FK controls, foot clean-up), and the result is saved as
+after another), through the same library as the add-on's Retarget panel (blender/retarget_batch.py:
+feet on the character's floor, generated Rigify rigs on their FK controls, foot clean-up, the skin
+checked), and the result is saved as
 ``--out FILE.blend``, written last (a failure leaves no file).
 """
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 from . import CommandError
@@ -87,7 +86,9 @@ def _load_target(path: Path, armature: str | None):
 def run(args: argparse.Namespace) -> int:
     import bpy
 
-    from .. import register_for_script as register_addon
+    from ..blender import schema
+    from ..blender.retarget_batch import batch_text, retarget_clips, stack_nla
+    from ..core.errors import UserInputError
     from .progress import bar
 
     clips = _clips(args.sources)
@@ -95,36 +96,34 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".blend":
         raise CommandError("--out must be a .blend file")
     target = _load_target(Path(args.target), args.armature)
-    register_addon()
-    scene = bpy.context.scene
-    scene.render.fps, scene.render.fps_base = int(round(args.fps)), round(args.fps) / args.fps
-    with tempfile.TemporaryDirectory() as tmp:
-        # the operator takes a folder: the chosen clips, linked (or copied) into one
-        folder = Path(tmp) / "clips"
-        folder.mkdir()
-        for c in clips:
-            dst = folder / c.name if not (folder / c.name).exists() else folder / f"{c.parent.name}_{c.name}"
+    with schema.registered():  # the bone maps it reads and stores (blender/'s data schema; no operator is registered)
+        scene = bpy.context.scene
+        scene.render.fps, scene.render.fps_base = int(round(args.fps)), round(args.fps) / args.fps
+        options = {"ground": GROUNDS[args.ground], "in_place": args.in_place, "foot_ik": args.foot_ik,
+                   "foot_cleanup": not args.no_cleanup}
+        with bar(total=len(clips), desc=f"retarget {len(clips)} clips onto {target.name}") as progress:
             try:
-                os.symlink(c.resolve(), dst)
-            except OSError:
-                shutil.copy(c, dst)
-        with bar(total=1, desc=f"retarget {len(clips)} clips onto {target.name}") as progress:
-            try:
-                result = bpy.ops.latenthuman.retarget(target=target.name, directory=str(folder), use_nla=args.nla,
-                                                      ground=GROUNDS[args.ground], in_place=args.in_place,
-                                                      foot_ik=args.foot_ik, foot_cleanup=not args.no_cleanup)
-            except RuntimeError as exc:  # the operator's error report
-                raise CommandError(str(exc).strip().removeprefix("Error: ")) from None
-            progress.update(1)
-        if "FINISHED" not in result:
-            raise CommandError("the retarget did not finish")
-    for a in bpy.data.actions:  # every baked action stays in the file
-        if a.name.endswith(f"->{target.name}"):
-            a.use_fake_user = True
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.stem + ".partial.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=str(partial.resolve()), copy=True)
-    os.replace(partial, out)
-    actions = sorted(a.name for a in bpy.data.actions if a.name.endswith(f"->{target.name}"))
-    print(f"wrote {out}: {len(actions)} actions on {target.name}: {', '.join(actions)}")
+                done, skipped = retarget_clips(target, clips, options, lambda k, n, name: progress.update(1))
+            except UserInputError as exc:
+                raise CommandError(str(exc)) from None
+        if not done:
+            raise CommandError(f"no clip could be retargeted: {'; '.join(skipped)}")
+        if args.nla and len(done) > 1:
+            stack_nla(target, [bpy.data.actions[s["action"]] for _, s in done])
+        print(batch_text(target, done, skipped, args.nla))
+        for name, s in done:  # the skin's figures of every clip (Blender's evaluation of the character's mesh)
+            if s.get("skin"):
+                k = s["skin"]
+                print(f"  {name}: skin lowest {k['lowest_median_pct']:+.1f} % of the height (median; 5th percentile "
+                      f"{k['lowest_p5_pct']:+.1f} %), edges up to {k['stretch_max']:.2f}x"
+                      + (f" - WARNING: {'; '.join(k['warnings'])}" if k["warnings"] else ""))
+        for a in bpy.data.actions:  # every baked action stays in the file
+            if a.name.endswith(f"->{target.name}"):
+                a.use_fake_user = True
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial = out.with_name(out.stem + ".partial.blend")
+        bpy.ops.wm.save_as_mainfile(filepath=str(partial.resolve()), copy=True)
+        os.replace(partial, out)
+        actions = sorted(a.name for a in bpy.data.actions if a.name.endswith(f"->{target.name}"))
+        print(f"wrote {out}: {len(actions)} actions on {target.name}: {', '.join(actions)}")
     return 0

@@ -7,20 +7,15 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from ..blender import armature_io
 from ..blender.retarget import (
     active_armature,
     armature_named,
     automatic_bone_map_detail,
     bone_map,
-    clip_files,
-    import_clip,
-    remove_data,
     retarget_onto,
-    stack_nla,
     store_bone_map,
-    summary_text,
 )
+from ..blender.retarget_batch import batch_text, clip_files, needs_attention, retarget_clips, stack_nla
 from ..core.errors import UserInputError
 from ..core.model.skeleton import JOINT_NAMES
 from ..core.retarget.bone_mapping import load_preset, missing_joints, save_preset
@@ -101,21 +96,7 @@ class LATENTHUMAN_OT_retarget(bpy.types.Operator):
 
     def _folder(self, context, target):
         files = clip_files(self.directory)
-        done, skipped = [], []
-        for k, path in enumerate(files):
-            made = []
-            try:
-                source, made = import_clip(path)
-                rng = armature_io.action_frame_range(source)
-                if rng is None:
-                    raise UserInputError(f"{path.name} has no animation")
-                s = retarget_onto(source, target, rng[0], rng[1], name=f"{path.stem}->{target.name}", **self._options())
-                done.append((path.name, s))
-            except UserInputError as exc:
-                skipped.append(f"{path.name} ({exc})")
-            finally:
-                remove_data(made)
-            progress(context, (k + 1) / len(files))
+        done, skipped = retarget_clips(target, files, self._options(), lambda k, n, _: progress(context, k / n))
         if not done:
             raise UserInputError(f"no clip in {self.directory} could be retargeted: {'; '.join(skipped)}")
         return self._finish(target, done, skipped)
@@ -123,23 +104,8 @@ class LATENTHUMAN_OT_retarget(bpy.types.Operator):
     def _finish(self, target, done, skipped):
         if self.use_nla and len(done) > 1:
             stack_nla(target, [bpy.data.actions[s["action"]] for _, s in done])
-        if len(done) == 1 and not skipped:
-            name, s = done[0]
-            self.report({"WARNING"} if s["unmapped"] else {"INFO"}, summary_text(s, name, target.name))
-            return {"FINISHED"}
-        checks = [s["check"]["median_deg"] for _, s in done if "check" in s]
-        floor = [s["floor_error_m"] for _, s in done if "floor_error_m" in s]
-        msg = (f"Retargeted {len(done)} clips onto {target.name} ({done[0][1]['kind']}): "
-               f"{', '.join(s['action'] for _, s in done)}")
-        if checks:
-            msg += f"; bones within {max(checks):.1f} deg median in Blender's evaluation"
-        if floor:
-            msg += f"; feet within {100 * max(floor):.1f} cm of the source's contacts"
-        if self.use_nla and len(done) > 1:
-            msg += "; stacked as NLA strips"
-        if skipped:
-            msg += f"; skipped: {'; '.join(skipped)}"
-        self.report({"WARNING"} if skipped else {"INFO"}, msg)
+        self.report({"WARNING"} if needs_attention(done, skipped) else {"INFO"},
+                    batch_text(target, done, skipped, self.use_nla))
         return {"FINISHED"}
 
 
@@ -161,10 +127,15 @@ class LATENTHUMAN_OT_retarget_folder(bpy.types.Operator):
     @guarded
     def execute(self, context):
         target = active_armature(context)
-        try:
-            return bpy.ops.latenthuman.retarget(target=target.name, directory=self.directory, use_nla=self.use_nla)
-        except RuntimeError as exc:  # the retarget's own report, already one line
-            raise UserInputError(str(exc).strip().removeprefix("Error: ")) from None
+        done, skipped = retarget_clips(target, clip_files(self.directory), {},
+                                       lambda k, n, _: progress(context, k / n))
+        if not done:
+            raise UserInputError(f"no clip in {self.directory} could be retargeted: {'; '.join(skipped)}")
+        if self.use_nla and len(done) > 1:
+            stack_nla(target, [bpy.data.actions[s["action"]] for _, s in done])
+        self.report({"WARNING"} if needs_attention(done, skipped) else {"INFO"},
+                    batch_text(target, done, skipped, self.use_nla))
+        return {"FINISHED"}
 
 
 class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):

@@ -108,6 +108,7 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
         while c is not None and np.linalg.norm(t_heads[JOINT_NAMES[c]] - t_heads[JOINT_NAMES[j]]) < 1e-4 * t_leg:
             c = _direction_child(c, both, heads_rest, src, eps)
         child[j] = c
+    flat = _flat_feet(both, t_heads, heads_rest, src, t_leg, source_leg_length(motion, mapping))
     out = {}
     for j in range(NUM_JOINTS):
         name = JOINT_NAMES[j]
@@ -125,14 +126,14 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
             up_s = heads_rest[src[top]] - heads_rest[s]
             lat_s = heads_rest[src["left_hip"]] - heads_rest[src["right_hip"]]
             comp = _frame(up_s, lat_s) @ _frame(up_t, lat_t).T
-        elif child[j] is None:
+        elif child[j] is None or name in flat:
             comp = np.eye(3)
         else:
             c = JOINT_NAMES[child[j]]
             comp = _smallest_rotation(t_heads[c] - t_heads[name], heads_rest[src[c]] - heads_rest[s])
         delta = motion.pose[:, s, :3, :3] @ np.linalg.inv(motion.rest[s, :3, :3])[None]
         glob = delta @ (comp @ t_rest[name])[None]
-        if child[j] is not None and name != "pelvis":
+        if child[j] is not None and name != "pelvis" and name not in flat:
             # unmapped source bones between j and its mapped child (CMU's Neck1) bend the
             # segment: swing the result onto the source's posed direction
             c = JOINT_NAMES[child[j]]
@@ -140,6 +141,25 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
             ps = motion.pose[:, src[c], :3, 3] - motion.pose[:, s, :3, 3]
             glob = _smallest_rotations(glob @ d_t, ps) @ glob
         out[name] = glob
+    return out
+
+
+def _flat_feet(both: dict[str, str], t_heads: dict[str, np.ndarray], s_heads: np.ndarray, src: dict[str, int],
+               t_leg: float, s_leg: float, up: int = 2) -> set[str]:
+    """The ankles that copy the source's rotation from rest instead of its ankle -> toe direction: a
+    target whose foot bone lies on the floor (its ankle joint under a third as high, for its leg, as the
+    source's: a game robot's foot bone runs from the floor to the toes) stands flat at rest, and pitching
+    it down like the source's raised ankle sank the robot's toes 7 % of its height into the floor
+    (measured on its skin; the bones said 0.0 cm)."""
+    out = set()
+    for side in ("left", "right"):
+        a, f = f"{side}_ankle", f"{side}_foot"
+        if a not in both or f not in both:
+            continue
+        t_h = (t_heads[a][up] - min(t_heads[a][up], t_heads[f][up])) / max(t_leg, 1e-9)
+        s_h = (s_heads[src[a], up] - min(s_heads[src[a], up], s_heads[src[f], up])) / max(s_leg, 1e-9)
+        if s_h > 0.02 and t_h < s_h / 3.0:
+            out.add(a)
     return out
 
 
@@ -224,6 +244,7 @@ class RetargetResult:
     target_clearance: np.ndarray | None = None
     #: bones that also get location keys: the root and driven bones their parents do not carry
     located: list[int] | None = None
+    floor_offset: float = 0.0  #: the character's floor against its rest feet (world units, see retarget)
 
 
 def _rigid(m: np.ndarray) -> np.ndarray:
@@ -238,12 +259,15 @@ FOOT_JOINTS = {"left": ("left_ankle", "left_foot"), "right": ("right_ankle", "ri
 
 
 def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: int = 2,
-                 tips: dict[str, tuple[int, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+                 tips: dict[str, tuple[int, np.ndarray]] | None = None,
+                 toe_tips: dict[str, tuple[int, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
     """Per side, (T, P) height of each point of the foot above that point's rest height: the ankle
     (a bone's head, or ``tips[side]``: (bone, point in its frame) for a one-bone leg's tail), the
     ball (the toe bone's head) and the heel - a point fixed to the ankle bone under the ankle at
     the ball's rest height, which a heel strike puts on the floor. ``bones``: joint -> bone index;
-    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices."""
+    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices. ``toe_tips[side]``: (ankle bone, its
+    tail in its frame) for a foot without a toe bone (a game robot's foot bone runs from the heel to the
+    toes: without its tail a foot pitched onto its toes read 0.0 cm while its skin was 17 cm under the floor)."""
     origin = np.array([0.0, 0, 0, 1])
     out = {}
     for side in ("left", "right"):
@@ -259,6 +283,11 @@ def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: 
             pts.append(tips[side])
         if toe is not None:
             pts.append((toe, origin))
+        elif ankle is not None and toe_tips and side in toe_tips:
+            pts.append(toe_tips[side])
+            heel = np.append(rest[ankle, :3, 3], 1.0)
+            heel[up] = (rest[ankle] @ toe_tips[side][1])[up]
+            pts.append((ankle, np.linalg.inv(rest[ankle]) @ heel))
         if pts:
             out[side] = np.stack([(pose[:, b] @ off)[:, up] - (rest[b] @ off)[up] for b, off in pts], 1)
     return out
@@ -347,7 +376,8 @@ def _pose_chain(target: TargetRig, w_rest: np.ndarray, T: int, world: dict[int, 
 
 def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
              in_place: bool = False, foot_cleanup: bool = False, up: int = 2, ground: str = "feet",
-             controls: dict[str, str] | None = None, foot_ik: bool = False) -> RetargetResult:
+             controls: dict[str, str] | None = None, foot_ik: bool = False, floor_offset: float = 0.0
+             ) -> RetargetResult:
     """Source motion (world matrices) -> ``matrix_basis`` of every target bone, per frame.
 
     Mapped target bones take the source bones' world rotation change with rest compensation
@@ -374,6 +404,10 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     ``foot_ik``: two-bone IK on each leg so that every foot, not only the lowest one, is as high
     above the floor as the source's (characters with other leg proportions).
     ``foot_cleanup`` removes foot sliding while a foot is planted (:func:`plant_feet`).
+    ``floor_offset`` (world units along ``up``): where the character's floor is against its rest feet.
+    The feet are placed relative to their rest height; a character whose rest pose stands above the
+    plane it is designed to stand on (a game mannequin 15 cm above its origin, whose own animations
+    stand on z = 0) gives the difference here (blender/skin_check.py: character_floor).
     """
     if ground not in ("feet", "pelvis", "none"):
         raise UserInputError(f"ground must be 'feet', 'pelvis' or 'none', not {ground!r}")
@@ -390,7 +424,7 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     _require_upright({j: motion.rest[motion.index(b), :3, 3] for j, b in source_map.items()}, up, "source")
     # the mapped (geometry) bones as their own skeleton in SMPL's tree: the transfer happens there
     virtual, vmap, tips = _geometry_skeleton(target, target_map)
-    geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik)
+    geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik, floor_offset)
     w_rest = target.world_rest()
     fixed = {idx[b]: geo.pose_world[:, k] for k, b in enumerate(virtual.names)}
     pelvis = idx[target_map["pelvis"]]
@@ -404,12 +438,12 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     located = [root] + [i for i in keyed if i != root and i not in carried]  # e.g. a foot bone parented to the rig root
     return RetargetResult(basis=_basis(target, pose), keyed=keyed, root_bone=root, pose_world=pose,
                           unmapped=geo.unmapped, scale=geo.scale, source_clearance=geo.source_clearance,
-                          target_clearance=geo.target_clearance, located=located)
+                          target_clearance=geo.target_clearance, located=located, floor_offset=floor_offset)
 
 
 def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
               tips: dict[str, tuple[str, np.ndarray]], in_place: bool, foot_cleanup: bool, up: int, ground: str,
-              foot_ik: bool) -> RetargetResult:
+              foot_ik: bool, floor_offset: float = 0.0) -> RetargetResult:
     """The transfer on a skeleton whose bones are all mapped and in SMPL's tree (see :func:`retarget`).
     ``tips``: joints without a bone of their own, at another bone's tail (a one-bone leg's ankle)."""
     names = target.names
@@ -435,8 +469,13 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     tip_ankles = {s: (idx[tips[f"{s}_ankle"][0]], tips[f"{s}_ankle"][1]) for s in ("left", "right")
                   if f"{s}_ankle" in tips}
 
+    offsets = target.tail_offsets()
+    toe_tips = {} if offsets is None else {
+        s: (foot_bones[f"{s}_ankle"], offsets[foot_bones[f"{s}_ankle"]]) for s in ("left", "right")
+        if f"{s}_ankle" in foot_bones and f"{s}_foot" not in foot_bones}
+
     def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot point above its rest height
-        return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles).values()), 1).min(1)
+        return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, toe_tips).values()), 1).min(1)
 
     feet = bool(foot_bones or tip_ankles) and any(j in source_map for j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"])
     s_clear = t_clear = None
@@ -462,16 +501,17 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
         else:  # the pelvis' own height over the floor, scaled; one offset puts the contacts on the floor
             contact = s_clear <= np.percentile(s_clear, 25)
             shift = np.full(T, float(np.median((s_clear - t_clear)[contact])))
+        shift = shift + floor_offset
         for i in under:
             pose[:, i, up, 3] += shift
         if foot_ik:
-            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under, foot_bones)
+            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under, foot_bones, floor_offset)
     if foot_cleanup:
         contacts = source_contacts(motion, source_map, up, speed=0.5) if feet else None  # a skating source is pinned
         pose = plant_feet(pose, target, target_map, under, up, fps=motion.fps, planted=contacts or None,
                           ankles=tip_ankles)
     if s_clear is not None:
-        t_clear = lowest(pose)
+        t_clear = lowest(pose) - floor_offset  # above the character's floor
     unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
     return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear)
@@ -578,9 +618,10 @@ def _descendants(i: int, parents: Sequence[int]) -> list[int]:
 
 def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig,
              target_map: dict[str, str], scale: float, up: int, under: set[int],
-             foot_bones: dict[str, int]) -> np.ndarray:
+             foot_bones: dict[str, int], floor_offset: float = 0.0) -> np.ndarray:
     """Two-bone IK per leg: the ankle moves vertically so that the foot's clearance (its lowest
-    point above its rest height: :func:`foot_heights`) is the source foot's clearance x scale; the
+    point above its rest height: :func:`foot_heights`) is the source foot's clearance x scale (on the
+    character's floor: ``floor_offset`` from the rest feet, as in :func:`retarget`); the
     knee stays in the leg's current bending plane; the foot keeps its world rotation."""
     idx = {n: i for i, n in enumerate(target.names)}
     w_rest = target.world_rest()
@@ -592,7 +633,7 @@ def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str
         if not all(n in target_map for n in chain) or side not in src:
             continue
         h, k, a = (idx[target_map[n]] for n in chain)
-        want = (src[side].min(1) - level) * scale
+        want = (src[side].min(1) - level) * scale + floor_offset
         have = foot_heights(out, w_rest, {j: b for j, b in foot_bones.items() if j.startswith(side)}, up)[side].min(1)
         hip, knee, ankle = out[:, h, :3, 3], out[:, k, :3, 3], out[:, a, :3, 3]
         l1 = np.linalg.norm(w_rest[k, :3, 3] - w_rest[h, :3, 3])

@@ -100,6 +100,7 @@ def main() -> None:
     core = module("core.retarget.transfer")
     aio = module("blender.armature_io")
     ops = module("blender.retarget")
+    batch = module("blender.retarget_batch")
     out: dict = {"targets": {}}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -161,7 +162,7 @@ def main() -> None:
     out["rigify_switches"] = {b: rig.pose.bones[b]["IK_FK"] for b in ("thigh_parent.L", "upper_arm_parent.R")}
     # a real CMU walk (MotionBuilder FBX) onto the robot, when the shared data is there
     if shared is not None and (shared / "mocap").is_dir() and "Robot" in bpy.data.objects:
-        clip, made = ops.import_clip(shared / "mocap" / "cmu_07_01_walk.fbx")
+        clip, made = batch.import_clip(shared / "mocap" / "cmu_07_01_walk.fbx")
         clip.name = "CMU0701"
         start, end = aio.action_frame_range(clip)
         res = sorted(bpy.ops.latenthuman.retarget(source="CMU0701", target="Robot", use_scene_range=False,
@@ -171,7 +172,7 @@ def main() -> None:
                       ops.bone_map(bpy.data.objects["Robot"]), m, list(range(start, end + 1)))
         row["result"] = res
         out["cmu_walk_robot"] = row
-        ops.remove_data(made)
+        batch.remove_data(made)
     # -- a folder of clips onto one character, as NLA strips; a broken file is skipped -----------------
     folder = Path(work) / "clips"
     folder.mkdir()
