@@ -331,3 +331,61 @@ def bone_mesh(context, arm: bpy.types.Object, radius: float = 0.025, name: str |
         obj.vertex_groups.new(name=bone).add(list(idx), 1.0, "REPLACE")
     obj.modifiers.new("Armature", "ARMATURE").object = arm
     return obj
+
+
+def skin_armature(context, arm: bpy.types.Object, name: str | None = None) -> bpy.types.Object:
+    """A smooth, connected skin for a bare rig, made by Blender's own tools: a vertex per joint and an
+    edge per deforming bone (fingers and bones shorter than 2 % of the rig's height left out), turned
+    into a closed quad mesh by the Skin modifier (radius a quarter of the bone, 2-7 % of the height)
+    and bound with automatic (bone heat) weights. Used by the tests and the retarget benchmark to
+    judge a retarget on a skin that stretches and tears as a character's does."""
+    mw = arm.matrix_world
+    heads = [np.array(mw @ b.head_local) for b in arm.data.bones]
+    tails = [np.array(mw @ b.tail_local) for b in arm.data.bones]
+    pts = np.array(heads + tails)
+    height = float(np.ptp(pts[:, 2])) or 1.0
+    low = float(pts[:, 2].min())
+    floor_root = [b for b in arm.data.bones if b.parent is None and b.children
+                  and (mw @ b.head_local)[2] < low + 0.05 * height and (mw @ b.tail_local)[2] < low + 0.05 * height]
+    bones = [b for b in arm.data.bones if b.use_deform and b.length * max(mw.to_scale()) > 0.02 * height
+             and b not in floor_root  # a floor-level root bone (a game rig's "root") carries no skin
+             and not any(k in b.name.lower() for k in ("thumb", "index", "middle", "ring", "pinky", "eye", "jaw", "hat"))]
+    verts, edges, radius, key = [], [], [], {}
+
+    def vid(p, r) -> int:
+        k = tuple(np.round(p, 4))
+        if k not in key:
+            key[k] = len(verts)
+            verts.append(tuple(p))
+            radius.append(r)
+        else:
+            radius[key[k]] = max(radius[key[k]], r)
+        return key[k]
+
+    for b in bones:
+        h, t = np.array(mw @ b.head_local), np.array(mw @ b.tail_local)
+        r = float(np.clip(0.25 * np.linalg.norm(t - h), 0.02 * height, 0.07 * height))
+        a, c = vid(h, r), vid(t, r)
+        if a != c:
+            edges.append((a, c))
+    me = bpy.data.meshes.new(name or f"{arm.name}_skin")
+    me.from_pydata(verts, edges, [])
+    obj = bpy.data.objects.new(me.name, me)
+    (arm.users_collection[0] if arm.users_collection else context.scene.collection).objects.link(obj)
+    obj.modifiers.new("Skin", "SKIN")
+    for sv, r in zip(me.skin_vertices[0].data, radius, strict=True):
+        sv.radius = (r, r)
+    view_layer = context.view_layer
+    prev = view_layer.objects.active
+    for o in context.selected_objects:
+        o.select_set(False)
+    view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.modifier_apply(modifier="Skin")
+    arm.select_set(True)
+    view_layer.objects.active = arm
+    bpy.ops.object.parent_set(type="ARMATURE_AUTO")
+    obj.select_set(False)
+    arm.select_set(False)
+    view_layer.objects.active = prev
+    return obj

@@ -98,6 +98,7 @@ def check_in_blender(source_motion, smap: dict[str, str], target: bpy.types.Obje
     feet = [n for side in ("left", "right") for n in FOOT_JOINTS[side] if n in tmap]
     mw = target.matrix_world
     rest_h = {n: (mw @ target.data.bones[_deform_name(target, tmap[n])].head_local)[2] for n in feet}
+    rest_head = {j: np.array(mw @ target.data.bones[_deform_name(target, b)].head_local) for j, b in tmap.items()}
     angles, feet_dev = [], []
     tiny = 1e-3 * source_leg_length(source_motion, smap)  # zero-length source segments point nowhere
     current = scene.frame_current
@@ -109,6 +110,10 @@ def check_in_blender(source_motion, smap: dict[str, str], target: bpy.types.Obje
             for a, b in pairs:
                 ds = source_motion.pose[k, src[smap[b]], :3, 3] - source_motion.pose[k, src[smap[a]], :3, 3]
                 dt = head[b] - head[a]
+                if a in result.flat_ankles:  # a foot lying on the floor carries the source's change from rest
+                    s_a = src[smap[a]]
+                    delta = source_motion.pose[k, s_a, :3, :3] @ np.linalg.inv(source_motion.rest[s_a, :3, :3])
+                    ds = delta @ (rest_head[b] - rest_head[a])
                 n = np.linalg.norm(ds) * np.linalg.norm(dt)
                 if np.linalg.norm(ds) > tiny and n > 1e-12:
                     angles.append(float(np.degrees(np.arccos(np.clip(ds @ dt / n, -1, 1)))))

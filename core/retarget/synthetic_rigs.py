@@ -271,3 +271,76 @@ def quadruped_rig(named: bool = True) -> list[BoneSpec]:
                 k += 1
                 del a
     return bones
+
+
+def numbered_torso_rig() -> list[BoneSpec]:
+    """A game character exported with numbered joint names, whose root ``Skeleton_torso_joint_1``
+    carries both legs and the spine and whose chest two links up is ``torso_joint_3`` (the glTF
+    sample characters' layout): Auto Map used to take the chest for the pelvis by its name, the legs
+    then hung from a bone that no longer moved with the hips and the skin tore at the hips."""
+    from .gait import TYPICAL_T_POSE as J
+
+    def p(name, dz=0.0, dy=0.0, dx=0.0):
+        x, y, z = J[name]
+        return (x + dx, y + dy, z + dz)
+
+    bones = [BoneSpec("Skeleton_torso_joint_1", None, p("pelvis"), p("spine2")),
+             BoneSpec("Skeleton_torso_joint_2", "Skeleton_torso_joint_1", p("spine2"), p("spine3")),
+             BoneSpec("torso_joint_3", "Skeleton_torso_joint_2", p("spine3"), p("neck")),
+             BoneSpec("Skeleton_neck_joint_1", "torso_joint_3", p("neck"), p("head")),
+             BoneSpec("Skeleton_neck_joint_2", "Skeleton_neck_joint_1", p("head"), p("head", dz=0.2))]
+    for side, s in (("left", "L"), ("right", "R")):
+        bones += [
+            BoneSpec(f"Skeleton_arm_joint_{s}__4_", "torso_joint_3", p(f"{side}_collar"), p(f"{side}_shoulder")),
+            BoneSpec(f"Skeleton_arm_joint_{s}__3_", f"Skeleton_arm_joint_{s}__4_", p(f"{side}_shoulder"), p(f"{side}_elbow")),
+            BoneSpec(f"Skeleton_arm_joint_{s}__2_", f"Skeleton_arm_joint_{s}__3_", p(f"{side}_elbow"), p(f"{side}_wrist")),
+            BoneSpec(f"Skeleton_arm_joint_{s}", f"Skeleton_arm_joint_{s}__2_", p(f"{side}_wrist"), p(f"{side}_hand")),
+            BoneSpec(f"leg_joint_{s}_1", "Skeleton_torso_joint_1", p(f"{side}_hip"), p(f"{side}_knee")),
+            BoneSpec(f"leg_joint_{s}_2", f"leg_joint_{s}_1", p(f"{side}_knee"), p(f"{side}_ankle")),
+            BoneSpec(f"leg_joint_{s}_3", f"leg_joint_{s}_2", p(f"{side}_ankle"), p(f"{side}_foot")),
+            BoneSpec(f"leg_joint_{s}_5", f"leg_joint_{s}_3", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
+        ]
+    return bones
+
+
+def leaning_mannequin_rig(lean_deg: float = 30.0, head_deg: float = 20.0, lift_m: float = 0.15) -> list[BoneSpec]:
+    """An Unreal-named mannequin whose rest pose leans back ``lean_deg`` from the pelvis up, the head
+    tilted ``head_deg`` further back, the whole rig ``lift_m`` above its origin (its own animations
+    stand on z = 0): retargeted it floated above the floor and kept the rest pose's head tilt."""
+    from .gait import TYPICAL_T_POSE as J
+
+    pelvis = np.asarray(J["pelvis"], dtype=np.float64)
+    neck = np.asarray(J["neck"], dtype=np.float64)
+    lean = Rotation.from_rotvec([-np.radians(lean_deg), 0.0, 0.0]).as_matrix()  # the top goes back (+Y)
+    tilt = Rotation.from_rotvec([-np.radians(lean_deg + head_deg), 0.0, 0.0]).as_matrix()
+    neck_leaned = pelvis + lean @ (neck - pelvis)
+    upper = {"spine1", "spine2", "spine3", "neck", "left_collar", "right_collar", "left_shoulder", "right_shoulder",
+             "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand"}
+
+    def p(name, dz=0.0, dy=0.0, dx=0.0):
+        q = np.asarray(J[name], dtype=np.float64) + [dx, dy, dz]
+        if name == "head":
+            q = neck_leaned + tilt @ (q - neck)
+        elif name in upper:
+            q = pelvis + lean @ (q - pelvis)
+        return tuple(q + [0.0, 0.0, lift_m])
+
+    bones = [BoneSpec("root", None, (0.0, 0.0, 0.0), (0.0, 0.2, 0.0)),
+             BoneSpec("pelvis", "root", p("pelvis"), p("spine1")),
+             BoneSpec("spine_01", "pelvis", p("spine1"), p("spine2")),
+             BoneSpec("spine_02", "spine_01", p("spine2"), p("spine3")),
+             BoneSpec("spine_03", "spine_02", p("spine3"), p("neck")),
+             BoneSpec("neck_01", "spine_03", p("neck"), p("head")),
+             BoneSpec("head", "neck_01", p("head"), p("head", dz=0.2))]
+    for side, s in (("left", "l"), ("right", "r")):
+        bones += [
+            BoneSpec(f"clavicle_{s}", "spine_03", p(f"{side}_collar"), p(f"{side}_shoulder")),
+            BoneSpec(f"upperarm_{s}", f"clavicle_{s}", p(f"{side}_shoulder"), p(f"{side}_elbow")),
+            BoneSpec(f"lowerarm_{s}", f"upperarm_{s}", p(f"{side}_elbow"), p(f"{side}_wrist")),
+            BoneSpec(f"hand_{s}", f"lowerarm_{s}", p(f"{side}_wrist"), p(f"{side}_hand")),
+            BoneSpec(f"thigh_{s}", "pelvis", p(f"{side}_hip"), p(f"{side}_knee")),
+            BoneSpec(f"calf_{s}", f"thigh_{s}", p(f"{side}_knee"), p(f"{side}_ankle")),
+            BoneSpec(f"foot_{s}", f"calf_{s}", p(f"{side}_ankle"), p(f"{side}_foot")),
+            BoneSpec(f"ball_{s}", f"foot_{s}", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
+        ]
+    return bones

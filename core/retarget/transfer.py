@@ -89,10 +89,16 @@ def _direction_child(j: int, mapping: dict[str, str], heads: np.ndarray, src: di
 
 
 def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: dict[str, np.ndarray],
-                    t_rest: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+                    t_rest: dict[str, np.ndarray], head_axis: np.ndarray | None = None,
+                    flat_feet: bool = False) -> dict[str, np.ndarray]:
     """World rotation (T, 3, 3) of every target joint mapped on both sides: D C R_rest (module
     docstring). ``t_heads`` / ``t_rest``: the target's rest head position and world rest rotation
-    per joint name; directions are taken between joints mapped on both sides."""
+    per joint name; directions are taken between joints mapped on both sides. ``head_axis``: the
+    target head bone's rest direction (world): the head, which has no mapped child to point at, then
+    turns onto the source head bone's direction, so that a head tilted in the rest pose looks where
+    the source looks (a mannequin whose rest head leaned 50 degrees back kept 36 degrees of it).
+    ``flat_feet``: the ankles whose foot bone lies on the floor copy the source's rotation from rest
+    instead of its ankle -> toe direction (:func:`flat_ankles`)."""
     for needed in ("pelvis", "left_hip", "right_hip"):
         if needed not in mapping or needed not in t_heads:
             raise UserInputError(f"no bone for '{needed}' on the {'source' if needed not in mapping else 'target'};"
@@ -108,7 +114,7 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
         while c is not None and np.linalg.norm(t_heads[JOINT_NAMES[c]] - t_heads[JOINT_NAMES[j]]) < 1e-4 * t_leg:
             c = _direction_child(c, both, heads_rest, src, eps)
         child[j] = c
-    flat = _flat_feet(both, t_heads, heads_rest, src, t_leg, source_leg_length(motion, mapping))
+    flat = flat_ankles(both, t_heads, heads_rest, src, t_leg, source_leg_length(motion, mapping)) if flat_feet else set()
     out = {}
     for j in range(NUM_JOINTS):
         name = JOINT_NAMES[j]
@@ -126,6 +132,8 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
             up_s = heads_rest[src[top]] - heads_rest[s]
             lat_s = heads_rest[src["left_hip"]] - heads_rest[src["right_hip"]]
             comp = _frame(up_s, lat_s) @ _frame(up_t, lat_t).T
+        elif name == "head" and child[j] is None and head_axis is not None and _head_axis(motion, src, both) is not None:
+            comp = _smallest_rotation(head_axis, _head_axis(motion, src, both))
         elif child[j] is None or name in flat:
             comp = np.eye(3)
         else:
@@ -144,18 +152,35 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
     return out
 
 
-def _flat_feet(both: dict[str, str], t_heads: dict[str, np.ndarray], s_heads: np.ndarray, src: dict[str, int],
-               t_leg: float, s_leg: float, up: int = 2) -> set[str]:
-    """The ankles that copy the source's rotation from rest instead of its ankle -> toe direction: a
+def _head_axis(motion: SkeletonMotion, src: dict[str, int], both: dict[str, str]) -> np.ndarray | None:
+    """The source head bone's rest direction (its Y axis, as Blender bones point), when it is one: within
+    60 degrees of the source's neck -> head (a source whose rest rotations are not bone frames has none)."""
+    if "head" not in src:
+        return None
+    axis = motion.rest[src["head"], :3, 1]
+    below = next((j for j in ("neck", "spine3", "spine2") if j in src), None)
+    if below is None:
+        return None
+    up = motion.rest[src["head"], :3, 3] - motion.rest[src[below], :3, 3]
+    n = np.linalg.norm(axis) * np.linalg.norm(up)
+    return axis / np.linalg.norm(axis) if n > 1e-12 and axis @ up / n > np.cos(np.radians(60)) else None
+
+
+def flat_ankles(both: dict[str, str], t_heads: dict[str, np.ndarray], s_heads: np.ndarray, src: dict[str, int],
+                t_leg: float, s_leg: float, up: int = 2) -> set[str]:
+    """The ankles that carry the source's rotation from rest instead of its ankle -> toe direction: a
     target whose foot bone lies on the floor (its ankle joint under a third as high, for its leg, as the
-    source's: a game robot's foot bone runs from the floor to the toes) stands flat at rest, and pitching
-    it down like the source's raised ankle sank the robot's toes 7 % of its height into the floor
-    (measured on its skin; the bones said 0.0 cm)."""
+    source's: a game robot's foot bone runs from the heel to the toes). Pitching such a foot down like
+    the source's raised ankle sank the robot's toes 7 % of its height into the floor (measured on its
+    skin; the bones said 0.0 cm). Tried and left: every ankle so (the cartoon's skin then sank 2.4 %
+    instead of 2.0 % and Rigify's feet lost their exact directions)."""
     out = set()
     for side in ("left", "right"):
         a, f = f"{side}_ankle", f"{side}_foot"
-        if a not in both or f not in both:
+        if a not in both or a not in t_heads or a not in src:
             continue
+        if f not in both or f not in t_heads:
+            continue  # no toe on one side: the ankle has no direction to match anyway
         t_h = (t_heads[a][up] - min(t_heads[a][up], t_heads[f][up])) / max(t_leg, 1e-9)
         s_h = (s_heads[src[a], up] - min(s_heads[src[a], up], s_heads[src[f], up])) / max(s_leg, 1e-9)
         if s_h > 0.02 and t_h < s_h / 3.0:
@@ -245,6 +270,7 @@ class RetargetResult:
     #: bones that also get location keys: the root and driven bones their parents do not carry
     located: list[int] | None = None
     floor_offset: float = 0.0  #: the character's floor against its rest feet (world units, see retarget)
+    flat_ankles: tuple[str, ...] = ()  #: ankles that carry the source's rotation from rest (:func:`flat_ankles`)
 
 
 def _rigid(m: np.ndarray) -> np.ndarray:
@@ -438,7 +464,8 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     located = [root] + [i for i in keyed if i != root and i not in carried]  # e.g. a foot bone parented to the rig root
     return RetargetResult(basis=_basis(target, pose), keyed=keyed, root_bone=root, pose_world=pose,
                           unmapped=geo.unmapped, scale=geo.scale, source_clearance=geo.source_clearance,
-                          target_clearance=geo.target_clearance, located=located, floor_offset=floor_offset)
+                          target_clearance=geo.target_clearance, located=located, floor_offset=floor_offset,
+                          flat_ankles=geo.flat_ankles)
 
 
 def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
@@ -453,7 +480,8 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     t_rest = {j: w_rest[idx[b], :3, :3] for j, b in target_map.items()}
     for j, (b, off) in tips.items():
         t_heads[j], t_rest[j] = (w_rest[idx[b]] @ off)[:3], w_rest[idx[b], :3, :3]
-    rots = _role_rotations(motion, source_map, t_heads, t_rest)
+    head_axis = w_rest[idx[target_map["head"]], :3, 1] if "head" in target_map else None
+    rots = _role_rotations(motion, source_map, t_heads, t_rest, head_axis, flat_feet=True)
     T = motion.pose.shape[0]
     pelvis = idx[target_map["pelvis"]]
     s_pelvis = motion.index(source_map["pelvis"])
@@ -513,8 +541,12 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     if s_clear is not None:
         t_clear = lowest(pose) - floor_offset  # above the character's floor
     unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
+    both = {j: b for j, b in source_map.items() if j in t_heads}
+    flat = flat_ankles(both, t_heads, motion.rest[:, :3, 3], {j: motion.index(b) for j, b in both.items()},
+                       _leg(lambda n: t_heads.get(n)), source_leg_length(motion, source_map))
     return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
-                          unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear)
+                          unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear,
+                          flat_ankles=tuple(sorted(flat)))
 
 
 def _require_upright(heads: dict[str, np.ndarray], up: int, role: str) -> None:
@@ -678,8 +710,15 @@ def pose_from_basis(target: TargetRig, basis: np.ndarray) -> np.ndarray:
 def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig,
                          target_map: dict[str, str], pose_world: np.ndarray) -> dict[str, float]:
     """Per joint mapped on both sides, the largest angle over frames between the source bone's
-    world direction (head -> the next mapped joint's head) and the target bone's."""
+    world direction (head -> the next mapped joint's head) and the target bone's; for the ankles (which
+    carry the source's change from rest: :func:`flat_ankles`) between the target's foot and its rest
+    foot turned by the source ankle's rotation from rest."""
     idx = {n: i for i, n in enumerate(target.names)}
+    w_rest = target.world_rest()
+    t_heads = {j: w_rest[idx[b], :3, 3] for j, b in target_map.items()}
+    flat = flat_ankles({j: b for j, b in source_map.items() if j in target_map}, t_heads, motion.rest[:, :3, 3],
+                       {j: motion.index(b) for j, b in source_map.items()}, _leg(lambda n: t_heads.get(n)),
+                       source_leg_length(motion, source_map))
     both = {j: b for j, b in source_map.items() if j in target_map}
     src = {j: motion.index(b) for j, b in both.items()}
     eps = 1e-4 * source_leg_length(motion, source_map)
@@ -699,6 +738,10 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
         cn = JOINT_NAMES[c]
         ds = motion.pose[:, src[cn], :3, 3] - motion.pose[:, src[name], :3, 3]
         dt = pose_world[:, idx[target_map[cn]], :3, 3] - pose_world[:, idx[target_map[name]], :3, 3]
+        if name in flat:
+            rest_dt = w_rest[idx[target_map[cn]], :3, 3] - w_rest[idx[target_map[name]], :3, 3]
+            delta = motion.pose[:, src[name], :3, :3] @ np.linalg.inv(motion.rest[src[name], :3, :3])[None]
+            ds = delta @ rest_dt
         cos = (ds * dt).sum(1) / (np.linalg.norm(ds, axis=1) * np.linalg.norm(dt, axis=1)).clip(1e-12)
         out[name] = float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
     return out

@@ -91,6 +91,21 @@ def measure(bpy, core, source, smap, target, tmap, motion, frames):
             "travel_ratio": float(travel), "sliding_mps": float(np.median(slide)) if slide else None, "leg_ratio": ratio}
 
 
+def skin_figures(skin, arm, frames: list[int]) -> dict | None:
+    """The lowest skin point against the character's floor (median, 5th percentile; % of its height) at up to
+    12 of ``frames``, from Blender's evaluation of its meshes; None for a rig without a skinned mesh."""
+    import numpy as np
+
+    meshes = skin.skinned_meshes(arm)
+    if not meshes:
+        return None
+    floor = skin.character_floor(arm, meshes)
+    pick = [frames[int(k)] for k in np.linspace(0, len(frames) - 1, min(12, len(frames)))]
+    lowest, stretch = skin.skin_stretch_over(arm, pick, meshes)
+    rel = 100 * (lowest - floor["floor"]) / floor["height"]
+    return {"median_pct": float(np.median(rel)), "p5_pct": float(np.percentile(rel, 5)), "stretch": float(stretch.max())}
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     shared = Path(sys.argv[3]) if len(sys.argv) > 3 else None
@@ -101,6 +116,7 @@ def main() -> None:
     aio = module("blender.armature_io")
     ops = module("blender.retarget")
     batch = module("blender.retarget_batch")
+    skin = module("blender.skin_check")
     out: dict = {"targets": {}}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -158,6 +174,7 @@ def main() -> None:
         row.update(result=res, seconds=seconds, action=act.name, mapped=len(tmap),
                    checked_median_deg=float(act.get("latenthuman_checked_median_deg", -1)),
                    keyed=sorted({fc.data_path.split('"')[1] for fc in ops.armature_io._channelbag(tgt).fcurves}))
+        row["skin"] = skin_figures(skin, tgt, frames)
         out["targets"][tgt.name] = row
     out["rigify_switches"] = {b: rig.pose.bones[b]["IK_FK"] for b in ("thigh_parent.L", "upper_arm_parent.R")}
     # a real CMU walk (MotionBuilder FBX) onto the robot, when the shared data is there
@@ -171,6 +188,7 @@ def main() -> None:
         row = measure(bpy, core, clip, ops.bone_map(clip), bpy.data.objects["Robot"],
                       ops.bone_map(bpy.data.objects["Robot"]), m, list(range(start, end + 1)))
         row["result"] = res
+        row["skin"] = skin_figures(skin, bpy.data.objects["Robot"], list(range(start, end + 1)))
         out["cmu_walk_robot"] = row
         batch.remove_data(made)
     # -- a folder of clips onto one character, as NLA strips; a broken file is skipped -----------------

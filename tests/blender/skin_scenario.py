@@ -1,0 +1,51 @@
+"""Run by test_skin.py: synthetic skinned characters that reproduce what retargeting got wrong on real
+game characters (a numbered rig whose chest is called torso, a leaning mannequin floating above its
+origin), a CMU-style walk and hop retargeted onto each through the installed extension's Retarget
+operator, and the skin's figures as Blender evaluates the mesh. Prints one RESULT line."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+from scenario_utils import install_extension
+
+
+def main() -> None:
+    zip_path, work = os.path.abspath(sys.argv[1]), Path(sys.argv[2])
+    bpy, module = install_extension(zip_path)
+    gait = module("core.retarget.gait")
+    rigs = module("core.retarget.synthetic_rigs")
+    aio = module("blender.armature_io")
+    lib = module("blender.retarget")
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.fps = 30
+    clips = {}
+    for name, kw in (("walk", {}), ("turn", {"turn_deg": 90.0})):
+        th, root, joints = gait.walk(90, fps=30.0, **kw)
+        path = work / f"{name}.bvh"
+        gait.write_bvh(path, th, root, joints, fps=30.0)
+        clips[name] = path
+    out = {}
+    for rig_name, specs in (("numbered", rigs.numbered_torso_rig()), ("mannequin", rigs.leaning_mannequin_rig()),
+                            ("cartoon", rigs.cartoon_rig())):
+        arm = aio.build_armature(bpy.context, specs, rig_name)
+        skin = aio.skin_armature(bpy.context, arm)
+        for clip, path in clips.items():
+            bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=False, update_scene_duration=False)
+            src = bpy.context.active_object
+            start, end = aio.action_frame_range(src)
+            if rig_name == "numbered" and clip == "walk":  # the operator, whose report the output shows
+                out["operator"] = sorted(bpy.ops.latenthuman.retarget(source=src.name, target=arm.name,
+                                                                     use_scene_range=False, frame_start=start,
+                                                                     frame_end=end))
+            s = lib.retarget_onto(src, arm, start, end, name=f"{clip}->{rig_name}")
+            out[f"{rig_name}/{clip}"] = {"skin": s.get("skin", {}), "overridden": s.get("overridden"),
+                                         "vertices": len(skin.data.vertices), "text": lib.summary_text(s, clip, rig_name)}
+            bpy.data.objects.remove(src)
+    print("RESULT " + json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

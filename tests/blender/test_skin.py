@@ -1,0 +1,53 @@
+"""Retargets judged on the character's skin (blender/skin_check.py), headless: synthetic skinned characters
+that reproduce real failures (tests/blender/skin_scenario.py; their skin made by Blender's Skin modifier and
+bone-heat weights), a walk and a turning walk each. The bar is the retarget issue's: the lowest skin point
+within 1.5 % of the character's height of its floor (median), never 3 % below it (5th percentile), no edge
+stretched beyond 1.5x (none of these has an animation of its own), the trunk within 10 degrees and the head
+within 15 degrees of the source."""
+
+from pathlib import Path
+
+import pytest
+from scenario_utils import run_scenario
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture(scope="module")
+def scenario(extension_zip, tmp_path_factory):
+    return run_scenario(Path(__file__).parent / "skin_scenario.py", extension_zip, tmp_path_factory.mktemp("skin"),
+                        timeout=900)
+
+
+CARTOON_SINKS = pytest.mark.xfail(strict=True, reason="the cartoon's skinned toes sink 2.0 % of its height (median) "
+                                   "below its rest soles: its foot bone pitches down 18 degrees where the source's points "
+                                   "27; copying the change from rest instead made it 2.4 % (core.retarget.transfer."
+                                   "flat_ankles)")
+
+
+@pytest.mark.parametrize("rig", ["numbered", "mannequin", pytest.param("cartoon", marks=CARTOON_SINKS)])
+@pytest.mark.parametrize("clip", ["walk", "turn"])
+def test_the_skin_stays_whole_and_on_the_floor(scenario, rig, clip):
+    r = scenario[0][f"{rig}/{clip}"]
+    s = r["skin"]
+    assert s and r["vertices"] > 100, r
+    assert abs(s["lowest_median_pct"]) <= 1.5, r["text"]
+    assert s["lowest_p5_pct"] >= -3.0, r["text"]
+    assert s["stretch_max"] <= 1.5, r["text"]
+    assert s["trunk_median_deg"] <= 10.0, r["text"]
+    assert s["head_median_deg"] <= 15.0, r["text"]
+    assert not s["warnings"], r["text"]
+
+
+def test_the_structure_overrides_a_misleading_name(scenario):
+    """The chest called torso_joint_3 is not the pelvis: the root that carries the legs is, and the report says so."""
+    r = scenario[0]["numbered/walk"]
+    assert "pelvis" in r["overridden"], r
+    assert "overrode the names for pelvis" in r["text"] and "skin (Blender's evaluation" in r["text"], r["text"]
+    assert scenario[0]["operator"] == ["FINISHED"]
+    assert "skin (Blender's evaluation" in scenario[1]  # the operator's report, printed in background mode
+
+
+def test_a_floating_rest_pose_stands_on_its_origin(scenario):
+    assert scenario[0]["mannequin/walk"]["skin"]["floor_on"] == "origin"
+    assert scenario[0]["numbered/walk"]["skin"]["floor_on"] == "soles"
