@@ -101,6 +101,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--json", dest="json_out")
     ft.add_argument("--picture", help="PNG: the first held-out scan's fits, base and fine-tuned, coloured by error")
     ft.set_defaults(func=run_finetune)
+    sn = bsub.add_parser("sensor", help="full-size sensor data: a Kinect frame in a room at 0.5x/1x/4x density, a 2 M-point "
+                                        "cloud, a 3.4 M-vertex mesh; time, peak memory and error of each fit")
+    sn.add_argument("--identity", type=int, default=9, help="a held-out (test) Anny identity")
+    sn.add_argument("--cloud-points", type=int, default=2_000_000)
+    sn.add_argument("--cases", nargs="+", choices=("kinect_1x", "kinect_half", "kinect_4x", "cloud", "mesh"))
+    sn.add_argument("--work", help="folder for the inputs and fits (default: a temporary one)")
+    sn.add_argument("--json", dest="json_out")
+    sn.set_defaults(func=run_sensor)
     one = bsub.add_parser("extract-one", help="(internal) one extraction measured in a fresh process")
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
@@ -541,6 +549,19 @@ def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
                       f"{row['direction_max_deg']:.1f} max, {row['frames']} frames in {row['seconds']:.1f} s", flush=True)
             remove_data(made)
     return rows
+
+
+def run_sensor(args: argparse.Namespace) -> int:
+    """``bench sensor`` (core/evaluation/sensor_bench.py)."""
+    from ..core.evaluation.sensor_bench import run
+
+    result = run(args.identity, args.cloud_points, Path(args.work) if args.work else None, args.cases)
+    result["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    if args.json_out:
+        from ..core.io.files import write_json
+
+        write_json(args.json_out, result)
+    return 0
 
 
 def _threads() -> int:
