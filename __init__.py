@@ -6,7 +6,7 @@ registers and unregisters: bpy is imported lazily so that ``import latenthuman.c
 a machine without Blender.
 """
 
-__version__ = "0.1.0"
+from .core.version import __version__  # noqa: F401 (the manifest's, for `latenthuman.__version__`)
 
 
 def register() -> None:

@@ -20,8 +20,8 @@ import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
-from .. import __version__
 from ..core.errors import LatentHumanError
+from ..core.version import __version__
 
 #: subcommand modules, in the order ``--help`` lists them
 COMMAND_MODULES: tuple[str, ...] = ("info", "data", "train", "finetune", "priors", "evaluate", "fit", "codes", "render",

@@ -7,8 +7,8 @@ import importlib.metadata as md
 import json
 import platform
 
-from .. import __version__
 from ..core.dependencies import dependency_report
+from ..core.version import __version__
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

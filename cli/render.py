@@ -197,9 +197,9 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     import bpy
     import matplotlib.image as mpimg
 
-    from .. import __version__
     from ..core.io.files import file_sha256, write_json
     from ..core.plots import contact_sheet
+    from ..core.version import __version__
 
     records = {}
     for part in sorted((folder / "parts").glob("steps_*.json")):

@@ -13,8 +13,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("core", "blender", "operators", "latenthuman_addon", "cli")
 
 
+ROOT_PACKAGE = "__root__"  #: the repository root's __init__.py (the package latenthuman itself)
+#: function-level imports that still point up, each a known debt (docs/design.md, "Layers"): the demo and the
+#: Blender benchmarks drive the UI layer (bpy.ops.latenthuman.*) and register the add-on for it
+KNOWN_UPWARD = {("cli.demo", ROOT_PACKAGE), ("cli.bench", ROOT_PACKAGE)}
+
+
 def _modules() -> dict[str, Path]:
-    out = {}
+    out = {ROOT_PACKAGE: ROOT / "__init__.py"}
     for pkg in PACKAGES:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             parts = path.relative_to(ROOT).with_suffix("").parts
@@ -26,6 +32,8 @@ def _modules() -> dict[str, Path]:
 def _imports(name: str, path: Path) -> list[tuple[str, bool]]:
     """(imported module of ours, at module level) for every import statement of a module."""
     tree = ast.parse(path.read_text())
+    if name == ROOT_PACKAGE:
+        name = ""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     top_level = {id(n) for n in tree.body} | {id(n) for node in tree.body if isinstance(node, ast.If)
                                               for n in node.body}
@@ -40,12 +48,15 @@ def _imports(name: str, path: Path) -> list[tuple[str, bool]]:
                 target = node.module.removeprefix("latenthuman.")
             else:
                 continue
-            targets = [target] + [f"{target}.{a.name}" for a in node.names]
+            if target:
+                targets = [target] + [f"{target}.{a.name}" for a in node.names]
+            else:  # ``from .. import x`` at the top: a subpackage x, or a name of the root package itself
+                targets = [a.name if (ROOT / a.name).is_dir() else "" for a in node.names]
         elif isinstance(node, ast.Import):
             targets = [a.name.removeprefix("latenthuman.") for a in node.names if a.name.startswith("latenthuman.")]
         else:
             continue
-        found += [(t, id(node) in top_level) for t in targets]
+        found += [(t or ROOT_PACKAGE, id(node) in top_level) for t in targets]
     return found
 
 
@@ -55,28 +66,43 @@ GRAPH = {name: [(t, top) for t, top in _imports(name, path) if t in MODULES and 
 
 
 def _layer(module: str) -> int:
-    """Higher layers may import lower ones only (docs/design.md "Layers")."""
-    return {"core": 0, "blender": 1, "operators": 2, "cli": 2, "latenthuman_addon": 3}[module.split(".")[0]]
+    """Higher layers may import lower ones only (docs/design.md "Layers"); the root package registers."""
+    return {"core": 0, "blender": 1, "operators": 2, "cli": 2, "latenthuman_addon": 3,
+            ROOT_PACKAGE: 4}[module.split(".")[0]]
 
 
 def test_no_import_points_up_or_sideways():
+    """Module-level and function-level imports alike, the root package included."""
     bad = []
     for name, targets in GRAPH.items():
         for target, _ in targets:
             pkg, tpkg = name.split(".")[0], target.split(".")[0]
-            if _layer(target) > _layer(name):
+            if _layer(target) > _layer(name) and (name, target) not in KNOWN_UPWARD:
                 bad.append(f"{name} -> {target}")
             if pkg == "operators" and tpkg == "operators" and target not in ("operators", "operators.common") \
                     and name != "operators":
                 bad.append(f"{name} -> {target} (an operator importing another operator)")
             if pkg == "cli" and tpkg in ("operators", "latenthuman_addon"):
                 bad.append(f"{name} -> {target} (the CLI reaches Blender through blender/, registering nothing)")
+            if pkg == "blender" and tpkg in ("operators", "latenthuman_addon", ROOT_PACKAGE):
+                bad.append(f"{name} -> {target} (blender/ owns its schema and registers nothing of the add-on)")
     assert not bad, "\n".join(bad)
+    # the known debts are still there (else take them off the list)
+    present = {(n, t) for n, ts in GRAPH.items() for t, _ in ts}
+    assert KNOWN_UPWARD <= present, KNOWN_UPWARD - present
+
+
+def test_the_cli_drives_no_operator_but_where_known():
+    """``bpy.ops.latenthuman.*`` from the CLI only in the modules of KNOWN_UPWARD."""
+    users = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "cli").rglob("*.py")
+                   if "bpy.ops.latenthuman." in p.read_text())
+    assert users == sorted(f"{a.replace('.', '/')}.py" for a, _ in KNOWN_UPWARD), users
 
 
 def test_no_import_circle():
-    """Module-level imports form no cycle (a cycle breaks as soon as one module is imported first)."""
-    edges = {name: {t for t, top in targets if top} for name, targets in GRAPH.items()}
+    """Imports form no cycle, function-level ones included (a module-level cycle breaks as soon as one module
+    is imported first; a function-level one is a dependency running both ways), but for the known debts."""
+    edges = {name: {t for t, _ in targets if (name, t) not in KNOWN_UPWARD} for name, targets in GRAPH.items()}
     state: dict[str, int] = {}
     stack: list[str] = []
 
@@ -140,7 +166,7 @@ class Block:
 for m in HIDDEN:
     sys.modules.pop(m, None)
 sys.meta_path.insert(0, Block())
-for m in {sorted(MODULES)!r}:
+for m in {sorted(m for m in MODULES if m != ROOT_PACKAGE)!r}:
     importlib.import_module("latenthuman." + m)
 from latenthuman.cli import main
 try:

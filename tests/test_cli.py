@@ -5,6 +5,7 @@ import sys
 import pytest
 from latenthuman import __version__
 from latenthuman.cli import main
+from latenthuman.core.version import MANIFEST
 
 
 def test_help_lists_subcommands_and_exits_0(capsys):
@@ -108,3 +109,11 @@ def test_finetune_options_default_to_the_config_and_build_the_parser_without_tor
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
+
+
+def test_one_version_everywhere(repo_root):
+    """The manifest's version is the product's (core/version.py); pyproject.toml says the same."""
+    import tomllib
+
+    assert MANIFEST == repo_root / "blender_manifest.toml"
+    assert tomllib.loads((repo_root / "pyproject.toml").read_text())["project"]["version"] == __version__
