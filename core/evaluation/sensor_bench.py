@@ -27,20 +27,32 @@ import numpy as np
 
 
 def _run_fit(scan: Path, out: Path, extra: list[str] | None = None) -> dict:
-    """``latenthuman fit`` in a child process: its report, wall seconds and peak resident MB."""
+    """``latenthuman fit`` in a child process: its report, wall seconds and peak resident MB. The peak is
+    GNU time's (``/usr/bin/time -f %M``, the child's own): a child's rusage after fork and exec also holds
+    the parent's resident size at the fork (this benchmark's inputs), so it is used only without GNU time."""
     cmd = [sys.executable, "-m", "latenthuman", "fit", str(scan), "--out", str(out.with_suffix(".npz")),
            "--mesh", str(out.with_suffix(".ply")), "--report", str(out.with_suffix(".json")), *(extra or [])]
+    gnu_time = Path("/usr/bin/time").exists()
+    peak_file = out.with_suffix(".peak")
+    if gnu_time:
+        cmd = ["/usr/bin/time", "-f", "%M", "-o", str(peak_file), *cmd]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
     seconds = time.perf_counter() - t0
     err = proc.stderr.read() if proc.stderr else ""
     code = os.waitstatus_to_exitcode(status)
+    peak = usage.ru_maxrss / 1024
+    if gnu_time and peak_file.exists():
+        try:
+            peak = float(peak_file.read_text().split()[-1]) / 1024
+        except (ValueError, IndexError):
+            pass
     if code != 0:
         return {"error": err.strip().splitlines()[-1] if err.strip() else f"exit {code}", "seconds": seconds,
-                "peak_mb": usage.ru_maxrss / 1024}
+                "peak_mb": peak}
     report = json.loads(out.with_suffix(".json").read_text())
-    return {"report": report.get("report", report), "seconds": seconds, "peak_mb": usage.ru_maxrss / 1024,
+    return {"report": report.get("report", report), "seconds": seconds, "peak_mb": peak,
             "mesh": out.with_suffix(".ply")}
 
 

@@ -290,16 +290,9 @@ def numbered_torso_rig() -> list[BoneSpec]:
              BoneSpec("Skeleton_neck_joint_1", "torso_joint_3", p("neck"), p("head")),
              BoneSpec("Skeleton_neck_joint_2", "Skeleton_neck_joint_1", p("head"), p("head", dz=0.2))]
     for side, s in (("left", "L"), ("right", "R")):
-        bones += [
-            BoneSpec(f"Skeleton_arm_joint_{s}__4_", "torso_joint_3", p(f"{side}_collar"), p(f"{side}_shoulder")),
-            BoneSpec(f"Skeleton_arm_joint_{s}__3_", f"Skeleton_arm_joint_{s}__4_", p(f"{side}_shoulder"), p(f"{side}_elbow")),
-            BoneSpec(f"Skeleton_arm_joint_{s}__2_", f"Skeleton_arm_joint_{s}__3_", p(f"{side}_elbow"), p(f"{side}_wrist")),
-            BoneSpec(f"Skeleton_arm_joint_{s}", f"Skeleton_arm_joint_{s}__2_", p(f"{side}_wrist"), p(f"{side}_hand")),
-            BoneSpec(f"leg_joint_{s}_1", "Skeleton_torso_joint_1", p(f"{side}_hip"), p(f"{side}_knee")),
-            BoneSpec(f"leg_joint_{s}_2", f"leg_joint_{s}_1", p(f"{side}_knee"), p(f"{side}_ankle")),
-            BoneSpec(f"leg_joint_{s}_3", f"leg_joint_{s}_2", p(f"{side}_ankle"), p(f"{side}_foot")),
-            BoneSpec(f"leg_joint_{s}_5", f"leg_joint_{s}_3", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
-        ]
+        bones += _limbs(p, side, "torso_joint_3", "Skeleton_torso_joint_1",
+                        [f"Skeleton_arm_joint_{s}__4_", f"Skeleton_arm_joint_{s}__3_", f"Skeleton_arm_joint_{s}__2_",
+                         f"Skeleton_arm_joint_{s}"], [f"leg_joint_{s}_{k}" for k in (1, 2, 3, 5)])
     return bones
 
 
@@ -333,14 +326,19 @@ def leaning_mannequin_rig(lean_deg: float = 30.0, head_deg: float = 20.0, lift_m
              BoneSpec("neck_01", "spine_03", p("neck"), p("head")),
              BoneSpec("head", "neck_01", p("head"), p("head", dz=0.2))]
     for side, s in (("left", "l"), ("right", "r")):
-        bones += [
-            BoneSpec(f"clavicle_{s}", "spine_03", p(f"{side}_collar"), p(f"{side}_shoulder")),
-            BoneSpec(f"upperarm_{s}", f"clavicle_{s}", p(f"{side}_shoulder"), p(f"{side}_elbow")),
-            BoneSpec(f"lowerarm_{s}", f"upperarm_{s}", p(f"{side}_elbow"), p(f"{side}_wrist")),
-            BoneSpec(f"hand_{s}", f"lowerarm_{s}", p(f"{side}_wrist"), p(f"{side}_hand")),
-            BoneSpec(f"thigh_{s}", "pelvis", p(f"{side}_hip"), p(f"{side}_knee")),
-            BoneSpec(f"calf_{s}", f"thigh_{s}", p(f"{side}_knee"), p(f"{side}_ankle")),
-            BoneSpec(f"foot_{s}", f"calf_{s}", p(f"{side}_ankle"), p(f"{side}_foot")),
-            BoneSpec(f"ball_{s}", f"foot_{s}", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06)),
-        ]
+        bones += _limbs(p, side, "spine_03", "pelvis", [f"{n}_{s}" for n in ("clavicle", "upperarm", "lowerarm", "hand")],
+                        [f"{n}_{s}" for n in ("thigh", "calf", "foot", "ball")])
     return bones
+
+
+def _limbs(p, side: str, chest: str, pelvis: str, arm: list[str], leg: list[str]) -> list[BoneSpec]:
+    """One side's arm (collar, upper arm, forearm, hand) and leg (thigh, shin, foot, toe) chains, named
+    ``arm`` and ``leg``, with the joint positions ``p(joint name, dz=, dy=)``."""
+    arm_joints = [f"{side}_{j}" for j in ("collar", "shoulder", "elbow", "wrist", "hand")]
+    leg_joints = [f"{side}_{j}" for j in ("hip", "knee", "ankle", "foot")]
+    out = [BoneSpec(n, chest if k == 0 else arm[k - 1], p(arm_joints[k]), p(arm_joints[k + 1]))
+           for k, n in enumerate(arm)]
+    out += [BoneSpec(n, pelvis if k == 0 else leg[k - 1], p(leg_joints[k]),
+                     p(leg_joints[k + 1]) if k + 1 < len(leg_joints) else p(leg_joints[k], dy=-0.06))
+            for k, n in enumerate(leg)]
+    return out
