@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from ..model.bundle import ModelBundle
-from ..model.network import bone_segments
+from ..model.geometry import bone_segments, point_segment_distance, point_segment_distance_batched
 from ..model.poses import casual_apose
 from ..model.rotations import matrix_to_axis_angle
 from .body import bone_samples, capsule_radius, uncovered
@@ -46,24 +46,9 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     return [(theta[i].numpy().astype(np.float64), shift[i].numpy().astype(np.float64)) for i in best.tolist()]
 
 
-def _segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Distances (C, N, S) from points p (N, 3) to segments a -> b (C, S, 3). Written with dot
-    products (batched matrix products over (C, N, S)) instead of the (C, N, S, 3) differences:
-    |p - a - t ab|^2 = |p - a|^2 - 2 t (p - a).ab + t^2 |ab|^2 (measured 3x faster; the candidate
-    search scores thousands of skeletons)."""
-    ab = b - a  # (C, S, 3)
-    ab2 = (ab * ab).sum(-1).clamp_min(1e-9)  # (C, S)
-    pa = torch.einsum("nk,csk->cns", p, a)  # p.a
-    pab = torch.einsum("nk,csk->cns", p, ab)  # p.ab
-    ap_ab = pab - (a * ab).sum(-1)[:, None]  # (p - a).ab
-    ap2 = (p * p).sum(-1)[None, :, None] - 2 * pa + (a * a).sum(-1)[:, None]  # |p - a|^2
-    t = (ap_ab / ab2[:, None]).clamp(0, 1)
-    return (ap2 - 2 * t * ap_ab + t * t * ab2[:, None]).clamp_min(1e-12).sqrt()
-
-
 def _outside(pts: torch.Tensor, start: torch.Tensor, end: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
     """(C,) mean distance of the points outside every capsule (clamped at 0.15 m)."""
-    d = _segment_distance(pts, start, end) - radius
+    d = point_segment_distance_batched(pts, start, end) - radius
     return d.min(dim=2).values.clamp(0, 0.15).mean(1)
 
 
@@ -82,13 +67,11 @@ def _capsule_terms(bundle, pts, tree_pts, theta, shift, radius):
     start, end = bone_segments(posed)
     mids = bone_samples(start, end).reshape(len(theta), -1, 3)
     with torch.no_grad():
-        seg = (_segment_distance(pts, start, end) - radius).argmin(dim=2)  # (C, N)
+        seg = (point_segment_distance_batched(pts, start, end) - radius).argmin(dim=2)  # (C, N)
         nearest = torch.cdist(mids, tree_pts[None].expand(len(theta), -1, -1)).argmin(dim=2)  # (C, 72)
     a = start.gather(1, seg[..., None].expand(-1, -1, 3))
-    ab = end.gather(1, seg[..., None].expand(-1, -1, 3)) - a
-    ap = pts[None] - a
-    t = ((ap * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-9)).clamp(0, 1)
-    outside = ((ap - t[..., None] * ab).norm(dim=-1) - radius[seg]).clamp(0, 0.15).mean(1)
+    b = end.gather(1, seg[..., None].expand(-1, -1, 3))
+    outside = (point_segment_distance(pts[None], a, b, eps=1e-9) - radius[seg]).clamp(0, 0.15).mean(1)
     near = (mids - tree_pts[nearest]).norm(dim=-1)
     return outside, uncovered(near.reshape(len(theta), 24, 3), radius)
 

@@ -38,7 +38,8 @@ import numpy as np
 import torch
 
 from ..errors import UserInputError
-from .network import LatentHumanSDF, candidate_parts, capsule_gaps, nearest_parts
+from .geometry import candidate_parts, capsule_gaps, nearest_parts
+from .network import LatentHumanSDF
 from .posed_sdf import BodyEvaluator
 
 

@@ -22,8 +22,9 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from .geometry import bone_segments, candidate_parts
 from .kinematics import forward_kinematics, invert_rigid
-from .skeleton import BONE_TAIL_CHILD, NUM_JOINTS, PARENTS
+from .skeleton import NUM_JOINTS
 
 
 @dataclass
@@ -42,45 +43,6 @@ class ModelConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def bone_segments(joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Canonical bone segments (start, end), each (..., 24, 3): joint -> its tail child; leaves
-    (head, hands, feet) extend along their parent bone by 60 % of its length."""
-    tail = joints[..., _TAIL, :]
-    leaf_end = joints + 0.6 * (joints - joints[..., _PARENT, :])
-    return joints, torch.where(_IS_LEAF[:, None], leaf_end, tail)
-
-
-_TAIL = torch.tensor([max(c, 0) for c in BONE_TAIL_CHILD])
-_PARENT = torch.tensor([max(p, 0) for p in PARENTS])
-_IS_LEAF = torch.tensor([c < 0 for c in BONE_TAIL_CHILD])
-
-
-def _point_segment_distance(x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """x (N, 3), a/b (P, 3) -> (N, P) distances to the segments."""
-    ab = b - a
-    t = ((x[:, None, :] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-12)[None]
-    closest = a[None] + t.clamp(0, 1)[..., None] * ab[None]
-    return (x[:, None, :] - closest).norm(dim=-1)
-
-
-def capsule_gaps(points: torch.Tensor, posed_start: torch.Tensor, posed_end: torch.Tensor,
-                 radius: torch.Tensor) -> torch.Tensor:
-    """(N, 3) posed points -> (N, P) distances to every part's capsule surface (< 0 inside)."""
-    return _point_segment_distance(points, posed_start, posed_end) - radius[None]
-
-
-def nearest_parts(gaps: torch.Tensor, k: int) -> torch.Tensor:
-    """(N, P) capsule gaps -> (N, k) part indices, nearest capsule first."""
-    return gaps.topk(k, dim=1, largest=False).indices
-
-
-def candidate_parts(
-    points: torch.Tensor, posed_start: torch.Tensor, posed_end: torch.Tensor, radius: torch.Tensor, k: int
-) -> torch.Tensor:
-    """(N, 3) posed points -> (N, k) part indices, nearest capsule first."""
-    return nearest_parts(capsule_gaps(points, posed_start, posed_end, radius), k)
 
 
 def _part_frames(bone_transforms: torch.Tensor, joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -11,7 +11,8 @@ from __future__ import annotations
 import torch
 
 from ..errors import UserInputError
-from .network import LatentHumanSDF, bone_segments, candidate_parts
+from .geometry import bone_segments, candidate_parts
+from .network import LatentHumanSDF
 
 
 class BodyEvaluator:

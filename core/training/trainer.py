@@ -24,7 +24,8 @@ import torch.distributed as dist
 
 from ..errors import UserInputError
 from ..model.checkpoint import save_checkpoint
-from ..model.network import LatentHumanSDF, ModelConfig, bone_segments
+from ..model.geometry import bone_segments, point_segment_distance
+from ..model.network import LatentHumanSDF, ModelConfig
 from ..model.skeleton import NUM_JOINTS
 from ..progress import Progress, notify, terms_text
 from .dataset import load_all
@@ -134,9 +135,7 @@ class TrainingData:
                     continue
                 local = p @ inv[i, b, :3, :3].T + inv[i, b, :3, 3]
                 a, e = start[i, b], end[i, b]
-                ab = e - a
-                t = ((local - a) @ ab / (ab @ ab).clamp_min(1e-12)).clamp(0, 1)
-                d = (local - (a + t[:, None] * ab)).norm(dim=1)
+                d = point_segment_distance(local, a, e)
                 per[b].append(torch.quantile(d, 0.75))
         for b in range(NUM_JOINTS):
             rad[b] = torch.stack(per[b]).median() if per[b] else 0.05
@@ -199,11 +198,7 @@ def choose_parts(model: LatentHumanSDF, batch: Batch, skel_bones: torch.Tensor, 
     rot, tr = skel_bones[..., :3, :3], skel_bones[..., :3, 3]
     ps = (rot @ start[..., None]).squeeze(-1) + tr  # (B, 24, 3) posed segments
     pe = (rot @ end[..., None]).squeeze(-1) + tr
-    a, b = ps[batch.body], pe[batch.body]  # (N, 24, 3)
-    ab = b - a
-    x = batch.points[:, None, :]
-    tt = ((x - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-12)
-    d = (x - (a + tt.clamp(0, 1)[..., None] * ab)).norm(dim=-1) - model.part_radius[None]
+    d = point_segment_distance(batch.points[:, None, :], ps[batch.body], pe[batch.body]) - model.part_radius[None]
     for c in range(batch.forced.shape[1]):
         f = batch.forced[:, c]
         ok = f >= 0
