@@ -95,18 +95,25 @@ class LATENTHUMAN_OT_retarget(bpy.types.Operator):
         return self._finish(target, done, [])
 
     def _folder(self, context, target):
-        files = clip_files(self.directory)
-        done, skipped = retarget_clips(target, files, self._options(), lambda k, n, _: progress(context, k / n))
-        if not done:
-            raise UserInputError(f"no clip in {self.directory} could be retargeted: {'; '.join(skipped)}")
-        return self._finish(target, done, skipped)
+        return retarget_folder(self, context, target, self.directory, self._options(), self.use_nla)
 
     def _finish(self, target, done, skipped):
-        if self.use_nla and len(done) > 1:
-            stack_nla(target, [bpy.data.actions[s["action"]] for _, s in done])
-        self.report({"WARNING"} if needs_attention(done, skipped) else {"INFO"},
-                    batch_text(target, done, skipped, self.use_nla))
-        return {"FINISHED"}
+        return _finish(self, target, done, skipped, self.use_nla)
+
+
+def retarget_folder(op, context, target, directory: str, options: dict, use_nla: bool) -> set[str]:
+    """Every clip of a folder onto ``target`` (blender/retarget_batch.py), reported by the operator ``op``."""
+    done, skipped = retarget_clips(target, clip_files(directory), options, lambda k, n, _: progress(context, k / n))
+    if not done:
+        raise UserInputError(f"no clip in {directory} could be retargeted: {'; '.join(skipped)}")
+    return _finish(op, target, done, skipped, use_nla)
+
+
+def _finish(op, target, done, skipped, use_nla: bool) -> set[str]:
+    if use_nla and len(done) > 1:
+        stack_nla(target, [bpy.data.actions[s["action"]] for _, s in done])
+    op.report({"WARNING"} if needs_attention(done, skipped) else {"INFO"}, batch_text(target, done, skipped, use_nla))
+    return {"FINISHED"}
 
 
 class LATENTHUMAN_OT_retarget_folder(bpy.types.Operator):
@@ -126,16 +133,7 @@ class LATENTHUMAN_OT_retarget_folder(bpy.types.Operator):
 
     @guarded
     def execute(self, context):
-        target = active_armature(context)
-        done, skipped = retarget_clips(target, clip_files(self.directory), {},
-                                       lambda k, n, _: progress(context, k / n))
-        if not done:
-            raise UserInputError(f"no clip in {self.directory} could be retargeted: {'; '.join(skipped)}")
-        if self.use_nla and len(done) > 1:
-            stack_nla(target, [bpy.data.actions[s["action"]] for _, s in done])
-        self.report({"WARNING"} if needs_attention(done, skipped) else {"INFO"},
-                    batch_text(target, done, skipped, self.use_nla))
-        return {"FINISHED"}
+        return retarget_folder(self, context, active_armature(context), self.directory, {}, self.use_nla)
 
 
 class LATENTHUMAN_OT_auto_map_bones(bpy.types.Operator):
