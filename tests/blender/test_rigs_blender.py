@@ -63,7 +63,7 @@ def test_real_cmu_walk_onto_the_robot(scenario):
     assert row["result"] == ["FINISHED"] and row["direction_median_deg"] < 10.0
     assert abs(row["travel_ratio"] - 1) < 0.15, row
     # judged on the skin (see above); measured 2.2 % under the floor (median) and 4.3 % at the 5th percentile
-    # (3.7 % and 9.7 % before the toes were counted): short of the 1.5 % / 3 % the retarget issue asks
+    # (3.7 % and 9.7 % before the toes were counted): short of the 1.5 % / 3 % a character should keep
     assert row["skin"]["median_pct"] > -3.0 and row["skin"]["p5_pct"] > -5.5, row["skin"]
 
 

@@ -1,6 +1,6 @@
 """Retargets judged on the character's skin (blender/skin_check.py), headless: synthetic skinned characters
 that reproduce real failures (tests/blender/skin_scenario.py; their skin made by Blender's Skin modifier and
-bone-heat weights), a walk and a turning walk each. The bar is the retarget issue's: the lowest skin point
+bone-heat weights), a walk and a turning walk each. The bar a user judges a retarget by: the lowest skin point
 within 1.5 % of the character's height of its floor (median), never 3 % below it (5th percentile), no edge
 stretched beyond 1.5x (none of these has an animation of its own), the trunk within 10 degrees and the head
 within 15 degrees of the source."""
