@@ -498,7 +498,7 @@ def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
     from ..blender import armature_io
     from ..blender.retarget import import_clip, remove_data, retarget_onto
     from ..core.retarget import gait
-    from ..core.retarget.synthetic_rigs import cartoon_rig, mixamo_rig
+    from ..core.retarget.synthetic_rigs import cartoon_rig, leaning_mannequin_rig, mixamo_rig, numbered_torso_rig
 
     scene = bpy.context.scene
     scene.render.fps = 30
@@ -514,7 +514,11 @@ def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
     mixamo = armature_io.build_armature(bpy.context, mixamo_rig(), "mixamo_fbx_scale")
     mixamo.scale = (0.01,) * 3
     cartoon = armature_io.build_armature(bpy.context, cartoon_rig(), "cartoon")
-    targets = [rigify, meta, mixamo, cartoon]
+    numbered = armature_io.build_armature(bpy.context, numbered_torso_rig(), "numbered_torso")
+    mannequin = armature_io.build_armature(bpy.context, leaning_mannequin_rig(), "leaning_mannequin")
+    for arm in (meta, cartoon, numbered, mannequin):  # a skin that tears and sinks as a character's does
+        armature_io.skin_armature(bpy.context, arm)
+    targets = [rigify, meta, mixamo, cartoon, numbered, mannequin]
     data = Path(args.data) if args.data else None
     if data is not None and (data / "rigs").is_dir():
         for glb in sorted((data / "rigs").glob("*.glb")):
@@ -542,11 +546,19 @@ def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
                        "travel_ratio": round(q["travel_ratio"], 3),
                        "sliding_cm_s": round(100 * q["sliding_mps"], 2) if "sliding_mps" in q else None,
                        "source_sliding_cm_s": round(100 * q["source_sliding_mps"], 2) if "sliding_mps" in q else None}
+                k = s.get("skin") or {}
+                row.update({f"skin_{n}": k.get(n) for n in ("lowest_median_pct", "lowest_p5_pct", "stretch_max",
+                                                             "own_stretch_max", "trunk_median_deg", "head_median_deg",
+                                                             "warnings")})
                 rows.append(row)
                 print(f"{clip.name:36s} -> {tgt.name:28s} lowest foot {row['floor_median_cm']:+.1f} cm, travel "
                       f"x{row['travel_ratio']:.2f}, planted feet {row['sliding_cm_s']} cm/s (source "
                       f"{row['source_sliding_cm_s']}), bones {row['direction_median_deg']:.1f} deg median / "
-                      f"{row['direction_max_deg']:.1f} max, {row['frames']} frames in {row['seconds']:.1f} s", flush=True)
+                      f"{row['direction_max_deg']:.1f} max, {row['frames']} frames in {row['seconds']:.1f} s"
+                      + (f"; skin lowest {k['lowest_median_pct']:+.1f} % (5th pct {k['lowest_p5_pct']:+.1f} %), "
+                         f"stretch {k['stretch_max']:.2f}x, trunk {k.get('trunk_median_deg', float('nan')):.0f} / head "
+                         f"{k.get('head_median_deg', float('nan')):.0f} deg" + (" WARNING" if k["warnings"] else "")
+                         if k else ""), flush=True)
             remove_data(made)
     return rows
 
