@@ -6,13 +6,13 @@ comes from :mod:`latenthuman.core.model.interpolation`."""
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import bpy
 import numpy as np
 from mathutils import Vector
 
+from ..core.io.files import atomic_path
 from ..core.model.interpolation import ENGINES
 from .bodies import fill_mesh, skin_material
 
@@ -118,10 +118,9 @@ class Stage:
 
     def render(self, path: Path) -> None:
         """Render to ``path`` (written under a temporary name and renamed: never half a PNG)."""
-        tmp = path.with_name(path.stem + ".partial.png")
-        self.scene.render.filepath = str(tmp)
-        bpy.ops.render.render(write_still=True)
-        os.replace(tmp, path)
+        with atomic_path(path, keep_suffix=True) as tmp:
+            self.scene.render.filepath = str(tmp)
+            bpy.ops.render.render(write_still=True)
 
 
 def encode_mp4(pictures: list[Path], fps: int, out: Path, width: int, height: int) -> None:
@@ -142,8 +141,7 @@ def encode_mp4(pictures: list[Path], fps: int, out: Path, width: int, height: in
     scene.render.ffmpeg.format = "MPEG4"
     scene.render.ffmpeg.codec = "H264"
     scene.render.ffmpeg.constant_rate_factor = "HIGH"
-    tmp = out.with_name(out.stem + ".partial.mp4")
-    scene.render.filepath = str(tmp)
-    scene.render.use_file_extension = False
-    bpy.ops.render.render(animation=True)
-    os.replace(tmp, out)
+    with atomic_path(out, keep_suffix=True) as tmp:
+        scene.render.filepath = str(tmp)
+        scene.render.use_file_extension = False
+        bpy.ops.render.render(animation=True)

@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..core.io.files import write_json
 from . import CommandError
 from .finetune import add_finetune_options
 
@@ -191,7 +192,7 @@ def run_extract(args: argparse.Namespace) -> int:
     results["machine"] = {"platform": platform.platform(), "processor": platform.processor(),
                           "cpus": __import__("os").cpu_count()}
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(results, indent=1))
+        write_json(args.json_out, results)
     return 0
 
 
@@ -338,7 +339,7 @@ def run_fit(args: argparse.Namespace) -> int:
             out[name]["anny_peer"] = {key: float(np.mean([r[key] for r in peers])) for key in pk}
     print(json.dumps(out))
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(out, indent=1))
+        write_json(args.json_out, out)
     return 0
 
 
@@ -412,7 +413,7 @@ def run_track(args: argparse.Namespace) -> int:
         print(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res.fps:.2f} frames/s", flush=True)
     print(json.dumps(out))
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(out, indent=1))
+        write_json(args.json_out, out)
     return 0
 
 
@@ -460,7 +461,7 @@ def run_retarget(args: argparse.Namespace) -> int:
     if args.no_track:
         print(json.dumps(out))
         if args.json_out:
-            Path(args.json_out).write_text(json.dumps(out, indent=1))
+            write_json(args.json_out, out)
         return 0
     # tracking inside Blender: clouds of the body's own model at known poses, read from a folder
     bundle = get_bundle(ctx)
@@ -482,7 +483,7 @@ def run_retarget(args: argparse.Namespace) -> int:
     print(f"tracking in Blender: {out['track_fps_in_blender']:.2f} frames/s ({args.track_frames} frames, 1000 points)")
     print(json.dumps(out))
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(out, indent=1))
+        write_json(args.json_out, out)
     return 0
 
 
@@ -570,8 +571,6 @@ def run_sensor(args: argparse.Namespace) -> int:
     result = run(args.identity, args.cloud_points, Path(args.work) if args.work else None, args.cases)
     result["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     if args.json_out:
-        from ..core.io.files import write_json
-
         write_json(args.json_out, result)
     return 0
 
@@ -614,7 +613,7 @@ def run_render(args: argparse.Namespace) -> int:
           f"{wall:.1f} s wall for {len(steps)} steps with start-up")
     print(json.dumps(out))
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(out, indent=1))
+        write_json(args.json_out, out)
     return 0
 
 
@@ -686,7 +685,7 @@ def run_template(args: argparse.Namespace) -> int:
                                                         "folded", "degenerate")}}
     print("worst: " + ", ".join(f"{k} {v:.3g}" for k, v in out["worst"].items()))
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(out, indent=1))
+        write_json(args.json_out, out)
     return 0
 
 
@@ -775,6 +774,6 @@ def run_finetune(args: argparse.Namespace) -> int:
         extra["finetuned_anyone_mm"] = ma = float(np.mean([r["finetuned_anyone"]["two_sided_mm"] for r in rows]))
         print(f"fine-tuned, fitted as anyone: {ma:.2f} mm ({100 * (1 - ma / mb):.0f} % lower)")
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps({"rows": rows, "base_mm": mb, "finetuned_mm": mf, **extra,
-                                                   "import_seconds": t1 - t0, "finetune_seconds": t2 - t1}, indent=1))
+        write_json(args.json_out, {"rows": rows, "base_mm": mb, "finetuned_mm": mf, **extra,
+                                   "import_seconds": t1 - t0, "finetune_seconds": t2 - t1})
     return 0

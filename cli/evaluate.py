@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from ..core.io.files import write_json
 from . import CommandError
 
 DEFAULT_DATA = {"seen": "data_cache/eval_seen", "unseen": "data_cache/eval_unseen"}
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     summary = {k: res[k] for k in ("iou", "chamfer_l1", "fscore", "frames")}
     print(json.dumps(summary))
     if args.json_out:
-        Path(args.json_out).write_text(json.dumps(res, indent=1))
+        write_json(args.json_out, res)
     return 0
 
 

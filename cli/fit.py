@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +60,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..core.fitting.config import FitConfig
     from ..core.fitting.fit import fit
     from ..core.io.codes import BodyCodes, save_codes
+    from ..core.io.files import atomic_path, write_json
     from ..core.io.scans import read_scan
     from ..core.model.bundle import ModelBundle
     from .progress import bar
@@ -83,10 +83,11 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.mesh:
         import trimesh
 
-        trimesh.Trimesh(res.mesh.vertices / res.scale_to_m, res.mesh.faces, process=False).export(args.mesh)
+        with atomic_path(args.mesh, keep_suffix=True) as tmp:
+            trimesh.Trimesh(res.mesh.vertices / res.scale_to_m, res.mesh.faces, process=False).export(tmp)
     r = res.report
     if args.report:
-        Path(args.report).write_text(json.dumps(r, indent=1))
+        write_json(args.report, r)
     print(fit_text(r) + f"; wrote {args.out}")
     return 0
 

@@ -32,6 +32,7 @@ def run_priors(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
+    from ..core.io.files import write_json
     from ..core.model.checkpoint import save_checkpoint
     from ..core.model.poses import sample_procedural
     from ..core.model.priors import (
@@ -108,7 +109,7 @@ def run_priors(args: argparse.Namespace) -> int:
                         "seconds": time.perf_counter() - t0}
     header = {"priors": {"pose_config": pose_cfg.to_dict(), "joints_config": vj_cfg.to_dict(), "report": report}}
     save_checkpoint(out / "priors.safetensors", prior_tensors(pose_vae, vj), header)
-    (out / "priors.json").write_text(json.dumps(report, indent=1))
+    write_json(out / "priors.json", report)
     print(json.dumps({"pose_heldout_error_deg": report["pose"]["heldout_error_deg"],
                       "joints_heldout_error_m": report["joints"]["heldout_error_m"]}))
     return 0

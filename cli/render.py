@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import sys
 import time
@@ -178,7 +177,8 @@ def _save_mesh(mesh, path: Path) -> str:
     import numpy as np
     import trimesh
 
-    tmp = path.with_name(path.stem + ".partial" + path.suffix)
+    from ..core.io.files import atomic_path
+
     if mesh.uvs is None:
         out = trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_normals=mesh.normals, process=False)
     else:
@@ -186,8 +186,8 @@ def _save_mesh(mesh, path: Path) -> str:
         unique, inverse = np.unique(corners, axis=0, return_inverse=True)
         out = trimesh.Trimesh(mesh.vertices[unique[:, 0].astype(np.int64)], inverse.reshape(-1, 3), process=False,
                               visual=trimesh.visual.TextureVisuals(uv=unique[:, 1:]))
-    out.export(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path, keep_suffix=True) as tmp:
+        out.export(tmp)
     return path.name
 
 
@@ -197,7 +197,7 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     import bpy
     import matplotlib.image as mpimg
 
-    from ..core.io.files import file_sha256, write_json
+    from ..core.io.files import atomic_path, file_sha256, write_json
     from ..core.plots import contact_sheet
     from ..core.version import __version__
 
@@ -212,9 +212,8 @@ def _finish_if_complete(folder: Path, job, codes, ckpt: str) -> None:
     pictures = [folder / r["file"] for r in ordered]
     images = [mpimg.imread(p) for p in pictures]
     sheet_path = folder / "contact_sheet.png"
-    tmp = folder / "contact_sheet.partial.png"
-    w, h = contact_sheet(images, [f"{r['index']}: t = {r['t']:.2f}" for r in ordered], tmp)
-    os.replace(tmp, sheet_path)
+    with atomic_path(sheet_path, keep_suffix=True) as tmp:
+        w, h = contact_sheet(images, [f"{r['index']}: t = {r['t']:.2f}" for r in ordered], tmp)
     outputs = {"pictures": [p.name for p in pictures], "contact_sheet": sheet_path.name,
                "contact_sheet_size": [w, h]}
     if job.mp4:

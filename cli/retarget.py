@@ -13,7 +13,6 @@ checked), and the result is saved as
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 from . import CommandError
@@ -89,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     from ..blender import schema
     from ..blender.retarget_batch import batch_text, retarget_clips, stack_nla
     from ..core.errors import UserInputError
+    from ..core.io.files import atomic_path
     from .progress import bar
 
     clips = _clips(args.sources)
@@ -121,9 +121,8 @@ def run(args: argparse.Namespace) -> int:
             if a.name.endswith(f"->{target.name}"):
                 a.use_fake_user = True
         out.parent.mkdir(parents=True, exist_ok=True)
-        partial = out.with_name(out.stem + ".partial.blend")
-        bpy.ops.wm.save_as_mainfile(filepath=str(partial.resolve()), copy=True)
-        os.replace(partial, out)
+        with atomic_path(out, keep_suffix=True) as partial:
+            bpy.ops.wm.save_as_mainfile(filepath=str(partial.resolve()), copy=True)
         actions = sorted(a.name for a in bpy.data.actions if a.name.endswith(f"->{target.name}"))
         print(f"wrote {out}: {len(actions)} actions on {target.name}: {', '.join(actions)}")
     return 0

@@ -8,12 +8,12 @@ another format version, a truncated file or a file that is not a checkpoint rais
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import torch
 
 from ..errors import UserInputError
+from ..io.files import atomic_path
 
 FORMAT = "latenthuman-model/1"
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "weights" / "latenthuman.safetensors"
@@ -25,9 +25,8 @@ def save_checkpoint(path: str | Path, tensors: dict[str, torch.Tensor], header: 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT, "header": json.dumps(header)}
-    tmp = path.with_suffix(path.suffix + ".partial")
-    save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(tmp), metadata=meta)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(tmp), metadata=meta)
 
 
 def load_checkpoint(path: str | Path | None = None) -> tuple[dict[str, torch.Tensor], dict]:

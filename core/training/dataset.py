@@ -21,7 +21,6 @@ listed in the manifest; a shard is written to a temporary name and renamed when 
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -31,7 +30,7 @@ import numpy as np
 import torch
 
 from ..errors import UserInputError
-from ..io.files import ensure_writable_dir, write_json
+from ..io.files import ensure_writable_dir, write_json, write_npz
 from ..model.poses import sample_procedural
 from ..progress import Progress, notify
 from .anny import PHENOTYPES, AnnyRig
@@ -132,10 +131,7 @@ def build(
             made += 1
             notify(progress, finished + made, len(keys), "posed bodies")
         arrays = {k: np.stack([r[k] for r in records]) for k in records[0]}
-        tmp = out / (name + ".partial")
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        os.replace(tmp, out / name)
+        write_npz(out / name, compressed=True, **arrays)
         manifest["shards"].append({"file": name, "samples": len(records)})
         manifest["shards"].sort(key=lambda s: s["file"])
         manifest["samples"] = sum(s["samples"] for s in manifest["shards"])

@@ -20,7 +20,6 @@ interrupted import resumes at the next scan.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -28,7 +27,7 @@ import numpy as np
 import torch
 
 from ..errors import LatentHumanError, UserInputError
-from ..io.files import ensure_writable_dir, write_json
+from ..io.files import ensure_writable_dir, write_json, write_npz
 from ..io.scans import SUFFIXES, read_cloud
 from ..progress import Progress, notify
 from .dataset import FORMAT
@@ -142,10 +141,7 @@ def import_scans(folder: str | Path, out_dir: str | Path, bundle, cfg: ImportCon
             manifest["skipped"].append({"source": source, "reason": str(exc)})
         else:
             name = f"scan_{i:05d}.npz"
-            tmp = out / (name + ".partial")
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **{k: np.asarray(v)[None] for k, v in sample.items()})
-            os.replace(tmp, out / name)
+            write_npz(out / name, compressed=True, **{k: np.asarray(v)[None] for k, v in sample.items()})
             s2m = res.report["scan_to_body_median_m"]
             manifest["shards"].append({"file": name, "samples": 1, "source": source, "identity": identity,
                                        "fit_d_s2m_m": s2m, "code": [float(x) for x in res.shape_code],

@@ -23,6 +23,7 @@ import torch
 import torch.distributed as dist
 
 from ..errors import UserInputError
+from ..io.files import atomic_path
 from ..model.checkpoint import save_checkpoint
 from ..model.geometry import bone_segments, point_segment_distance
 from ..model.network import LatentHumanSDF, ModelConfig
@@ -259,9 +260,8 @@ class Trainer:
     def save_state(self) -> None:
         if self.rank != 0:
             return
-        tmp = self.out / (STATE_FILE + ".partial")
-        torch.save(self.state(), tmp)
-        os.replace(tmp, self.out / STATE_FILE)
+        with atomic_path(self.out / STATE_FILE) as tmp:
+            torch.save(self.state(), tmp)
         self.export(self.out / "latenthuman.safetensors")
 
     def _maybe_resume(self) -> None:
