@@ -63,7 +63,7 @@ def run_build(args: argparse.Namespace) -> int:
     from ..core.training.dataset import BuildConfig, build
     from ..core.training.raw_data import RawScanConfig
     from ..core.training.sdf_samples import SamplingConfig
-    from .progress import bar
+    from .progress import bar, reporter
 
     for name in ("identities", "poses_per_identity", "surface_points", "samples_per_shard"):
         if getattr(args, name) < 1:
@@ -92,11 +92,7 @@ def run_build(args: argparse.Namespace) -> int:
                   f"bone directions within {c['max_direction_error_deg']:.2f} deg")
     total = args.identities * args.poses_per_identity
     with bar(total, "posed bodies", unit="body") as pbar:
-        def progress(done: int, _total: int, _what: str = "") -> None:
-            pbar.n = done
-            pbar.refresh()
-
-        manifest = build(args.out, cfg, mocap_poses=mocap, progress=progress)
+        manifest = build(args.out, cfg, mocap_poses=mocap, progress=reporter(pbar))
     stats = manifest.pop("_stats")
     size = sum(f.stat().st_size for f in Path(args.out).glob("shard_*.npz"))
     print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards, {size / 2**20:.1f} MiB; "
@@ -109,18 +105,14 @@ def run_import(args: argparse.Namespace) -> int:
     from ..core.model.bundle import ModelBundle
     from ..core.training.import_scans import ImportConfig, import_scans, scan_files
     from ..core.training.sdf_samples import SamplingConfig
-    from .progress import bar
+    from .progress import bar, reporter
 
     files = scan_files(args.folder)
     bundle = ModelBundle.load(args.checkpoint)
     cfg = ImportConfig(sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points))
     with bar(len(files), "importing scans", unit="scan") as pbar:
-        def progress(done: int, _total: int, _what: str = "") -> None:
-            pbar.n = done
-            pbar.refresh()
-
         manifest = import_scans(args.folder, args.out, bundle, cfg, FitConfig(statue_scale=args.statue_scale),
-                                progress, log=lambda m: print(m, file=sys.stderr))
+                                reporter(pbar), log=lambda m: print(m, file=sys.stderr))
     print(f"{manifest['samples']} scans of {len(manifest['identities'])} people in {args.out} "
           f"({len(manifest['skipped'])} skipped); train or fine-tune on it: latenthuman finetune --data {args.out} ...")
     return 0

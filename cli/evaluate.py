@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..core.evaluation.benchmark import EvalConfig, evaluate
     from ..core.model.bundle import ModelBundle
-    from .progress import bar
+    from .progress import bar, reporter
 
     data = args.data or DEFAULT_DATA[args.split]
     if not Path(data).exists():
@@ -45,13 +45,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--limit must be at least 1")
     bundle = None if args.baseline else ModelBundle.load(args.checkpoint)
     with bar(args.limit or 0, f"eval {args.split}", unit="frame") as pbar:
-        def progress(done: int, total: int, _what: str = "") -> None:
-            pbar.total = total
-            pbar.n = done
-            pbar.refresh()
-
         res = evaluate(bundle, data, args.split, args.limit,
-                       EvalConfig(points=args.points, resolution=args.resolution), args.baseline, progress)
+                       EvalConfig(points=args.points, resolution=args.resolution), args.baseline,
+                       reporter(pbar, follow_total=True))
     summary = {k: res[k] for k in ("iou", "chamfer_l1", "fscore", "frames")}
     print(json.dumps(summary))
     if args.json_out:
@@ -64,15 +60,11 @@ def _build_eval_set(split: str, folder: str) -> None:
     import sys
 
     from ..core.training.dataset import BuildConfig, build
-    from .progress import bar
+    from .progress import bar, reporter
 
     cfg = BuildConfig(**EVAL_SETS[split])
     print(f"building the {split} evaluation set in {folder} (once; about a minute per 10 bodies)", file=sys.stderr)
     tmp = Path(folder + ".partial")  # resumed if an earlier build was interrupted
     with bar(cfg.identities * cfg.poses_per_identity, f"eval {split} data", unit="body") as pbar:
-        def progress(done: int, _total: int, _what: str = "") -> None:
-            pbar.n = done
-            pbar.refresh()
-
-        build(str(tmp), cfg, progress=progress)
+        build(str(tmp), cfg, progress=reporter(pbar))
     tmp.rename(folder)

@@ -47,16 +47,11 @@ def finetune_config(args: argparse.Namespace, **more):
 
 def run(args: argparse.Namespace) -> int:
     from ..core.training.finetune import finetune
-    from .progress import bar
+    from .progress import bar, reporter
 
     cfg = finetune_config(args, threads=args.threads)
     with bar(cfg.steps, "fine-tuning", unit="step") as pbar:
-        def progress(step: int, _total: int, terms: str = "") -> None:
-            pbar.n = step
-            pbar.set_postfix_str(terms, refresh=False)
-            pbar.refresh()
-
-        res = finetune(args.checkpoint, args.data, args.out, cfg, progress)
+        res = finetune(args.checkpoint, args.data, args.out, cfg, reporter(pbar, show_what=True))
     sup = res["supervision"]
     print(f"fine-tuned {res['identities']} identities for {res['step']} steps in {res['seconds'] / 60:.1f} min on "
           f"{sup['raw_samples']} raw and {sup['watertight_samples']} watertight samples (losses: "

@@ -63,7 +63,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..core.io.files import atomic_path, write_json
     from ..core.io.scans import read_scan
     from ..core.model.bundle import ModelBundle
-    from .progress import bar
+    from .progress import bar, reporter
 
     scan = read_scan(args.scan)
     bundle = ModelBundle.load(args.checkpoint)
@@ -71,13 +71,8 @@ def run_fit(args: argparse.Namespace) -> int:
                     viewpoint=args.viewpoint, remove_supports=not args.keep_props, statue_scale=args.statue_scale,
                     person=args.person)
     with bar(100, "fitting", unit="%") as pbar:
-        def progress(done: int, total: int, stage: str) -> None:
-            pbar.n = int(100 * done / max(total, 1))
-            pbar.set_postfix(stage=stage, refresh=False)
-            pbar.refresh()
-
-        res = fit(bundle, scan.points, None if args.no_normals else scan.normals, cfg, progress, faces=scan.faces,
-                  viewpoint=scan.viewpoint)
+        res = fit(bundle, scan.points, None if args.no_normals else scan.normals, cfg,
+                  reporter(pbar, percent=True, show_what=True), faces=scan.faces, viewpoint=scan.viewpoint)
     save_codes(args.out, BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent,
                                    theta=res.theta, root=res.root, source=f"fit:{Path(args.scan).name}"))
     if args.mesh:
@@ -133,16 +128,14 @@ def run_track(args: argparse.Namespace) -> int:
     from ..core.io.codes import load_codes
     from ..core.io.scans import read_cloud_folder
     from ..core.model.bundle import ModelBundle
-    from .progress import bar
+    from .progress import bar, reporter
 
     clouds = read_cloud_folder(args.folder)
     codes = load_codes(args.shape)
     bundle = ModelBundle.load(args.checkpoint)
     frames = [None if c is None else c * UNIT_SCALE[args.units] for c in clouds]
     with bar(len(frames), "tracking", unit="frame") as pbar:
-        def progress(done: int, total: int, _what: str = "") -> None:
-            pbar.n = done
-            pbar.refresh()
+        progress = reporter(pbar)
 
         res = track(bundle, frames, codes.shape_code, codes.joints,
                     TrackConfig(pose_space=args.pose_space, smoothing=args.smoothing, threads=args.threads,

@@ -65,3 +65,22 @@ def bar(total: int, desc: str, unit: str = "it"):
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, mininterval=1.0)
+
+
+def reporter(pbar, percent: bool = False, show_what: bool = False, follow_total: bool = False):
+    """The ``progress(done, total, what)`` callback core's long functions take, driving ``pbar`` (None: a
+    callback that does nothing, e.g. on the other ranks of a distributed run): ``percent`` shows done/total
+    as a percentage of a 100-step bar, ``show_what`` puts ``what`` (a stage, the loss terms) beside it,
+    ``follow_total`` takes the bar's total from the callback."""
+
+    def progress(done: int, total: int, what: str = "") -> None:
+        if pbar is None:
+            return
+        if follow_total:
+            pbar.total = total
+        pbar.n = int(100 * done / max(total, 1)) if percent else done
+        if show_what and what:
+            pbar.set_postfix_str(what, refresh=False)
+        pbar.refresh()
+
+    return progress

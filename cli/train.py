@@ -19,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..core.training.trainer import TrainConfig, Trainer, init_distributed
-    from .progress import bar
+    from .progress import bar, reporter
 
     cfg = TrainConfig.load(args.config)
     if args.data:
@@ -41,13 +41,7 @@ def run(args: argparse.Namespace) -> int:
         pbar.n = start
         pbar.refresh()
 
-    def progress(step: int, _total: int, terms: str) -> None:
-        if pbar:
-            pbar.n = step
-            pbar.set_postfix_str(terms, refresh=False)
-            pbar.refresh()
-
-    result = trainer.run(progress)
+    result = trainer.run(reporter(pbar, show_what=True))
     if pbar:
         pbar.close()
     if rank == 0:
