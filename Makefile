@@ -26,7 +26,10 @@ test-all: setup
 # the Blender tests (tests/blender) on every supported Blender: one cached venv per LTS bpy wheel
 # (major.minor:exact), then 5.0 in the main venv
 BPY_LTS ?= 4.2:4.2.23 4.5:4.5.17
-DEPS := torch==2.13.0 "numpy>=1.26,<2" scipy scikit-image trimesh roma safetensors tqdm matplotlib libigl anny==0.6.2 pytest
+# the pins of pyproject.toml (the one list; core/dependencies.py's are checked against it by tests/test_cli.py),
+# without bpy (each venv brings its own), with the train extra and pytest
+DEPS := $(shell $(PYTHON) -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
+  print(' '.join(repr(d) for d in p['dependencies'] + p['optional-dependencies']['train'] if not d.startswith('bpy')))") pytest
 test-versions: setup
 	@for pair in $(BPY_LTS); do \
 	  mm=$${pair%%:*}; v=$${pair##*:}; venv=.venv-bpy$$mm; \

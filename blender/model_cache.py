@@ -32,7 +32,7 @@ def get_bundle(context=None):
     return _cache[key]
 
 
-def model_id(bundle) -> str:
+def checkpoint_file_id(bundle) -> str:
     """The loaded model's file identifier (core.io.codes.checkpoint_id), stored on the bodies made with it."""
     if "_file_id" not in bundle.__dict__:
         from ..core.io.codes import checkpoint_id

@@ -7,7 +7,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from ..blender import bodies
 from ..blender.bodies import TOPOLOGIES, canonical_mesh
-from ..blender.model_cache import get_bundle, model_id
+from ..blender.model_cache import checkpoint_file_id, get_bundle
 from ..blender.scene_clouds import body_to_scan, heat_map, scan_points
 from ..core.errors import UserInputError
 from ..core.fitting.fit import FitConfig, fit
@@ -86,7 +86,7 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
     def _finish(self, context, scan, res):
         bundle = get_bundle(context)
         codes = BodyCodes(res.shape_code, res.joints, res.joint_latent, source=f"fit:{scan.name}",
-                          checkpoint=model_id(bundle)).validate()
+                          checkpoint=checkpoint_file_id(bundle)).validate()
         mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
         arm = bodies.create_body(context, f"{scan.name}_body", codes, mesh.vertices, mesh.faces, mesh.weights,
                                  uvs=mesh.uvs)

@@ -117,3 +117,15 @@ def test_one_version_everywhere(repo_root):
 
     assert MANIFEST == repo_root / "blender_manifest.toml"
     assert tomllib.loads((repo_root / "pyproject.toml").read_text())["project"]["version"] == __version__
+
+
+def test_the_pins_are_one_list(repo_root):
+    """What Install Dependencies installs (core/dependencies.py) is what pyproject.toml pins."""
+    import tomllib
+
+    from latenthuman.core.dependencies import REQUIRED
+
+    pins = {d.split("=")[0].split(">")[0].split("<")[0]: d
+            for d in tomllib.loads((repo_root / "pyproject.toml").read_text())["project"]["dependencies"]}
+    for name, (dist, requirement, _) in REQUIRED.items():
+        assert pins.get(dist) == requirement, (name, pins.get(dist), requirement)

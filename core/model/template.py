@@ -56,7 +56,7 @@ class Template:
     #: (C + 1, K + 72) ridge regression from a code's shape-space coordinates (and 1) to the
     #: components' coefficients and the body's joints (core.training.template_source)
     regression: np.ndarray | None = None
-    #: :func:`model_id` of the model whose codes ``regression`` reads (another model's codes start from the mean)
+    #: :func:`codes_fingerprint` of the model whose codes ``regression`` reads (another model's codes start from the mean)
     model_id: str = ""
 
     def save(self, path: str | Path) -> None:
@@ -97,7 +97,7 @@ class Template:
     def coefficients(self, bundle, shape_code) -> np.ndarray | None:
         """A code's coordinates in ``bundle``'s shape space, as :meth:`start` reads them; None when
         the template's regression was made for another model (the start is then the mean mesh)."""
-        if self.regression is None or self.model_id != model_id(bundle):
+        if self.regression is None or self.model_id != codes_fingerprint(bundle):
             return None
         code = torch.as_tensor(np.asarray(shape_code), dtype=torch.float32).reshape(1, -1)
         return bundle.shape_space(self.regression.shape[0] - 1).coefficients(code)[0].numpy()
@@ -349,8 +349,9 @@ class TemplateBody:
 _LOADED: dict[str, Template] = {}
 
 
-def model_id(bundle) -> str:
-    """A short fingerprint of a model's training codes (what a template's shape regression reads)."""
+def codes_fingerprint(bundle) -> str:
+    """A short fingerprint of a model's training codes (what a template's shape regression reads; not the
+    model file's identifier, blender.model_cache.checkpoint_file_id)."""
     import hashlib
 
     return hashlib.sha1(bundle.train_codes.detach().float().numpy().tobytes()).hexdigest()[:16]

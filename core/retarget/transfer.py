@@ -719,7 +719,15 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
     flat = flat_ankles({j: b for j, b in source_map.items() if j in target_map}, t_heads, motion.rest[:, :3, 3],
                        {j: motion.index(b) for j, b in source_map.items()}, _leg(lambda n: t_heads.get(n)),
                        source_leg_length(motion, source_map))
-    both = {j: b for j, b in source_map.items() if j in target_map}
+    posed = {j: pose_world[:, idx[b], :3, 3] for j, b in target_map.items()}
+    return segment_errors_deg(motion, source_map, posed, t_heads, flat)
+
+
+def segment_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], posed: dict[str, np.ndarray],
+                       rest: dict[str, np.ndarray] | None = None, flat: set[str] = frozenset()) -> dict[str, float]:
+    """The measure of :func:`direction_errors_deg` and :func:`bone_direction_errors_deg`, on the target's
+    posed joint positions (joint -> (T, 3)); ``rest`` (joint -> (3,)) for the ``flat`` ankles."""
+    both = {j: b for j, b in source_map.items() if j in posed}
     src = {j: motion.index(b) for j, b in both.items()}
     eps = 1e-4 * source_leg_length(motion, source_map)
     out = {}
@@ -737,12 +745,14 @@ def direction_errors_deg(motion: SkeletonMotion, source_map: dict[str, str], tar
             continue  # the segment would span a joint the target lacks (a robot's forearm to its palm)
         cn = JOINT_NAMES[c]
         ds = motion.pose[:, src[cn], :3, 3] - motion.pose[:, src[name], :3, 3]
-        dt = pose_world[:, idx[target_map[cn]], :3, 3] - pose_world[:, idx[target_map[name]], :3, 3]
-        if name in flat:
-            rest_dt = w_rest[idx[target_map[cn]], :3, 3] - w_rest[idx[target_map[name]], :3, 3]
+        dt = posed[cn] - posed[name]
+        if name in flat and rest is not None:
             delta = motion.pose[:, src[name], :3, :3] @ np.linalg.inv(motion.rest[src[name], :3, :3])[None]
-            ds = delta @ rest_dt
-        cos = (ds * dt).sum(1) / (np.linalg.norm(ds, axis=1) * np.linalg.norm(dt, axis=1)).clip(1e-12)
+            ds = delta @ (rest[cn] - rest[name])
+        ok = np.linalg.norm(ds, axis=1) > eps
+        if not ok.any():
+            continue
+        cos = (ds[ok] * dt[ok]).sum(1) / (np.linalg.norm(ds[ok], axis=1) * np.linalg.norm(dt[ok], axis=1)).clip(1e-12)
         out[name] = float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
     return out
 
@@ -885,30 +895,15 @@ def bone_direction_errors_deg(
     motion: SkeletonMotion, mapping: dict[str, str], theta: np.ndarray, target_joints: np.ndarray
 ) -> dict[str, float]:
     """Per mapped bone, the largest angle (degrees) over frames between the source bone's world
-    direction (head -> mapped child's head) and the SMPL result's."""
+    direction (head -> mapped child's head) and the SMPL result's (:func:`segment_errors_deg` on its
+    forward kinematics)."""
     import torch
 
     from ..model.kinematics import forward_kinematics
 
     fk = forward_kinematics(torch.from_numpy(theta), torch.from_numpy(np.broadcast_to(target_joints, theta.shape).copy()))
     posed = fk.joints.numpy()
-    heads = motion.pose[:, :, :3, 3]
-    src = {j: motion.index(b) for j, b in mapping.items()}
-    eps = 1e-4 * source_leg_length(motion, mapping)
-    out = {}
-    for j in range(NUM_JOINTS):
-        name = JOINT_NAMES[j]
-        c = _direction_child(j, mapping, motion.rest[:, :3, 3], src, eps) if name != "pelvis" else None
-        if c is None:
-            continue
-        ds = heads[:, motion.index(mapping[JOINT_NAMES[c]])] - heads[:, motion.index(mapping[name])]
-        dt = posed[:, c] - posed[:, j]
-        ok = np.linalg.norm(ds, axis=1) > eps
-        if not ok.any():
-            continue
-        cos = (ds[ok] * dt[ok]).sum(1) / (np.linalg.norm(ds[ok], axis=1) * np.linalg.norm(dt[ok], axis=1))
-        out[name] = float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
-    return out
+    return segment_errors_deg(motion, mapping, {name: posed[:, j] for j, name in enumerate(JOINT_NAMES)})
 
 
 def resample(values: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.template import Template, model_id
+from ..model.template import Template, codes_fingerprint
 
 
 def anny_uv_faces(rig) -> tuple[np.ndarray, np.ndarray]:
@@ -62,6 +62,6 @@ def build_template(bundle, rig, seed: int = 0, components: int = 24, ridge: floa
     template = Template(vertices=mean.reshape(-1, 3), faces=faces, uvs=uvs, joints=joints.mean(0),
                         weights=rig.weights.numpy().astype(np.float32),
                         basis=basis.reshape(k, -1, 3).astype(np.float32), regression=w.astype(np.float32),
-                        model_id=model_id(bundle))
+                        model_id=codes_fingerprint(bundle))
     return template, report
 
