@@ -291,9 +291,10 @@ def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: 
     (a bone's head, or ``tips[side]``: (bone, point in its frame) for a one-bone leg's tail), the
     ball (the toe bone's head) and the heel - a point fixed to the ankle bone under the ankle at
     the ball's rest height, which a heel strike puts on the floor. ``bones``: joint -> bone index;
-    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices. ``toe_tips[side]``: (ankle bone, its
-    tail in its frame) for a foot without a toe bone (a game robot's foot bone runs from the heel to the
-    toes: without its tail a foot pitched onto its toes read 0.0 cm while its skin was 17 cm under the floor)."""
+    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices. ``toe_tips[side]``: (bone, its tail in its
+    frame): the toe bone's tip, or for a foot without a toe bone the foot bone's (a game robot's foot bone
+    runs from the heel to the toes: without its tail a foot pitched onto its toes read 0.0 cm while its skin
+    was 17 cm under the floor; the cartoon's toe tips, pitched with its foot, sank its skin 2 %)."""
     origin = np.array([0.0, 0, 0, 1])
     out = {}
     for side in ("left", "right"):
@@ -309,6 +310,8 @@ def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: 
             pts.append(tips[side])
         if toe is not None:
             pts.append((toe, origin))
+            if toe_tips and side in toe_tips:  # the toe's own tip: pitched with the foot it reaches lowest
+                pts.append(toe_tips[side])
         elif ankle is not None and toe_tips and side in toe_tips:
             pts.append(toe_tips[side])
             heel = np.append(rest[ankle, :3, 3], 1.0)
@@ -497,10 +500,7 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     tip_ankles = {s: (idx[tips[f"{s}_ankle"][0]], tips[f"{s}_ankle"][1]) for s in ("left", "right")
                   if f"{s}_ankle" in tips}
 
-    offsets = target.tail_offsets()
-    toe_tips = {} if offsets is None else {
-        s: (foot_bones[f"{s}_ankle"], offsets[foot_bones[f"{s}_ankle"]]) for s in ("left", "right")
-        if f"{s}_ankle" in foot_bones and f"{s}_foot" not in foot_bones}
+    toe_tips = _toe_tips(target, foot_bones)
 
     def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot point above its rest height
         return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, toe_tips).values()), 1).min(1)
@@ -533,7 +533,8 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
         for i in under:
             pose[:, i, up, 3] += shift
         if foot_ik:
-            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under, foot_bones, floor_offset)
+            pose = _foot_ik(pose, motion, source_map, target, target_map, scale, up, under, foot_bones, floor_offset,
+                            toe_tips)
     if foot_cleanup:
         contacts = source_contacts(motion, source_map, up, speed=0.5) if feet else None  # a skating source is pinned
         pose = plant_feet(pose, target, target_map, under, up, fps=motion.fps, planted=contacts or None,
@@ -547,6 +548,20 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear,
                           flat_ankles=tuple(sorted(flat)))
+
+
+def _toe_tips(target: TargetRig, foot_bones: dict[str, int]) -> dict[str, tuple[int, np.ndarray]]:
+    """Per side, the foot's farthest point for :func:`foot_heights`: (the toe bone, its tail), or the foot
+    bone's tail where there is no toe bone; nothing without bone lengths."""
+    offsets = target.tail_offsets()
+    if offsets is None:
+        return {}
+    out = {}
+    for side in ("left", "right"):
+        j = f"{side}_foot" if f"{side}_foot" in foot_bones else f"{side}_ankle"
+        if j in foot_bones:
+            out[side] = (foot_bones[j], offsets[foot_bones[j]])
+    return out
 
 
 def _require_upright(heads: dict[str, np.ndarray], up: int, role: str) -> None:
@@ -650,7 +665,8 @@ def _descendants(i: int, parents: Sequence[int]) -> list[int]:
 
 def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig,
              target_map: dict[str, str], scale: float, up: int, under: set[int],
-             foot_bones: dict[str, int], floor_offset: float = 0.0) -> np.ndarray:
+             foot_bones: dict[str, int], floor_offset: float = 0.0,
+             toe_tips: dict[str, tuple[int, np.ndarray]] | None = None) -> np.ndarray:
     """Two-bone IK per leg: the ankle moves vertically so that the foot's clearance (its lowest
     point above its rest height: :func:`foot_heights`) is the source foot's clearance x scale (on the
     character's floor: ``floor_offset`` from the rest feet, as in :func:`retarget`); the
@@ -666,7 +682,8 @@ def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str
             continue
         h, k, a = (idx[target_map[n]] for n in chain)
         want = (src[side].min(1) - level) * scale + floor_offset
-        have = foot_heights(out, w_rest, {j: b for j, b in foot_bones.items() if j.startswith(side)}, up)[side].min(1)
+        have = foot_heights(out, w_rest, {j: b for j, b in foot_bones.items() if j.startswith(side)}, up,
+                            toe_tips=toe_tips)[side].min(1)
         hip, knee, ankle = out[:, h, :3, 3], out[:, k, :3, 3], out[:, a, :3, 3]
         l1 = np.linalg.norm(w_rest[k, :3, 3] - w_rest[h, :3, 3])
         l2 = np.linalg.norm(w_rest[a, :3, 3] - w_rest[k, :3, 3])
@@ -853,8 +870,8 @@ def motion_quality(motion: SkeletonMotion, source_map: dict[str, str], target: T
     src = _source_feet(motion, source_map, up)
     level = _floor_level(motion, source_map, up) if src else 0.0
     w_rest = target.world_rest()
-    tgt = foot_heights(result.pose_world, w_rest, {j: idx[b] for j, b in target_map.items()
-                                                   if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}, up)
+    feet = {j: idx[b] for j, b in target_map.items() if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}
+    tgt = foot_heights(result.pose_world, w_rest, feet, up, toe_tips=_toe_tips(target, feet))
     speeds, s_speeds, feet_err = [], [], []
     for side, planted in contacts.items():
         ank = f"{side}_ankle"

@@ -19,13 +19,7 @@ def scenario(extension_zip, tmp_path_factory):
                         timeout=900)
 
 
-CARTOON_SINKS = pytest.mark.xfail(strict=True, reason="the cartoon's skinned toes sink 2.0 % of its height (median) "
-                                   "below its rest soles: its foot bone pitches down 18 degrees where the source's points "
-                                   "27; copying the change from rest instead made it 2.4 % (core.retarget.transfer."
-                                   "flat_ankles)")
-
-
-@pytest.mark.parametrize("rig", ["numbered", "mannequin", pytest.param("cartoon", marks=CARTOON_SINKS)])
+@pytest.mark.parametrize("rig", ["numbered", "mannequin", "cartoon"])
 @pytest.mark.parametrize("clip", ["walk", "turn"])
 def test_the_skin_stays_whole_and_on_the_floor(scenario, rig, clip):
     r = scenario[0][f"{rig}/{clip}"]
