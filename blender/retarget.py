@@ -149,8 +149,10 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     own = skin_check.own_animation(target)
     floor = skin_check.character_floor(target, own_lowest=own[0] if own else None)
     own = own[1] if own else None
+    soles = skin_check.sole_points(target, tmap, deform_name=_deform_name) if floor is not None else None
     res = retarget(motion, smap, rig, tmap, in_place=in_place, foot_cleanup=foot_cleanup, ground=_GROUND[ground],
-                   controls=controls or None, foot_ik=foot_ik, floor_offset=floor["offset"] if floor else 0.0)
+                   controls=controls or None, foot_ik=foot_ik, floor_offset=floor["offset"] if floor else 0.0,
+                   sole_points=soles or None)
     errors = direction_errors_deg(motion, smap, rig, tmap, res.pose_world)
     action = armature_io.bake_action(target, rig, res, frame_start, name, switches=kind.switches)
     worst = max(errors.values()) if errors else float("nan")

@@ -89,6 +89,63 @@ def character_floor(arm: bpy.types.Object, meshes: list[bpy.types.Object] | None
     return {"floor": floor, "rest_sole": sole, "height": height, "offset": floor - sole, "on": on}
 
 
+def sole_points(arm: bpy.types.Object, tmap: dict[str, str], meshes: list[bpy.types.Object] | None = None,
+                deform_name=None, per_foot: int = 24, up: int = 2) -> dict:
+    """Where each foot's skin reaches lowest, for the floor frame of core.retarget.transfer.retarget: per side,
+    [(mapped foot bone, point in its rest frame)] for the rest skin's vertices that the foot's bones carry (the
+    ankle's and toe's bones and the unmapped bones below them: their weight group is the largest), the
+    ``per_foot`` lowest and the outermost of its bottom tenth, both ways along both horizontal axes (heel, toe
+    tip, the sides). A foot bone is
+    not its skin: the robot's soles and toes reach past its bones' ends."""
+    meshes = skinned_meshes(arm) if meshes is None else meshes
+    if not meshes:
+        return {}
+    deform_name = deform_name or (lambda a, b: b)
+    rests = rest_skin(arm, meshes)
+    mw = np.array(arm.matrix_world)
+    out: dict = {}
+    for side in ("left", "right"):
+        mapped = [tmap[j] for j in (f"{side}_foot", f"{side}_ankle") if j in tmap]
+        if not mapped:  # a one-bone leg (a chibi's): tried with the leg's bone, the blended skin floated 11 %
+            continue
+        carrier = {}  # deforming bone -> the mapped foot bone that carries it
+        for b in mapped:
+            bone = arm.data.bones.get(deform_name(arm, b)) or arm.data.bones.get(b)
+            if bone is None:
+                continue
+            for d in [bone, *bone.children_recursive]:
+                carrier.setdefault(d.name, b)
+        pts, owners = [], []
+        for o, rest in zip(meshes, rests, strict=True):
+            groups = {g.index: g.name for g in o.vertex_groups}
+            for v in o.data.vertices:
+                if not v.groups or v.index >= len(rest):
+                    continue
+                g = max(v.groups, key=lambda e: e.weight)
+                name = groups.get(g.group)
+                if name in carrier and g.weight > 0.5:
+                    pts.append(rest[v.index])
+                    owners.append(carrier[name])
+        if not pts:
+            continue
+        pts = np.asarray(pts)
+        low = pts[:, up] <= pts[:, up].min() + 0.1 * float(np.ptp(pts[:, up]))  # the bottom tenth of the foot
+        pick = set(np.argsort(pts[:, up])[:per_foot].tolist())
+        band = np.flatnonzero(low)
+        if len(band):
+            forward = [a for a in range(3) if a != up]
+            for a in forward:
+                pick |= {int(band[np.argmin(pts[band, a])]), int(band[np.argmax(pts[band, a])])}
+        side_pts = []
+        for k in sorted(pick):
+            b = owners[k]
+            rest_m = mw @ np.array(arm.data.bones[b].matrix_local)  # the mapped bone's frame: the transfer moves it
+            rest_m[:3, :3] /= np.linalg.norm(rest_m[:3, :3], axis=0)  # rigid, as the transfer's frames
+            side_pts.append((b, np.linalg.inv(rest_m) @ np.append(pts[k], 1.0)))
+        out[side] = side_pts
+    return out
+
+
 def _frames(start: int, count: int, samples: int) -> list[int]:
     return sorted({start + int(round(x)) for x in np.linspace(0, count - 1, min(samples, count))})
 

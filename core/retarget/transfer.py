@@ -271,6 +271,7 @@ class RetargetResult:
     located: list[int] | None = None
     floor_offset: float = 0.0  #: the character's floor against its rest feet (world units, see retarget)
     flat_ankles: tuple[str, ...] = ()  #: ankles that carry the source's rotation from rest (:func:`flat_ankles`)
+    sole_points: dict | None = None  #: the skin's foot points the floor frame kept (see retarget)
 
 
 def _rigid(m: np.ndarray) -> np.ndarray:
@@ -286,13 +287,14 @@ FOOT_JOINTS = {"left": ("left_ankle", "left_foot"), "right": ("right_ankle", "ri
 
 def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: int = 2,
                  tips: dict[str, tuple[int, np.ndarray]] | None = None,
-                 toe_tips: dict[str, tuple[int, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+                 toe_tips: dict[str, list[tuple[int, np.ndarray]]] | None = None) -> dict[str, np.ndarray]:
     """Per side, (T, P) height of each point of the foot above that point's rest height: the ankle
     (a bone's head, or ``tips[side]``: (bone, point in its frame) for a one-bone leg's tail), the
     ball (the toe bone's head) and the heel - a point fixed to the ankle bone under the ankle at
     the ball's rest height, which a heel strike puts on the floor. ``bones``: joint -> bone index;
-    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices. ``toe_tips[side]``: (bone, its tail in its
-    frame): the toe bone's tip, or for a foot without a toe bone the foot bone's (a game robot's foot bone
+    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices. ``toe_tips[side]``: [(bone, a point in its
+    frame)], the first the toe bone's tip, or for a foot without a toe bone the foot bone's, then any points of
+    the foot's skin (:func:`retarget`'s ``sole_points``) (a game robot's foot bone
     runs from the heel to the toes: without its tail a foot pitched onto its toes read 0.0 cm while its skin
     was 17 cm under the floor; the cartoon's toe tips, pitched with its foot, sank its skin 2 %)."""
     origin = np.array([0.0, 0, 0, 1])
@@ -311,11 +313,11 @@ def foot_heights(pose: np.ndarray, rest: np.ndarray, bones: dict[str, int], up: 
         if toe is not None:
             pts.append((toe, origin))
             if toe_tips and side in toe_tips:  # the toe's own tip: pitched with the foot it reaches lowest
-                pts.append(toe_tips[side])
+                pts += toe_tips[side]
         elif ankle is not None and toe_tips and side in toe_tips:
-            pts.append(toe_tips[side])
+            pts += toe_tips[side]
             heel = np.append(rest[ankle, :3, 3], 1.0)
-            heel[up] = (rest[ankle] @ toe_tips[side][1])[up]
+            heel[up] = (rest[ankle] @ toe_tips[side][0][1])[up]
             pts.append((ankle, np.linalg.inv(rest[ankle]) @ heel))
         if pts:
             out[side] = np.stack([(pose[:, b] @ off)[:, up] - (rest[b] @ off)[up] for b, off in pts], 1)
@@ -405,8 +407,8 @@ def _pose_chain(target: TargetRig, w_rest: np.ndarray, T: int, world: dict[int, 
 
 def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
              in_place: bool = False, foot_cleanup: bool = False, up: int = 2, ground: str = "feet",
-             controls: dict[str, str] | None = None, foot_ik: bool = False, floor_offset: float = 0.0
-             ) -> RetargetResult:
+             controls: dict[str, str] | None = None, foot_ik: bool = False, floor_offset: float = 0.0,
+             sole_points: dict | None = None) -> RetargetResult:
     """Source motion (world matrices) -> ``matrix_basis`` of every target bone, per frame.
 
     Mapped target bones take the source bones' world rotation change with rest compensation
@@ -437,6 +439,8 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     The feet are placed relative to their rest height; a character whose rest pose stands above the
     plane it is designed to stand on (a game mannequin 15 cm above its origin, whose own animations
     stand on z = 0) gives the difference here (blender/skin_check.py: character_floor).
+    ``sole_points`` ({"left"/"right": [(foot bone name, point in its rest frame)]}): the foot's skin where it
+    reaches lowest (blender/skin_check.py: sole_points), kept on the floor with the bones' foot points.
     """
     if ground not in ("feet", "pelvis", "none"):
         raise UserInputError(f"ground must be 'feet', 'pelvis' or 'none', not {ground!r}")
@@ -453,7 +457,8 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     _require_upright({j: motion.rest[motion.index(b), :3, 3] for j, b in source_map.items()}, up, "source")
     # the mapped (geometry) bones as their own skeleton in SMPL's tree: the transfer happens there
     virtual, vmap, tips = _geometry_skeleton(target, target_map)
-    geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik, floor_offset)
+    geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik, floor_offset,
+                    sole_points)
     w_rest = target.world_rest()
     fixed = {idx[b]: geo.pose_world[:, k] for k, b in enumerate(virtual.names)}
     pelvis = idx[target_map["pelvis"]]
@@ -468,12 +473,12 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     return RetargetResult(basis=_basis(target, pose), keyed=keyed, root_bone=root, pose_world=pose,
                           unmapped=geo.unmapped, scale=geo.scale, source_clearance=geo.source_clearance,
                           target_clearance=geo.target_clearance, located=located, floor_offset=floor_offset,
-                          flat_ankles=geo.flat_ankles)
+                          flat_ankles=geo.flat_ankles, sole_points=sole_points)
 
 
 def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
               tips: dict[str, tuple[str, np.ndarray]], in_place: bool, foot_cleanup: bool, up: int, ground: str,
-              foot_ik: bool, floor_offset: float = 0.0) -> RetargetResult:
+              foot_ik: bool, floor_offset: float = 0.0, sole_points: dict | None = None) -> RetargetResult:
     """The transfer on a skeleton whose bones are all mapped and in SMPL's tree (see :func:`retarget`).
     ``tips``: joints without a bone of their own, at another bone's tail (a one-bone leg's ankle)."""
     names = target.names
@@ -500,7 +505,7 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     tip_ankles = {s: (idx[tips[f"{s}_ankle"][0]], tips[f"{s}_ankle"][1]) for s in ("left", "right")
                   if f"{s}_ankle" in tips}
 
-    toe_tips = _toe_tips(target, foot_bones)
+    toe_tips = _toe_tips(target, foot_bones, sole_points)
 
     def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot point above its rest height
         return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, toe_tips).values()), 1).min(1)
@@ -550,17 +555,21 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
                           flat_ankles=tuple(sorted(flat)))
 
 
-def _toe_tips(target: TargetRig, foot_bones: dict[str, int]) -> dict[str, tuple[int, np.ndarray]]:
-    """Per side, the foot's farthest point for :func:`foot_heights`: (the toe bone, its tail), or the foot
-    bone's tail where there is no toe bone; nothing without bone lengths."""
+def _toe_tips(target: TargetRig, foot_bones: dict[str, int], sole_points: dict | None = None
+              ) -> dict[str, list[tuple[int, np.ndarray]]]:
+    """Per side, the foot's farthest points for :func:`foot_heights`: the toe bone's tail, or the foot bone's
+    where there is no toe bone (nothing without bone lengths), then the skin's ``sole_points``
+    ({side: [(bone name, point in the bone's rest frame)]}, the bones among the mapped foot bones)."""
     offsets = target.tail_offsets()
-    if offsets is None:
-        return {}
-    out = {}
+    idx = {n: i for i, n in enumerate(target.names)}
+    out: dict[str, list[tuple[int, np.ndarray]]] = {}
     for side in ("left", "right"):
         j = f"{side}_foot" if f"{side}_foot" in foot_bones else f"{side}_ankle"
-        if j in foot_bones:
-            out[side] = (foot_bones[j], offsets[foot_bones[j]])
+        if j in foot_bones and offsets is not None:
+            out[side] = [(foot_bones[j], offsets[foot_bones[j]])]
+        for bone, point in (sole_points or {}).get(side, []):
+            if bone in idx and idx[bone] in foot_bones.values():
+                out.setdefault(side, []).append((idx[bone], np.asarray(point, dtype=np.float64)))
     return out
 
 
@@ -666,7 +675,7 @@ def _descendants(i: int, parents: Sequence[int]) -> list[int]:
 def _foot_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig,
              target_map: dict[str, str], scale: float, up: int, under: set[int],
              foot_bones: dict[str, int], floor_offset: float = 0.0,
-             toe_tips: dict[str, tuple[int, np.ndarray]] | None = None) -> np.ndarray:
+             toe_tips: dict[str, list[tuple[int, np.ndarray]]] | None = None) -> np.ndarray:
     """Two-bone IK per leg: the ankle moves vertically so that the foot's clearance (its lowest
     point above its rest height: :func:`foot_heights`) is the source foot's clearance x scale (on the
     character's floor: ``floor_offset`` from the rest feet, as in :func:`retarget`); the
@@ -871,7 +880,7 @@ def motion_quality(motion: SkeletonMotion, source_map: dict[str, str], target: T
     level = _floor_level(motion, source_map, up) if src else 0.0
     w_rest = target.world_rest()
     feet = {j: idx[b] for j, b in target_map.items() if j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"]}
-    tgt = foot_heights(result.pose_world, w_rest, feet, up, toe_tips=_toe_tips(target, feet))
+    tgt = foot_heights(result.pose_world, w_rest, feet, up, toe_tips=_toe_tips(target, feet, result.sole_points))
     speeds, s_speeds, feet_err = [], [], []
     for side, planted in contacts.items():
         ank = f"{side}_ankle"

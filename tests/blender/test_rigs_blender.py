@@ -46,9 +46,9 @@ def test_walk_keeps_the_feet_on_the_floor(scenario, target):
     assert row["direction_median_deg"] < 10.0, row
     if target == "Robot":
         # its foot bones lie on the floor, heel to toe: the bones' lowest point is no measure of where its feet
-        # are; its skin is (Blender's evaluation of its meshes). Measured: the skin 1.6 % of its height under
-        # the floor (median; 5.7 % before the toes were counted), 2.7 % at the 5th percentile (6.4 %)
-        assert row["skin"]["median_pct"] > -2.0 and row["skin"]["p5_pct"] > -3.5, row["skin"]
+        # are; its skin is (Blender's evaluation of its meshes; its soles in the floor frame). Measured: 0.0 % /
+        # 0.0 % (before the soles: -1.6 % / -2.7 %; before the toes were counted: -5.7 % / -6.4 %)
+        assert abs(row["skin"]["median_pct"]) <= 1.5 and row["skin"]["p5_pct"] >= -3.0, row["skin"]
     else:
         assert abs(row["floor_median_m"]) < 0.03, row  # the lowest foot at the rest feet's height (median)
     assert abs(row["travel_ratio"] - 1.0) < 0.15, row  # horizontal travel = leg ratio x the source's
@@ -62,9 +62,9 @@ def test_real_cmu_walk_onto_the_robot(scenario):
     row = scenario["cmu_walk_robot"]
     assert row["result"] == ["FINISHED"] and row["direction_median_deg"] < 10.0
     assert abs(row["travel_ratio"] - 1) < 0.15, row
-    # judged on the skin (see above); measured 2.2 % under the floor (median) and 4.3 % at the 5th percentile
-    # (3.7 % and 9.7 % before the toes were counted): short of the 1.5 % / 3 % a character should keep
-    assert row["skin"]["median_pct"] > -3.0 and row["skin"]["p5_pct"] > -5.5, row["skin"]
+    # judged on the skin (see above); measured 0.0 % (median) and -1.05 % (5th percentile); before the soles
+    # -2.2 % / -4.3 %, before the toes were counted -3.7 % / -9.7 %
+    assert abs(row["skin"]["median_pct"]) <= 1.5 and row["skin"]["p5_pct"] >= -3.0, row["skin"]
 
 
 def test_a_folder_of_clips_becomes_actions_on_nla_strips(scenario):
