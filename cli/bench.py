@@ -497,7 +497,8 @@ def _retarget_rigs(args: argparse.Namespace) -> list[dict]:
     import bpy
 
     from ..blender import armature_io
-    from ..blender.retarget import import_clip, remove_data, retarget_onto
+    from ..blender.retarget import retarget_onto
+    from ..blender.retarget_batch import import_clip, remove_data
     from ..core.retarget import gait
     from ..core.retarget.synthetic_rigs import cartoon_rig, leaning_mannequin_rig, mixamo_rig, numbered_torso_rig
 
