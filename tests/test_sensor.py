@@ -46,7 +46,10 @@ prep = prepare_scan(sc.points, sc.normals, FitConfig(), None, sc.viewpoint)
 import numpy as np
 np.save({str(path.with_suffix(".npy"))!r}, prep.all_points)
 info = {{k: v for k, v in prep.info.items() if not k.startswith("_") and k != "planes"}}
-rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# this process's own peak: VmHWM (ru_maxrss after fork and exec also holds the parent's pages: pytest's)
+status = open("/proc/self/status").read() if __import__("os").path.exists("/proc/self/status") else ""
+hwm = [ln for ln in status.splitlines() if ln.startswith("VmHWM:")]
+rss_mb = int(hwm[0].split()[1]) / 1024 if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print("RESULT " + json.dumps({{**info, "up": prep.up_hint.tolist(), "rss_mb": rss_mb}}))
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
