@@ -135,3 +135,18 @@ def test_a_fit_is_poor_when_either_direction_says_so():
     # a body inside a loose coat stands off it: twice the bar
     assert poor_fit_reasons({**good, "clothed": True, "d_m2s_median_m": 0.045}, cfg) == []
     assert poor_fit_reasons({**good, "clothed": True, "d_m2s_median_m": 0.07}, cfg)
+
+
+def test_a_depth_views_body_is_no_plane():
+    """The noise-wide inlier band of a depth view must not take a torso's front for a plane (it took 58 % of this
+    view's points before the flatness test: the fit then lay 3 mm off with 23 % of its body outside the view)."""
+    pytest.importorskip("anny")
+    from latenthuman.core.evaluation.synthetic_scans import held_out_body, scene_scan
+    from latenthuman.core.fitting.scan_prep import prepare_scan
+    from latenthuman.core.training.anny import AnnyRig
+
+    hb = held_out_body(AnnyRig(), 9, 0, "apose", on_floor=True)
+    scene = scene_scan(hb.vertices, hb.body.faces, hb.body.part_labels, "depth_view", hb.rng)
+    prep = prepare_scan(scene.vertices, None, FitConfig(seed=0))
+    assert prep.info["depth_view"] and prep.info["supports"]["planes"] == [], prep.info["supports"]
+    assert len(prep.all_points) > 0.95 * len(scene.vertices)

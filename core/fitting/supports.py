@@ -68,6 +68,12 @@ def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float | np.ndarr
         inl = np.flatnonzero(np.abs(pts @ n - d) < tol)
         spacing = float(np.median(cKDTree(pts[inl]).query(pts[inl], k=2)[0][:, 1])) if len(inl) > 2 else float(tol.min())
         inl = inl[_largest_cluster(pts[inl], max(4 * spacing, 0.02))]
+        # a flat surface's inliers hug the plane within the measurement noise (median residual ~0.7 sigma); a
+        # curved one (a torso's front seen by a depth camera, inside a noise-wide band) fills the band evenly, its
+        # median residual half the band (a sensor-noise band took 58 % of a depth view's body for a "plane"
+        # before this test); the median is not moved by the few points of a neighbouring surface
+        if float(np.median(np.abs(pts[inl] @ n - d))) > 0.3 * float(np.median(tol[inl])):
+            break
         u = np.linalg.svd(pts[inl] - pts[inl].mean(0), full_matrices=False)[2]
         proj = (pts[inl] - pts[inl].mean(0)) @ u[:2].T
         extent = np.percentile(proj, 98, axis=0) - np.percentile(proj, 2, axis=0)
