@@ -147,9 +147,11 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     # the character's floor from its skin (its soles, or its origin's plane when its rest pose floats),
     # and how far its own animation stretches its skin, before the bake replaces that animation
     own = skin_check.own_animation(target)
-    floor = skin_check.character_floor(target, own_lowest=own[0] if own else None)
+    meshes = skin_check.skinned_meshes(target)
+    rest = skin_check.rest_skin(target, meshes) if meshes else None  # for the floor and the soles alike
+    floor = skin_check.character_floor(target, meshes, own_lowest=own[0] if own else None, rest=rest)
     own = own[1] if own else None
-    soles = skin_check.sole_points(target, tmap, deform_name=_deform_name) if floor is not None else None
+    soles = skin_check.sole_points(target, tmap, meshes, deform_name=_deform_name, rest=rest) if floor else None
     res = retarget(motion, smap, rig, tmap, in_place=in_place, foot_cleanup=foot_cleanup, ground=_GROUND[ground],
                    controls=controls or None, foot_ik=foot_ik, floor_offset=floor["offset"] if floor else 0.0,
                    sole_points=soles or None)

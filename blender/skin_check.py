@@ -67,7 +67,7 @@ def _evaluated_world(obj: bpy.types.Object, depsgraph) -> np.ndarray:
 
 
 def character_floor(arm: bpy.types.Object, meshes: list[bpy.types.Object] | None = None, up: int = 2,
-                    own_lowest: float | None = None) -> dict | None:
+                    own_lowest: float | None = None, rest: list[np.ndarray] | None = None) -> dict | None:
     """{floor, rest_sole, height, offset (floor - rest sole), on} in world units, or None without a
     skinned mesh. The floor is where the character's own animation puts its lowest skin point
     (``own_lowest``: :func:`own_animation`'s median, on = "own animation"); without one its rest soles
@@ -76,7 +76,7 @@ def character_floor(arm: bpy.types.Object, meshes: list[bpy.types.Object] | None
     meshes = skinned_meshes(arm) if meshes is None else meshes
     if not meshes:
         return None
-    rest = np.concatenate(rest_skin(arm, meshes))
+    rest = np.concatenate(rest_skin(arm, meshes) if rest is None else rest)
     sole, top = float(rest[:, up].min()), float(rest[:, up].max())
     height = max(top - sole, 1e-9)
     origin = float(np.array(arm.matrix_world)[up, 3])
@@ -90,7 +90,7 @@ def character_floor(arm: bpy.types.Object, meshes: list[bpy.types.Object] | None
 
 
 def sole_points(arm: bpy.types.Object, tmap: dict[str, str], meshes: list[bpy.types.Object] | None = None,
-                deform_name=None, per_foot: int = 24, up: int = 2) -> dict:
+                deform_name=None, per_foot: int = 24, up: int = 2, rest: list[np.ndarray] | None = None) -> dict:
     """Where each foot's skin reaches lowest, for the floor frame of core.retarget.transfer.retarget: per side,
     [(mapped foot bone, point in its rest frame)] for the rest skin's vertices that the foot's bones carry (the
     ankle's and toe's bones and the unmapped bones below them: their weight group is the largest), the
@@ -101,7 +101,7 @@ def sole_points(arm: bpy.types.Object, tmap: dict[str, str], meshes: list[bpy.ty
     if not meshes:
         return {}
     deform_name = deform_name or (lambda a, b: b)
-    rests = rest_skin(arm, meshes)
+    rests = rest_skin(arm, meshes) if rest is None else rest
     mw = np.array(arm.matrix_world)
     out: dict = {}
     for side in ("left", "right"):
@@ -150,13 +150,14 @@ def _frames(start: int, count: int, samples: int) -> list[int]:
     return sorted({start + int(round(x)) for x in np.linspace(0, count - 1, min(samples, count))})
 
 
-def skin_stretch_over(arm: bpy.types.Object, frames: list[int], meshes: list[bpy.types.Object] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def skin_stretch_over(arm: bpy.types.Object, frames: list[int], meshes: list[bpy.types.Object] | None = None,
+                      rest: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """((F,) the lowest skin point (world up), (F,) the worst edge stretch against the rest mesh) at
-    ``frames`` of the armature's current animation (the scene's frame is restored)."""
+    ``frames`` of the armature's current animation (the scene's frame is restored). ``rest``: the meshes'
+    :func:`rest_skin`, when the caller has it."""
     meshes = skinned_meshes(arm) if meshes is None else meshes
     scene = bpy.context.scene
-    rest = rest_skin(arm, meshes)
+    rest = rest_skin(arm, meshes) if rest is None else rest
     edges = [_edges(o) for o in meshes]
     rest_len = [np.linalg.norm(r[e[:, 1]] - r[e[:, 0]], axis=1) for r, e in zip(rest, edges, strict=True)]
     lowest, stretch = [], []
@@ -190,7 +191,8 @@ def _animates(action: bpy.types.Action, arm: bpy.types.Object) -> bool:
     return False
 
 
-def own_animation(arm: bpy.types.Object, samples: int = 8, most: int = 6) -> tuple[float, float] | None:
+def own_animation(arm: bpy.types.Object, samples: int = 8, most: int = 6, rest: list[np.ndarray] | None = None
+                  ) -> tuple[float, float] | None:
     """(median lowest skin point, the most an edge is stretched) over the character's own animations
     (its current action and the other actions in the file that key its bones, up to ``most``), or None
     without one or without a skinned mesh. The action it had is put back."""
@@ -217,7 +219,8 @@ def own_animation(arm: bpy.types.Object, samples: int = 8, most: int = 6) -> tup
                 if anim.SLOTTED and len(action.slots) and ad.action_slot is None:
                     ad.action_slot = action.slots[0]
             lo, hi = (int(round(v)) for v in action.frame_range)
-            low, stretch = skin_stretch_over(arm, _frames(lo, hi - lo + 1, samples), meshes)
+            rest = rest_skin(arm, meshes) if rest is None else rest  # once for every action
+            low, stretch = skin_stretch_over(arm, _frames(lo, hi - lo + 1, samples), meshes, rest)
             lows.append(low)
             worst = max(worst, float(stretch.max()))
     finally:
@@ -233,16 +236,18 @@ def _angle(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def skin_report(arm: bpy.types.Object, source_motion, smap: dict[str, str], tmap: dict[str, str], frame_start: int,
-                count: int, deform_name, floor: dict | None = None, own: float | None = None, samples: int = 12) -> dict:
+                count: int, deform_name, floor: dict | None = None, own: float | None = None, samples: int = 12,
+                rest: list[np.ndarray] | None = None) -> dict:
     """The skin figures of a baked retarget (module docstring), or {} without a skinned mesh.
     ``deform_name(arm, bone)``: the bone that deforms for a mapped bone; ``own``: the most the
     character's own animation stretches its skin (:func:`own_animation`)."""
     meshes = skinned_meshes(arm)
     if not meshes:
         return {}
-    floor = floor or character_floor(arm, meshes)
+    rest = rest_skin(arm, meshes) if rest is None else rest
+    floor = floor or character_floor(arm, meshes, rest=rest)
     frames = _frames(frame_start, count, samples)
-    lowest, stretch = skin_stretch_over(arm, frames, meshes)
+    lowest, stretch = skin_stretch_over(arm, frames, meshes, rest)
     rel = (lowest - floor["floor"]) / floor["height"]
     out = {"meshes": [o.name for o in meshes], "frames": len(frames), "floor_on": floor["on"],
            "lowest_median_pct": round(100 * float(np.median(rel)), 2),

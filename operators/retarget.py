@@ -92,13 +92,10 @@ class LATENTHUMAN_OT_retarget(bpy.types.Operator):
             s = retarget_onto(source, target, start, end, name=name, **self._options())
             done.append((source.name, s))
             progress(context, (k + 1) / len(sources))
-        return self._finish(target, done, [])
+        return _finish(self, target, done, [], self.use_nla)
 
     def _folder(self, context, target):
         return retarget_folder(self, context, target, self.directory, self._options(), self.use_nla)
-
-    def _finish(self, target, done, skipped):
-        return _finish(self, target, done, skipped, self.use_nla)
 
 
 def retarget_folder(op, context, target, directory: str, options: dict, use_nla: bool) -> set[str]:

@@ -90,14 +90,14 @@ def _direction_child(j: int, mapping: dict[str, str], heads: np.ndarray, src: di
 
 def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: dict[str, np.ndarray],
                     t_rest: dict[str, np.ndarray], head_axis: np.ndarray | None = None,
-                    flat_feet: bool = False) -> dict[str, np.ndarray]:
+                    flat: set[str] = frozenset()) -> dict[str, np.ndarray]:
     """World rotation (T, 3, 3) of every target joint mapped on both sides: D C R_rest (module
     docstring). ``t_heads`` / ``t_rest``: the target's rest head position and world rest rotation
     per joint name; directions are taken between joints mapped on both sides. ``head_axis``: the
     target head bone's rest direction (world): the head, which has no mapped child to point at, then
     turns onto the source head bone's direction, so that a head tilted in the rest pose looks where
     the source looks (a mannequin whose rest head leaned 50 degrees back kept 36 degrees of it).
-    ``flat_feet``: the ankles whose foot bone lies on the floor copy the source's rotation from rest
+    ``flat``: the ankles whose foot bone lies on the floor, which copy the source's rotation from rest
     instead of its ankle -> toe direction (:func:`flat_ankles`)."""
     for needed in ("pelvis", "left_hip", "right_hip"):
         if needed not in mapping or needed not in t_heads:
@@ -114,7 +114,6 @@ def _role_rotations(motion: SkeletonMotion, mapping: dict[str, str], t_heads: di
         while c is not None and np.linalg.norm(t_heads[JOINT_NAMES[c]] - t_heads[JOINT_NAMES[j]]) < 1e-4 * t_leg:
             c = _direction_child(c, both, heads_rest, src, eps)
         child[j] = c
-    flat = flat_ankles(both, t_heads, heads_rest, src, t_leg, source_leg_length(motion, mapping)) if flat_feet else set()
     out = {}
     for j in range(NUM_JOINTS):
         name = JOINT_NAMES[j]
@@ -489,7 +488,10 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     for j, (b, off) in tips.items():
         t_heads[j], t_rest[j] = (w_rest[idx[b]] @ off)[:3], w_rest[idx[b], :3, :3]
     head_axis = w_rest[idx[target_map["head"]], :3, 1] if "head" in target_map else None
-    rots = _role_rotations(motion, source_map, t_heads, t_rest, head_axis, flat_feet=True)
+    both = {j: b for j, b in source_map.items() if j in t_heads}
+    flat = flat_ankles(both, t_heads, motion.rest[:, :3, 3], {j: motion.index(b) for j, b in both.items()},
+                       _leg(lambda n: t_heads.get(n)), source_leg_length(motion, source_map))
+    rots = _role_rotations(motion, source_map, t_heads, t_rest, head_axis, flat=flat)
     T = motion.pose.shape[0]
     pelvis = idx[target_map["pelvis"]]
     s_pelvis = motion.index(source_map["pelvis"])
@@ -547,9 +549,6 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     if s_clear is not None:
         t_clear = lowest(pose) - floor_offset  # above the character's floor
     unmapped = [j for j in JOINT_NAMES if j not in rots or (j not in target_map and j not in tips)]
-    both = {j: b for j, b in source_map.items() if j in t_heads}
-    flat = flat_ankles(both, t_heads, motion.rest[:, :3, 3], {j: motion.index(b) for j, b in both.items()},
-                       _leg(lambda n: t_heads.get(n)), source_leg_length(motion, source_map))
     return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear,
                           flat_ankles=tuple(sorted(flat)))
