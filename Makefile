@@ -53,7 +53,7 @@ extension: setup validate
 	rm -f dist/latenthuman-$(VERSION).zip
 	$(PY) $(BLENDER_EXT) build --source-dir . --output-filepath dist/latenthuman-$(VERSION).zip
 
-# one zip per platform with scipy, scikit-image, trimesh, roma and safetensors bundled as wheels
+# one zip per platform with scipy, scikit-image, trimesh, roma, safetensors and threadpoolctl bundled as wheels
 extension-platforms: setup validate
 	$(PY) tools/platform_zips.py --out dist
 

@@ -1,11 +1,11 @@
-"""The model the add-on uses: loaded once per checkpoint path and thread setting."""
+"""The model the add-on uses (loaded once per checkpoint path) and the CPU threads its work runs on."""
 
 from __future__ import annotations
 
 from ..core.dependencies import missing
 from ..core.errors import MissingDependencyError
 
-_cache: dict[tuple[str, int], object] = {}
+_cache: dict[str, object] = {}
 
 
 def get_bundle(context=None):
@@ -18,18 +18,24 @@ def get_bundle(context=None):
 
     prefs = get_preferences(context)
     path = (prefs.checkpoint_path if prefs else "") or ""
-    threads = prefs.cpu_threads if prefs else 0
-    key = (path, threads)
-    if key not in _cache:
-        import torch
-
+    if path not in _cache:
         from ..core.model.bundle import ModelBundle
 
-        if threads:
-            torch.set_num_threads(threads)
         _cache.clear()
-        _cache[key] = ModelBundle.load(path or None)
-    return _cache[key]
+        _cache[path] = ModelBundle.load(path or None)
+    return _cache[path]
+
+
+def thread_request(context=None, ui: bool | None = None) -> tuple[int, int]:
+    """(requested, reserve) for core.threads.running_on: the preferences' *CPU Threads* when set,
+    else automatic, leaving one core to Blender itself in the UI (``ui``: not background mode)."""
+    import bpy
+
+    from ..blender.extension import get_preferences
+
+    prefs = get_preferences(context)
+    ui = (not bpy.app.background) if ui is None else ui
+    return (prefs.cpu_threads if prefs else 0), (1 if ui else 0)
 
 
 def checkpoint_file_id(bundle) -> str:

@@ -33,6 +33,22 @@ class CommandError(LatentHumanError):
     """Raised by a command for a user error; becomes exit code 1."""
 
 
+def add_threads_option(p: argparse.ArgumentParser) -> None:
+    """``--threads N|auto`` on a command that runs the body model (core.threads: auto leaves to other
+    work the cores it keeps busy)."""
+    from ..core.threads import parse_threads
+
+    def threads(value: str) -> int:
+        try:
+            return parse_threads(value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    p.add_argument("--threads", type=threads, default=0, metavar="N|auto",
+                   help="CPU threads (default auto: the free cores, measured when the command starts "
+                        "and again during long work)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="latenthuman",
@@ -49,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        result = args.func(args)
+        result = _run(args)
     except (LatentHumanError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"latenthuman {args.command}: error: {message}", file=sys.stderr)
@@ -67,6 +83,23 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"traceback in {log}", file=sys.stderr)
         return 3
     return int(result or 0)
+
+
+def _run(args: argparse.Namespace):
+    """The command, inside one core.threads block for commands that run the body model (they take
+    ``--threads``), so that every core function they call runs on the count chosen here (and
+    re-chosen by long work as the load changes)."""
+    if not hasattr(args, "threads"):
+        return args.func(args)
+    from contextlib import nullcontext
+
+    from ..core.threads import running_on
+
+    setup = getattr(args, "setup", None)  # e.g. a benchmark's other load, before the count is chosen
+    with setup(args) if setup else nullcontext(), running_on(args.threads) as th:
+        if getattr(args, "print_threads", False):
+            print(f"threads: {th.choice.describe()}", flush=True)
+        return args.func(args)
 
 
 def _write_traceback(command: str, exc: BaseException) -> Path:

@@ -16,10 +16,11 @@ import platform
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..core.io.files import write_json
-from . import CommandError
+from . import CommandError, add_threads_option
 from .finetune import add_finetune_options
 
 MODES = {
@@ -37,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--json", dest="json_out", help="write the figures here")
     e.add_argument("--dense", action="store_true", help="also dense evaluation of every part at 128^3 (minutes)")
     e.add_argument("--checkpoint", help="model file (default: the shipped one)")
-    e.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    add_shared_machine_options(e)
     e.set_defaults(func=run_extract)
     f = bsub.add_parser("fit", help="fitting on held-out identities: A-pose, any pose, one view, clothed")
     f.add_argument("--limit", type=int, default=3, help="bodies per condition")
@@ -47,6 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--config", default="{}", help="FitConfig fields as JSON, e.g. '{\"lr_final\": 1.0}'")
     f.add_argument("--no-peer", dest="peer", action="store_false",
                    help="skip the Anny parametric fit beside ours on the realistic conditions")
+    add_shared_machine_options(f)
     f.set_defaults(func=run_fit)
     t = bsub.add_parser("track", help="tracking unseen motions at several point counts (paper Table 2)")
     t.add_argument("--frames", type=int, default=10)
@@ -62,6 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--shape-source", choices=("fit", "train"), default="fit",
                    help="fit: an unseen person, shape fitted on the first frame; train: a training identity "
                         "with its learnt code (the paper's Table 2 setting: known subjects, unseen motion)")
+    add_shared_machine_options(t)
     t.set_defaults(func=run_track)
     r = bsub.add_parser("retarget", help="walks onto the rigs people use (feet, travel, sliding, directions); bake "
                                          "1000 frames onto a 60-bone rig; tracking inside Blender")
@@ -114,8 +117,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     one.add_argument("--resolution", type=int, required=True)
     one.add_argument("--mode", choices=tuple(MODES), required=True)
     one.add_argument("--checkpoint")
-    one.add_argument("--threads", type=int, default=0)
+    add_threads_option(one)
     one.set_defaults(func=run_extract_one)
+
+
+def add_shared_machine_options(p: argparse.ArgumentParser) -> None:
+    """``--threads`` (the count, or auto) and ``--load N``: the benchmark runs beside N busy cores
+    (processes spinning on one core each, started before the thread count is chosen), so the shared
+    machine is measured, not guessed. The thread count it ran with is printed first."""
+    add_threads_option(p)
+    p.add_argument("--load", type=int, default=0, metavar="N",
+                   help="keep N cores busy with other processes while it runs (default 0: alone)")
+    p.set_defaults(setup=busy_cores, print_threads=True)
+
+
+@contextmanager
+def busy_cores(args: argparse.Namespace):
+    """``args.load`` processes that each keep one core busy until the block ends."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(getattr(args, "load", 0))]
+    try:
+        if procs:
+            time.sleep(0.5)  # let them reach full speed before anything is measured
+            print(f"load: {len(procs)} busy core{'s' if len(procs) != 1 else ''} beside the benchmark", flush=True)
+        yield
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
 
 
 def _bench_body():
@@ -148,8 +176,6 @@ def run_extract_one(args: argparse.Namespace) -> int:
     from ..core.model.bundle import ModelBundle
     from ..core.model.extract import ExtractConfig, extract
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
     bundle = ModelBundle.load(args.checkpoint)
     joints, theta = _bench_body()
     cfg = ExtractConfig(resolution=args.resolution, **MODES[args.mode])
@@ -162,7 +188,8 @@ def run_extract_one(args: argparse.Namespace) -> int:
     memory = {} if peak_kb is None else {"peak_mb": round(peak_kb / 1024, 1),
                                          "extraction_peak_increase_mb": round((peak_kb - base_kb) / 1024, 1)}
     print(json.dumps({"seconds": round(seconds, 3), "evaluations": mesh.stats["evaluations"], **memory,
-                      "vertices": mesh.stats["vertices"], "stages": mesh.stats["stage_seconds"]}))
+                      "vertices": mesh.stats["vertices"], "stages": mesh.stats["stage_seconds"],
+                      "threads": torch.get_num_threads()}))
     return 0
 
 
@@ -182,7 +209,7 @@ def run_extract(args: argparse.Namespace) -> int:
         results.setdefault(res, {})[mode] = json.loads(r.stdout.strip().splitlines()[-1])
         fig = results[res][mode]
         print(f"{res}^3 {mode:9s} {fig['seconds']:7.2f} s  {fig['evaluations']:>10,d} point-part evaluations  "
-              f"peak {fig.get('peak_mb', float('nan')):7.1f} MB")
+              f"peak {fig.get('peak_mb', float('nan')):7.1f} MB  {fig['threads']} thread(s)")
     for res in ("128", "256"):
         r = results[res]
         print(f"{res}^3: ours uses {r['mise_all']['evaluations'] / r['ours']['evaluations']:.1f}x fewer evaluations "
@@ -290,6 +317,7 @@ def run_fit(args: argparse.Namespace) -> int:
                 pts, nrm = simulate_scan(held.vertices, body.faces, scan_cfg, rng)
                 res = fit(bundle, pts, None, FitConfig(**{"seed": n, **overrides}))
                 rows.append({"d_s2m_m": res.report["d_s2m_m"], "seconds": res.report["seconds"],
+                             "threads": res.report["threads"],
                              "iou": _iou_against(bundle, res.shape_code, res.joints, res.theta, res.root,
                                                  held.vertices, body.faces, rng)})
                 print(f"{name} identity {k}: D_s2m {rows[-1]['d_s2m_m'] * 1000:.2f} mm, IoU {rows[-1]['iou']:.1f} %, "
@@ -303,7 +331,7 @@ def run_fit(args: argparse.Namespace) -> int:
             row = _fit_row(name, res, scene)
             fitted_up = res.report["up_axis"]
             row["up_error_deg"] = float(np.degrees(np.arccos(np.clip(np.dot(fitted_up, scene.up), -1, 1))))
-            row.update(seconds=res.report["seconds"], plausible=res.report["plausible"],
+            row.update(seconds=res.report["seconds"], threads=res.report["threads"], plausible=res.report["plausible"],
                        bone_asymmetry_pct=100 * res.report["bone_asymmetry"], poor_fit=res.report["poor_fit"],
                        occluded_pct=100 * res.report.get("occluded_fraction", 0.0), scale=res.scale_to_m)
             if "outside_silhouette_fraction" in res.report:
@@ -409,8 +437,9 @@ def run_track(args: argparse.Namespace) -> int:
         mpjpe = float(np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean())
         ious = [_iou_against(bundle, shape.shape_code, shape.joints, res.theta[t], res.root[t], gt_verts[t],
                              body.faces, rng, n=20_000) for t in range(args.frames)]
-        out[name] = {"iou": float(np.mean(ious)), "mpjpe_m": mpjpe, "fps": res.fps}
-        print(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res.fps:.2f} frames/s", flush=True)
+        out[name] = {"iou": float(np.mean(ious)), "mpjpe_m": mpjpe, "fps": res.fps, "threads": res.threads}
+        print(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res.fps:.2f} frames/s "
+              f"({res.threads_chosen})", flush=True)
     print(json.dumps(out))
     if args.json_out:
         write_json(args.json_out, out)

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ..core.io.files import write_json
-from . import CommandError
+from . import CommandError, add_threads_option
 
 DEFAULT_DATA = {"seen": "data_cache/eval_seen", "unseen": "data_cache/eval_unseen"}
 #: the deterministic evaluation sets, built on first use when --data is not given: one new pose of
@@ -28,6 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resolution", type=int, default=128, help="extraction resolution for Chamfer/F-score")
     p.add_argument("--baseline", choices=("rigid",), help="rigidly moved canonical part meshes instead")
     p.add_argument("--json", dest="json_out", help="write the metrics here")
+    add_threads_option(p)
     p.set_defaults(func=run)
 
 

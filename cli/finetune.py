@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import add_threads_option
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("finetune", help="adapt the model to new people from their (raw) scans: new identity codes, "
@@ -13,7 +15,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="the fine-tuned model (.safetensors; its run state in OUT.state/)")
     p.add_argument("--checkpoint", help="base model (default: the shipped one)")
     add_finetune_options(p)
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    add_threads_option(p)
     p.set_defaults(func=run)
 
 

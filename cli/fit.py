@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import add_threads_option
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud")
@@ -36,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mesh", help="also write the fitted mesh here (.ply/.obj)")
     p.add_argument("--report", help="write the fit report (JSON) here")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=0)
+    add_threads_option(p)
     p.set_defaults(func=run_fit)
     t = sub.add_parser("track", help="track the pose through a folder of per-frame point clouds")
     t.add_argument("folder", help="folder of per-frame PLY/OBJ/PCD/NPY files, in name order")
@@ -52,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--solver", choices=("gauss_newton", "adam"), default="gauss_newton",
                    help="per-frame solver: Gauss-Newton on the direct pose (default) or Adam (the paper's; "
                         "always used for the latent and hybrid pose spaces)")
-    t.add_argument("--threads", type=int, default=0)
+    add_threads_option(t)
     t.set_defaults(func=run_track)
 
 

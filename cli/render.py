@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import CommandError
+from . import CommandError, add_threads_option
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--range", dest="slice", metavar="A:B", help="render only the job's steps A..B-1 (render farms)")
     p.add_argument("--checkpoint", help="model file (default: the shipped one)")
     p.add_argument("--allow-other-checkpoint", action="store_true", help="accept code files made with another model")
+    add_threads_option(p)
     p.set_defaults(func=run)
 
 

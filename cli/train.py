@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import CommandError
+from . import CommandError, add_threads_option
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -14,6 +14,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", help="override the config's dataset folder")
     p.add_argument("--steps", type=int, help="override the config's step count")
     p.add_argument("--max-minutes", type=float, help="stop with a checkpoint after this long")
+    add_threads_option(p)
     p.set_defaults(func=run)
 
 

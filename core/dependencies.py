@@ -18,6 +18,7 @@ REQUIRED: dict[str, tuple[str, str, str]] = {
     "trimesh": ("trimesh", "trimesh>=4.0", "scan import, sampling and metrics"),
     "roma": ("roma", "roma>=1.5", "rotation conversions"),
     "safetensors": ("safetensors", "safetensors>=0.4", "reading the model file"),
+    "threadpoolctl": ("threadpoolctl", "threadpoolctl>=3.1", "keeping numpy's and scipy's threads to the chosen count"),
 }
 
 #: the CPU-only PyTorch wheels (the PyPI ones for Linux and Windows pull several GB of CUDA)

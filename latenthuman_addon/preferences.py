@@ -19,7 +19,8 @@ class LatentHumanPreferences(bpy.types.AddonPreferences):
     )
     cpu_threads: IntProperty(  # type: ignore[valid-type]
         name="CPU Threads",
-        description="Threads for the body model (0 = PyTorch's default)",
+        description="CPU threads for fitting, tracking and extraction (0 = automatic: the cores other programs "
+                    "leave free, one kept for Blender itself)",
         default=0,
         min=0,
         max=256,

@@ -11,6 +11,7 @@ import traceback
 import bpy
 from bpy.props import StringProperty
 
+from ..blender.model_cache import thread_request
 from ..core.errors import LatentHumanError
 from ..core.progress import Cancelled
 
@@ -119,6 +120,15 @@ def begin_progress(context) -> None:
         wm.progress_begin(0, 1000)
 
 
+def run_work(work, progress, requested: int, reserve: int):
+    """``work(progress)`` on the threads core.threads chooses (``requested`` > 0: exactly that many;
+    ``reserve`` cores left to Blender), in whichever thread calls it: returns (result, Threads)."""
+    from ..core.threads import running_on
+
+    with running_on(requested, reserve) as th:
+        return work(progress), th
+
+
 class WorkerOperator:
     """Long operators: in the UI the pure-core work runs in a worker thread while a modal
     handler shows progress in the status bar and Esc cancels; the scene is touched only on the
@@ -132,6 +142,7 @@ class WorkerOperator:
     """
 
     busy_label = "working"
+    threads = None  #: the core.threads.Threads the last work ran on
 
     def invoke(self, context, event):
         if bpy.app.background:
@@ -147,11 +158,12 @@ class WorkerOperator:
             self.report({"ERROR"}, unexpected_error_message(self.bl_label, exc))
             return {"CANCELLED"}
         self._state = state = {"fraction": 0.0, "stage": "starting", "cancel": False, "result": None, "error": None}
+        requested, reserve = thread_request(context)
 
         def run() -> None:
             try:
-                state["result"] = work(lambda done, total, stage="": state.update(
-                    fraction=done / max(total, 1), stage=stage) or state["cancel"])
+                state["result"], self.threads = run_work(work, lambda done, total, stage="": state.update(
+                    fraction=done / max(total, 1), stage=stage) or state["cancel"], requested, reserve)
             except BaseException as exc:  # reported by the modal handler in the main thread
                 state["error"] = exc
 
@@ -208,4 +220,5 @@ class WorkerOperator:
             progress(context, 0.9 * done / max(total, 1))
             return False
 
-        return self.finish(context, work(report_progress))
+        result, self.threads = run_work(work, report_progress, *thread_request(context))
+        return self.finish(context, result)

@@ -108,6 +108,7 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
             if r.get(key) is not None:
                 arm[f"latenthuman_fit_{key}"] = float(r[key])
         arm["latenthuman_fit_poor"] = bool(r["poor_fit"])
+        arm["latenthuman_fit_threads"] = int(r.get("threads", 0))
         level = {"WARNING"} if r["poor_fit"] else {"INFO"}
         self.report(level, fit_summary(arm.name, r))
         return {"FINISHED"}
@@ -129,7 +130,8 @@ def fit_summary(name: str, r: dict) -> str:
         parts.append(f"scale {r['units']} (x{r['scale_to_m']:g} to metres)")
     if r["supports"]["planes"]:
         parts.append(f"{len(r['supports']['planes'])} flat props ignored")
-    parts.append(f"{r['seconds']:.0f} s")
+    threads = r.get("threads")
+    parts.append(f"{r['seconds']:.0f} s" + (f" on {threads} thread{'s' if threads != 1 else ''}" if threads else ""))
     text = ", ".join(parts)
     if r["poor_fit"]:
         text += ". The fit looks poor: " + "; ".join(r["poor_fit_reasons"])

@@ -90,7 +90,8 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
         residual_mm = np.asarray(res.residual_m) * 1000
         action["latenthuman_residual_mm"] = [float(v) for v in np.nan_to_num(residual_mm, nan=-1.0)]
         ok = residual_mm[np.isfinite(residual_mm)]
-        msg = (f"Tracked {len(residual_mm)} frames onto {arm.name} ('{action.name}') at {res.fps:.2f} frames/s; "
+        msg = (f"Tracked {len(residual_mm)} frames onto {arm.name} ('{action.name}') at {res.fps:.2f} frames/s "
+               f"({res.threads_chosen}); "
                f"residual mean {ok.mean():.1f} mm, worst {ok.max():.1f} mm (frame {start + int(np.nanargmax(residual_mm))})")
         if res.skipped:
             self.report({"WARNING"}, msg + f"; skipped frames (too few points): {[start + i for i in res.skipped]}")

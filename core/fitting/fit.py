@@ -26,6 +26,7 @@ from ..model.bundle import ModelBundle
 from ..model.poses import casual_apose
 from ..model.shape_space import plausibility
 from ..progress import Progress, notify
+from ..threads import running_on
 from .body import Body, body_sdf, data_loss, posed_state, prior_loss
 from .config import FitConfig
 from .quality import root_axis
@@ -61,13 +62,22 @@ def fit(
     """Fit a body to a scan: a point cloud, or a mesh's vertices with its ``faces`` (sampled by
     area; a closed mesh also gives free space). ``viewpoint``: a depth camera's pose (a PCD
     VIEWPOINT, in scan units). ``progress(done, total, stage)`` may return True to cancel
-(core.progress)."""
+(core.progress). It runs on ``cfg.threads`` threads, or on the count :mod:`..threads` chooses
+for the machine's load when that is 0."""
     cfg = cfg or FitConfig()
     if cfg.shape_space not in ("pca", "free"):
         raise UserInputError(f"unknown shape space {cfg.shape_space!r}; use pca or free")
+    with running_on(cfg.threads) as th:
+        result = _fit(bundle, points, normals, cfg, progress, extract_mesh, faces, viewpoint)
+    result.report["threads"] = th.threads
+    result.report["threads_chosen"] = th.choice.describe()
+    return result
+
+
+def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
+         progress: Progress | None, extract_mesh: bool, faces: np.ndarray | None,
+         viewpoint: np.ndarray | None) -> FitResult:
     t0 = time.perf_counter()
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
     prep = prepare_scan(points, normals, cfg, faces, viewpoint)
     vertices = prep.info.pop("_vertices")
     info = {k: v for k, v in prep.info.items() if k != "planes"}

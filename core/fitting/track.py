@@ -14,6 +14,7 @@ from ..model.bundle import ModelBundle
 from ..model.poses import casual_apose
 from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..progress import Progress, notify
+from ..threads import Threads, running_on
 from .body import Body, capsule_radius, coverage, data_loss, prior_loss
 from .config import TrackConfig
 from .gauss_newton import gauss_newton_step
@@ -30,6 +31,8 @@ class TrackResult:
     residual_m: np.ndarray  #: (T,)
     skipped: list[int] = field(default_factory=list)
     seconds: float = 0.0
+    threads: int = 0  #: the thread count it ended on (core.threads)
+    threads_chosen: str = ""  #: how that count was chosen
 
     @property
     def fps(self) -> float:
@@ -47,12 +50,22 @@ def track(
     progress: Progress | None = None,
 ) -> TrackResult:
     """Track a sequence of clouds (metres) with the shape fixed. Returns theta (T, 24, 3), root
-    (T, 3), per-frame residuals (mean |SDF| at the points, m), skipped frame indices and fps."""
+    (T, 3), per-frame residuals (mean |SDF| at the points, m), skipped frame indices and fps. It runs
+    on ``cfg.threads`` threads, or (0) on the count :mod:`..threads` chooses, re-chosen every few
+    seconds as the machine's load changes."""
     cfg = cfg or TrackConfig()
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
     if not frames:
         raise UserInputError("the sequence has no frames")
+    with running_on(cfg.threads) as th:
+        result = _track(bundle, frames, shape_code, joints, cfg, init_theta, init_root, progress, th)
+    result.threads = th.threads
+    result.threads_chosen = th.choice.describe()
+    return result
+
+
+def _track(bundle: ModelBundle, frames: list[np.ndarray], shape_code: np.ndarray, joints: np.ndarray,
+           cfg: TrackConfig, init_theta: np.ndarray | None, init_root: np.ndarray | None,
+           progress: Progress | None, th: Threads) -> TrackResult:
     t0 = time.perf_counter()
     g = torch.Generator().manual_seed(cfg.seed)
     theta0 = torch.from_numpy(init_theta).float() if init_theta is not None else casual_apose().float()
@@ -123,6 +136,7 @@ def track(
             roots.append(body.trans.detach().numpy().copy())
         residuals.append(float(blend.abs().mean()))
         notify(progress, fi + 1, len(frames), f"frame {fi + 1}/{len(frames)}")
+        th.recheck()
     theta = np.stack(thetas)
     if cfg.smoothing > 0 and len(theta) > 2:
         theta = _smooth(theta, cfg.smoothing)

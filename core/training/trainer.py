@@ -29,6 +29,7 @@ from ..model.geometry import bone_segments, point_segment_distance
 from ..model.network import LatentHumanSDF, ModelConfig
 from ..model.skeleton import NUM_JOINTS
 from ..progress import Progress, notify, terms_text
+from ..threads import Threads, running_on, usable_cores
 from .dataset import load_all
 from .losses import LossWeights, training_losses
 from .raw_data import is_raw
@@ -214,8 +215,6 @@ class Trainer:
         its network and part radii; ``init_codes`` (I, 64) the dataset identities' first codes)."""
         self.cfg, self.out, self.rank, self.world = cfg, Path(out_dir), rank, world
         self.out.mkdir(parents=True, exist_ok=True)
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.data = data or TrainingData(cfg.data)
         self.model = LatentHumanSDF(cfg.model)
@@ -321,6 +320,13 @@ class Trainer:
 
     # -- the loop -----------------------------------------------------------------------------
     def run(self, progress: Progress | None = None) -> dict:
+        """Train to ``cfg.steps`` (or ``max_minutes``) on ``cfg.threads`` threads; 0: the count
+        core.threads chooses for the load (re-chosen as it changes), a world's ranks sharing the cores."""
+        world_share = max(1, usable_cores() // self.world) if self.world > 1 else 0
+        with running_on(self.cfg.threads or world_share) as th:
+            return self._run(progress, th)
+
+    def _run(self, progress: Progress | None, th: Threads) -> dict:
         cfg = self.cfg
         log_path = self.out / "log.csv"
         new_log = not log_path.exists() or self.step == 0
@@ -351,6 +357,7 @@ class Trainer:
                     last_ckpt = time.perf_counter()
                 if out_of_time:
                     break
+                th.recheck()
         finally:
             if log:
                 log.close()

@@ -255,6 +255,36 @@ def injected_failures(bpy, scan) -> dict:
     return out
 
 
+def thread_checks(bpy) -> dict:
+    """The add-on's workers run on the count the *CPU Threads* preference and core.threads' rule give:
+    probed inside a real worker thread (operators.common.run_work, as Fit to Scan's invoke runs it)."""
+    import importlib
+    import threading
+
+    import torch
+
+    pkg = "bl_ext.user_default.latenthuman"
+    common = importlib.import_module(f"{pkg}.operators.common")
+    cache = importlib.import_module(f"{pkg}.blender.model_cache")
+    prefs = importlib.import_module(f"{pkg}.blender.extension").get_preferences(bpy.context)
+    before = torch.get_num_threads()
+    out: dict = {"cores": importlib.import_module(f"{pkg}.core.threads").usable_cores()}
+    for setting, ui in ((1, True), (0, True), (0, False)):
+        prefs.cpu_threads = setting
+        requested, reserve = cache.thread_request(bpy.context, ui=ui)
+        box: dict = {}
+        worker = threading.Thread(target=lambda r=requested, k=reserve, b=box: b.update(
+            got=common.run_work(lambda progress: torch.get_num_threads(), None, r, k)))
+        worker.start()
+        worker.join()
+        seen, th = box["got"]
+        out[f"{setting}_{'ui' if ui else 'background'}"] = {"request": [requested, reserve], "seen": seen,
+                                                           "chosen": th.threads, "how": th.choice.describe()}
+    prefs.cpu_threads = 0
+    out["main_thread_unchanged"] = torch.get_num_threads() == before
+    return out
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), sys.argv[2]
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="lh_blender_user_")
@@ -393,10 +423,15 @@ def main() -> None:
     scan.location = (0.5, 0.3, 0.0)
     bpy.context.view_layer.update()
     bpy.context.view_layer.objects.active = scan
+    prefs = importlib.import_module("bl_ext.user_default.latenthuman.blender.extension").get_preferences(bpy.context)
+    prefs.cpu_threads = 1  # the fit runs on the preference's count
     t0 = time.perf_counter()
     out["fit"] = sorted(bpy.ops.latenthuman.fit_scan(heat_map=True))
     out["fit_seconds"] = time.perf_counter() - t0
+    prefs.cpu_threads = 0
     fitted = bpy.context.view_layer.objects.active
+    out["fit_threads"] = int(fitted["latenthuman_fit_threads"]) if fitted else None
+    out["threads"] = thread_checks(bpy)
     out["fit_body"] = fitted.name if fitted else None
     out["fit_d_s2m_m"] = float(fitted["latenthuman_fit_d_s2m_m"]) if fitted else None
     # independent check: scan world points -> the fitted body's posed mesh (evaluated with the modifier)

@@ -90,6 +90,22 @@ def test_fit_to_a_scaled_rotated_scan_of_an_unseen_identity(scenario):
     assert scenario["heat_map"]
 
 
+def test_workers_run_on_the_threads_the_preference_and_the_rule_give(scenario):
+    assert scenario["fit_threads"] == 1, scenario["fit_threads"]  # CPU Threads = 1 during the fit
+    th = scenario["threads"]
+    cores = th["cores"]
+    assert th["1_ui"]["seen"] == th["1_ui"]["chosen"] == 1 and "(set)" in th["1_ui"]["how"], th
+    # automatic in the UI: one core left to Blender, the rest minus what other programs keep busy
+    auto_ui = th["0_ui"]
+    assert auto_ui["request"] == [0, 1] and auto_ui["seen"] == auto_ui["chosen"], th
+    assert 1 <= auto_ui["chosen"] <= max(1, cores - 1) and "left to the application" in auto_ui["how"], th
+    # automatic headless (batch work): every free core
+    auto_bg = th["0_background"]
+    assert auto_bg["request"] == [0, 0] and auto_bg["seen"] == auto_bg["chosen"], th
+    assert 1 <= auto_bg["chosen"] <= cores and "left to" not in auto_bg["how"], th
+    assert th["main_thread_unchanged"], th
+
+
 def test_bad_input_reports_and_changes_nothing(scenario):
     bad = scenario["bad"]
     for key in ("fit_nothing_selected", "motion_wrong_shape", "codes_corrupt", "swap_wrong_type", "fit_empty_scan",
