@@ -24,7 +24,8 @@ from ..core.errors import LatentHumanError
 from ..core.version import __version__
 
 #: subcommand modules, in the order ``--help`` lists them
-COMMAND_MODULES: tuple[str, ...] = ("info", "data", "train", "finetune", "priors", "evaluate", "fit", "codes", "render",
+COMMAND_MODULES: tuple[str, ...] = ("info", "data", "train", "finetune", "priors", "phenotypes", "evaluate", "fit", "codes",
+                                     "render",
                                      "retarget",
                                      "bench", "demo")
 

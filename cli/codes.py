@@ -14,12 +14,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     which.add_argument("--identity", type=int, help="a training identity of the model")
     which.add_argument("--random", type=int, metavar="SEED", help="a random sample of the shape space")
     which.add_argument("--mean", action="store_true", help="the mean shape")
+    which.add_argument("--phenotype", nargs="+", metavar="NAME=VALUE",
+                       help="a body in semantic terms: height=182cm weight=80kg (or bmi=24) age=35 and Anny's gender, "
+                            "muscle, proportions (0-1; gender 0 female, 1 male); unset values are the training "
+                            "people's mean")
+    p.add_argument("--phenotypes", help="the semantic map (default: the shipped weights/phenotypes.npz)")
     p.add_argument("--out", required=True, help=".npz code file to write")
     p.add_argument("--checkpoint", help="model file (default: the shipped one)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from ..core.io.codes import BodyCodes, checkpoint_id, save_codes
     from ..core.model.bundle import ModelBundle
     from ..core.model.checkpoint import DEFAULT_CHECKPOINT
@@ -29,6 +36,18 @@ def run(args: argparse.Namespace) -> int:
     bundle = ModelBundle.load(args.checkpoint)
     if args.mean:
         code, joints, source = bundle.mean_code, bundle.mean_joints, "mean"
+    elif args.phenotype:
+        from ..core.model.phenotypes import PhenotypeMap, parse_request
+
+        pmap = PhenotypeMap.load(args.phenotypes)
+        pmap.check_model(bundle)
+        ans = pmap.solve(parse_request(args.phenotype))
+        code, joints = torch.from_numpy(ans.code), torch.from_numpy(ans.joints)
+        source = "phenotype:" + ",".join(f"{k}={v:.3f}" for k, v in ans.phenotype.items())
+        print(f"predicted body: {100 * ans.predicted_height_m:.1f} cm, {ans.predicted_mass_kg:.1f} kg; Anny values "
+              + ", ".join(f"{k} {v:.2f}" for k, v in ans.phenotype.items()))
+        for note in ans.clamped:
+            print(f"note: {note}; clamped to the training range")
     elif args.random is not None:
         code, joints = bundle.sample_shape(args.random)
         source = f"random:{args.random}"

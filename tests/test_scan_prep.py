@@ -143,11 +143,23 @@ def test_a_person_alone_loses_nothing():
     assert keep.mean() > 0.99 and not report["planes"]
 
 
+def _seen_from_origin(points: np.ndarray, pixels: int = 96) -> np.ndarray:
+    """What a camera at the origin looking along +z sees of a cloud: the nearest point along each of
+    ``pixels`` x ``pixels`` directions (a z-buffer), and those within 1 cm behind it."""
+    uv = points[:, :2] / points[:, 2:3]
+    lo, hi = uv.min(0), uv.max(0)
+    cell = np.minimum(((uv - lo) / (hi - lo) * pixels).astype(int), pixels - 1)
+    key = cell[:, 0] * pixels + cell[:, 1]
+    nearest = np.full(pixels * pixels, np.inf)
+    np.minimum.at(nearest, key, points[:, 2])
+    return points[points[:, 2] <= nearest[key] + 0.01]
+
+
 def test_depth_sensor_clouds_are_recognised():
     rng = np.random.default_rng(3)
     body = _capsule_person(rng)
     # the same person seen by a camera 1.2 m in front: x right, y down, z forward
-    cam = np.c_[body[:, 0], -(body[:, 2] - 1.3), body[:, 1] + 1.2]
+    cam = _seen_from_origin(np.c_[body[:, 0], -(body[:, 2] - 1.3), body[:, 1] + 1.2])
     centre, up = sensor_viewpoint(cam)
     assert np.allclose(centre, 0) and np.allclose(up, [0, -1, 0])
     assert sensor_viewpoint(body) == (None, None)  # a world-space scan around its origin

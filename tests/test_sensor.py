@@ -73,7 +73,8 @@ print("RESULT " + json.dumps({{**info, "up": prep.up_hint.tolist(), "rss_mb": rs
 
 def test_a_depth_driver_in_millimetres_and_its_no_return_pixels():
     rng = np.random.default_rng(0)
-    pts = rng.normal(size=(5000, 3)) * [300, 400, 100] + [0, 0, 1500]  # millimetres, 1.5 m away
+    pts = rng.normal(size=(5000, 3)) * [300, 400, 0] + [0, 0, 1500]  # millimetres, 1.5 m away
+    pts[:, 2] += 100 * np.sin(pts[:, 0] / 300) + rng.normal(scale=2.0, size=5000)  # one surface, as a depth image
     assert sensor_units(pts, np.zeros(3)) == (0.001, "mm")
     assert sensor_units(pts / 1000, np.zeros(3)) == (1.0, "m")
     with pytest.raises(UserInputError, match="depth sensor"):
@@ -83,6 +84,33 @@ def test_a_depth_driver_in_millimetres_and_its_no_return_pixels():
     person = np.concatenate([pts, np.zeros((3000, 3))])  # a driver's (0, 0, 0) rows
     prep = prepare_scan(person, None, FitConfig(remove_supports=False))
     assert prep.info["depth_view"] and prep.info["units"] == "mm" and prep.info["dropped_nonfinite"] == 3000
+
+
+def test_a_whole_body_cloud_above_the_origin_is_no_depth_view(frame):
+    """A standing person's complete cloud whose feet float above the origin lies in front of the origin
+    along +z like a camera's cloud, but has a front and a back along most directions; a depth frame has
+    one surface per pixel (flying pixels at its edges aside). Taken for a view, it was fitted lying down."""
+    import torch
+    from latenthuman.core.fitting.sensor import BEHIND_MAX, behind_fraction, sensor_viewpoint
+    from latenthuman.core.model.poses import casual_apose
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import sample_identity
+    from latenthuman.core.training.sdf_samples import sample_surface
+
+    rig = AnnyRig()
+    ident = sample_identity(69, 0, rig.local_change_labels)
+    own = rig.canonical(ident.phenotype, ident.local_changes)
+    verts, _ = own.pose(casual_apose().double(), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
+    for n in (1000, 20_000):
+        cloud = sample_surface(verts[0].numpy(), own.faces, own.weights.numpy(), n, np.random.default_rng(0))["points"]
+        assert cloud[:, 2].min() > 0.05  # the old test alone took it for a camera's cloud
+        assert behind_fraction(cloud) > BEHIND_MAX + 0.1
+        assert sensor_viewpoint(cloud) == (None, None)
+    fr, _ = frame
+    pts = fr.points[np.isfinite(fr.points).all(1)]
+    assert behind_fraction(pts) < BEHIND_MAX - 0.15
+    centre, _ = sensor_viewpoint(pts)
+    assert np.allclose(centre, 0)
 
 
 def test_dense_clouds_are_thinned_evenly_before_anything_else():

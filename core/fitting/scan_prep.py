@@ -216,7 +216,8 @@ def detect_scale(points: np.ndarray, units: str = "auto") -> tuple[float, str]:
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0):
     """Area-uniform (points, normals) of a mesh scan and whether it is closed (watertight)."""
-    from ..training.sdf_samples import closed_and_consistent, face_areas, sample_surface, signed_volume
+    from ..model.geometry import signed_volume
+    from ..training.sdf_samples import closed_and_consistent, face_areas, sample_surface
 
     faces = np.asarray(faces, dtype=np.int64)
     verts = np.asarray(vertices, dtype=np.float64)

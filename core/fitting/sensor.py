@@ -44,7 +44,29 @@ def sensor_viewpoint(points: np.ndarray, viewpoint: np.ndarray | None = None) ->
     off_axis = np.linalg.norm(points[:, :2], axis=1) / z
     if np.quantile(off_axis, 0.99) > np.tan(np.radians(60)):
         return None, None
+    if behind_fraction(points) > BEHIND_MAX:  # a whole-body cloud that happens to lie above the origin
+        return None, None
     return np.zeros(3), np.array([0.0, -1.0, 0.0])
+
+
+#: a depth image has one surface per pixel: a cloud of which more than this fraction lies behind another of its
+#: surfaces, seen from the origin, is no depth view. Measured (behind_fraction): Kinect-style 640 x 480 frames
+#: of a person in a room 0.063-0.069 (depth edges, flying pixels), a z-buffered view of a capsule person 0.17;
+#: whole-body clouds of standing people 0.42-0.91 (1000-150,000 points), a capsule person's 0.39
+BEHIND_MAX = 0.3
+
+
+def behind_fraction(points: np.ndarray, bins: int = 64) -> float:
+    """The fraction of a cloud's points more than 3 % of the median depth behind the nearest point along
+    their direction from the origin (a ``bins`` x ``bins`` grid over the directions' extent)."""
+    uv = points[:, :2] / points[:, 2:3]
+    lo, hi = uv.min(0), uv.max(0)
+    cell = np.minimum(((uv - lo) / np.maximum(hi - lo, 1e-9) * bins).astype(np.int64), bins - 1)
+    key = cell[:, 0] * bins + cell[:, 1]
+    depth = np.linalg.norm(points, axis=1)
+    nearest = np.full(bins * bins, np.inf)
+    np.minimum.at(nearest, key, depth)
+    return float((depth > nearest[key] + 0.03 * float(np.median(depth))).mean())
 
 
 def camera_axes(viewpoint: np.ndarray | None) -> np.ndarray:

@@ -4,6 +4,7 @@ each part's SDF is evaluated near its own bone; the capsules choose which parts 
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from .skeleton import BONE_TAIL_CHILD, PARENTS
@@ -61,3 +62,12 @@ def candidate_parts(
 ) -> torch.Tensor:
     """(N, 3) posed points -> (N, k) part indices, nearest capsule first."""
     return nearest_parts(capsule_gaps(points, posed_start, posed_end, radius), k)
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 20) -> float:
+    """The signed volume of a closed mesh (positive when its faces wind outward), chunked."""
+    total = 0.0
+    for i in range(0, len(faces), chunk):
+        t = vertices[faces[i:i + chunk]]
+        total += float(np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])))
+    return total / 6.0

@@ -66,15 +66,6 @@ def closed_and_consistent(faces: np.ndarray, n_vertices: int) -> bool:
     return bool(np.array_equal(directed, np.sort(b * n_vertices + a)))
 
 
-def signed_volume(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 20) -> float:
-    """The signed volume of a closed mesh (positive when its faces wind outward), chunked."""
-    total = 0.0
-    for i in range(0, len(faces), chunk):
-        t = vertices[faces[i:i + chunk]]
-        total += float(np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])))
-    return total / 6.0
-
-
 def sample_surface(
     vertices: np.ndarray, faces: np.ndarray, weights: np.ndarray, count: int, rng: np.random.Generator
 ) -> dict[str, np.ndarray]:
