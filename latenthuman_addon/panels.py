@@ -67,6 +67,7 @@ class LATENTHUMAN_PT_body(_SubPanel, bpy.types.Panel):
             op = row.operator("latenthuman.swap_shape", icon="UV_SYNC_SELECT")
             op.resolution, op.body_mesh = settings.resolution, settings.body_mesh
             row.operator("latenthuman.add_shape_keys", icon="SHAPEKEY_DATA")
+            col.operator("latenthuman.set_shape", text="Set Shape (height, weight, age ...)", icon="MOD_SIMPLEDEFORM")
             row = col.row(align=True)
             op = row.operator("latenthuman.import_codes", icon="IMPORT")
             op.resolution, op.body_mesh = settings.resolution, settings.body_mesh
@@ -74,11 +75,27 @@ class LATENTHUMAN_PT_body(_SubPanel, bpy.types.Panel):
         body = _active_body(context)
         if body is not None:
             col.label(text=f"Shape: {body.latenthuman.source or 'unknown'}")
+            _draw_estimate(col, context, body)
             if "latenthuman_fit_d_s2m_median_m" in body:
                 text = f"Fit: scan to body {1000 * body['latenthuman_fit_d_s2m_median_m']:.1f} mm"
                 if "latenthuman_fit_d_m2s_median_m" in body:
                     text += f", body to scan {1000 * body['latenthuman_fit_d_m2s_median_m']:.1f} mm"
                 col.label(text=text, icon="ERROR" if body.get("latenthuman_fit_poor") else "CHECKMARK")
+
+
+def _draw_estimate(col, context, body) -> None:
+    """The body in semantic terms: height and weight measured on its rest mesh, age and gender estimated."""
+    if not _has("set_shape"):
+        return
+    try:
+        from ..blender.shape_controls import describe, phenotype_map
+
+        d = describe(body, phenotype_map(context))
+    except Exception:  # no map for this model, or a body without codes: nothing to show
+        return
+    if "height_m" in d:
+        col.label(text=f"About {100 * d['height_m']:.0f} cm, {d['mass_kg']:.0f} kg, {d['age_years']:.0f} years, "
+                       f"gender {d['gender']:.2f}", icon="INFO")
 
 
 class LATENTHUMAN_PT_fit(_SubPanel, bpy.types.Panel):

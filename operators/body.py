@@ -1,4 +1,4 @@
-"""Body operators: Add Body, Swap Shape, Refine Pose, Import/Export Codes."""
+"""Body operators: Add Body, Swap Shape, Set Shape (height, weight, age ...), Refine Pose, Import/Export Codes."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..blender import bodies
 from ..blender.bodies import canonical_mesh
-from ..blender.model_cache import get_bundle
+from ..blender.model_cache import checkpoint_file_id, get_bundle
 from ..core.errors import UserInputError
 from ..core.io.codes import BodyCodes, load_codes, save_codes
 from ..core.progress import notify
@@ -284,5 +284,60 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_refine_pose,
+class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
+    """Shape the active body by height, weight, age, gender, muscle and proportions (learnt from the model's
+    training people); its pose, animation, UVs, materials and groups stay. Change the values in the
+    operator's panel (F9) and the body follows"""
+
+    bl_idname = "latenthuman.set_shape"
+    bl_label = "Set Shape"
+    bl_options = {"REGISTER", "UNDO"}
+
+    height_cm: FloatProperty(name="Height (cm)", default=170.0, min=100.0, max=230.0, step=50, precision=1)  # type: ignore[valid-type]
+    weight_kg: FloatProperty(name="Weight (kg)", default=70.0, min=30.0, max=200.0, step=50, precision=1)  # type: ignore[valid-type]
+    age_years: FloatProperty(name="Age (years)", default=35.0, min=18.0, max=90.0, step=100, precision=0)  # type: ignore[valid-type]
+    gender: FloatProperty(name="Gender (0 female, 1 male)", default=0.5, min=0.0, max=1.0, subtype="FACTOR")  # type: ignore[valid-type]
+    muscle: FloatProperty(name="Muscle", default=0.5, min=0.0, max=1.0, subtype="FACTOR")  # type: ignore[valid-type]
+    proportions: FloatProperty(name="Proportions", default=0.5, min=0.0, max=1.0, subtype="FACTOR")  # type: ignore[valid-type]
+
+    def invoke(self, context, event):
+        """Start from what the active body is (its measured height and weight, its estimated values)."""
+        from ..blender.shape_controls import describe, phenotype_map
+
+        try:
+            arm = bodies.require_active_body(context, "to shape")
+            now = describe(arm, phenotype_map(context))
+        except (UserInputError, OSError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc).splitlines()[0])
+            return {"CANCELLED"}
+        self.height_cm, self.weight_kg = 100 * now["height_m"], now["mass_kg"]
+        self.age_years, self.gender = now["age_years"], now["gender"]
+        self.muscle, self.proportions = now["muscle"], now["proportions"]
+        return self.execute(context)
+
+    @guarded
+    def execute(self, context):
+        from ..blender.shape_controls import phenotype_map
+        from ..core.model.phenotypes import ShapeRequest
+
+        arm = bodies.require_active_body(context, "to shape")
+        bundle = get_bundle(context)
+        ans = phenotype_map(context).solve(ShapeRequest(
+            values={"gender": self.gender, "muscle": self.muscle, "proportions": self.proportions},
+            height_m=self.height_cm / 100, mass_kg=self.weight_kg, age_years=self.age_years))
+        codes = BodyCodes(ans.code, ans.joints, source="phenotype:" + ",".join(
+            f"{k}={v:.3f}" for k, v in ans.phenotype.items()), checkpoint=checkpoint_file_id(bundle)).validate()
+        mesh_obj = bodies.body_mesh(arm)
+        topology = "TEMPLATE" if mesh_obj is not None and mesh_obj.data.uv_layers else "MARCHING_CUBES"
+        mesh = canonical_mesh(bundle, codes, 128, topology)
+        bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
+        text = f"Shaped {arm.name}: {100 * ans.predicted_height_m:.0f} cm, {ans.predicted_mass_kg:.0f} kg"
+        if ans.clamped:
+            self.report({"WARNING"}, text + "; " + "; ".join(ans.clamped) + " (kept to the training range)")
+        else:
+            self.report({"INFO"}, text)
+        return {"FINISHED"}
+
+
+CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_set_shape, LATENTHUMAN_OT_refine_pose,
            LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes, LATENTHUMAN_OT_add_shape_keys)

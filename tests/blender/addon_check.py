@@ -28,6 +28,65 @@ def refused_scan(bpy, scene, name: str, n: int) -> tuple[str, bool]:
     return report, unchanged
 
 
+def shape_checks(bpy, bodies) -> dict:
+    """Set Shape on a posed, animated template body with what an artist adds (a material, a vertex group, shape
+    keys): height and weight asked twice, then undone through Blender's undo stack."""
+    import importlib
+    import time
+
+    controls = importlib.import_module("bl_ext.user_default.latenthuman.blender.shape_controls")
+    measure_body = importlib.import_module("bl_ext.user_default.latenthuman.core.model.phenotypes").measure_body
+    out: dict = {}
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.latenthuman.add_body(source="MEAN", name="S")
+    arm = bpy.data.objects["S"]
+    body = bodies.body_mesh(arm)
+    rng = np.random.default_rng(4)
+    theta = rng.normal(scale=0.2, size=(3, 24, 3))
+    bodies.key_motion(arm, theta, np.array([[0.0, 0.0, 0.95]] * 3), 1, "wave")
+    body.vertex_groups.new(name="artist_group")
+    body.shape_key_add(name="Basis")
+    key = body.shape_key_add(name="Artist")
+    key.data[0].co.z += 0.01
+    extra = bpy.data.materials.new("Artist material")
+    body.data.materials.append(extra)
+
+    def state() -> dict:
+        a = bpy.data.objects["S"]
+        me = bodies.body_mesh(a).data
+        return {"vertices": len(me.vertices), "faces": len(me.polygons), "uvs": [u.name for u in me.uv_layers],
+                "groups": sorted(g.name for g in bodies.body_mesh(a).vertex_groups),
+                "materials": [m.name for m in me.materials],
+                "keys": [k.name for k in me.shape_keys.key_blocks] if me.shape_keys else [],
+                "action": a.animation_data.action.name if a.animation_data and a.animation_data.action else None,
+                "head_z": float(a.data.bones["head"].head_local.z),
+                "code": [round(float(x), 5) for x in a["latenthuman_shape_code"]],
+                "measured": measure_body(*bodies.rest_geometry(me))}
+
+    bpy.context.view_layer.objects.active = arm
+    bpy.context.view_layer.update()
+    bpy.ops.ed.undo_push(message="before shaping")
+    out["before"] = state()
+    out["estimate"] = controls.describe(arm, controls.phenotype_map(bpy.context))
+    for name, height, weight in (("tall", 180.0, 85.0), ("short", 160.0, 55.0)):
+        t0 = time.perf_counter()
+        out[f"{name}_result"] = sorted(bpy.ops.latenthuman.set_shape("EXEC_DEFAULT", True, height_cm=height,
+                                                                      weight_kg=weight, age_years=40, gender=0.5))
+        out[f"{name}_seconds"] = time.perf_counter() - t0
+        out[name] = state()
+        a = bpy.data.objects["S"]
+        poses = []
+        for frame in (1, 3):  # the animation still plays on the new rest
+            bpy.context.scene.frame_set(frame)
+            poses.append(np.array(a.pose.bones["left_elbow"].matrix_basis).tolist())
+        out[f"{name}_animates"] = not np.allclose(poses[0], poses[1])
+    bpy.ops.ed.undo()
+    out["undo_one"] = state()
+    bpy.ops.ed.undo()
+    out["undo_two"] = state()
+    return out
+
+
 def undo_checks(bpy) -> dict:
     """Undo and redo through Blender's own stack: operators called from Python push an undo step
     when asked to (the call's third positional argument), as the UI does for UNDO operators.
@@ -456,6 +515,7 @@ def main() -> None:
     out["refine"] = sorted(bpy.ops.latenthuman.refine_pose())
     out["refine_seconds"] = time.perf_counter() - t0
     out["template"] = template_checks(bpy, bodies)
+    out["shape"] = shape_checks(bpy, bodies)
     out["undo"] = undo_checks(bpy)
     print("RESULT " + json.dumps(out))
 

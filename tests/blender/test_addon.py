@@ -106,6 +106,25 @@ def test_workers_run_on_the_threads_the_preference_and_the_rule_give(scenario):
     assert th["main_thread_unchanged"], th
 
 
+def test_set_shape_moves_the_template_body_and_its_skeleton_and_undoes(scenario):
+    """Height and weight asked on a posed, animated template body: the same mesh (vertices, UVs, groups,
+    materials, shape keys) moves, the rest skeleton follows, the animation plays on, undo restores."""
+    sh = scenario["shape"]
+    before = sh["before"]
+    keep = ("vertices", "faces", "uvs", "groups", "materials", "keys", "action")
+    for name in ("tall", "short"):
+        assert sh[f"{name}_result"] == ["FINISHED"], sh
+        assert {k: sh[name][k] for k in keep} == {k: before[k] for k in keep}, (name, sh[name], before)
+        assert sh[f"{name}_animates"], name
+    tall_h, tall_m = sh["tall"]["measured"]
+    short_h, short_m = sh["short"]["measured"]
+    assert abs(tall_h - 1.80) < 0.02 and abs(tall_m - 85) < 5, sh["tall"]["measured"]
+    assert abs(short_h - 1.60) < 0.02 and abs(short_m - 55) < 5, sh["short"]["measured"]
+    assert sh["tall"]["head_z"] > sh["short"]["head_z"] + 0.1  # the rest skeleton follows the shape
+    assert sh["undo_one"]["code"] == sh["tall"]["code"] and sh["undo_two"]["code"] == before["code"], sh
+    assert abs(sh["estimate"]["height_m"] - before["measured"][0]) < 1e-6  # the panel's height: the rest mesh's
+
+
 def test_bad_input_reports_and_changes_nothing(scenario):
     bad = scenario["bad"]
     for key in ("fit_nothing_selected", "motion_wrong_shape", "codes_corrupt", "swap_wrong_type", "fit_empty_scan",
