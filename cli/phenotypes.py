@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from . import CommandError, add_threads_option
 
 
@@ -16,6 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", help="model file (default: the shipped one)")
     p.add_argument("--people", type=int, default=12, help="held-out Anny people it is judged on (default 12)")
     p.add_argument("--fits", type=int, default=4, help="of them, fitted from a scan to judge the estimate (default 4)")
+    p.add_argument("--picture", help="PNG: bodies along the height and weight sliders (a 3 x 3 grid)")
     add_threads_option(p)
     p.set_defaults(func=run)
 
@@ -33,9 +36,35 @@ def run(args: argparse.Namespace) -> int:
     with bar(args.people, "held-out people", unit="body") as pbar:
         pmap.report = evaluate(bundle, pmap, args.people, args.fits, progress=reporter(pbar))
     pmap.save(args.out)
+    if args.picture:
+        slider_picture(bundle, pmap, args.picture)
+        print(f"wrote {args.picture}")
     print(report_text(pmap.report))
     print(f"wrote {args.out}")
     return 0
+
+
+def slider_picture(bundle, pmap, out: str) -> None:
+    """Bodies made by the map along two sliders: height 160/172/184 cm (rows) x weight 55/75/95 kg (columns),
+    the other values the training people's mean; each labelled with what was asked and what it measures."""
+    from ..core.model.phenotypes import ShapeRequest, measure_body
+    from ..core.plots import body_grid
+    from ..core.training.phenotype_map import canonical_body
+
+    heights, weights = (1.60, 1.72, 1.84), (55.0, 75.0, 95.0)
+    grid, captions = [], []
+    for h in heights:
+        row, caps = [], []
+        for w in weights:
+            ans = pmap.solve(ShapeRequest(height_m=h, mass_kg=w))
+            mesh = canonical_body(bundle, ans.code, ans.joints, resolution=128)
+            got_h, got_w = measure_body(mesh.vertices, mesh.faces)
+            row.append((mesh.vertices.astype(np.float64), mesh.faces))
+            caps.append(f"measures {100 * got_h:.0f} cm, {got_w:.0f} kg" + (" (range end)" if ans.clamped else ""))
+        grid.append(row)
+        captions.append(caps)
+    body_grid(grid, [f"asked {100 * h:.0f} cm" for h in heights], [f"asked {w:.0f} kg" for w in weights], out,
+              "Set Shape: height and weight (other values: the training people's mean)", captions)
 
 
 def report_text(r: dict) -> str:

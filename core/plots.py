@@ -113,3 +113,47 @@ def contact_sheet(images: list[np.ndarray], labels: list[str], out: str | Path, 
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return W, H
+
+
+def body_grid(meshes: list[list[tuple[np.ndarray, np.ndarray]]], rows: list[str], columns: list[str],
+              out: str | Path, title: str = "", captions: list[list[str]] | None = None) -> None:
+    """Front views of canonical bodies in a grid, standing on one floor at one scale (their heights compare):
+    ``meshes[r][c]`` is (vertices (V, 3), faces (F, 3)), Z up, facing -Y; flat-shaded triangles drawn far
+    side first; ``captions[r][c]`` under each."""
+    from matplotlib.collections import PolyCollection
+
+    plt = _plt()
+    fig, axes = plt.subplots(len(rows), len(columns), figsize=(2.4 * len(columns), 3.6 * len(rows)), squeeze=False)
+    meshes = [[(v - [0.0, 0.0, float(v[:, 2].min())], f) for v, f in row] for row in meshes]  # feet on z = 0
+    top = max(float(v[:, 2].max()) for row in meshes for v, _ in row)
+    half = max(float(np.abs(v[:, 0]).max()) for row in meshes for v, _ in row)
+    light = np.array([0.3, -1.0, 0.5]) / np.linalg.norm([0.3, -1.0, 0.5])
+    for r, row in enumerate(meshes):
+        for c, (v, f) in enumerate(row):
+            ax = axes[r][c]
+            tri = v[f]
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            n /= np.linalg.norm(n, axis=1, keepdims=True).clip(1e-12)
+            front = n[:, 1] < 0
+            order = np.argsort(-tri[front].mean(1)[:, 1])
+            shade = (0.25 + 0.7 * np.clip(n[front] @ light, 0, 1))[order]
+            ax.add_collection(PolyCollection(tri[front][order][:, :, [0, 2]], facecolors=np.c_[shade * 0.93,
+                              shade * 0.78, shade * 0.68], edgecolors="none"))
+            ax.set_xlim(half, -half)
+            ax.set_ylim(-0.02, top + 0.02)
+            ax.axhline(0.0, color="0.6", linewidth=0.6)
+            ax.axhline(top, color="0.85", linewidth=0.5, linestyle=":")
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            for side in ax.spines.values():
+                side.set_visible(False)
+            if c == 0:
+                ax.set_ylabel(rows[r], fontsize=9)
+            if r == 0:
+                ax.set_title(columns[c], fontsize=9)
+            if captions:
+                ax.set_xlabel(captions[r][c], fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
