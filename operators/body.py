@@ -6,7 +6,7 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..blender import bodies
 from ..blender.bodies import canonical_mesh
@@ -248,6 +248,9 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
 
     filepath: StringProperty(name="Code File", subtype="FILE_PATH",  # type: ignore[valid-type]
                              description="A .npz code file to add as a key as well (optional)")
+    semantic: BoolProperty(name="Height and Weight", default=False,  # type: ignore[valid-type]
+                           description="Also keys that make the body 10 cm taller and 10 kg heavier (morph targets "
+                                       "an animator or a game engine can drive; the skeleton does not follow)")
 
     @guarded
     def execute(self, context):
@@ -264,14 +267,18 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
         if self.filepath:
             path = bpy.path.abspath(self.filepath)
             sources.append((bpy.path.display_name_from_filepath(path), load_codes(path, bundle.sdf.cfg.shape_dim)))
-        if not sources:
+        if not sources and not self.semantic:
             raise UserInputError("select the bodies whose shapes to add (and make the one to receive them active), "
-                                 "or give a code file")
+                                 "give a code file, or tick Height and Weight")
         begin_progress(context)
         keys = []
         for i, (_, codes) in enumerate(sources):  # everything computed before the mesh is touched
             keys.append(canonical_mesh(bundle, codes, 0, "TEMPLATE").vertices)
-            progress(context, (i + 1) / (len(sources) + 1))
+            progress(context, (i + 1) / (len(sources) + 2))
+        if self.semantic:
+            for name, verts in semantic_keys(context, arm, mesh_obj):
+                sources.append((name, None))
+                keys.append(verts)
         me = mesh_obj.data
         if me.shape_keys is None:
             mesh_obj.shape_key_add(name="Basis", from_mix=False)
@@ -282,6 +289,27 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
         self.report({"INFO"}, f"Added {len(sources)} shape key(s) to {arm.name}: {', '.join(n for n, _ in sources)}; "
                               "the skeleton stays the active body's")
         return {"FINISHED"}
+
+
+def semantic_keys(context, arm, mesh_obj) -> list[tuple[str, np.ndarray]]:
+    """("Height +10 cm", vertices), ("Weight +10 kg", vertices): the body's rest vertices moved by what the
+    semantic map changes between the body's own values and those values 10 cm taller / 10 kg heavier."""
+    from ..blender.shape_controls import describe, phenotype_map
+    from ..core.model.phenotypes import ShapeRequest
+
+    pmap = phenotype_map(context)
+    bundle = get_bundle(context)
+    now = describe(arm, pmap)
+    rest, _ = bodies.rest_geometry(mesh_obj.data)
+    values = {k: now[k] for k in ("gender", "muscle", "proportions")}
+
+    def template_vertices(height_m: float, mass_kg: float) -> np.ndarray:
+        ans = pmap.solve(ShapeRequest(values=values, height_m=height_m, mass_kg=mass_kg, age_years=now["age_years"]))
+        return canonical_mesh(bundle, BodyCodes(ans.code, ans.joints), 0, "TEMPLATE").vertices
+
+    base = template_vertices(now["height_m"], now["mass_kg"])
+    return [(name, rest + template_vertices(now["height_m"] + dh, now["mass_kg"] + dm) - base)
+            for name, dh, dm in (("Height +10 cm", 0.10, 0.0), ("Weight +10 kg", 0.0, 10.0))]
 
 
 class LATENTHUMAN_OT_set_shape(bpy.types.Operator):

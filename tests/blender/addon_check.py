@@ -84,6 +84,18 @@ def shape_checks(bpy, bodies) -> dict:
     out["undo_one"] = state()
     bpy.ops.ed.undo()
     out["undo_two"] = state()
+    # morph targets for engines: the semantic directions as shape keys, deltas on the body's own vertices
+    a = bpy.data.objects["S"]
+    bpy.context.view_layer.objects.active = a
+    out["semantic_keys"] = sorted(bpy.ops.latenthuman.add_shape_keys(semantic=True))
+    me = bodies.body_mesh(a).data
+    _, faces = bodies.rest_geometry(me)
+    measured = {}
+    for kb in me.shape_keys.key_blocks:
+        co = np.empty(3 * len(me.vertices), dtype=np.float32)
+        kb.data.foreach_get("co", co)
+        measured[kb.name] = measure_body(co.reshape(-1, 3), faces)
+    out["semantic_measured"] = measured
     return out
 
 

@@ -123,6 +123,12 @@ def test_set_shape_moves_the_template_body_and_its_skeleton_and_undoes(scenario)
     assert sh["tall"]["head_z"] > sh["short"]["head_z"] + 0.1  # the rest skeleton follows the shape
     assert sh["undo_one"]["code"] == sh["tall"]["code"] and sh["undo_two"]["code"] == before["code"], sh
     assert abs(sh["estimate"]["height_m"] - before["measured"][0]) < 1e-6  # the panel's height: the rest mesh's
+    # Add Shape Keys, Height and Weight: keys 10 cm taller and 10 kg heavier than the body
+    assert sh["semantic_keys"] == ["FINISHED"], sh
+    m = sh["semantic_measured"]
+    base_h, base_m = m["Basis"]
+    assert abs(m["Height +10 cm"][0] - base_h - 0.10) < 0.02 and abs(m["Weight +10 kg"][1] - base_m - 10) < 3, m
+    assert abs(m["Weight +10 kg"][0] - base_h) < 0.02, m
 
 
 def test_bad_input_reports_and_changes_nothing(scenario):
