@@ -381,13 +381,14 @@ TOPOLOGIES = (("TEMPLATE", "Template (UV-mapped)", "Anny's base mesh with its UV
                "for every shape, no UVs)"))
 
 
-def canonical_mesh(bundle, codes: BodyCodes, resolution: int, topology: str = "TEMPLATE"):
+def canonical_mesh(bundle, codes: BodyCodes, resolution: int, topology: str = "TEMPLATE", previous=None):
     """The body's mesh in the canonical T-pose (the rigged mesh): the body template
-    (core.model.template, with ``uvs``) or marching cubes at ``resolution`` (``uvs`` None)."""
+    (core.model.template, with ``uvs``; ``previous``: (vertices, shape code, joints) of the body's current
+    template mesh, to start from) or marching cubes at ``resolution`` (``uvs`` None)."""
     if topology == "TEMPLATE":
         from ..core.model.template import template_body
 
-        return template_body(bundle, codes.shape_code, codes.joints)
+        return template_body(bundle, codes.shape_code, codes.joints, previous=previous)
     from ..core.model.extract import ExtractConfig, extract
 
     return extract(bundle.sdf, codes.shape_code, codes.joints, np.zeros((24, 3), np.float32),

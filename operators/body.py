@@ -347,6 +347,7 @@ class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
     def execute(self, context):
         from ..blender.shape_controls import phenotype_map
         from ..core.model.phenotypes import ShapeRequest
+        from ..core.model.template import shipped_template
 
         arm = bodies.require_active_body(context, "to shape")
         bundle = get_bundle(context)
@@ -356,8 +357,13 @@ class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
         codes = BodyCodes(ans.code, ans.joints, source="phenotype:" + ",".join(
             f"{k}={v:.3f}" for k, v in ans.phenotype.items()), checkpoint=checkpoint_file_id(bundle)).validate()
         mesh_obj = bodies.body_mesh(arm)
-        topology = "TEMPLATE" if mesh_obj is not None and mesh_obj.data.uv_layers else "MARCHING_CUBES"
-        mesh = canonical_mesh(bundle, codes, 128, topology)
+        template = shipped_template()
+        on_template = mesh_obj is not None and bodies.same_topology(mesh_obj.data, template.vertices, template.faces)
+        previous = None
+        if on_template:  # start from the body's current mesh (its basis shape: the artist's keys stay offsets)
+            old = bodies.codes_of(arm)
+            previous = (bodies.rest_geometry(mesh_obj.data)[0], old.shape_code, old.joints)
+        mesh = canonical_mesh(bundle, codes, 128, "TEMPLATE" if on_template else "MARCHING_CUBES", previous)
         bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
         text = f"Shaped {arm.name}: {100 * ans.predicted_height_m:.0f} cm, {ans.predicted_mass_kg:.0f} kg"
         if ans.clamped:

@@ -81,3 +81,23 @@ def test_a_refined_pose_moves_the_same_vertices_onto_the_posed_sdf(shipped, temp
     w = body.weights.copy()
     w[0] = 0
     np.testing.assert_allclose(blend_transforms(w, fk.bone_transforms[0].numpy())[0], np.eye(4))
+
+
+def test_a_small_shape_change_starts_from_the_current_mesh(shipped, template):
+    """A slider's next value (Set Shape): the template warm-started from the body's current mesh lands on the
+    new surface as closely as a fresh carry (|SDF| median <= 0.5 mm, 99 % <= 2 mm, nothing folded)."""
+    from latenthuman.core.model.phenotypes import PhenotypeMap, ShapeRequest
+    from latenthuman.core.model.template import template_body
+
+    pmap = PhenotypeMap.load()
+    before = pmap.solve(ShapeRequest(height_m=1.72, mass_kg=70))
+    now = template_body(shipped, before.code, before.joints, template)
+    for height, mass in ((1.74, 72), (1.80, 82)):
+        after = pmap.solve(ShapeRequest(height_m=height, mass_kg=mass))
+        warm = template_body(shipped, after.code, after.joints, template, previous=(now.vertices, before.code, before.joints))
+        assert warm.fit.steps == 1  # the warm start's single projection step
+        ev = BodyEvaluator(shipped.sdf, torch.from_numpy(after.code), after.joints, np.zeros((24, 3), np.float32))
+        s = ev.sdf(torch.from_numpy(warm.vertices).float()).abs().numpy()
+        assert np.median(s) < 0.0005 and np.quantile(s, 0.99) < 0.002, (np.median(s), np.quantile(s, 0.99))
+        assert folded_faces(now.vertices, warm.vertices, template.faces) == 0
+        assert warm.vertices[:, 2].max() - now.vertices[:, 2].max() > 0.01  # it did move to the taller shape

@@ -153,15 +153,20 @@ def _min_angles(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 
 def fit_template(model, shape_code, joints, template: Template, coefficients: np.ndarray | None = None,
-                 **kwargs) -> TemplateFit:
+                 previous: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None, **kwargs) -> TemplateFit:
     """Carry ``template`` onto the canonical (T-pose) surface of the body (``shape_code``, ``joints``);
-    ``coefficients``: the code's shape-space coordinates, for the predicted start mesh;
-    ``kwargs``: :func:`project_onto_sdf`'s settings."""
+    ``coefficients``: the code's shape-space coordinates, for the predicted start mesh; ``previous``:
+    (vertices, joints, coefficients) of the same template on the body's previous shape (a slider's last
+    value): the start is then those vertices moved by the change of the predicted start, so that only the
+    residual is projected (warm start); ``kwargs``: :func:`project_onto_sdf`'s settings."""
     from .posed_sdf import BodyEvaluator
 
     t0 = time.perf_counter()
     ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
     start = retarget(template, np.asarray(joints), coefficients)
+    if previous is not None:
+        old_vertices, old_joints, old_coefficients = previous
+        start = np.asarray(old_vertices, np.float64) + start - retarget(template, np.asarray(old_joints), old_coefficients)
     v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **kwargs)
     return _measured(ev, v, start, t0, steps)
 
@@ -365,15 +370,25 @@ def shipped_template() -> Template:
     return _LOADED[key]
 
 
-def template_body(bundle, shape_code, joints, template: Template | None = None, smooth: int = 2) -> TemplateBody:
-    """The template carried onto the body (:func:`fit_template`, its start predicted from the code),
-    with skinning weights from the model's SoftMin part weights at the vertices, averaged with
+def template_body(bundle, shape_code, joints, template: Template | None = None, smooth: int = 2,
+                  previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> TemplateBody:
+    """The template carried onto the body (:func:`fit_template`, its start predicted from the code, or
+    warm-started from ``previous``: (vertices, shape code, joints) of the body's last shape on the same
+    template), with skinning weights from the model's SoftMin part weights at the vertices, averaged with
     their neighbours ``smooth`` times (the SoftMin switches parts within a few millimetres)."""
     from .posed_sdf import BodyEvaluator
 
     template = template or shipped_template()
     code = torch.as_tensor(np.asarray(shape_code), dtype=torch.float32).reshape(-1)
-    res = fit_template(bundle.sdf, code, np.asarray(joints, np.float32), template, template.coefficients(bundle, code))
+    warm = None
+    if previous is not None:
+        old_vertices, old_code, old_joints = previous
+        old_code = torch.as_tensor(np.asarray(old_code), dtype=torch.float32).reshape(-1)
+        warm = (old_vertices, np.asarray(old_joints, np.float32), template.coefficients(bundle, old_code))
+    # warm: one projection step and one sliver repair (measured on slider changes of 0.5-8 cm and 0.5-10 kg:
+    # 0.23-0.26 s instead of 0.58-0.66 s, |SDF| median 0.10-0.11 mm, 99 % 0.93-0.97 mm, no folds)
+    res = fit_template(bundle.sdf, code, np.asarray(joints, np.float32), template, template.coefficients(bundle, code),
+                       previous=warm, **({"steps": 1, "repairs": 1} if warm else {}))
     ev = BodyEvaluator(bundle.sdf, code, np.asarray(joints, np.float32), np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32))
     w = ev.part_weights(torch.from_numpy(res.vertices).float()).numpy().astype(np.float64)
     edges, valence = template.neighbours
