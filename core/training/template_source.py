@@ -4,7 +4,7 @@ The template's start mesh for a shape code is predicted, not fixed: the T-pose A
 model's training identities (the bodies whose codes the auto-decoder learnt) are reduced to a
 mean and principal components, and a ridge regression maps a code's coordinates in the model's
 shape space (core.model.shape_space) to those components and to the body's joints. A code then
-starts from the Anny mesh most like its body (the issue's "nearest in shape", made continuous),
+starts from the Anny mesh most like its body (a nearest-in-shape start, made continuous),
 and the projection onto its SDF has millimetres, not centimetres, to go.
 """
 
