@@ -171,7 +171,6 @@ def _peak_rss_kb() -> float | None:
 
 
 def run_extract_one(args: argparse.Namespace) -> int:
-    import torch
 
     from ..core.model.bundle import ModelBundle
     from ..core.model.extract import ExtractConfig, extract
@@ -189,7 +188,7 @@ def run_extract_one(args: argparse.Namespace) -> int:
                                          "extraction_peak_increase_mb": round((peak_kb - base_kb) / 1024, 1)}
     print(json.dumps({"seconds": round(seconds, 3), "evaluations": mesh.stats["evaluations"], **memory,
                       "vertices": mesh.stats["vertices"], "stages": mesh.stats["stage_seconds"],
-                      "threads": torch.get_num_threads()}))
+                      "threads": _threads()}))
     return 0
 
 

@@ -72,7 +72,8 @@ def test_a_held_out_persons_values_give_their_body_and_their_body_gives_their_va
     height, mass = measure_body(verts, faces)
     others = {k: v for k, v in ident.phenotype.items() if k not in ("height", "weight")}
     asked = pmap.solve(ShapeRequest(values=others, height_m=height, mass_kg=mass))
-    got = measure_body(*(lambda m: (m.vertices, m.faces))(canonical_body(bundle, asked.code, asked.joints, 128)))
+    made = canonical_body(bundle, asked.code, asked.joints, 128)
+    got = measure_body(made.vertices, made.faces)
     assert abs(got[0] - height) < 0.02 and abs(got[1] - mass) < 3.0, (got, height, mass)
     est = pmap.estimate(torch.from_numpy(ans.code))
     for k in ("gender", "weight", "height"):

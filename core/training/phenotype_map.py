@@ -96,7 +96,8 @@ def evaluate(bundle, pmap: PhenotypeMap, people: int = 12, fits: int = 0, seed: 
         row["phenotype_two_sided_median_m"] = float(np.median(both))
         others = {name: v for name, v in ident.phenotype.items() if name not in ("height", "weight")}
         ans = pmap.solve(ShapeRequest(values=others, height_m=height, mass_kg=mass))
-        got_h, got_m = measure_body(*_mesh(canonical_body(bundle, ans.code, ans.joints)))
+        asked = canonical_body(bundle, ans.code, ans.joints)
+        got_h, got_m = measure_body(asked.vertices, asked.faces)
         row.update(units_height_error_m=got_h - height, units_mass_error_kg=got_m - mass,
                    units_clamped=ans.clamped)
         if n < fits:
@@ -104,10 +105,6 @@ def evaluate(bundle, pmap: PhenotypeMap, people: int = 12, fits: int = 0, seed: 
         rows.append(row)
         notify(progress, n + 1, len(ids), f"held-out person {n + 1}/{len(ids)}")
     return summarise(rows)
-
-
-def _mesh(mesh):
-    return mesh.vertices, mesh.faces
 
 
 def _estimate_row(bundle, pmap, own, ident, height, mass, seed) -> dict:
@@ -122,7 +119,8 @@ def _estimate_row(bundle, pmap, own, ident, height, mass, seed) -> dict:
     res = fit(bundle, scan["points"] + rng.normal(scale=0.001, size=scan["points"].shape), None,
               FitConfig(seed=seed), extract_mesh=False)
     est = pmap.estimate(res.shape_code)
-    got_h, got_m = measure_body(*_mesh(canonical_body(bundle, res.shape_code, res.joints)))
+    fitted = canonical_body(bundle, res.shape_code, res.joints)
+    got_h, got_m = measure_body(fitted.vertices, fitted.faces)
     return {"estimate_height_error_m": got_h - height, "estimate_mass_error_kg": got_m - mass,
             **{f"estimate_value_{k}_error": est[k] - ident.phenotype[k] for k in PHENOTYPES},
             "estimate_age_years_error": est["age_years"] - ident.age_years}
