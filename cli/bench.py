@@ -87,23 +87,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tp.add_argument("--checkpoint")
     tp.add_argument("--json", dest="json_out")
     tp.set_defaults(func=run_template)
-    ft = bsub.add_parser("finetune", help="fine-tuning on raw scans of an unseen person: the two-sided fit error on "
-                                          "other scans of them, base model vs fine-tuned")
-    ft.add_argument("--identity", type=int, default=89, help="an unseen (test) Anny identity; 89: a very thin woman, "
-                                                              "far from the training shapes")
-    ft.add_argument("--scans", type=int, default=5, help="raw scans to fine-tune on (as many again are fitted)")
-    ft.add_argument("--noise-mm", type=float, default=2.0, help="the scans' noise (sigma; 1: a body scanner, "
-                                                                "2-5: depth cameras)")
+    ft = bsub.add_parser("finetune", help="fine-tuning judged against the true body: people and capture kinds the "
+                                          "settings were not chosen on, base model vs fine-tuned")
+    ft.add_argument("--half", default="report", choices=("tune", "report", "all"),
+                    help="the people: settings are chosen on 'tune', figures reported on 'report' (default)")
+    ft.add_argument("--people", help="comma-separated labels instead (core/evaluation/finetune_bench.py PEOPLE)")
     add_finetune_options(ft)
     ft.add_argument("--mesh-resolution", type=int, default=256,
                     help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "
                          "meshing error to both models)")
-    ft.add_argument("--anyone", action="store_true",
-                    help="also fit the held-out scans with the fine-tuned model as an unknown person")
-    ft.add_argument("--work", default="runs/bench_finetune", help="folder for the scans, dataset and model")
+    ft.add_argument("--work", default="runs/bench_finetune",
+                    help="folder for the scans, datasets, base fits and fine-tuned models (reused)")
     ft.add_argument("--checkpoint")
     ft.add_argument("--json", dest="json_out")
-    ft.add_argument("--picture", help="PNG: the first held-out scan's fits, base and fine-tuned, coloured by error")
+    ft.add_argument("--picture", help="PNG: each person's first held-out scan fitted, base and fine-tuned, "
+                                      "coloured by the distance to the true body")
+    add_threads_option(ft)
     ft.set_defaults(func=run_finetune)
     sn = bsub.add_parser("sensor", help="full-size sensor data: a Kinect frame in a room at 0.5x/1x/4x density, a 2 M-point "
                                         "cloud, a 3.4 M-vertex mesh; time, peak memory and error of each fit")
@@ -719,90 +718,34 @@ def run_template(args: argparse.Namespace) -> int:
 
 
 def run_finetune(args: argparse.Namespace) -> int:
-    """Fine-tuning on raw scans (core.training.finetune): ``--scans`` raw scans of an unseen Anny person
-    (three depth views, two holes, ``--noise-mm`` noise, in millimetres) imported and fine-tuned on; as many other
-    scans of them (other poses) fitted with the base and with the fine-tuned model; the error is
-    two-sided against the true body: its surface to the fitted body, and the fitted body to it. The
-    base model fits each scan as anyone's (what it can do); the fine-tuned one as the person it now
-    knows (``fit --person``: the studio knows who stands in its booth), and with ``--anyone`` also as
-    anyone's."""
-    import numpy as np
-
-    from ..core.evaluation.metrics import point_to_mesh_distance
-    from ..core.evaluation.synthetic_scans import ScanConfig, held_out_body, simulate_scan
-    from ..core.fitting.config import FitConfig
-    from ..core.fitting.fit import fit
-    from ..core.model.bundle import ModelBundle
-    from ..core.training.anny import AnnyRig
-    from ..core.training.finetune import finetune
-    from ..core.training.import_scans import import_scans
-    from ..core.training.sdf_samples import sample_surface
+    """The fine-tuning benchmark (core.evaluation.finetune_bench): per person, base vs fine-tuned
+    two-sided error to the true body on scans the fine-tune never saw; the mean and the worst person."""
+    from ..core.evaluation.finetune_bench import CAPTURES, people, run_bench
     from .finetune import finetune_config
 
-    work = Path(args.work)
-    folder = work / "scans" / "person"
-    folder.mkdir(parents=True, exist_ok=True)
-    rig = AnnyRig()
-    cfg = ScanConfig(views=3, noise_m=args.noise_mm / 1000, holes=2, points=6000)
-    bodies = []
-    for i in range(2 * args.scans):
-        h = held_out_body(rig, args.identity, n=i, rng=np.random.default_rng([args.identity, i]))
-        pts, _ = simulate_scan(h.vertices, h.body.faces, cfg, h.rng)
-        bodies.append((h, pts))
-        if i < args.scans:
-            np.save(folder / f"scan_{i:02d}.npy", (pts * 1000).astype(np.float32))
-    base = ModelBundle.load(args.checkpoint)
-    t0 = time.perf_counter()
-    import_scans(work / "scans", work / "dataset", base, log=lambda m: print(m, flush=True))
-    t1 = time.perf_counter()
-    model = work / "finetuned.safetensors"
-    import shutil
+    selected = people(args.half, args.people.split(",") if args.people else None)
+    cfg = finetune_config(args, threads=args.threads)
+    rows, out = run_bench(selected, args.work, args.checkpoint, cfg, args.mesh_resolution, args.json_out,
+                          log=lambda m: print(m, flush=True))
+    print(f"\n{'capture':<40} {'people':>6} {'base mm':>8} {'tuned mm':>8} {'mean':>7} {'worst':>7}")
+    for c, s in out["captures"].items():
+        print(f"{CAPTURES[c].label:<40} {s['people']:>6} {s['base_mm']:>8.2f} {s['finetuned_mm']:>8.2f} "
+              f"{100 * s['mean_change']:>+6.1f}% {100 * s['worst_change']:>+6.1f}%")
+    print(f"{'all':<40} {out['people']:>6} {out['base_mm']:>8.2f} {out['finetuned_mm']:>8.2f} "
+          f"{100 * out['mean_change']:>+6.1f}% {100 * out['worst_change']:>+6.1f}% (worst: {out['worst_person']})")
+    if args.picture:
+        from ..core.plots import error_views
 
-    shutil.rmtree(str(model) + ".state", ignore_errors=True)  # a measurement starts afresh (the import is reused)
-    res = finetune(args.checkpoint, str(work / "dataset"), model, finetune_config(args))
-    t2 = time.perf_counter()
-    print(f"imported {args.scans} scans in {t1 - t0:.0f} s, fine-tuned {res['step']} steps in {t2 - t1:.0f} s", flush=True)
-    tuned = ModelBundle.load(model)
-    rows = []
-    for i, (h, pts) in enumerate(bodies[args.scans:], start=args.scans):
-        truth = sample_surface(h.vertices, h.body.faces, np.zeros((len(h.vertices), 1)), 20_000,
-                               np.random.default_rng(i))["points"]
-        row = {"scan": i}
-        person = res["people"]["person"]
-        runs = [("base", base, None), ("finetuned", tuned, person)] + \
-            ([("finetuned_anyone", tuned, None)] if args.anyone else [])
-        for name, bundle, who in runs:
-            r = fit(bundle, pts * 1000, None, FitConfig(person=who, mesh_resolution=args.mesh_resolution))
-            v, f = np.asarray(r.mesh.vertices, np.float64), r.mesh.faces  # metres, the scan's frame
-            a = point_to_mesh_distance(truth, v, f)
-            b = point_to_mesh_distance(v, h.vertices, h.body.faces)
-            row[name] = {"truth_to_body_mm": 1000 * float(a.mean()), "body_to_truth_mm": 1000 * float(b.mean()),
-                         "two_sided_mm": 1000 * float(0.5 * (a.mean() + b.mean()))}
-            row[f"_{name}"] = (v, 1000 * b)
-        if args.picture and not rows:
-            from ..core.plots import error_views
+        panels = []
+        for r in rows:
+            truth = r["_held"][0]
+            for name in ("base", "finetuned"):
+                v, f = r["_meshes"][name][0] if r["_meshes"][name] else (None, None)
+                if v is None:
+                    continue
+                from ..core.evaluation.metrics import point_to_mesh_distance
 
-            error_views([("the scan (raw: 3 views, holes, noise)", pts, None),
-                         (f"base model: {row['base']['two_sided_mm']:.1f} mm", *row["_base"]),
-                         (f"fine-tuned on {args.scans} other scans: {row['finetuned']['two_sided_mm']:.1f} mm",
-                          *row["_finetuned"])],
-                        args.picture, title="An unseen person's scan fitted (two-sided error to the true body)")
-        for name, _, _ in runs:
-            row.pop(f"_{name}")
-        rows.append(row)
-        print(f"scan {i}: two-sided {row['base']['two_sided_mm']:.2f} mm with the base model, "
-              f"{row['finetuned']['two_sided_mm']:.2f} mm fine-tuned (as the known person)"
-              + (f", {row['finetuned_anyone']['two_sided_mm']:.2f} mm fine-tuned as anyone" if args.anyone else ""),
-              flush=True)
-    mb = float(np.mean([r["base"]["two_sided_mm"] for r in rows]))
-    mf = float(np.mean([r["finetuned"]["two_sided_mm"] for r in rows]))
-    print(f"mean two-sided error on {len(rows)} other scans of the person: base {mb:.2f} mm, fine-tuned {mf:.2f} mm "
-          f"as the known person ({100 * (1 - mf / mb):.0f} % lower)")
-    extra = {}
-    if args.anyone:
-        extra["finetuned_anyone_mm"] = ma = float(np.mean([r["finetuned_anyone"]["two_sided_mm"] for r in rows]))
-        print(f"fine-tuned, fitted as anyone: {ma:.2f} mm ({100 * (1 - ma / mb):.0f} % lower)")
-    if args.json_out:
-        write_json(args.json_out, {"rows": rows, "base_mm": mb, "finetuned_mm": mf, **extra,
-                                   "import_seconds": t1 - t0, "finetune_seconds": t2 - t1})
+                err = 1000 * point_to_mesh_distance(v, truth.vertices, truth.faces)
+                panels.append((f"{r['person']} {name}: {r['scans'][0][name]['two_sided_mm']:.1f} mm", v, err))
+        error_views(panels, args.picture, title="Held-out scans fitted: distance to the true body (mm)")
     return 0

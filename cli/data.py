@@ -44,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--surface-points", type=int, default=4000, help="M (as data build; the same to mix datasets)")
     r.add_argument("--box-points", type=int, default=800, help="Q (as data build)")
     r.add_argument("--statue-scale", type=float, default=1.0, help="as fit: a statue's size relative to a person")
+    r.add_argument("--keep-aside", type=int, default=1,
+                   help="each person's last scans (of 3 or more) held out of training: the fine-tune stops and "
+                        "decides whether it helps on them (0: none; default: %(default)s)")
     r.set_defaults(func=run_import)
     s = dsub.add_parser("show", help="render a sample's surface points coloured by part")
     s.add_argument("file", help="a dataset folder or one of its shard .npz files")
@@ -109,12 +112,15 @@ def run_import(args: argparse.Namespace) -> int:
 
     files = scan_files(args.folder)
     bundle = ModelBundle.load(args.checkpoint)
-    cfg = ImportConfig(sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points))
+    if args.keep_aside < 0:
+        raise CommandError("--keep-aside must be 0 or more")
+    cfg = ImportConfig(keep_aside=args.keep_aside,
+                       sampling=SamplingConfig(surface_points=args.surface_points, box_points=args.box_points))
     with bar(len(files), "importing scans", unit="scan") as pbar:
         manifest = import_scans(args.folder, args.out, bundle, cfg, FitConfig(statue_scale=args.statue_scale),
                                 reporter(pbar), log=lambda m: print(m, file=sys.stderr))
     print(f"{manifest['samples']} scans of {len(manifest['identities'])} people in {args.out} "
-          f"({len(manifest['skipped'])} skipped); train or fine-tune on it: latenthuman finetune --data {args.out} ...")
+          f"({len(manifest.get('aside', []))} kept aside to judge the fine-tune, {len(manifest['skipped'])} skipped); train or fine-tune on it: latenthuman finetune --data {args.out} ...")
     return 0
 
 

@@ -33,6 +33,13 @@ def add_finetune_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep-base-cm", type=float, default=round(C.keep_base_m * 100, 6),
                    help="off-surface points farther than this from the scans keep the base model's SDF (0: off; "
                         "default: %(default)s)")
+    p.add_argument("--codes-steps", type=int, default=C.codes_steps,
+                   help="first steps on the codes alone, the network frozen (default: %(default)s)")
+    p.add_argument("--check-every", type=int, default=C.check_every,
+                   help="score the held-out scans (data import-scans --keep-aside) every this many steps; the best "
+                        "state is kept (default: %(default)s)")
+    p.add_argument("--patience", type=int, default=C.patience,
+                   help="stop after this many held-out scores without a better one (default: %(default)s)")
     p.add_argument("--tangent-mm", type=float, default=round(C.tangent_sdf_m * 1000, 6),
                    help="near points within this of the scans take the signed distance to their tangent planes "
                         "(0: off; default: %(default)s)")
@@ -44,7 +51,8 @@ def finetune_config(args: argparse.Namespace, **more):
 
     return FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes,
                           dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
-                          tangent_sdf_m=args.tangent_mm / 1000, **more)
+                          tangent_sdf_m=args.tangent_mm / 1000, codes_steps=args.codes_steps,
+                          check_every=args.check_every, patience=args.patience, **more)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +68,13 @@ def run(args: argparse.Namespace) -> int:
           f"{', '.join(sup['losses'])}; {res['anchored_points']} off-surface points held to the base model where "
           f"the scans saw nothing, {res['tangent_points']} near points given the distance to the scans' tangent "
           f"planes); wrote {args.out}")
+    val = res.get("validation")
+    if val:
+        print(f"held-out scans ({val['scans']}): {val['start_mm']:.2f} mm at the start, {val['chosen_mm']:.2f} mm at "
+              f"step {val['chosen_step']} (kept)" + (f"; {res['kept']}" if res.get("kept") else ""))
+    else:
+        print("no scan was kept aside (data import-scans --keep-aside, 3 or more scans per person): nothing judged "
+              f"the fine-tune; it ran all {res['step']} steps")
     if res["people"]:
         print("people (fit a new scan of one with: latenthuman fit SCAN --checkpoint "
               f"{args.out} --person ID): " + ", ".join(f"{k} = {v}" for k, v in res["people"].items()))

@@ -109,8 +109,8 @@ def fit_text(r: dict) -> str:
                  f"symmetric within {100 * r['bone_asymmetry']:.1f} % - "
                  + ("plausible" if r["plausible"] else "NOT plausible"))
     if r.get("person") is not None:
-        lines.append(f"person {r['person']}: the shape moved {r['person_shift_relative']:.2f} x the training bodies' "
-                     "radius from theirs")
+        lines.append(f"person {r['person']}: the surface moved {r['person_moved_mm']:.1f} mm (mean, rest pose) from "
+                     f"their own shape ({r['person_shift_relative']:.2f} x the training bodies' radius)")
     found = [f"units {r['units']} (x{r['scale_to_m']:g} to metres)"]
     if r["depth_view"]:
         found.append("a depth view")

@@ -125,6 +125,8 @@ def fit_summary(name: str, r: dict) -> str:
         parts.append(f"{100 * r['outside_silhouette_fraction']:.0f} % of the seen body outside the silhouette")
     if "outside_fraction" in r:
         parts.append(f"{100 * r['outside_fraction']:.0f} % of the body outside the scan")
+    if r.get("person") is not None:
+        parts.append(f"{r['person_moved_mm']:.1f} mm from person {r['person']}'s own shape")
     parts.append("plausible" if r["plausible"] else "NOT a plausible body")
     if r["scale_to_m"] != 1.0:
         parts.append(f"scale {r['units']} (x{r['scale_to_m']:g} to metres)")

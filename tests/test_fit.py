@@ -220,6 +220,13 @@ def test_a_known_person_keeps_their_shape(shipped):
     anyone = fit(shipped, pts, None, FitConfig(**quick), extract_mesh=False)
     r = known.report
     assert r["person"] == k and r["plausible"] and r["person_shift_relative"] < 0.2, r
+    # the report says in millimetres how far the surface moved from the person's own shape; a scan of
+    # someone else under their name moves it more
+    from latenthuman.core.fitting.fit import shape_gap_m
+
+    assert 0 < r["person_moved_mm"] < 1000 * shape_gap_m(shipped, code, anyone.shape_code, known.joints) + 0.5
+    other = shape_gap_m(shipped, code, shipped.train_codes[0], known.joints)
+    assert other > 2e-3 and shape_gap_m(shipped, code, code, known.joints) < 2e-4, other
     moved = np.linalg.norm(known.shape_code - code.numpy())
     assert moved < 0.5 * np.linalg.norm(anyone.shape_code - code.numpy()), moved
     assert np.abs(known.joints - joints.numpy()).max() < 0.02

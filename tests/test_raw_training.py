@@ -170,3 +170,87 @@ def test_tangent_plane_targets_are_the_signed_distance_near_the_scan():
     true = np.linalg.norm(near, axis=1) - r
     assert np.median(np.abs(got[has] - true[has])) < 5e-4 and np.abs(got[has] - true[has]).max() < 2.5e-3
     assert not has[near_dir[:, 2] > 0.9].any()  # over the hole: no scan point near, no target
+
+
+def test_the_held_out_judge_keeps_the_best_state_and_the_base_network_when_training_hurts(shipped, tmp_path):
+    """The fine-tune's judge (core.training.held_out) on a real network: a held-out scan of a known
+    body scores low with the true network, higher with a damaged one; a network that only got worse
+    after the codes phase is thrown away (the base network kept, and said), one that got better is
+    kept; the run stops after ``patience`` scores without progress; a resumed judge remembers."""
+    import copy
+    from types import SimpleNamespace
+
+    from latenthuman.core.model.network import LatentHumanSDF
+    from latenthuman.core.training.held_out import HeldOutJudge
+
+    from latenthuman.core.model.posed_sdf import BodyEvaluator
+
+    code, joints = shipped.train_codes[3], shipped.train_joints[3]
+    theta = torch.zeros(24, 3)
+    pts = BodyEvaluator(shipped.sdf, code, joints, theta).surface_points()
+    aside = [{"identity": np.int32(7), "surf_points": pts.numpy(), "joints": joints.numpy(), "theta": theta.numpy()}]
+
+    def network(damage: float):
+        net = LatentHumanSDF(shipped.sdf.cfg)
+        net.load_state_dict(copy.deepcopy(shipped.sdf.state_dict()))
+        with torch.no_grad():
+            for p in net.parameters():
+                p.add_(damage * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+        return net
+
+    run = SimpleNamespace(step=0, cfg=SimpleNamespace(steps=60), model=network(0.0), codes=code[None].clone())
+    judge = HeldOutJudge(aside, np.array([7]), every=10, frozen_steps=10, patience=2, state_dir=tmp_path / "a")
+    stops = []
+    for step, damage in ((0, 0.0), (10, 0.0), (20, 0.02), (30, 0.04), (40, 0.08)):
+        run.step, run.model = step, network(damage)
+        stops.append(judge(run))
+    assert stops == [False, False, False, True, True]  # two scores after the best without a better one
+    h = {s: v[0] for s, v in judge.history}
+    assert h[0] < 0.002 and h[20] > h[10] and h[30] > h[20]  # on the surface: ~0; the damage shows
+    chosen, why = judge.choose()
+    assert chosen["step"] <= 10 and why and "kept the base model's network" in why
+    assert all(torch.equal(chosen["model"][k], v) for k, v in shipped.sdf.state_dict().items())
+    # resumed: the history and the best state come back from the state folder
+    again = HeldOutJudge(aside, np.array([7]), every=10, frozen_steps=10, patience=2, state_dir=tmp_path / "a")
+    assert len(again.history) == 5 and again.choose()[0]["step"] == chosen["step"]
+
+    # a network that starts damaged and is mended after the codes phase: the mended one is kept
+    judge = HeldOutJudge(aside, np.array([7]), every=10, frozen_steps=10, patience=2, state_dir=tmp_path / "b")
+    for step, damage in ((0, 0.04), (10, 0.04), (20, 0.01), (30, 0.0)):
+        run.step, run.model = step, network(damage)
+        assert not judge(run)
+    chosen, why = judge.choose()
+    assert chosen["step"] == 30 and why is None
+    assert judge.report()["chosen_mm"] < judge.report()["start_mm"]
+
+
+def test_an_open_mesh_scan_misses_patches_and_is_noisy():
+    """The benchmark's photogrammetry meshes (core.evaluation.synthetic_scans.open_mesh_scan): 15 % of
+    the triangles gone in patches (the rest still in one piece mostly), no unreferenced vertex, the
+    vertices moved by the asked noise."""
+    import trimesh
+
+    from latenthuman.core.evaluation.synthetic_scans import open_mesh_scan
+
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.3)
+    v, f = open_mesh_scan(sphere.vertices, sphere.faces, 0.15, 0.003, np.random.default_rng(0))
+    assert 0.15 <= 1 - len(f) / len(sphere.faces) < 0.25
+    assert f.max() == len(v) - 1 and len(np.unique(f)) == len(v)
+    r = np.linalg.norm(v, axis=1) - 0.3
+    assert abs(r.std() - 0.003) < 3e-4 and abs(r.mean()) < 3e-4  # a vertex moves 3 mm along any axis
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert not mesh.is_watertight and len(mesh.split(only_watertight=False)) < 10  # patches, not confetti
+
+
+def test_the_import_keeps_each_persons_last_imported_scan_aside():
+    """set_aside: of a person with three or more imported scans the last imported one (never a
+    skipped file) moves to the manifest's aside list; two scans keep none; asking again moves no more."""
+    from latenthuman.core.training.import_scans import set_aside
+
+    shards = [{"source": f"anna/{i}.ply", "identity": 1} for i in range(3)] + \
+        [{"source": f"ben/{i}.ply", "identity": 2} for i in range(2)]
+    m = {"shards": list(shards), "aside": [], "skipped": [{"source": "anna/9.ply"}]}
+    moved = set_aside(m, 1)
+    assert [s["source"] for s in moved] == ["anna/2.ply"] and m["aside"] == moved
+    assert [s["source"] for s in m["shards"]] == ["anna/0.ply", "anna/1.ply", "ben/0.ply", "ben/1.ply"]
+    assert set_aside(m, 1) == [] and set_aside(m, 0) == []

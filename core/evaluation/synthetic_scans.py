@@ -97,6 +97,25 @@ def simulate_scan(vertices: np.ndarray, faces: np.ndarray, cfg: ScanConfig, rng:
     return pts, nrm
 
 
+def open_mesh_scan(vertices: np.ndarray, faces: np.ndarray, missing: float, noise_m: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of an open photogrammetry-style mesh of a body: patches of triangles
+    removed (balls of 4-10 cm around random triangles, until ``missing`` of the triangles are
+    gone: what a photogrammetry rig misses under the arms, between the legs, on the soles and the
+    scalp), unreferenced vertices dropped, every vertex moved by Gaussian noise of ``noise_m``."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces)
+    centre = v[f].mean(1)
+    keep = np.ones(len(f), dtype=bool)
+    while 1 - keep.mean() < missing:
+        c = centre[rng.integers(len(f))]
+        keep &= np.linalg.norm(centre - c, axis=1) > rng.uniform(0.04, 0.10)
+    f = f[keep]
+    used = np.unique(f)
+    remap = np.full(len(v), -1)
+    remap[used] = np.arange(len(used))
+    return v[used] + rng.normal(scale=noise_m, size=(len(used), 3)), remap[f]
+
+
 #: the fitting benchmark's synthetic conditions: name -> (pose kind, scan config)
 FIT_CONDITIONS: dict[str, tuple[str, ScanConfig]] = {
     "apose_1000": ("apose", ScanConfig(points=1000)),
@@ -305,22 +324,27 @@ class HeldOutBody:
 
 
 def held_out_body(rig, identity: int, n: int = 0, pose: str = "apose", on_floor: bool = False,
-                  rng: np.random.Generator | None = None, jitter: float = 0.05, placed: bool = True) -> HeldOutBody:
+                  rng: np.random.Generator | None = None, jitter: float = 0.05, placed: bool = True,
+                  seed: int = 0) -> HeldOutBody:
     """Test identity ``identity`` (core.training.identities.test_identities) posed as the fitting
     benchmark poses its ``n``-th body: ``pose`` "apose" (a casual A-pose, joints jittered by
-    ``jitter``), "any" (the procedural pose prior) or "seated" (core.model.poses.key_poses); with
-    ``placed`` a random heading and a root within 1 m of the origin at 1 m height. The random
+    ``jitter``), "rest" (Anny's rest pose), "any" (the procedural pose prior) or "seated"
+    (core.model.poses.key_poses); with ``placed`` a random heading and a root within 1 m of the
+    origin at 1 m height. ``seed``: the identity's dataset seed (0: the shipped model's; another
+    seed draws people outside every split the model was trained or tested on). The random
     stream is ``[identity, n, 7]`` unless ``rng`` is given."""
     from ..model.poses import casual_apose, key_poses, sample_procedural
     from ..training.identities import sample_identity
 
-    ident = sample_identity(identity, 0, rig.local_change_labels)
+    ident = sample_identity(identity, seed, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
     rng = rng if rng is not None else np.random.default_rng([identity, n, 7])
     if pose == "seated":
         theta = key_poses()[0].clone()
     elif pose == "apose":
         theta = casual_apose(rng, jitter=jitter)
+    elif pose == "rest":
+        theta = torch.zeros(24, 3, dtype=torch.float64)
     elif pose == "any":
         theta = sample_procedural(1, rng, 0.4)[0]
     else:

@@ -268,6 +268,7 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
         moved = torch.from_numpy(result.shape_code).double() - code0.double() + pca.mean
         report["person"] = cfg.person
         report["person_shift_relative"] = shift = round(pca.radius(moved) / pca.train_radius, 3)
+        report["person_moved_mm"] = round(1000 * shape_gap_m(bundle, code0, result.shape_code, result.joints), 2)
         report["plausible"] = bool(report["bone_asymmetry"] <= 0.10 and shift <= cfg.person_shift_bound)
     if extract_mesh:
         from ..model.extract import ExtractConfig, extract
@@ -289,6 +290,18 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
     report["seconds"] = time.perf_counter() - t0
     result.report = report
     return result
+
+
+def shape_gap_m(bundle: ModelBundle, code_a, code_b, joints) -> float:
+    """How far apart two shapes of one skeleton are, in the rest pose: the mean over both directions
+    of each body's SDF at points on the other's surface (a known person's fit against their own
+    shape: how much the scan moved it)."""
+    from ..model.posed_sdf import BodyEvaluator
+
+    rest = np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32)
+    a, b = (BodyEvaluator(bundle.sdf, torch.as_tensor(np.asarray(c, np.float32)), np.asarray(joints, np.float32), rest)
+            for c in (code_a, code_b))
+    return 0.5 * float(b.sdf(a.surface_points()).abs().mean() + a.sdf(b.surface_points()).abs().mean())
 
 
 def _scan_sdf(bundle: ModelBundle, body: Body, pts: torch.Tensor, count: int = 4000) -> torch.Tensor:

@@ -110,3 +110,16 @@ class BodyEvaluator:
             w = self.model.blend(s)[1]
             out[i : i + chunk].scatter_add_(1, parts, w)
         return out
+
+    def surface_points(self, count: int = 3000, seed: int = 0, steps: int = 3) -> torch.Tensor:
+        """(<= count, 3) points on the body's zero level set, spread over it: random points of the
+        capsules' box within 3 cm of the surface, moved onto it by ``steps`` Newton steps along the
+        SDF's gradient (x - s g / |g|^2)."""
+        lo, hi = self.bounds(0.02)
+        gen = torch.Generator().manual_seed(seed)
+        x = lo + (hi - lo) * torch.rand(20 * count, 3, generator=gen)
+        x = x[self.sdf(x).abs() < 0.03][:count]
+        for _ in range(steps):
+            s, g = self.sdf_and_gradient(x)
+            x = x - s[:, None] * g / g.square().sum(1, keepdim=True).clamp_min(1e-6)
+        return x

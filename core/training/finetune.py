@@ -28,6 +28,7 @@ from ..model.network import ModelConfig
 from ..progress import Progress
 from .dataset import open_dataset
 from .finetune_config import FinetuneConfig
+from .held_out import HeldOutJudge, aside_samples
 from .losses import LossWeights
 from .trainer import TrainConfig, Trainer, TrainingData, dataset_paths, losses_used
 
@@ -76,12 +77,25 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
+                     net_frozen_steps=min(cfg.codes_steps, cfg.steps) if cfg.network_lr > 0 else 0,
                      model=ModelConfig(**bundle.header["model"]),
                      losses=LossWeights(dual_manifold=cfg.dual_manifold, normal=cfg.normal_weight,
                                         eikonal=cfg.eikonal_weight))
-    trainer = Trainer(tc, Path(str(out) + ".state"), data=td, base=bundle, init_codes=torch.from_numpy(codes))
-    result = trainer.run(progress)
+    state_dir = Path(str(out) + ".state")
+    trainer = Trainer(tc, state_dir, data=td, base=bundle, init_codes=torch.from_numpy(codes))
+    aside = aside_samples(paths)
+    judge = HeldOutJudge(aside, td.identities, cfg.check_every, tc.net_frozen_steps, cfg.patience, state_dir,
+                         network_trains=cfg.network_lr > 0) if aside else None
+    result = trainer.run(progress, after_step=judge)
+    kept = None
+    if judge is not None and judge.items:
+        chosen, kept = judge.choose()  # the best state the held-out scans saw, maybe the base network
+        trainer.model.load_state_dict(chosen["model"])
+        trainer.codes.data.copy_(chosen["codes"])
     tensors, header = merged_model(bundle, trainer, joints, base_path, cfg)
+    validation = judge.report() if judge is not None and judge.items else None
+    header["finetune"]["validation"] = validation
+    header["finetune"]["kept_base_network"] = kept
     if anchored:
         header["finetune"]["anchored_points"] = anchored
         header["finetune"]["supervision"]["losses"].append("sdf (the base model's, where the scans saw nothing)")
@@ -91,6 +105,7 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, tensors, header)
     return {**result, "identities": len(td.identities), "supervision": header["finetune"]["supervision"],
+            "validation": validation, "kept": kept,
             "anchored_points": anchored, "tangent_points": tangent,
             "people": {label: int(e["id"]) for label, e in people}}
 

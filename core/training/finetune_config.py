@@ -16,6 +16,13 @@ class FinetuneConfig:
     surface_per_body: int = 400
     near_per_body: int = 300
     box_per_body: int = 100
+    #: the first steps train the codes alone (the base network as it knows these people): a candidate
+    #: the held-out scans may prefer to any changed network (core.training.held_out)
+    codes_steps: int = 100
+    #: the held-out scans (data import-scans --keep-aside) score the model every this many steps; the
+    #: best state is written, and the run stops after ``patience`` scores without a better one
+    check_every: int = 50
+    patience: int = 4
     seed: int = 0
     threads: int = 0
     checkpoint_minutes: float = 2.0

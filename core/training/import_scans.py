@@ -15,6 +15,11 @@ from Anny's training identities, so that raw and Anny datasets mix. The manifest
 identity's label, its scans, the mean of its fitted codes and joints (the fine-tune's start) and
 every scan it skipped with the reason; a scan is one shard, written once it is done, so an
 interrupted import resumes at the next scan.
+
+Held-out scans: of a person with at least :data:`MIN_SCANS_FOR_ASIDE` scans, the last
+(``keep_aside``) are imported the same way but listed under the manifest's ``aside``, not its
+``shards``: training never sees them, and the fine-tune judges itself on them (its stopping rule
+and whether it beats the base model at all: core.training.finetune).
 """
 
 from __future__ import annotations
@@ -28,18 +33,24 @@ import torch
 
 from ..errors import LatentHumanError, UserInputError
 from ..io.files import ensure_writable_dir, write_json, write_npz
-from ..io.scans import SUFFIXES, read_cloud
+from ..io.scans import SUFFIXES, read_scan
 from ..progress import Progress, notify
 from .dataset import FORMAT
 from .raw_data import estimate_normals, raw_supervision
 from .sdf_samples import SamplingConfig
 
 FIRST_IDENTITY = 1_000_000  #: imported identities are numbered from here (Anny's are 0 ..)
+#: a scan whose fitted body lies farther than this from its points (median) failed to fit: learning it
+#: would teach the model a wrong body (measured: two of five open meshes fitted from their vertices alone)
+FAILED_FIT_M = 0.008
+MESH_SAMPLES = 20_000  #: points sampled (by area) from a mesh scan
+MIN_SCANS_FOR_ASIDE = 3  #: a person with fewer scans keeps none aside (each one is needed to learn them)
 
 
 @dataclass
 class ImportConfig:
     keep_within_m: float = 0.03  #: scan points farther from the fitted body are left out
+    keep_aside: int = 1  #: scans per person held out of training to judge the fine-tune (0: none)
     seed: int = 0
     sampling: SamplingConfig = None  # type: ignore[assignment]
 
@@ -85,8 +96,20 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
     from ..fitting.fit import fit
     from ..model.posed_sdf import BodyEvaluator
 
-    points, normals = read_cloud(path)
-    res = fit(bundle, points, normals, fit_cfg or FitConfig(), extract_mesh=False)
+    scan = read_scan(path)
+    res = fit(bundle, scan.points, scan.normals, fit_cfg or FitConfig(), extract_mesh=False, faces=scan.faces,
+              viewpoint=scan.viewpoint)
+    if not res.report.get("plausible", True):
+        raise UserInputError(f"the fit of {path.name} is implausible (shape at {res.report.get('shape_radius_relative')} "
+                             f"x the training bodies' radius, bones asymmetric by {res.report.get('bone_asymmetry')}): "
+                             "left out rather than learnt")
+    points, normals = scan.points, scan.normals
+    if scan.faces is not None:  # a mesh: its surface by area, with its faces' normals (as the fit samples it)
+        import trimesh
+
+        mesh = trimesh.Trimesh(scan.points, scan.faces, process=False)
+        points, fi = trimesh.sample.sample_surface(mesh, MESH_SAMPLES, seed=cfg.seed + index)
+        normals = mesh.face_normals[fi]
     pts_m = np.asarray(points, np.float64) * res.scale_to_m
     ok = np.isfinite(pts_m).all(1)
     pts, nrm, theta = canonical_placement(pts_m[ok], None if normals is None else np.asarray(normals)[ok],
@@ -100,6 +123,9 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
                              f"{100 * cfg.keep_within_m:.0f} cm of the fitted body: the fit failed on it")
     pts, grad = pts[near], grad.numpy()[near]
     nrm = estimate_normals(pts, reference=grad) if nrm is None else nrm[near]
+    if float(np.median(dist)) > FAILED_FIT_M:
+        raise UserInputError(f"the fit of {path.name} lies {1000 * float(np.median(dist)):.0f} mm from its points "
+                             "(median): it failed, and is left out rather than learnt")
     weights = ev.part_weights(torch.from_numpy(pts).float()).numpy()
     rng = np.random.default_rng([cfg.seed, identity, index])
     sample = raw_supervision(pts, nrm, weights, cfg.sampling, rng)
@@ -118,16 +144,19 @@ def import_scans(folder: str | Path, out_dir: str | Path, bundle, cfg: ImportCon
     out = ensure_writable_dir(out_dir)
     manifest_path = out / "manifest.json"
     labels = sorted({label for _, label in files})
-    params = {"import": {"folder": str(Path(folder).resolve()), **asdict(cfg)},
+    # what makes the samples (keep_aside only splits them: an older import of the folder resumes)
+    made_by = {k: v for k, v in asdict(cfg).items() if k != "keep_aside"}
+    params = {"import": {"folder": str(Path(folder).resolve()), **made_by},
               "model": bundle.header.get("train", {}).get("data", "") if bundle.header else ""}
     manifest = {"format": FORMAT, "supervision": "raw", "params": params, "shards": [], "samples": 0, "skipped": [],
-                "identities": {}}
+                "aside": [], "identities": {}}
     if manifest_path.exists():
         old = json.loads(manifest_path.read_text())
         if old.get("format") != FORMAT or old.get("params") != params:
             raise UserInputError(f"{out} holds another dataset; use an empty --out folder")
         manifest = old
-    done = {s["source"] for s in manifest["shards"]} | {s["source"] for s in manifest["skipped"]}
+        manifest.setdefault("aside", [])
+    done = {s["source"] for key in ("shards", "skipped", "aside") for s in manifest[key]}
     for i, (path, label) in enumerate(files):
         source = str(path.relative_to(folder))
         if source in done:
@@ -151,11 +180,32 @@ def import_scans(folder: str | Path, out_dir: str | Path, bundle, cfg: ImportCon
         manifest["identities"] = _identities(manifest, labels)
         write_json(manifest_path, manifest)
         notify(progress, i + 1, len(files), source)
+    for shard in set_aside(manifest, cfg.keep_aside):
+        log(f"{shard['source']}: kept aside (not trained on: the fine-tune is judged on it)")
+    manifest["samples"] = len(manifest["shards"])
+    manifest["identities"] = _identities(manifest, labels)
     manifest["complete"] = True
     write_json(manifest_path, manifest)
     if not manifest["shards"]:
         raise UserInputError(f"no scan of {folder} could be imported ({len(manifest['skipped'])} skipped)")
     return manifest
+
+
+def set_aside(manifest: dict, keep_aside: int) -> list[dict]:
+    """Move each person's last ``keep_aside`` imported scans from the manifest's ``shards`` to its
+    ``aside`` (of people with at least :data:`MIN_SCANS_FOR_ASIDE` imported scans; a skipped file is
+    never the one kept aside); returns the moved ones."""
+    moved = []
+    for identity in sorted({s["identity"] for s in manifest["shards"]}):
+        mine = [s for s in manifest["shards"] if s["identity"] == identity]
+        have = sum(s["identity"] == identity for s in manifest["aside"])
+        need = keep_aside - have
+        if need > 0 and len(mine) + have >= max(MIN_SCANS_FOR_ASIDE, keep_aside + 2):
+            for s in mine[-need:]:
+                manifest["shards"].remove(s)
+                manifest["aside"].append(s)
+                moved.append(s)
+    return moved
 
 
 def _identities(manifest: dict, labels: list[str]) -> dict:
@@ -165,6 +215,7 @@ def _identities(manifest: dict, labels: list[str]) -> dict:
         mine = [s for s in manifest["shards"] if s["identity"] == FIRST_IDENTITY + k]
         if mine:
             out[label] = {"id": FIRST_IDENTITY + k, "scans": len(mine),
+                          "aside": sum(s["identity"] == FIRST_IDENTITY + k for s in manifest.get("aside", [])),
                           "code": np.mean([s["code"] for s in mine], axis=0).tolist(),
                           "joints": np.mean([s["joints"] for s in mine], axis=0).tolist()}
     return out

@@ -15,6 +15,7 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -59,6 +60,7 @@ class TrainConfig:
     max_minutes: float = 0.0  #: stop (with a checkpoint) after this long; 0 = no limit
     far_parts: int = 0  #: random extra parts per point held above the body SDF (see part_bound_loss)
     init_from: str = ""  #: start from another run's train_state.pt (network and codes; fine-tuning)
+    net_frozen_steps: int = 0  #: the network's learning rate is 0 for this many steps (fine-tuning: codes first)
     model: ModelConfig = field(default_factory=ModelConfig)
     losses: LossWeights = field(default_factory=LossWeights)
 
@@ -287,8 +289,9 @@ class Trainer:
     def train_step(self) -> dict[str, float]:
         cfg = self.cfg
         f = self.lr_factor()
+        frozen = self.step < cfg.net_frozen_steps
         for g in self.opt.param_groups:
-            g["lr"] = (cfg.lr if g["name"] == "net" else cfg.lr_codes) * f
+            g["lr"] = (0.0 if frozen else cfg.lr) * f if g["name"] == "net" else cfg.lr_codes * f
         self.model.set_pe_progress(self.step / max(1, cfg.pe_anneal_steps))
         _, batch = self.data.sample(cfg, self.gen)
         skel, feat = self.model.pose(batch.theta, batch.joints)
@@ -319,14 +322,16 @@ class Trainer:
         return {k: float(v.detach()) for k, v in terms.items()}
 
     # -- the loop -----------------------------------------------------------------------------
-    def run(self, progress: Progress | None = None) -> dict:
+    def run(self, progress: Progress | None = None, after_step: Callable[[Trainer], bool] | None = None) -> dict:
         """Train to ``cfg.steps`` (or ``max_minutes``) on ``cfg.threads`` threads; 0: the count
-        core.threads chooses for the load (re-chosen as it changes), a world's ranks sharing the cores."""
+        core.threads chooses for the load (re-chosen as it changes), a world's ranks sharing the cores.
+        ``after_step(trainer)`` is called after every step (and once at the start); True stops the run
+        there (fine-tuning's held-out stopping rule)."""
         world_share = max(1, usable_cores() // self.world) if self.world > 1 else 0
         with running_on(self.cfg.threads or world_share) as th:
-            return self._run(progress, th)
+            return self._run(progress, th, after_step)
 
-    def _run(self, progress: Progress | None, th: Threads) -> dict:
+    def _run(self, progress: Progress | None, th: Threads, after_step=None) -> dict:
         cfg = self.cfg
         log_path = self.out / "log.csv"
         new_log = not log_path.exists() or self.step == 0
@@ -337,8 +342,9 @@ class Trainer:
         last_ckpt = time.perf_counter()
         t_start = time.perf_counter() - self.elapsed
         terms: dict[str, float] = {}
+        stopped = bool(after_step and after_step(self))
         try:
-            while self.step < cfg.steps:
+            while self.step < cfg.steps and not stopped:
                 t0 = time.perf_counter()
                 terms = self.train_step()
                 self.elapsed = time.perf_counter() - t_start
@@ -357,6 +363,7 @@ class Trainer:
                     last_ckpt = time.perf_counter()
                 if out_of_time:
                     break
+                stopped = bool(after_step and after_step(self))
                 th.recheck()
         finally:
             if log:
@@ -365,7 +372,7 @@ class Trainer:
         if self.rank == 0:
             self.export(self.out / "latenthuman.safetensors")
             plot_log(log_path, self.out / "loss.png")
-        return {"step": self.step, "seconds": self.elapsed, "last": terms}
+        return {"step": self.step, "seconds": self.elapsed, "last": terms, "stopped_early": stopped}
 
     def export(self, path: str | Path) -> None:
         """The shippable model file: network, training codes, config (no optimizer)."""
