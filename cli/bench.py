@@ -92,6 +92,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--half", default="report", choices=("tune", "report", "all"),
                     help="the people: settings are chosen on 'tune', figures reported on 'report' (default)")
     ft.add_argument("--people", help="comma-separated labels instead (core/evaluation/finetune_bench.py PEOPLE)")
+    ft.add_argument("--surface-points", type=int, default=4000,
+                    help="points kept of each imported scan (data import-scans --surface-points)")
     add_finetune_options(ft)
     ft.add_argument("--mesh-resolution", type=int, default=256,
                     help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "
@@ -726,7 +728,7 @@ def run_finetune(args: argparse.Namespace) -> int:
     selected = people(args.half, args.people.split(",") if args.people else None)
     cfg = finetune_config(args, threads=args.threads)
     rows, out = run_bench(selected, args.work, args.checkpoint, cfg, args.mesh_resolution, args.json_out,
-                          log=lambda m: print(m, flush=True))
+                          args.surface_points, log=lambda m: print(m, flush=True))
     print(f"\n{'capture':<40} {'people':>6} {'base mm':>8} {'tuned mm':>8} {'mean':>7} {'worst':>7}")
     for c, s in out["captures"].items():
         print(f"{CAPTURES[c].label:<40} {s['people']:>6} {s['base_mm']:>8.2f} {s['finetuned_mm']:>8.2f} "

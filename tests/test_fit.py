@@ -321,3 +321,22 @@ def test_a_stage_holds_what_it_does_not_optimise(shipped):
     assert changed is not kept and not torch.allclose(changed, kept)
     body.z_joint.requires_grad_(True)
     assert body.joints().requires_grad
+
+
+@pytest.mark.slow
+def test_a_rest_pose_meshs_vertices_fit_standing_up(shipped):
+    """An open, noisy photogrammetry mesh in Anny's rest pose (arms out) fitted from its vertices
+    alone, as a cloud: the vertices are ~10x denser on the hands and face, and fitted as they came
+    the body lay on its side along the arms (36 mm from the points); evened, it stands (z up) and
+    fits within a few millimetres, and the report says how many points evening dropped."""
+    pytest.importorskip("anny")
+    from latenthuman.core.evaluation.synthetic_scans import held_out_body, open_mesh_scan
+    from latenthuman.core.training.anny import AnnyRig
+
+    rng = np.random.default_rng([0, 89, 2, 36])
+    h = held_out_body(AnnyRig(), 89, n=2, pose="rest", rng=rng)
+    v, _ = open_mesh_scan(h.vertices, h.body.faces, 0.15, 0.003, h.rng)
+    r = fit(shipped, v, None, FitConfig(threads=1))
+    rep = r.report
+    assert rep["evened_points"] > 1000 and not rep["poor_fit"], rep["poor_fit_reasons"]
+    assert rep["d_s2m_median_m"] < 0.005 and rep["up_axis"][2] > 0.95, (rep["d_s2m_median_m"], rep["up_axis"])

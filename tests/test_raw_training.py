@@ -43,8 +43,8 @@ def test_raw_supervision_has_the_papers_inputs_and_no_signed_distance():
 
 @pytest.fixture(scope="module")
 def scans(tmp_path_factory):
-    """Raw scans as a studio has them: two of one person (depth views, holes, noise, in mm, PLY and
-    NPY), one of another, and a broken file."""
+    """Raw scans as a studio has them: three of one person (depth views, holes, noise, in mm, PLY and
+    NPY) and a broken file among them, one of another."""
     pytest.importorskip("anny")
     import trimesh
     from latenthuman.core.evaluation.synthetic_scans import ScanConfig, held_out_body, simulate_scan
@@ -54,7 +54,7 @@ def scans(tmp_path_factory):
     (d / "anna").mkdir()
     rig = AnnyRig()
     cfg = ScanConfig(views=3, noise_m=0.002, holes=2, points=6000)
-    for i, (identity, where) in enumerate(((0, "anna/a.ply"), (0, "anna/b.npy"), (1, "ben.ply"))):
+    for i, (identity, where) in enumerate(((0, "anna/a.ply"), (0, "anna/b.npy"), (0, "anna/d.npy"), (1, "ben.ply"))):
         h = held_out_body(rig, identity, n=i, rng=np.random.default_rng(i))
         pts, nrm = simulate_scan(h.vertices, h.body.faces, cfg, h.rng)
         if where.endswith(".npy"):
@@ -80,6 +80,9 @@ def test_import_scans_fits_each_scan_and_skips_the_broken_one(imported):
     assert m["supervision"] == "raw" and m["samples"] == 3 and m["complete"]
     assert [s["source"] for s in m["skipped"]] == ["anna/c.ply"] and "skipped anna/c.ply" in r.stderr
     assert sorted(m["identities"]) == ["anna", "ben"] and m["identities"]["anna"]["scans"] == 2
+    # anna's last imported scan (not the broken one) is kept aside to judge the fine-tune; ben has one scan
+    assert [s["source"] for s in m["aside"]] == ["anna/d.npy"] and "1 kept aside" in r.stdout
+    assert m["identities"]["anna"]["aside"] == 1 and m["identities"]["ben"]["aside"] == 0
     assert all(s["fit_d_s2m_m"] < 0.01 for s in m["shards"]), m["shards"]
     with np.load(out / m["shards"][0]["file"]) as z:
         assert np.isnan(z["near_sdf"]).all() and z["surf_points"].shape == (1, 1000, 3)
@@ -125,6 +128,7 @@ def test_finetune_adds_the_new_people_and_loads_everywhere(imported, shipped, tm
     r = cli("finetune", "--data", out, "--out", model, "--steps", 4, "--threads", 1)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "fine-tuned 2 identities" in r.stdout and "raw" in r.stdout
+    assert "held-out scans (1)" in r.stdout and "kept the base" not in r.stdout  # 4 steps: the codes alone
     assert "anna = 1000000" in r.stdout and "--person ID" in r.stdout  # how to fit them next
     b = ModelBundle.load(model)
     assert len(b.train_codes) == len(shipped.train_codes) + 2 and b.train_joints.shape[0] == len(b.train_codes)

@@ -262,3 +262,23 @@ def test_shape_space_and_plausibility(shipped):
     bent[18] = joints[16] + (joints[18] - joints[16]) * 1.3  # a left upper arm 30 % longer than the right
     assert float(bone_asymmetry(bent).max()) > 0.25
     assert not plausibility(space, code, bent, 1.25)["plausible"]
+
+
+def test_a_cloud_ten_times_denser_on_its_hands_is_evened_and_a_scanners_is_not():
+    """even_density: a person's cloud with two small dense clusters (a mesh's vertices: hands and
+    face 10x denser than the trunk) loses points only there; an even cloud loses none."""
+    from latenthuman.core.fitting.sensor import even_density
+
+    rng = np.random.default_rng(0)
+    body = _capsule_person(rng, 6000)
+    assert even_density(body, None)[2] == 0
+    hands = np.concatenate([c + rng.normal(scale=0.012, size=(1500, 3)) for c in ((-0.45, 0, 0.95), (0.45, 0, 0.95))])
+    cloud = np.concatenate([body, hands])
+    normals = np.tile([0.0, 0.0, 1.0], (len(cloud), 1))
+    pts, nrm, dropped = even_density(cloud, normals)
+    assert len(pts) == len(nrm) == len(cloud) - dropped and dropped > 1500
+    near_hands = np.linalg.norm(np.abs(pts[:, None, :]) - np.array([[0.45, 0, 0.95]]), axis=2).min(1) < 0.08
+    assert near_hands.sum() < 0.5 * 3000  # the clusters thinned ...
+    far = np.linalg.norm(np.abs(body[:, None, :]) - np.array([[0.45, 0, 0.95]]), axis=2).min(1) >= 0.12
+    kept = {tuple(p) for p in pts.round(9).tolist()}
+    assert np.mean([tuple(p) in kept for p in body[far].round(9).tolist()]) > 0.98  # ... the body kept

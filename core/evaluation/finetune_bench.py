@@ -179,12 +179,13 @@ def settings_key(base_path: str | None, cfg: FinetuneConfig) -> str:
 
 
 def run_person(person: Person, work: Path, base_path: str | None, base, cfg: FinetuneConfig, rig,
-               mesh_resolution: int = 256, log=print) -> dict:
+               mesh_resolution: int = 256, surface_points: int = 4000, log=print) -> dict:
     """One person of the benchmark (cached under ``work/LABEL``): scans, import, base fits,
     fine-tune with ``cfg``, fine-tuned fits; returns their row."""
     from ..model.bundle import ModelBundle
     from ..training.finetune import finetune
-    from ..training.import_scans import import_scans
+    from ..training.import_scans import ImportConfig, import_scans
+    from ..training.sdf_samples import SamplingConfig
 
     folder = work / person.label
     truths = make_scans(rig, person, folder / "scans")
@@ -195,7 +196,9 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
         link = staging / "person" / t.path.name
         if not link.exists():
             link.symlink_to(t.path.resolve())
-    import_scans(staging, folder / "dataset", base, log=lambda m: log(f"  {person.label}: {m}"))
+    dataset = folder / ("dataset" if surface_points == 4000 else f"dataset_{surface_points}")
+    import_scans(staging, dataset, base, ImportConfig(sampling=SamplingConfig(surface_points=surface_points)),
+                 log=lambda m: log(f"  {person.label}: {m}"))
     base_key = hashlib.sha1(f"{base_path or 'shipped'}:{mesh_resolution}".encode()).hexdigest()[:10]
     base_file = folder / f"base_fits_{base_key}.json"
     base_rows = json.loads(base_file.read_text()) if base_file.exists() else None
@@ -211,12 +214,12 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
     for i in range(len(held)):
         with np.load(folder / f"base_mesh_{base_key}_{i}.npz") as z:
             meshes["base"].append((z["vertices"], z["faces"]))
-    run = folder / "runs" / settings_key(base_path, cfg)
+    run = folder / "runs" / (settings_key(base_path, cfg) + ("" if surface_points == 4000 else f"_{surface_points}"))
     run.mkdir(parents=True, exist_ok=True)
     model = run / "finetuned.safetensors"
     result_file = run / "finetune.json"
     if not (model.exists() and result_file.exists()):
-        res = finetune(base_path, str(folder / "dataset"), model, cfg)
+        res = finetune(base_path, str(dataset), model, cfg)
         write_json(result_file, {k: v for k, v in res.items() if k != "last"})
     res = json.loads(result_file.read_text())
     tuned = ModelBundle.load(model)
@@ -252,7 +255,8 @@ def summary(rows: list[dict]) -> dict:
 
 
 def run_bench(selected: list[Person], work: str | Path, base_path: str | None, cfg: FinetuneConfig,
-              mesh_resolution: int = 256, json_out: str | None = None, log=print) -> tuple[list[dict], dict]:
+              mesh_resolution: int = 256, json_out: str | None = None, surface_points: int = 4000,
+              log=print) -> tuple[list[dict], dict]:
     """Every selected person (:func:`run_person`), then :func:`summary`."""
     from ..model.bundle import ModelBundle
     from ..training.anny import AnnyRig
@@ -262,7 +266,7 @@ def run_bench(selected: list[Person], work: str | Path, base_path: str | None, c
     rig = AnnyRig()
     rows = []
     for p in selected:
-        row = run_person(p, work, base_path, base, cfg, rig, mesh_resolution, log)
+        row = run_person(p, work, base_path, base, cfg, rig, mesh_resolution, surface_points, log)
         rows.append(row)
         log(f"{p.label} ({CAPTURES[p.capture].label}; {p.half}): base {row['base_mm']:.2f} mm, fine-tuned "
             f"{row['finetuned_mm']:.2f} mm ({100 * row['change']:+.1f} %)"
@@ -270,5 +274,5 @@ def run_bench(selected: list[Person], work: str | Path, base_path: str | None, c
     out = summary(rows)
     if json_out:
         write_json(json_out, {"rows": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows],
-                              "summary": out, "settings": asdict(cfg)})
+                              "summary": out, "settings": asdict(cfg), "surface_points": surface_points})
     return rows, out

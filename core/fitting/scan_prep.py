@@ -40,6 +40,7 @@ from .sensor import (
     depth_noise_m,
     drop_veil_points,
     drop_zero_returns,
+    even_density,
     sensor_units,
     sensor_viewpoint,
     thin_cloud,
@@ -326,7 +327,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
                              "Set the units (or a factor to metres) explicitly")
     if extent[0] < 0.01 * extent[-1]:
         raise UserInputError("the cloud is flat or degenerate (all points on a line or plane)")
-    closed_mesh, voxel = None, None
+    closed_mesh, voxel, evened = None, None, 0
     if mesh_scan:
         faces = np.asarray(faces, dtype=np.int64)
         if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(pts):
@@ -339,6 +340,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud)
         cloud, cloud_n, voxel = thin_cloud(vertices[finite], None if normals is None else normals[finite],
                                            cfg.prep_points, cfg.seed)
+        cloud, cloud_n, evened = even_density(cloud, cloud_n, cfg.seed)
     vp_given = None
     if viewpoint is not None:
         vp_given = np.asarray(viewpoint, dtype=np.float64).copy()
@@ -382,7 +384,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
             "used_points": len(pts_s), "mesh_scan": mesh_scan,
             "units_from": "sensor depth" if sensor_cam is not None and cfg.units == "auto" and cfg.statue_scale == 1.0
             else ("given" if cfg.units != "auto" else "body size"),
-            "thinned_voxel_m": None if voxel is None else round(voxel, 4), "flying_pixels": veil, "up_from": up_from,
+            "thinned_voxel_m": None if voxel is None else round(voxel, 4), "evened_points": evened, "flying_pixels": veil, "up_from": up_from,
             "closed_scan": closed_mesh is not None, "depth_view": cam is not None, "supports": removal}
     silhouette = None
     if cam is not None and cfg.silhouette:

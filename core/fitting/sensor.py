@@ -139,6 +139,47 @@ def voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
     return (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
 
 
+#: a cloud is uneven when its densest 1 % of cells hold this many times the points of its 90th percentile
+UNEVEN_RATIO = 4.0
+
+
+def even_density(points: np.ndarray, normals: np.ndarray | None, seed: int = 0
+                 ) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """(points, normals, points dropped): a cloud whose density varies by an order of magnitude
+    over the body thinned where it is densest. A mesh's vertices exported as a cloud are ~10x
+    denser on the hands and the face than on the trunk: fitted as they come, the hands outweigh
+    the body (an open mesh in Anny's rest pose, fitted from its 13k vertices, lay on its side along
+    its arms, 36 mm from its points; its area samples fitted at 2.2 mm). On voxels sized for two
+    points each, a cloud is uneven when the 99th percentile of points per occupied voxel is
+    :data:`UNEVEN_RATIO` times the 90th; then no voxel keeps more than twice the 90th percentile's
+    points (random ones: an area-sampled surface's densest voxels hold as many). A scanner's or a depth camera's cloud is left as it is (measured: 1.5-2x)."""
+    n = len(points)
+    if n < 500:
+        return points, normals, 0
+    lo = points.min(0)
+    voxel = float(np.sqrt(np.sort(np.ptp(points, axis=0))[1:].prod() / (n / 2))) or 1e-3
+    for _ in range(8):  # sized so that ~n / 2 voxels are occupied
+        keys = voxel_keys(points - lo, voxel)
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        ratio = len(counts) / (n / 2)
+        if 0.8 <= ratio <= 1.25:
+            break
+        voxel *= float(np.clip(np.sqrt(ratio), 0.5, 2.0))
+    p90, p99 = np.percentile(counts, [90, 99])
+    if p99 < UNEVEN_RATIO * max(p90, 1.0):
+        return points, normals, 0
+    cap = int(2 * max(p90, 1))
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(n)
+    inv = inverse.reshape(-1)[order]
+    srt = np.argsort(inv, kind="stable")  # per voxel, its points in random order
+    rank = np.empty(n, dtype=np.int64)
+    starts = np.r_[0, np.flatnonzero(np.diff(inv[srt])) + 1]
+    rank[srt] = np.arange(n) - np.repeat(starts, np.diff(np.r_[starts, n]))
+    keep = np.sort(order[rank < cap])
+    return points[keep], None if normals is None else normals[keep], n - len(keep)
+
+
 def thin_cloud(points: np.ndarray, normals: np.ndarray | None, count: int, seed: int = 0
                ) -> tuple[np.ndarray, np.ndarray | None, float | None]:
     """(points, normals, voxel size in m or None) with at most ~``count`` points: one random point

@@ -85,7 +85,7 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     trainer = Trainer(tc, state_dir, data=td, base=bundle, init_codes=torch.from_numpy(codes))
     aside = aside_samples(paths)
     judge = HeldOutJudge(aside, td.identities, cfg.check_every, tc.net_frozen_steps, cfg.patience, state_dir,
-                         network_trains=cfg.network_lr > 0) if aside else None
+                         network_trains=cfg.network_lr > 0 and cfg.steps > tc.net_frozen_steps) if aside else None
     result = trainer.run(progress, after_step=judge)
     kept = None
     if judge is not None and judge.items:
