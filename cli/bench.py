@@ -92,8 +92,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ft.add_argument("--half", default="report", choices=("tune", "report", "all"),
                     help="the people: settings are chosen on 'tune', figures reported on 'report' (default)")
     ft.add_argument("--people", help="comma-separated labels instead (core/evaluation/finetune_bench.py PEOPLE)")
-    ft.add_argument("--surface-points", type=int, default=4000,
-                    help="points kept of each imported scan (data import-scans --surface-points)")
+    ft.add_argument("--surface-points", type=int, default=16000,
+                    help="points kept of each imported scan (data import-scans --surface-points; default: %(default)s)")
     add_finetune_options(ft)
     ft.add_argument("--mesh-resolution", type=int, default=256,
                     help="the fitted bodies' marching-cubes grid the error is measured on (128 adds ~0.3 mm of "

@@ -41,7 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("folder", help="scans (PLY/OBJ/PCD/NPY), directly or in a folder per person")
     r.add_argument("--out", required=True, help="dataset folder")
     r.add_argument("--checkpoint", help="model that fits the scans (default: the shipped one)")
-    r.add_argument("--surface-points", type=int, default=4000, help="M (as data build; the same to mix datasets)")
+    r.add_argument("--surface-points", type=int, default=16000,
+                   help="M, points kept of each scan (default: %(default)s; give data build's 4000 to mix with its "
+                        "datasets)")
     r.add_argument("--box-points", type=int, default=800, help="Q (as data build)")
     r.add_argument("--statue-scale", type=float, default=1.0, help="as fit: a statue's size relative to a person")
     r.add_argument("--keep-aside", type=int, default=1,

@@ -179,7 +179,7 @@ def settings_key(base_path: str | None, cfg: FinetuneConfig) -> str:
 
 
 def run_person(person: Person, work: Path, base_path: str | None, base, cfg: FinetuneConfig, rig,
-               mesh_resolution: int = 256, surface_points: int = 4000, log=print) -> dict:
+               mesh_resolution: int = 256, surface_points: int = 16_000, log=print) -> dict:
     """One person of the benchmark (cached under ``work/LABEL``): scans, import, base fits,
     fine-tune with ``cfg``, fine-tuned fits; returns their row."""
     from ..model.bundle import ModelBundle
@@ -255,7 +255,7 @@ def summary(rows: list[dict]) -> dict:
 
 
 def run_bench(selected: list[Person], work: str | Path, base_path: str | None, cfg: FinetuneConfig,
-              mesh_resolution: int = 256, json_out: str | None = None, surface_points: int = 4000,
+              mesh_resolution: int = 256, json_out: str | None = None, surface_points: int = 16_000,
               log=print) -> tuple[list[dict], dict]:
     """Every selected person (:func:`run_person`), then :func:`summary`."""
     from ..model.bundle import ModelBundle

@@ -44,6 +44,10 @@ FIRST_IDENTITY = 1_000_000  #: imported identities are numbered from here (Anny'
 #: would teach the model a wrong body (measured: two of five open meshes fitted from their vertices alone)
 FAILED_FIT_M = 0.008
 MESH_SAMPLES = 20_000  #: points sampled (by area) from a mesh scan
+#: surface (and near) points kept of each scan: four times data build's 4000, so that the fine-tune sees
+#: most of a scan's points (bench finetune, tuning half: 20 % closer to the true body than the base
+#: with 16000, 16.5 % with 4000); give data build's count to mix an import with Anny datasets
+SURFACE_POINTS = 16_000
 MIN_SCANS_FOR_ASIDE = 3  #: a person with fewer scans keeps none aside (each one is needed to learn them)
 
 
@@ -56,7 +60,7 @@ class ImportConfig:
 
     def __post_init__(self) -> None:
         if self.sampling is None:
-            self.sampling = SamplingConfig()
+            self.sampling = SamplingConfig(surface_points=SURFACE_POINTS)
 
 
 def scan_files(folder: str | Path) -> list[tuple[Path, str]]:
