@@ -122,7 +122,8 @@ def run_import(args: argparse.Namespace) -> int:
         manifest = import_scans(args.folder, args.out, bundle, cfg, FitConfig(statue_scale=args.statue_scale),
                                 reporter(pbar), log=lambda m: print(m, file=sys.stderr))
     print(f"{manifest['samples']} scans of {len(manifest['identities'])} people in {args.out} "
-          f"({len(manifest.get('aside', []))} kept aside to judge the fine-tune, {len(manifest['skipped'])} skipped); train or fine-tune on it: latenthuman finetune --data {args.out} ...")
+          f"({len(manifest.get('aside', []))} kept aside to judge the fine-tune, {len(manifest['skipped'])} skipped); "
+          f"train or fine-tune on it: latenthuman finetune --data {args.out} ...")
     return 0
 
 

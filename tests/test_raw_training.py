@@ -185,9 +185,8 @@ def test_the_held_out_judge_keeps_the_best_state_and_the_base_network_when_train
     from types import SimpleNamespace
 
     from latenthuman.core.model.network import LatentHumanSDF
-    from latenthuman.core.training.held_out import HeldOutJudge
-
     from latenthuman.core.model.posed_sdf import BodyEvaluator
+    from latenthuman.core.training.held_out import HeldOutJudge
 
     code, joints = shipped.train_codes[3], shipped.train_joints[3]
     theta = torch.zeros(24, 3)
@@ -233,7 +232,6 @@ def test_an_open_mesh_scan_misses_patches_and_is_noisy():
     the triangles gone in patches (the rest still in one piece mostly), no unreferenced vertex, the
     vertices moved by the asked noise."""
     import trimesh
-
     from latenthuman.core.evaluation.synthetic_scans import open_mesh_scan
 
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.3)

@@ -232,7 +232,7 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
     b = float(np.mean([r["two_sided_mm"] for r in base_rows]))
     f = float(np.mean([r["two_sided_mm"] for r in tuned_rows]))
     row = {"person": person.label, "capture": person.capture, "half": person.half, "base_mm": b, "finetuned_mm": f,
-           "change": f / b - 1, "scans": [{"base": x, "finetuned": y} for x, y in zip(base_rows, tuned_rows)],
+           "change": f / b - 1, "scans": [{"base": x, "finetuned": y} for x, y in zip(base_rows, tuned_rows, strict=True)],
            "finetune": {k: res.get(k) for k in ("step", "seconds", "validation", "kept")}, "settings": run.name}
     row["_meshes"] = meshes
     row["_held"] = held

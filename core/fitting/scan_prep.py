@@ -384,7 +384,8 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
             "used_points": len(pts_s), "mesh_scan": mesh_scan,
             "units_from": "sensor depth" if sensor_cam is not None and cfg.units == "auto" and cfg.statue_scale == 1.0
             else ("given" if cfg.units != "auto" else "body size"),
-            "thinned_voxel_m": None if voxel is None else round(voxel, 4), "evened_points": evened, "flying_pixels": veil, "up_from": up_from,
+            "thinned_voxel_m": None if voxel is None else round(voxel, 4), "evened_points": evened,
+            "flying_pixels": veil, "up_from": up_from,
             "closed_scan": closed_mesh is not None, "depth_view": cam is not None, "supports": removal}
     silhouette = None
     if cam is not None and cfg.silhouette:

@@ -152,7 +152,8 @@ def even_density(points: np.ndarray, normals: np.ndarray | None, seed: int = 0
     its arms, 36 mm from its points; its area samples fitted at 2.2 mm). On voxels sized for two
     points each, a cloud is uneven when the 99th percentile of points per occupied voxel is
     :data:`UNEVEN_RATIO` times the 90th; then no voxel keeps more than twice the 90th percentile's
-    points (random ones: an area-sampled surface's densest voxels hold as many). A scanner's or a depth camera's cloud is left as it is (measured: 1.5-2x)."""
+    points (random ones: an area-sampled surface's densest voxels hold as many). A scanner's or a
+    depth camera's cloud is left as it is (measured: 1.5-2x)."""
     n = len(points)
     if n < 500:
         return points, normals, 0

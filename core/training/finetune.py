@@ -77,8 +77,8 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
-                     net_frozen_steps=min(cfg.codes_steps, cfg.steps) if cfg.network_lr > 0 else 0,
-                     base_pull=cfg.base_pull / max(1, int(td.raw.sum())), pose_lr=cfg.pose_lr,
+                     net_frozen_steps=cfg.codes_steps if cfg.network_lr > 0 else 0,
+                     base_pull=cfg.base_pull / max(1, int(td.raw.sum())),
                      model=ModelConfig(**bundle.header["model"]),
                      losses=LossWeights(dual_manifold=cfg.dual_manifold, normal=cfg.normal_weight,
                                         eikonal=cfg.eikonal_weight))

@@ -27,9 +27,6 @@ class FinetuneConfig:
     #: number of scans trained on (more scans: freer; 0: none): keeps what the base knows of poses the
     #: scans do not show
     base_pull: float = 0.0
-    #: the scans' poses (from their import fits) are corrected while fine-tuning at this learning rate
-    #: (axis-angle offsets per scan, held near zero; 0: the fits' poses kept)
-    pose_lr: float = 0.0
     seed: int = 0
     threads: int = 0
     checkpoint_minutes: float = 2.0

@@ -64,10 +64,6 @@ class TrainConfig:
     #: fine-tuning: weight of an L2 pull of the network's parameters towards the base model's,
     #: base_pull * sum (p - p_base)^2 (0: none)
     base_pull: float = 0.0
-    #: fine-tuning on scans whose poses a fit found: each sample's pose is corrected by a learnt
-    #: offset at this learning rate (0: poses fixed), held near zero by pose_offset_weight * mean(offset^2)
-    pose_lr: float = 0.0
-    pose_offset_weight: float = 1.0
     model: ModelConfig = field(default_factory=ModelConfig)
     losses: LossWeights = field(default_factory=LossWeights)
 
@@ -235,13 +231,10 @@ class Trainer:
         self.codes = torch.nn.Parameter(torch.randn(len(self.data.identities), cfg.model.shape_dim) * cfg.code_init_std)
         if init_codes is not None:
             self.codes.data.copy_(torch.as_tensor(init_codes, dtype=torch.float32))
-        #: (S, 24, 3) per-sample pose corrections (axis-angle offsets; fine-tuning, cfg.pose_lr)
-        self.pose_offsets = torch.nn.Parameter(torch.zeros(self.data.n, NUM_JOINTS, 3))
-        groups = [{"params": list(self.model.parameters()), "lr": cfg.lr, "name": "net"},
-                  {"params": [self.codes], "lr": cfg.lr_codes, "name": "codes"}]
-        if cfg.pose_lr > 0:
-            groups.append({"params": [self.pose_offsets], "lr": cfg.pose_lr, "name": "pose"})
-        self.opt = torch.optim.Adam(groups)
+        self.opt = torch.optim.Adam([
+            {"params": list(self.model.parameters()), "lr": cfg.lr, "name": "net"},
+            {"params": [self.codes], "lr": cfg.lr_codes, "name": "codes"},
+        ])
         self.gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank)
         self.step = 0
         self.elapsed = 0.0
@@ -264,7 +257,6 @@ class Trainer:
     def state(self) -> dict:
         return {
             "model": self.model.state_dict(), "codes": self.codes.detach().clone(),
-            "pose_offsets": self.pose_offsets.detach().clone(),
             "optimizer": self.opt.state_dict(), "step": self.step, "elapsed": self.elapsed,
             "generator": self.gen.get_state(), "torch_rng": torch.get_rng_state(),
             "config": json.dumps(asdict(self.cfg)), "world": self.world,
@@ -286,8 +278,6 @@ class Trainer:
             raise UserInputError(f"{path} was made with another config; use a new --out folder or the same config")
         self.model.load_state_dict(st["model"])
         self.codes.data.copy_(st["codes"])
-        if "pose_offsets" in st:
-            self.pose_offsets.data.copy_(st["pose_offsets"])
         self.opt.load_state_dict(st["optimizer"])
         self.step, self.elapsed = int(st["step"]), float(st["elapsed"])
         if self.rank == 0:
@@ -304,13 +294,12 @@ class Trainer:
         cfg = self.cfg
         f = self.lr_factor()
         frozen = self.step < cfg.net_frozen_steps
-        rates = {"net": 0.0 if frozen else cfg.lr, "codes": cfg.lr_codes, "pose": cfg.pose_lr}
+        rates = {"net": 0.0 if frozen else cfg.lr, "codes": cfg.lr_codes}
         for g in self.opt.param_groups:
             g["lr"] = rates[g["name"]] * f
         self.model.set_pe_progress(self.step / max(1, cfg.pe_anneal_steps))
-        idx, batch = self.data.sample(cfg, self.gen)
-        theta = batch.theta + self.pose_offsets[idx] if cfg.pose_lr > 0 else batch.theta
-        skel, feat = self.model.pose(theta, batch.joints)
+        _, batch = self.data.sample(cfg, self.gen)
+        skel, feat = self.model.pose(batch.theta, batch.joints)
         parts = choose_parts(self.model, batch, skel.bone_transforms, cfg.model.candidates)
         codes = self.codes[batch.codes_index]
         s, grad = self.model.part_sdf(batch.points, batch.body, parts, codes, batch.joints, skel.bone_transforms,
@@ -326,11 +315,8 @@ class Trainer:
             bound = part_bound_loss(s, s_far, far, batch, cfg)
             terms["part_bound"] = bound
             terms["total"] = terms["total"] + cfg.losses.part_bound * bound
-        if cfg.pose_lr > 0:
-            terms["pose_offset"] = self.pose_offsets[idx].square().mean()
-            terms["total"] = terms["total"] + cfg.pose_offset_weight * terms["pose_offset"]
         if self.start:
-            terms["base_pull"] = sum((p - p0).square().sum() for p, p0 in zip(self.model.parameters(), self.start))
+            terms["base_pull"] = sum((p - p0).square().sum() for p, p0 in zip(self.model.parameters(), self.start, strict=True))
             terms["total"] = terms["total"] + cfg.base_pull * terms["base_pull"]
         self.opt.zero_grad(set_to_none=False)
         terms["total"].backward()
