@@ -40,9 +40,6 @@ def add_finetune_options(p: argparse.ArgumentParser) -> None:
                         "state is kept (default: %(default)s)")
     p.add_argument("--patience", type=int, default=C.patience,
                    help="stop after this many held-out scores without a better one (default: %(default)s)")
-    p.add_argument("--base-pull", type=float, default=C.base_pull,
-                   help="L2 pull of the part MLPs towards the base model's (per scan; divided by the scans trained "
-                        "on; 0: none; default: %(default)s)")
     p.add_argument("--tangent-mm", type=float, default=round(C.tangent_sdf_m * 1000, 6),
                    help="near points within this of the scans take the signed distance to their tangent planes "
                         "(0: off; default: %(default)s)")
@@ -55,7 +52,7 @@ def finetune_config(args: argparse.Namespace, **more):
     return FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes,
                           dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
                           tangent_sdf_m=args.tangent_mm / 1000, codes_steps=args.codes_steps,
-                          check_every=args.check_every, patience=args.patience, base_pull=args.base_pull, **more)
+                          check_every=args.check_every, patience=args.patience, **more)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -78,7 +78,6 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
                      net_frozen_steps=cfg.codes_steps if cfg.network_lr > 0 else 0,
-                     base_pull=cfg.base_pull / max(1, int(td.raw.sum())),
                      model=ModelConfig(**bundle.header["model"]),
                      losses=LossWeights(dual_manifold=cfg.dual_manifold, normal=cfg.normal_weight,
                                         eikonal=cfg.eikonal_weight))
@@ -100,8 +99,6 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     if anchored:
         header["finetune"]["anchored_points"] = anchored
         header["finetune"]["supervision"]["losses"].append("sdf (the base model's, where the scans saw nothing)")
-    if cfg.base_pull and cfg.network_lr > 0:
-        header["finetune"]["supervision"]["losses"].append("L2 pull of the part MLPs towards the base model's")
     if tangent:
         header["finetune"]["tangent_points"] = tangent
         header["finetune"]["supervision"]["losses"].append("sdf (to the scans' tangent planes, near them)")

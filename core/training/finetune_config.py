@@ -23,10 +23,6 @@ class FinetuneConfig:
     #: best state is written, and the run stops after ``patience`` scores without a better one
     check_every: int = 50
     patience: int = 4
-    #: an L2 pull of the part MLPs towards the base model's, this weight for one scan divided by the
-    #: number of scans trained on (more scans: freer; 0: none): keeps what the base knows of poses the
-    #: scans do not show
-    base_pull: float = 0.0
     seed: int = 0
     threads: int = 0
     checkpoint_minutes: float = 2.0

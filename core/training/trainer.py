@@ -61,9 +61,6 @@ class TrainConfig:
     far_parts: int = 0  #: random extra parts per point held above the body SDF (see part_bound_loss)
     init_from: str = ""  #: start from another run's train_state.pt (network and codes; fine-tuning)
     net_frozen_steps: int = 0  #: the network's learning rate is 0 for this many steps (fine-tuning: codes first)
-    #: fine-tuning: weight of an L2 pull of the network's parameters towards the base model's,
-    #: base_pull * sum (p - p_base)^2 (0: none)
-    base_pull: float = 0.0
     model: ModelConfig = field(default_factory=ModelConfig)
     losses: LossWeights = field(default_factory=LossWeights)
 
@@ -227,7 +224,6 @@ class Trainer:
             self.model.part_radius.copy_(self.data.part_radii())
         else:  # the base network, trainable again (a loaded bundle is frozen)
             self.model.load_state_dict(base.sdf.state_dict())
-        self.start = [p.detach().clone() for p in self.model.parameters()] if base is not None and cfg.base_pull else []
         self.codes = torch.nn.Parameter(torch.randn(len(self.data.identities), cfg.model.shape_dim) * cfg.code_init_std)
         if init_codes is not None:
             self.codes.data.copy_(torch.as_tensor(init_codes, dtype=torch.float32))
@@ -315,9 +311,6 @@ class Trainer:
             bound = part_bound_loss(s, s_far, far, batch, cfg)
             terms["part_bound"] = bound
             terms["total"] = terms["total"] + cfg.losses.part_bound * bound
-        if self.start:
-            terms["base_pull"] = sum((p - p0).square().sum() for p, p0 in zip(self.model.parameters(), self.start, strict=True))
-            terms["total"] = terms["total"] + cfg.base_pull * terms["base_pull"]
         self.opt.zero_grad(set_to_none=False)
         terms["total"].backward()
         if self.world > 1:
