@@ -64,6 +64,11 @@ def test_the_rule_leaves_busy_cores_and_the_applications_core(two_cores):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc is Linux's")
 def test_the_sampler_sees_another_process_but_not_its_own_work():
     sampler = threads.LoadSampler()
+    sampler.busy_others()
+    time.sleep(0.5)
+    idle = sampler.busy_others()  # what other programs already keep busy (CI: ~0)
+    if idle > 0.4:
+        pytest.skip(f"other programs keep {idle:.1f} cores busy: the sampler cannot be told apart from them now")
     stop = threading.Event()
 
     def spin() -> None:  # this process's own work must not count as another program's load
@@ -75,7 +80,7 @@ def test_the_sampler_sees_another_process_but_not_its_own_work():
     try:
         sampler.busy_others()
         time.sleep(0.5)
-        assert sampler.busy_others() < 0.5
+        assert sampler.busy_others() < idle + 0.5
     finally:
         stop.set()
         own.join()
@@ -84,7 +89,7 @@ def test_the_sampler_sees_another_process_but_not_its_own_work():
         time.sleep(0.3)
         sampler.busy_others()
         time.sleep(0.6)
-        assert sampler.busy_others() > 0.6
+        assert sampler.busy_others() > idle + 0.6
     finally:
         other.kill()
         other.wait()
