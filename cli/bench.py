@@ -749,5 +749,5 @@ def run_finetune(args: argparse.Namespace) -> int:
 
                 err = 1000 * point_to_mesh_distance(v, truth.vertices, truth.faces)
                 panels.append((f"{r['person']} {name}: {r['scans'][0][name]['two_sided_mm']:.1f} mm", v, err))
-        error_views(panels, args.picture, title="Held-out scans fitted: distance to the true body (mm)")
+        error_views(panels, args.picture, title="Held-out scans fitted: distance to the true body (mm)", columns=4)
     return 0

@@ -44,12 +44,17 @@ def show_sample(points: np.ndarray, parts: np.ndarray, out: str | Path, title: s
 
 
 def error_views(panels: list[tuple[str, np.ndarray, np.ndarray | None]], out: str | Path, max_mm: float = 15.0,
-                title: str = "") -> None:
-    """Front views of point sets side by side, each coloured by its per-point error (mm, 0 to
-    ``max_mm``; grey where None): ``panels`` are (label, points (N, 3), error_mm (N,) or None)."""
+                title: str = "", columns: int | None = None) -> None:
+    """Front views of point sets side by side (``columns`` a row, else all in one), each coloured by its
+    per-point error (mm, 0 to ``max_mm``; grey where None): ``panels`` are (label, points (N, 3),
+    error_mm (N,) or None)."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 5.2))
-    for ax, (label, pts, err) in zip(np.atleast_1d(axes), panels, strict=True):
+    cols = min(columns or len(panels), len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 5.2 * rows), squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.axis("off")
+    for ax, (label, pts, err) in zip(axes.flat, panels, strict=False):
         order = np.argsort(pts[:, 1])[::-1]  # painter's order: the far side first
         if err is None:
             ax.scatter(pts[order, 0], pts[order, 2], c="0.55", s=1.2, linewidths=0)
@@ -60,7 +65,7 @@ def error_views(panels: list[tuple[str, np.ndarray, np.ndarray | None]], out: st
         ax.invert_xaxis()
         ax.set_title(label, fontsize=9)
         ax.axis("off")
-    fig.colorbar(sc, ax=list(np.atleast_1d(axes)), shrink=0.6, label="distance to the true body (mm)")
+    fig.colorbar(sc, ax=list(axes.flat), shrink=0.6, label="distance to the true body (mm)")
     fig.suptitle(title, fontsize=10)
     fig.savefig(out, dpi=110)
     plt.close(fig)
