@@ -256,3 +256,24 @@ def test_the_import_keeps_each_persons_last_imported_scan_aside():
     assert [s["source"] for s in moved] == ["anna/2.ply"] and m["aside"] == moved
     assert [s["source"] for s in m["shards"]] == ["anna/0.ply", "anna/1.ply", "ben/0.ply", "ben/1.ply"]
     assert set_aside(m, 1) == [] and set_aside(m, 0) == []
+
+
+def test_the_finetune_benchmarks_halves_each_hold_every_capture_kind_and_both_kinds_of_people():
+    """bench finetune's design (core.evaluation.finetune_bench): settings are chosen on one half and
+    reported on the other, so each half must hold every capture kind, test-split identities and
+    freshly drawn people, none in both; the summary's worst person is the one with the largest change."""
+    from latenthuman.core.errors import UserInputError
+    from latenthuman.core.evaluation.finetune_bench import CAPTURES, FRESH_SEED, people, summary
+
+    tune, report = people("tune"), people("report")
+    assert not {p.label for p in tune} & {p.label for p in report} and len(people("all")) == len(tune) + len(report)
+    for half in (tune, report):
+        assert {p.capture for p in half} == set(CAPTURES) and {p.seed for p in half} == {0, FRESH_SEED}
+        assert all(p.index % 10 == 9 for p in half if p.seed == 0)  # test-split identities only
+    assert CAPTURES["mesh"].mesh and CAPTURES["mesh"].noise_m == 0.003 and CAPTURES["mesh"].missing == 0.15
+    with pytest.raises(UserInputError, match="unknown people"):
+        people(labels=["nobody"])
+    rows = [{"person": "a", "capture": "mesh", "base_mm": 2.0, "finetuned_mm": 1.5, "change": -0.25},
+            {"person": "b", "capture": "depth", "base_mm": 2.0, "finetuned_mm": 2.1, "change": 0.05}]
+    s = summary(rows)
+    assert s["worst_person"] == "b" and abs(s["mean_change"] + 0.1) < 1e-12 and set(s["captures"]) == {"mesh", "depth"}
