@@ -10,7 +10,10 @@ give without a watertight mesh: near them the distance to their tangent planes, 
 base model's own SDF). The result is a complete model file
 (the base's priors, its training identities with their codes, joints and VJointer latents, and
 the new identities appended), so every command and the add-on load it as they load the shipped
-one. Resumable: the run's state lives beside the output (``OUT.state/``).
+one. The import's held-out scans (``aside``) judge the run (:mod:`.held_out`): codes alone first,
+then the network; the best state they score is written, the run stops when they stop improving, and
+the base network is kept unless a changed one beats it. Resumable: the run's state lives beside the
+output (``OUT.state/``).
 """
 
 from __future__ import annotations
