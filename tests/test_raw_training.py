@@ -277,3 +277,18 @@ def test_the_finetune_benchmarks_halves_each_hold_every_capture_kind_and_both_ki
             {"person": "b", "capture": "depth", "base_mm": 2.0, "finetuned_mm": 2.1, "change": 0.05}]
     s = summary(rows)
     assert s["worst_person"] == "b" and abs(s["mean_change"] + 0.1) < 1e-12 and set(s["captures"]) == {"mesh", "depth"}
+
+
+def test_a_failed_fit_is_told_from_a_good_one_and_from_loose_clothes():
+    """import-scans' rule (failed_fit): a good fit's points lie ~2 mm from the body, a person in a coat
+    has most points 1-3 cm off but the face and hands close, a fit lying on its side is off everywhere
+    (measured: 34.8 mm median, 8.7 mm its closest quarter)."""
+    from latenthuman.core.training.import_scans import failed_fit
+
+    rng = np.random.default_rng(0)
+    good = np.abs(rng.normal(scale=0.0025, size=5000))
+    coat = np.concatenate([np.abs(rng.normal(scale=0.002, size=1500)), rng.uniform(0.01, 0.03, size=3500)])
+    lying = np.concatenate([rng.uniform(0.0, 0.009, size=1300), rng.uniform(0.02, 0.08, size=3700)])
+    assert failed_fit(good) is None and failed_fit(coat) is None
+    why = failed_fit(lying)
+    assert why and "median" in why and "closest quarter" in why

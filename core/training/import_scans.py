@@ -40,9 +40,13 @@ from .raw_data import estimate_normals, raw_supervision
 from .sdf_samples import SamplingConfig
 
 FIRST_IDENTITY = 1_000_000  #: imported identities are numbered from here (Anny's are 0 ..)
-#: a scan whose fitted body lies farther than this from its points (median) failed to fit: learning it
-#: would teach the model a wrong body (measured: two of five open meshes fitted from their vertices alone)
+#: a scan whose fitted body lies farther than FAILED_FIT_M from its points (median) and farther than
+#: FAILED_FIT_TIGHT_M from its closest quarter failed to fit: learning it would teach the model a wrong
+#: body (measured: open meshes fitted from their vertices alone, lying on their side, 27-35 mm median,
+#: 8.7 mm the closest quarter; good fits 1.8-2.8 mm median). A scan in loose clothes stands off the body
+#: by centimetres but its face and hands do not: its closest quarter stays close
 FAILED_FIT_M = 0.008
+FAILED_FIT_TIGHT_M = 0.005
 MESH_SAMPLES = 20_000  #: points sampled (by area) from a mesh scan
 #: surface (and near) points kept of each scan: four times data build's 4000, so that the fine-tune sees
 #: most of a scan's points (bench finetune, tuning half: 20 % closer to the true body than the base
@@ -94,6 +98,14 @@ def canonical_placement(points: np.ndarray, normals: np.ndarray | None, theta: n
     return pts, nrm, theta_c
 
 
+def failed_fit(dist: np.ndarray) -> str | None:
+    """Why a fit with these scan-to-body distances (m) failed (:data:`FAILED_FIT_M`), or None."""
+    median, tight = float(np.median(dist)), float(np.quantile(dist, 0.25))
+    if median > FAILED_FIT_M and tight > FAILED_FIT_TIGHT_M:  # clothes stand off a body; a failed fit is off everywhere
+        return f"{1000 * median:.0f} mm from its points (median; its closest quarter {1000 * tight:.0f} mm)"
+    return None
+
+
 def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig, fit_cfg=None):
     """(shard arrays of one scan, its fit: code, joints and report)."""
     from ..fitting.config import FitConfig
@@ -127,9 +139,9 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
                              f"{100 * cfg.keep_within_m:.0f} cm of the fitted body: the fit failed on it")
     pts, grad = pts[near], grad.numpy()[near]
     nrm = estimate_normals(pts, reference=grad) if nrm is None else nrm[near]
-    if float(np.median(dist)) > FAILED_FIT_M:
-        raise UserInputError(f"the fit of {path.name} lies {1000 * float(np.median(dist)):.0f} mm from its points "
-                             "(median): it failed, and is left out rather than learnt")
+    failed = failed_fit(dist)
+    if failed:
+        raise UserInputError(f"the fit of {path.name} lies {failed}: it failed, and is left out rather than learnt")
     weights = ev.part_weights(torch.from_numpy(pts).float()).numpy()
     rng = np.random.default_rng([cfg.seed, identity, index])
     sample = raw_supervision(pts, nrm, weights, cfg.sampling, rng)
