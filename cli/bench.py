@@ -736,17 +736,14 @@ def run_finetune(args: argparse.Namespace) -> int:
     print(f"{'all':<40} {out['people']:>6} {out['base_mm']:>8.2f} {out['finetuned_mm']:>8.2f} "
           f"{100 * out['mean_change']:>+6.1f}% {100 * out['worst_change']:>+6.1f}% (worst: {out['worst_person']})")
     if args.picture:
+        from ..core.evaluation.metrics import point_to_mesh_distance
         from ..core.plots import error_views
 
         panels = []
         for r in rows:
             truth = r["_held"][0]
             for name in ("base", "finetuned"):
-                v, f = r["_meshes"][name][0] if r["_meshes"][name] else (None, None)
-                if v is None:
-                    continue
-                from ..core.evaluation.metrics import point_to_mesh_distance
-
+                v, _ = r["_meshes"][name][0]
                 err = 1000 * point_to_mesh_distance(v, truth.vertices, truth.faces)
                 panels.append((f"{r['person']} {name}: {r['scans'][0][name]['two_sided_mm']:.1f} mm", v, err))
         error_views(panels, args.picture, title="Held-out scans fitted: distance to the true body (mm)", columns=4)

@@ -143,11 +143,9 @@ def body_error(vertices: np.ndarray, faces: np.ndarray, truth: Truth, seed: int)
     """Two-sided distance (mm) between a fitted body mesh and the true body: the mean distance of
     the truth's surface (20k area-uniform samples) to the body, of the body's vertices to the
     truth, and their mean."""
-    from ..training.sdf_samples import sample_surface
-    from .metrics import point_to_mesh_distance
+    from .metrics import point_to_mesh_distance, sample_mesh_surface
 
-    samples = sample_surface(truth.vertices, truth.faces, np.zeros((len(truth.vertices), 1)), 20_000,
-                             np.random.default_rng(seed))["points"]
+    samples = sample_mesh_surface(truth.vertices, truth.faces, 20_000, np.random.default_rng(seed))
     a = point_to_mesh_distance(samples, vertices, faces)
     b = point_to_mesh_distance(vertices, truth.vertices, truth.faces)
     return {"truth_to_body_mm": 1000 * float(a.mean()), "body_to_truth_mm": 1000 * float(b.mean()),
@@ -196,7 +194,7 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
         link = staging / "person" / t.path.name
         if not link.exists():
             link.symlink_to(t.path.resolve())
-    dataset = folder / ("dataset" if surface_points == 4000 else f"dataset_{surface_points}")
+    dataset = folder / f"dataset_{surface_points}"
     import_scans(staging, dataset, base, ImportConfig(sampling=SamplingConfig(surface_points=surface_points)),
                  log=lambda m: log(f"  {person.label}: {m}"))
     base_key = hashlib.sha1(f"{base_path or 'shipped'}:{mesh_resolution}".encode()).hexdigest()[:10]
@@ -214,7 +212,7 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
     for i in range(len(held)):
         with np.load(folder / f"base_mesh_{base_key}_{i}.npz") as z:
             meshes["base"].append((z["vertices"], z["faces"]))
-    run = folder / "runs" / (settings_key(base_path, cfg) + ("" if surface_points == 4000 else f"_{surface_points}"))
+    run = folder / "runs" / f"{settings_key(base_path, cfg)}_{surface_points}"
     run.mkdir(parents=True, exist_ok=True)
     model = run / "finetuned.safetensors"
     result_file = run / "finetune.json"

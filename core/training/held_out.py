@@ -87,13 +87,13 @@ class HeldOutJudge:
         scores = self.score(trainer.model, trainer.codes)
         self.history.append((step, scores))
         total = float(np.mean(scores))
-        state = {"step": step, "score": total, "model": copy.deepcopy(trainer.model.state_dict()),
-                 "codes": trainer.codes.detach().clone()}
-        if step <= self.frozen_steps:
-            if self.frozen_best is None or total < self.frozen_best["score"]:
-                self.frozen_best = state
-        if self.best is None or total < self.best["score"]:
-            self.best = state
+        better = self.best is None or total < self.best["score"]
+        better_frozen = step <= self.frozen_steps and (self.frozen_best is None or total < self.frozen_best["score"])
+        if better or better_frozen:  # a copy of the network only for a state that may be written
+            state = {"step": step, "score": total, "model": copy.deepcopy(trainer.model.state_dict()),
+                     "codes": trainer.codes.detach().clone()}
+            self.best = state if better else self.best
+            self.frozen_best = state if better_frozen else self.frozen_best
         self._save()
         return self._stop(step)
 

@@ -110,6 +110,7 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
     """(shard arrays of one scan, its fit: code, joints and report)."""
     from ..fitting.config import FitConfig
     from ..fitting.fit import fit
+    from ..fitting.scan_prep import surface_samples
     from ..model.posed_sdf import BodyEvaluator
 
     scan = read_scan(path)
@@ -121,11 +122,7 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
                              "left out rather than learnt")
     points, normals = scan.points, scan.normals
     if scan.faces is not None:  # a mesh: its surface by area, with its faces' normals (as the fit samples it)
-        import trimesh
-
-        mesh = trimesh.Trimesh(scan.points, scan.faces, process=False)
-        points, fi = trimesh.sample.sample_surface(mesh, MESH_SAMPLES, seed=cfg.seed + index)
-        normals = mesh.face_normals[fi]
+        points, normals, _ = surface_samples(scan.points, scan.faces, MESH_SAMPLES, cfg.seed + index)
     pts_m = np.asarray(points, np.float64) * res.scale_to_m
     ok = np.isfinite(pts_m).all(1)
     pts, nrm, theta = canonical_placement(pts_m[ok], None if normals is None else np.asarray(normals)[ok],
@@ -137,11 +134,11 @@ def scan_sample(bundle, path: Path, identity: int, index: int, cfg: ImportConfig
     if near.sum() < 500:
         raise UserInputError(f"only {int(near.sum())} points of {path.name} lie within "
                              f"{100 * cfg.keep_within_m:.0f} cm of the fitted body: the fit failed on it")
-    pts, grad = pts[near], grad.numpy()[near]
-    nrm = estimate_normals(pts, reference=grad) if nrm is None else nrm[near]
     failed = failed_fit(dist)
     if failed:
         raise UserInputError(f"the fit of {path.name} lies {failed}: it failed, and is left out rather than learnt")
+    pts, grad = pts[near], grad.numpy()[near]
+    nrm = estimate_normals(pts, reference=grad) if nrm is None else nrm[near]
     weights = ev.part_weights(torch.from_numpy(pts).float()).numpy()
     rng = np.random.default_rng([cfg.seed, identity, index])
     sample = raw_supervision(pts, nrm, weights, cfg.sampling, rng)
