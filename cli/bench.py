@@ -240,9 +240,8 @@ def _fit_row(name: str, res, scene, peer_vertices=None, peer_faces=None) -> dict
     """The figures of one fitted body against the truth of a realistic scan (scene_scan)."""
     import numpy as np
 
-    from ..core.evaluation.metrics import point_to_mesh_distance
+    from ..core.geometry import inside, point_to_mesh_distance
     from ..core.model.skeleton import JOINT_INDEX
-    from ..core.training.sdf_samples import inside
 
     scale = scene.scale
     fitted = (res.mesh.vertices.astype(np.float64) / res.scale_to_m) if peer_vertices is None else peer_vertices
@@ -277,19 +276,19 @@ def run_fit(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from ..core.evaluation.synthetic_scans import (
-        FIT_CONDITIONS,
-        REAL_CONDITIONS,
-        held_out_body,
-        scene_scan,
-        simulate_scan,
-    )
     from ..core.fitting.config import FitConfig
     from ..core.fitting.fit import fit
     from ..core.fitting.scan_prep import prepare_scan, up_candidates
     from ..core.model.bundle import ModelBundle
     from ..core.training.anny import AnnyRig
     from ..core.training.identities import test_identities
+    from ..core.training.synthetic_scans import (
+        FIT_CONDITIONS,
+        REAL_CONDITIONS,
+        held_out_body,
+        scene_scan,
+        simulate_scan,
+    )
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
@@ -378,12 +377,12 @@ def run_track(args: argparse.Namespace) -> int:
     from ..core.fitting.config import FitConfig, TrackConfig
     from ..core.fitting.fit import fit
     from ..core.fitting.track import track
+    from ..core.geometry import sample_surface
     from ..core.model.bundle import ModelBundle
     from ..core.model.kinematics import forward_kinematics
     from ..core.model.poses import smooth_motion
     from ..core.training.anny import AnnyRig
     from ..core.training.identities import sample_identity, test_identities
-    from ..core.training.sdf_samples import sample_surface
 
     bundle = ModelBundle.load(args.checkpoint)
     rig = AnnyRig()
@@ -652,7 +651,7 @@ def run_template(args: argparse.Namespace) -> int:
     shape space (docs/design.md, "Production bodies")."""
     import numpy as np
 
-    from ..core.evaluation.metrics import point_to_mesh_distance
+    from ..core.geometry import point_to_mesh_distance
     from ..core.model.bundle import ModelBundle
     from ..core.model.extract import ExtractConfig, extract
     from ..core.model.template import fit_template, folded_faces, shipped_template, triangle_quality
@@ -736,7 +735,7 @@ def run_finetune(args: argparse.Namespace) -> int:
     print(f"{'all':<40} {out['people']:>6} {out['base_mm']:>8.2f} {out['finetuned_mm']:>8.2f} "
           f"{100 * out['mean_change']:>+6.1f}% {100 * out['worst_change']:>+6.1f}% (worst: {out['worst_person']})")
     if args.picture:
-        from ..core.evaluation.metrics import point_to_mesh_distance
+        from ..core.geometry import point_to_mesh_distance
         from ..core.plots import error_views
 
         panels = []

@@ -90,16 +90,16 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import register_for_script as register_addon
     from ..blender import bodies
-    from ..core.evaluation.synthetic_scans import held_out_body
     from ..core.fitting.config import TrackConfig
     from ..core.fitting.track import track
+    from ..core.geometry import sample_surface
     from ..core.io.amass import write_amass
     from ..core.model.bundle import ModelBundle
     from ..core.model.kinematics import forward_kinematics
     from ..core.model.poses import smooth_motion
     from ..core.training.anny import AnnyRig
     from ..core.training.identities import test_identities
-    from ..core.training.sdf_samples import sample_surface
+    from ..core.training.synthetic_scans import held_out_body
 
     out = Path(args.out)
     try:

@@ -71,6 +71,32 @@ def _layer(module: str) -> int:
             ROOT_PACKAGE: 4}[module.split(".")[0]]
 
 
+#: core's floors (docs/design.md "Layers"); two packages on one floor do not import each other
+CORE_FLOORS = {"io": 1, "model": 2, "fitting": 3, "retarget": 3, "training": 4, "evaluation": 5}
+
+
+def _core_floor(module: str) -> int:
+    """core.X.y -> X's floor; core's single modules (core.geometry, core.errors ...) are floor 0."""
+    return CORE_FLOORS.get(module.split(".")[1], 0)
+
+
+def test_core_floors_point_down():
+    """io and model at the bottom, fitting/retarget/training above, evaluation on top: no arrow back up,
+    none between fitting and retarget."""
+    bad = []
+    for name, targets in GRAPH.items():
+        if name.split(".")[0] != "core" or name == "core":
+            continue
+        for target, _ in targets:
+            if target.split(".")[0] != "core" or target == "core":
+                continue
+            a, b = _core_floor(name), _core_floor(target)
+            same = name.split(".")[1] == target.split(".")[1]
+            if not same and (b > a or (a == b and a > 0)):
+                bad.append(f"{name} -> {target}")
+    assert not bad, "\n".join(bad)
+
+
 def test_no_import_points_up_or_sideways():
     """Module-level and function-level imports alike, the root package included."""
     bad = []

@@ -53,17 +53,17 @@ def posed_body():
 
 
 def test_supervision_sampling(posed_body):
-    from latenthuman.core.training.sdf_samples import _sdf
+    from latenthuman.core.geometry import signed_distance
 
     verts, body = posed_body
     cfg = SamplingConfig(surface_points=2000, box_points=240)
     s = sample_body(verts, body.faces, body.weights.numpy(), cfg, np.random.default_rng(0))
     assert s["surf_points"].shape == (2000, 3) and s["box_points"].shape == (240, 3)
     # surface points lie on the mesh; normals are unit and point outwards
-    assert np.abs(_sdf(s["surf_points"], verts, body.faces)).max() < 1e-5
+    assert np.abs(signed_distance(s["surf_points"], verts, body.faces)).max() < 1e-5
     np.testing.assert_allclose(np.linalg.norm(s["surf_normals"], axis=1), 1.0, atol=1e-5)
     out = s["surf_points"] + 0.002 * s["surf_normals"]
-    assert (_sdf(out, verts, body.faces) > 0).mean() > 0.97
+    assert (signed_distance(out, verts, body.faces) > 0).mean() > 0.97
     # top-2 weights are sorted, labels differ where the second weight is non-zero
     assert (s["surf_weights"][:, 0] >= s["surf_weights"][:, 1]).all()
     both = s["surf_weights"][:, 1] > 0
@@ -122,24 +122,24 @@ def test_data_build_refuses_unwritable_output(tmp_path):
 
 
 def test_raw_scan_simulation(posed_body):
-    from latenthuman.core.evaluation.synthetic_scans import ScanConfig, simulate_scan
-    from latenthuman.core.training.sdf_samples import _sdf
+    from latenthuman.core.geometry import signed_distance
+    from latenthuman.core.training.synthetic_scans import ScanConfig, simulate_scan
 
     verts, body = posed_body
     rng = np.random.default_rng(3)
     full, _ = simulate_scan(verts, body.faces, ScanConfig(points=3000), rng)
     view, view_n = simulate_scan(verts, body.faces, ScanConfig(views=1, points=3000), rng)
     # one depth view sees one side: its points face the camera, and it misses about half the body
-    d_full = np.abs(_sdf(full, verts, body.faces))
+    d_full = np.abs(signed_distance(full, verts, body.faces))
     assert d_full.max() < 1e-4 and len(full) == 3000
     from scipy.spatial import cKDTree
 
     covered = cKDTree(view).query(full)[0] < 0.03
     assert 0.25 < covered.mean() < 0.8
     clothed, _ = simulate_scan(verts, body.faces, ScanConfig(points=2000, clothing_m=0.02), rng)
-    s = _sdf(clothed, verts, body.faces)
+    s = signed_distance(clothed, verts, body.faces)
     # offsets go outward, up to 2 cm (a few land inside another part where the body folds)
     assert (s > -1e-4).mean() > 0.95 and 0.005 < np.median(s) < 0.02
     noisy, _ = simulate_scan(verts, body.faces, ScanConfig(points=2000, outliers=0.05, holes=3), rng)
     assert len(noisy) == 2100
-    assert (np.abs(_sdf(noisy, verts, body.faces)) > 0.05).sum() >= 50  # the outliers are off the body
+    assert (np.abs(signed_distance(noisy, verts, body.faces)) > 0.05).sum() >= 50  # the outliers are off the body

@@ -26,7 +26,7 @@ def unseen_body():
 
 
 def _scan(body, theta, root, n, seed):
-    from latenthuman.core.training.sdf_samples import sample_surface
+    from latenthuman.core.geometry import sample_surface
 
     v, skel = body.pose(theta, torch.as_tensor(root, dtype=torch.float64))
     s = sample_surface(v[0].numpy(), body.faces, body.weights.numpy(), n, np.random.default_rng(seed))
@@ -184,9 +184,9 @@ def test_fit_an_arbitrary_pose_scan(shipped):
     # bench fit's hardest any-pose body, built as the bench builds it (test identity 19, seed
     # [19, 1, 7]): the pose prior's latent alone cannot reach the pose the search finds (35 mm
     # measured); with per-joint corrections (the default) it fits (1.9 mm)
-    from latenthuman.core.evaluation.synthetic_scans import FIT_CONDITIONS, held_out_body, simulate_scan
     from latenthuman.core.training.anny import AnnyRig
     from latenthuman.core.training.identities import test_identities
+    from latenthuman.core.training.synthetic_scans import FIT_CONDITIONS, held_out_body, simulate_scan
 
     held = held_out_body(AnnyRig(), test_identities(3)[1], 1, "any")
     pts, _ = simulate_scan(held.vertices, held.body.faces, FIT_CONDITIONS["any_pose"][1], held.rng)
@@ -266,7 +266,7 @@ def test_the_alignment_grid_is_the_rigidly_moved_body(shipped):
     from latenthuman.core.fitting.body import Body, body_sdf, posed_state
     from latenthuman.core.fitting.rigid_grid import RigidBodyGrid, alignment_grid
     from latenthuman.core.model.poses import casual_apose
-    from latenthuman.core.model.rotations import axis_angle_to_matrix
+    from latenthuman.core.rotations import axis_angle_to_matrix
 
     _, jp = shipped.require_priors()
     with torch.no_grad():
@@ -330,8 +330,8 @@ def test_a_rest_pose_meshs_vertices_fit_standing_up(shipped):
     the body lay on its side along the arms (36 mm from the points); evened, it stands (z up) and
     fits within a few millimetres, and the report says how many points evening dropped."""
     pytest.importorskip("anny")
-    from latenthuman.core.evaluation.synthetic_scans import held_out_body, open_mesh_scan
     from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import held_out_body, open_mesh_scan
 
     rng = np.random.default_rng([0, 89, 2, 36])
     h = held_out_body(AnnyRig(), 89, n=2, pose="rest", rng=rng)

@@ -1,14 +1,14 @@
-"""Fit to Scan on scans that look like the ones people have (core.evaluation.synthetic_scans.scene_scan): a long
+"""Fit to Scan on scans that look like the ones people have (core.training.synthetic_scans.scene_scan): a long
 dress on a pedestal (closed mesh), a depth view in camera coordinates, a seated body on a chair,
 an FBX-style 0.01 scale. Each fit is measured against the body that is really inside."""
 
 import numpy as np
 import pytest
 import torch
-from latenthuman.core.evaluation.metrics import point_to_mesh_distance
 from latenthuman.core.fitting.config import FitConfig
 from latenthuman.core.fitting.fit import fit
 from latenthuman.core.fitting.scan_prep import prepare_scan
+from latenthuman.core.geometry import point_to_mesh_distance
 
 pytest.importorskip("anny")
 
@@ -33,7 +33,7 @@ def _posed(body, theta, heading: float):
 
 
 def _scene(body, condition, theta, heading, seed):
-    from latenthuman.core.evaluation.synthetic_scans import scene_scan
+    from latenthuman.core.training.synthetic_scans import scene_scan
 
     v = _posed(body, theta, heading)
     return scene_scan(v, body.faces, body.part_labels, condition, np.random.default_rng(seed))
@@ -71,8 +71,8 @@ def test_a_depth_view_in_camera_coordinates_fits_upright_behind_what_was_seen(sh
 
 @pytest.mark.slow
 def test_a_long_dress_on_a_pedestal_keeps_the_body_inside(shipped, person):
+    from latenthuman.core.geometry import inside
     from latenthuman.core.model.poses import casual_apose
-    from latenthuman.core.training.sdf_samples import inside
 
     scene = _scene(person, "dress", casual_apose(np.random.default_rng(2), jitter=0.05), -1.0, 2)
     res = fit(shipped, scene.vertices, None, FitConfig(seed=0), faces=scene.faces)

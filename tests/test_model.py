@@ -35,7 +35,7 @@ def _random_model(seed: int = 0) -> LatentHumanSDF:
 
 
 def test_geometric_init_starts_each_part_as_a_sphere(body_joints):
-    from latenthuman.core.model.geometry import bone_segments
+    from latenthuman.core.model.capsules import bone_segments
 
     torch.manual_seed(0)
     m = LatentHumanSDF(ModelConfig())
@@ -222,7 +222,7 @@ def test_weight_normalisation_cache_follows_parameter_changes():
 
 
 def test_bone_segments_of_leaves_extend_the_parent_bone():
-    from latenthuman.core.model.geometry import bone_segments
+    from latenthuman.core.model.capsules import bone_segments
     from latenthuman.core.model.skeleton import BONE_TAIL_CHILD, PARENTS
 
     j = torch.randn(2, 24, 3, generator=torch.Generator().manual_seed(1))

@@ -54,7 +54,7 @@ def test_a_held_out_persons_values_give_their_body_and_their_body_gives_their_va
     Anny values make a body within 8 mm (two-sided median) of their own mesh; their height and weight asked
     in cm and kg come back within 2 cm / 3 kg; the values read back from the model's code of that body."""
     pytest.importorskip("anny")
-    from latenthuman.core.evaluation.metrics import point_to_mesh_distance
+    from latenthuman.core.geometry import point_to_mesh_distance
     from latenthuman.core.training.anny import AnnyRig
     from latenthuman.core.training.identities import sample_identity
     from latenthuman.core.training.phenotype_map import canonical_body

@@ -47,8 +47,8 @@ def scans(tmp_path_factory):
     NPY) and a broken file among them, one of another."""
     pytest.importorskip("anny")
     import trimesh
-    from latenthuman.core.evaluation.synthetic_scans import ScanConfig, held_out_body, simulate_scan
     from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import ScanConfig, held_out_body, simulate_scan
 
     d = tmp_path_factory.mktemp("scans")
     (d / "anna").mkdir()
@@ -228,11 +228,11 @@ def test_the_held_out_judge_keeps_the_best_state_and_the_base_network_when_train
 
 
 def test_an_open_mesh_scan_misses_patches_and_is_noisy():
-    """The benchmark's photogrammetry meshes (core.evaluation.synthetic_scans.open_mesh_scan): 15 % of
+    """The benchmark's photogrammetry meshes (core.training.synthetic_scans.open_mesh_scan): 15 % of
     the triangles gone in patches (the rest still in one piece mostly), no unreferenced vertex, the
     vertices moved by the asked noise."""
     import trimesh
-    from latenthuman.core.evaluation.synthetic_scans import open_mesh_scan
+    from latenthuman.core.training.synthetic_scans import open_mesh_scan
 
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.3)
     v, f = open_mesh_scan(sphere.vertices, sphere.faces, 0.15, 0.003, np.random.default_rng(0))

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from latenthuman.core.model import rotations as rot
+from latenthuman.core import rotations as rot
 from scipy.spatial.transform import Rotation
 
 

@@ -20,9 +20,9 @@ def frame(tmp_path_factory):
     """A 640 x 480 Kinect frame of a held-out body in a room, written as an organised ASCII PCD with rgb."""
     pytest.importorskip("anny")
     from latenthuman.core.evaluation.sensor_frames import kinect_frame
-    from latenthuman.core.evaluation.synthetic_scans import held_out_body
     from latenthuman.core.io.scans import write_pcd
     from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import held_out_body
 
     hb = held_out_body(AnnyRig(), 9, 0, "apose", on_floor=True, placed=False)
     fr = kinect_frame(hb.vertices, hb.body.faces, np.random.default_rng(0))
@@ -92,10 +92,10 @@ def test_a_whole_body_cloud_above_the_origin_is_no_depth_view(frame):
     one surface per pixel (flying pixels at its edges aside). Taken for a view, it was fitted lying down."""
     import torch
     from latenthuman.core.fitting.sensor import BEHIND_MAX, behind_fraction, sensor_viewpoint
+    from latenthuman.core.geometry import sample_surface
     from latenthuman.core.model.poses import casual_apose
     from latenthuman.core.training.anny import AnnyRig
     from latenthuman.core.training.identities import sample_identity
-    from latenthuman.core.training.sdf_samples import sample_surface
 
     rig = AnnyRig()
     ident = sample_identity(69, 0, rig.local_change_labels)
@@ -169,9 +169,9 @@ def test_a_depth_views_body_is_no_plane():
     """The noise-wide inlier band of a depth view must not take a torso's front for a plane (it took 58 % of this
     view's points before the flatness test: the fit then lay 3 mm off with 23 % of its body outside the view)."""
     pytest.importorskip("anny")
-    from latenthuman.core.evaluation.synthetic_scans import held_out_body, scene_scan
     from latenthuman.core.fitting.scan_prep import prepare_scan
     from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import held_out_body, scene_scan
 
     hb = held_out_body(AnnyRig(), 9, 0, "apose", on_floor=True)
     scene = scene_scan(hb.vertices, hb.body.faces, hb.body.part_labels, "depth_view", hb.rng)

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from ..errors import UserInputError
+from ..geometry import sample_mesh_surface
 from ..model.bundle import ModelBundle
 from ..model.extract import ExtractConfig, extract
 from ..model.posed_sdf import BodyEvaluator
@@ -29,7 +30,7 @@ from ..training.anny import AnnyRig
 from ..training.dataset import load_all
 from ..training.identities import sample_identity
 from ..training.sdf_samples import evaluation_ground_truth
-from .metrics import chamfer_fscore, iou, sample_mesh_surface
+from .metrics import chamfer_fscore, iou
 
 
 @dataclass
@@ -150,7 +151,7 @@ def evaluate(
         rng = np.random.default_rng([cfg.seed, i])
         if baseline == "rigid":
             pv, pf = rigid_baseline_mesh(body, f["theta"].astype(np.float64))
-            from ..training.sdf_samples import inside
+            from ..geometry import inside
 
             pred_in = inside(gt["uniform_points"], pv, pf)
             pred_surf = sample_mesh_surface(pv, pf, cfg.points, rng)

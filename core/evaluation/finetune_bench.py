@@ -115,7 +115,7 @@ def make_scans(rig, person: Person, folder: Path) -> list[Truth]:
     are kept (every scan is a pure function of the person and its index)."""
     import trimesh
 
-    from .synthetic_scans import ScanConfig, held_out_body, open_mesh_scan, simulate_scan
+    from ..training.synthetic_scans import ScanConfig, held_out_body, open_mesh_scan, simulate_scan
 
     cap = CAPTURES[person.capture]
     out = folder / "person"
@@ -143,7 +143,7 @@ def body_error(vertices: np.ndarray, faces: np.ndarray, truth: Truth, seed: int)
     """Two-sided distance (mm) between a fitted body mesh and the true body: the mean distance of
     the truth's surface (20k area-uniform samples) to the body, of the body's vertices to the
     truth, and their mean."""
-    from .metrics import point_to_mesh_distance, sample_mesh_surface
+    from ..geometry import point_to_mesh_distance, sample_mesh_surface
 
     samples = sample_mesh_surface(truth.vertices, truth.faces, 20_000, np.random.default_rng(seed))
     a = point_to_mesh_distance(samples, vertices, faces)

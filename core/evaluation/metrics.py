@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..geometry import point_to_mesh_distance, sample_mesh_surface
+
 
 def iou(pred_inside: np.ndarray, gt_inside: np.ndarray) -> float:
     """Percent."""
@@ -38,22 +40,6 @@ def one_sided_distance(points: np.ndarray, surface: np.ndarray) -> np.ndarray:
 
 def mpjpe(pred_joints: np.ndarray, gt_joints: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(pred_joints) - np.asarray(gt_joints), axis=-1).mean())
-
-
-def sample_mesh_surface(vertices: np.ndarray, faces: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    from ..training.sdf_samples import sample_surface
-
-    return sample_surface(np.asarray(vertices, np.float64), np.asarray(faces), np.zeros((len(vertices), 1)),
-                          count, rng)["points"]
-
-
-def point_to_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Exact Euclidean distance (m) from points to a triangle mesh (libigl's AABB tree)."""
-    import igl
-
-    d2, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(points, dtype=np.float64),
-                                              np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))
-    return np.sqrt(np.maximum(d2, 0))
 
 
 def mesh_chamfer_l1(va, fa, vb, fb, count: int = 100_000, seed: int = 0) -> float:

@@ -1,7 +1,7 @@
 """``latenthuman bench sensor``: full-size sensor data, each fitted by ``latenthuman fit`` in its own
 process (its time and peak resident memory its own), judged against the body that is really there.
 
-Inputs, made from a held-out Anny body (core.evaluation.synthetic_scans.held_out_body):
+Inputs, made from a held-out Anny body (core.training.synthetic_scans.held_out_body):
 
 * a Kinect v1 frame of the person in a room (core.evaluation.sensor_frames.kinect_frame: walls,
   floor, a table, depth noise and quantisation, flying pixels) as an organised ASCII PCD with rgb,
@@ -63,7 +63,7 @@ def _two_sided(mesh_path: Path, true_v: np.ndarray, true_f: np.ndarray, region: 
     import trimesh
     from scipy.spatial import cKDTree
 
-    from .metrics import point_to_mesh_distance
+    from ..geometry import point_to_mesh_distance
 
     m = trimesh.load(mesh_path, process=False)
     fitted = np.asarray(m.vertices)
@@ -82,11 +82,11 @@ def run(identity: int = 9, cloud_points: int = 2_000_000, work: Path | None = No
 
     import trimesh
 
+    from ..geometry import sample_surface
     from ..io.scans import write_pcd
     from ..training.anny import AnnyRig
-    from ..training.sdf_samples import sample_surface
+    from ..training.synthetic_scans import held_out_body
     from .sensor_frames import kinect_frame
-    from .synthetic_scans import held_out_body
 
     cases = cases or ["kinect_1x", "kinect_half", "kinect_4x", "cloud", "mesh"]
     work = Path(work or tempfile.mkdtemp(prefix="lh_bench_sensor_"))
@@ -148,7 +148,7 @@ def run(identity: int = 9, cloud_points: int = 2_000_000, work: Path | None = No
         log(f"  {json.dumps({k: w for k, w in row.items() if k != 'mesh'})}")
     meshes = {c: out["cases"][c].get("mesh") for c in ("kinect_half", "kinect_1x", "kinect_4x") if c in out["cases"]}
     if "kinect_1x" in meshes and meshes["kinect_1x"]:
-        from .metrics import point_to_mesh_distance
+        from ..geometry import point_to_mesh_distance
 
         ref = trimesh.load(meshes["kinect_1x"], process=False)
         for c, m in meshes.items():

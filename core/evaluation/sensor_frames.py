@@ -72,7 +72,7 @@ def _box_depth(origin: np.ndarray, dirs: np.ndarray, lo: np.ndarray, hi: np.ndar
 def _body_zbuffer(vertices, faces, cam, r_cw, intr, width, height, rng, per_pixel: float = 8.0) -> np.ndarray:
     from scipy.ndimage import minimum_filter
 
-    from ..training.sdf_samples import sample_surface
+    from ..geometry import sample_surface
 
     fx, fy, cx, cy = intr
     v = np.asarray(vertices, dtype=np.float64)
@@ -115,7 +115,7 @@ def kinect_frame(vertices: np.ndarray, faces: np.ndarray, rng: np.random.Generat
     above the head and pitched down at the chest, so the head and upper body fill the view and the
     floor, walls and a table are seen behind. ``width`` x ``height`` scales the intrinsics (1280 x 960
     is the same frame at 4x the points)."""
-    from ..training.sdf_samples import sample_surface
+    from ..geometry import sample_surface
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)

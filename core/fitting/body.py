@@ -11,9 +11,9 @@ import torch
 
 from ..errors import UserInputError
 from ..model.bundle import ModelBundle
-from ..model.geometry import bone_segments, candidate_parts
-from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
+from ..model.capsules import bone_segments, candidate_parts
 from ..model.shape_space import bone_asymmetry
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
 from .config import FitConfig
 
 

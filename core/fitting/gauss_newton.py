@@ -28,9 +28,9 @@ from __future__ import annotations
 import torch
 
 from ..model.bundle import ModelBundle
-from ..model.geometry import candidate_parts
-from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
+from ..model.capsules import candidate_parts
 from ..model.skeleton import NUM_JOINTS, PARENTS
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
 from .body import Body, posed_state
 
 

@@ -22,14 +22,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..evaluation.metrics import point_to_mesh_distance
+from ..geometry import point_to_mesh_distance
 from ..model.posed_sdf import BodyEvaluator
 
 
 def root_axis(root_rotation, axis: tuple[float, float, float]) -> np.ndarray:
     """A canonical direction of the body (+Z up, -Y front) in the scan's frame: its root rotation
     (axis-angle) applied to ``axis``."""
-    from ..model.rotations import axis_angle_to_matrix
+    from ..rotations import axis_angle_to_matrix
 
     rot = torch.as_tensor(np.asarray(root_rotation, dtype=np.float64))
     return axis_angle_to_matrix(rot).numpy() @ np.asarray(axis, dtype=np.float64)
@@ -78,7 +78,7 @@ def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20
     """(report figures, per-input-vertex distances to the body for the heat-map)."""
     from scipy.spatial import cKDTree
 
-    from ..training.sdf_samples import inside
+    from ..geometry import inside
 
     mesh = result.mesh
     rng = np.random.default_rng(seed)

@@ -217,8 +217,7 @@ def detect_scale(points: np.ndarray, units: str = "auto") -> tuple[float, str]:
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0):
     """Area-uniform (points, normals) of a mesh scan and whether it is closed (watertight)."""
-    from ..model.geometry import signed_volume
-    from ..training.sdf_samples import closed_and_consistent, face_areas, sample_surface
+    from ..geometry import closed_and_consistent, face_areas, sample_surface, signed_volume
 
     faces = np.asarray(faces, dtype=np.int64)
     verts = np.asarray(vertices, dtype=np.float64)
@@ -264,7 +263,7 @@ def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, 
         return np.zeros((0, 3))
     from scipy.spatial import cKDTree
 
-    from ..training.sdf_samples import inside
+    from ..geometry import inside
 
     verts, faces = prep.closed_mesh
     j = rng.integers(0, len(prep.points), 2 * count)

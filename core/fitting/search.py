@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..geometry import point_segment_distance, point_segment_distance_batched
 from ..model.bundle import ModelBundle
-from ..model.geometry import bone_segments, point_segment_distance, point_segment_distance_batched
+from ..model.capsules import bone_segments
 from ..model.poses import casual_apose
-from ..model.rotations import matrix_to_axis_angle
+from ..rotations import matrix_to_axis_angle
 from .body import bone_samples, capsule_radius, uncovered
 
 

@@ -12,8 +12,8 @@ import torch
 from ..errors import UserInputError
 from ..model.bundle import ModelBundle
 from ..model.poses import casual_apose
-from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..progress import Progress, notify
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..threads import Threads, running_on
 from .body import Body, capsule_radius, coverage, data_loss, prior_loss
 from .config import TrackConfig

@@ -15,7 +15,7 @@ import math
 
 import torch
 
-from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rotation_x
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, rotation_x
 
 SMPL_TO_PROJECT: torch.Tensor = rotation_x(math.pi / 2)  # float64 (3, 3)
 

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from ..errors import UserInputError
-from .geometry import candidate_parts, capsule_gaps, nearest_parts
+from .capsules import candidate_parts, capsule_gaps, nearest_parts
 from .network import LatentHumanSDF
 from .posed_sdf import BodyEvaluator
 

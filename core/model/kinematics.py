@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from .skeleton import DEPTH_LEVELS, NUM_JOINTS, PARENTS
 
 _LEVELS = [torch.tensor(level) for level in DEPTH_LEVELS]

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from .geometry import bone_segments, candidate_parts
+from .capsules import bone_segments, candidate_parts
 from .kinematics import forward_kinematics, invert_rigid
 from .skeleton import NUM_JOINTS
 

@@ -224,7 +224,7 @@ def parse_request(items: list[str]) -> ShapeRequest:
 
 def measure_body(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
     """(height m, weight kg) of a closed canonical (T-pose, Z-up) body mesh: vertical extent, volume x density."""
-    from .geometry import signed_volume
+    from ..geometry import signed_volume
 
     v = np.asarray(vertices, dtype=np.float64)
     return float(v[:, 2].max() - v[:, 2].min()), float(abs(signed_volume(v, np.asarray(faces))) * BODY_DENSITY)

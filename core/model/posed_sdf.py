@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from ..errors import UserInputError
-from .geometry import bone_segments, candidate_parts
+from .capsules import bone_segments, candidate_parts
 from .network import LatentHumanSDF
 
 

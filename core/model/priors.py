@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from ..progress import notify
-from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot6d_to_matrix
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot6d_to_matrix
 from .skeleton import NUM_JOINTS
 
 

@@ -22,8 +22,8 @@ import torch
 
 from ..errors import MissingDependencyError, UserInputError
 from ..model.kinematics import PosedSkeleton, forward_kinematics, skin_points
-from ..model.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 _FINGERS = [f"finger{i}-{k}" for i in range(1, 6) for k in range(1, 4)]
 _TOES = ["toe1-1", "toe1-2"] + [f"toe{i}-{k}" for i in range(2, 6) for k in range(1, 4)]

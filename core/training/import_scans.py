@@ -88,7 +88,7 @@ def canonical_placement(points: np.ndarray, normals: np.ndarray | None, theta: n
                         joints: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Scan points of a fitted body moved into the dataset's root placement: the inverse of the
     root transform x = R0 (x_c - J0) + root (core.model.kinematics) applied, theta's root zeroed."""
-    from ..model.rotations import axis_angle_to_matrix
+    from ..rotations import axis_angle_to_matrix
 
     r0 = axis_angle_to_matrix(torch.from_numpy(np.asarray(theta[0], np.float64))[None])[0].numpy()
     pts = (np.asarray(points, np.float64) - root) @ r0 + joints[0]

@@ -78,7 +78,7 @@ def build(bundle, seed: int = 0, ridge: float = RIDGE, progress: Progress | None
 def evaluate(bundle, pmap: PhenotypeMap, people: int = 12, fits: int = 0, seed: int = 0,
              progress: Progress | None = None) -> dict:
     """The held-out figures (module docstring) on ``people`` test identities after the first six."""
-    from ..evaluation.metrics import point_to_mesh_distance
+    from ..geometry import point_to_mesh_distance
 
     rig = AnnyRig()
     rows = []
@@ -110,8 +110,8 @@ def evaluate(bundle, pmap: PhenotypeMap, people: int = 12, fits: int = 0, seed: 
 def _estimate_row(bundle, pmap, own, ident, height, mass, seed) -> dict:
     from ..fitting.config import FitConfig
     from ..fitting.fit import fit
+    from ..geometry import sample_surface
     from ..model.poses import casual_apose
-    from .sdf_samples import sample_surface
 
     rng = np.random.default_rng(seed)
     verts, _ = own.pose(casual_apose().double(), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))

@@ -27,7 +27,7 @@ from .sdf_samples import SamplingConfig
 
 @dataclass
 class RawScanConfig:
-    """How ``data build --raw`` simulates a raw scan (core.evaluation.synthetic_scans.ScanConfig)."""
+    """How ``data build --raw`` simulates a raw scan (core.training.synthetic_scans.ScanConfig)."""
 
     views: int = 3  #: depth views around the body (0: the whole surface, still holed and noisy)
     pixels: int = 200
@@ -102,12 +102,12 @@ def raw_supervision(points: np.ndarray, normals: np.ndarray, weights: np.ndarray
 
 def simulated_raw_sample(vertices: np.ndarray, faces: np.ndarray, weights: np.ndarray, raw: RawScanConfig,
                          cfg: SamplingConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """A raw scan of a posed body (depth views, holes, noise: core.evaluation.synthetic_scans) as
+    """A raw scan of a posed body (depth views, holes, noise: core.training.synthetic_scans) as
     training supervision: normals estimated from the noisy points (turned toward the side the
     camera saw), part weights of the nearest body vertex (what a registration gives)."""
     from scipy.spatial import cKDTree
 
-    from ..evaluation.synthetic_scans import ScanConfig, simulate_scan
+    from .synthetic_scans import ScanConfig, simulate_scan
 
     pts, seen = simulate_scan(vertices, faces, ScanConfig(views=raw.views, pixels=raw.pixels, noise_m=raw.noise_m,
                                                           holes=raw.holes, points=raw.points), rng)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import inside, sample_surface, signed_distance
 from ..model.skeleton import NUM_JOINTS
 
 
@@ -22,70 +23,6 @@ class SamplingConfig:
     box_points: int = 800  #: Q, in total over all parts
     near_sigma_m: float = 0.01  #: std of the near-surface offsets
     box_padding_m: float = 0.05  #: each part box is grown by this on every side
-
-
-def _sdf(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    import igl
-
-    dist, _, _, _ = igl.signed_distance(
-        np.ascontiguousarray(points, dtype=np.float64), vertices, faces,
-        sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER,
-    )
-    return np.asarray(dist)
-
-
-def inside(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Exact inside test of a closed mesh by the fast generalised winding number (bool (N,))."""
-    import igl
-
-    w = igl.fast_winding_number(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
-                                np.ascontiguousarray(points, dtype=np.float64))
-    return np.asarray(w) > 0.5
-
-
-def face_areas(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
-    """(F,) twice the area of each triangle (the norm of its edge cross product), a million faces at
-    a time: a 7 M-face photogrammetry mesh's (F, 3, 3) corner array alone is 500 MB."""
-    out = np.empty(len(faces))
-    for i in range(0, len(faces), chunk):
-        t = vertices[faces[i:i + chunk]]
-        out[i:i + chunk] = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    return out
-
-
-def closed_and_consistent(faces: np.ndarray, n_vertices: int) -> bool:
-    """Whether a triangle mesh is watertight and consistently wound: every directed edge occurs once
-    and its reverse once (trimesh's is_watertight and is_winding_consistent, in 1-D integer sorts:
-    a 7 M-face mesh in ~0.5 GB where trimesh's edge grouping took several)."""
-    f = np.asarray(faces, dtype=np.int64)
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    directed = np.sort(a * n_vertices + b)
-    if len(directed) == 0 or (directed[1:] == directed[:-1]).any():
-        return False
-    return bool(np.array_equal(directed, np.sort(b * n_vertices + a)))
-
-
-def sample_surface(
-    vertices: np.ndarray, faces: np.ndarray, weights: np.ndarray, count: int, rng: np.random.Generator
-) -> dict[str, np.ndarray]:
-    """Area-uniform surface points with face normals and barycentric skinning weights (only the
-    sampled faces' corners are gathered: memory grows with ``count``, not with the mesh)."""
-    faces = np.asarray(faces)
-    area = face_areas(vertices, faces)
-    face = rng.choice(len(faces), size=count, p=area / area.sum())
-    tri = vertices[faces[face]]  # (count, 3, 3)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    u, v = rng.random(count), rng.random(count)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    bary = np.stack([1 - u - v, u, v], axis=1)
-    points = np.einsum("nk,nkd->nd", bary, tri)
-    normals = cross / np.maximum(area[face, None], 1e-20)
-    w = np.einsum("nk,nkj->nj", bary, weights[faces[face]])
-    top = np.argsort(-w, axis=1)[:, :2]
-    top_w = np.take_along_axis(w, top, axis=1)
-    return {"points": points, "normals": normals, "parts": top, "part_weights": top_w}
 
 
 def sample_body(
@@ -114,7 +51,7 @@ def sample_body(
         box.append(rng.uniform(lo, hi, size=(per_part[b], 3)))
         box_parts.append(np.full(per_part[b], b))
     box_pts = np.concatenate(box)
-    sdf = _sdf(np.concatenate([near, box_pts]), vertices, faces)
+    sdf = signed_distance(np.concatenate([near, box_pts]), vertices, faces)
     return {
         "surf_points": surf["points"].astype(np.float32),
         "surf_normals": surf["normals"].astype(np.float32),

@@ -24,9 +24,10 @@ import torch
 import torch.distributed as dist
 
 from ..errors import UserInputError
+from ..geometry import point_segment_distance
 from ..io.files import atomic_path
+from ..model.capsules import bone_segments
 from ..model.checkpoint import save_checkpoint
-from ..model.geometry import bone_segments, point_segment_distance
 from ..model.network import LatentHumanSDF, ModelConfig
 from ..model.skeleton import NUM_JOINTS
 from ..progress import Progress, notify, terms_text

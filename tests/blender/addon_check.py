@@ -481,7 +481,7 @@ def main() -> None:
     ident = sample_identity(test_identities(2)[1], 0, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
     verts, _ = body.pose(casual_apose(np.random.default_rng(4), jitter=0.04), torch.tensor([0.0, 0.0, 0.0]).double())
-    from latenthuman.core.training.sdf_samples import sample_surface
+    from latenthuman.core.geometry import sample_surface
 
     # a 20,000-point scan (the Fit to Scan size), in centimetres
     surf = sample_surface(verts[0].numpy(), body.faces, body.weights.numpy(), 20_000, np.random.default_rng(5))

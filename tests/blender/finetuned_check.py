@@ -14,8 +14,8 @@ def main() -> None:
     prefs = bpy.context.preferences.addons["bl_ext.user_default.latenthuman"].preferences
     prefs.checkpoint_path = model
     bpy.ops.wm.read_homefile(use_empty=True)
-    from latenthuman.core.evaluation.synthetic_scans import ScanConfig, held_out_body, simulate_scan
     from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import ScanConfig, held_out_body, simulate_scan
 
     h = held_out_body(AnnyRig(), 1, rng=np.random.default_rng(2))
     pts, _ = simulate_scan(h.vertices, h.body.faces, ScanConfig(points=4000), h.rng)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..training.sdf_samples import sample_surface
+from ..geometry import sample_surface
 
 
 @dataclass
@@ -240,7 +240,6 @@ def depth_view(vertices: np.ndarray, faces: np.ndarray, rng: np.random.Generator
     centre in world). The camera faces the chest from ``distance_m`` with a Kinect-like field of
     view (so the legs are out of frame), depth noise growing with depth (Nguyen et al. 2012:
     sigma = 1.2 mm + 1.9 mm (z - 0.4 m)^2), grazing-angle and random dropouts, holes."""
-    from ..training.sdf_samples import sample_surface
 
     s = sample_surface(np.asarray(vertices, np.float64), np.asarray(faces), np.zeros((len(vertices), 1)), 300_000, rng)
     pts, nrm = s["points"], s["normals"]
@@ -334,7 +333,7 @@ def held_out_body(rig, identity: int, n: int = 0, pose: str = "apose", on_floor:
     seed draws people outside every split the model was trained or tested on). The random
     stream is ``[identity, n, 7]`` unless ``rng`` is given."""
     from ..model.poses import casual_apose, key_poses, sample_procedural
-    from ..training.identities import sample_identity
+    from .identities import sample_identity
 
     ident = sample_identity(identity, seed, rig.local_change_labels)
     body = rig.canonical(ident.phenotype, ident.local_changes)
