@@ -1,6 +1,6 @@
 """Reading armature animation out of Blender into arrays (the bpy side of retargeting).
 
-Blender data -> arrays only; the maths is in :mod:`latenthuman.core.retarget.transfer`. Also imports
+Blender data -> arrays only; the maths is in :mod:`latenthuman.core.retarget` (transfer, alignment, floor). Also imports
 BVH/FBX clips with Blender's bundled importers for the data pipeline's mocap corpus.
 """
 
@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import UserInputError
-from ..core.retarget.transfer import SkeletonMotion
+from ..core.retarget.skeletons import SkeletonMotion
 
 MOTION_SUFFIXES = (".bvh", ".fbx")
 
@@ -76,8 +76,10 @@ def mocap_corpus(folder: str | Path, target_joints: np.ndarray, fps: float = 30.
                  max_error_deg: float = 5.0) -> tuple[np.ndarray, list[dict]]:
     """Every BVH/FBX clip in ``folder`` as SMPL-24 theta (P, 24, 3) resampled to ``fps``, with a
     per-clip report (frames, mapped bones, worst bone-direction error)."""
+    from ..core.retarget.alignment import to_smpl
     from ..core.retarget.bone_mapping import auto_map, missing_joints
-    from ..core.retarget.transfer import bone_direction_errors_deg, resample, to_smpl
+    from ..core.retarget.quality import bone_direction_errors_deg
+    from ..core.retarget.skeletons import resample
 
     files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in MOTION_SUFFIXES)
     if not files:
@@ -101,8 +103,8 @@ def mocap_corpus(folder: str | Path, target_joints: np.ndarray, fps: float = 30.
 
 
 def read_target_rig(obj: bpy.types.Object):
-    """An armature's rest skeleton as a :class:`~latenthuman.core.retarget.transfer.TargetRig`."""
-    from ..core.retarget.transfer import TargetRig
+    """An armature's rest skeleton as a :class:`~latenthuman.core.retarget.skeletons.TargetRig`."""
+    from ..core.retarget.skeletons import TargetRig
 
     if obj is None or obj.type != "ARMATURE":
         raise UserInputError(f"{getattr(obj, 'name', 'nothing')} is not an armature; retargeting needs an armature target")
@@ -151,7 +153,7 @@ def read_motion_fast(obj: bpy.types.Object, frame_start: int, frame_end: int) ->
     bone constraints, no drivers); :func:`read_armature_motion` otherwise."""
     from scipy.spatial.transform import Rotation
 
-    from ..core.retarget.transfer import pose_from_basis
+    from ..core.retarget.skeletons import pose_from_basis
 
     rig = read_target_rig(obj)
     frames = np.arange(frame_start, frame_end + 1, dtype=np.float64)

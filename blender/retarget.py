@@ -13,8 +13,11 @@ import numpy as np
 from ..core.errors import UserInputError
 from ..core.model.skeleton import JOINT_NAMES
 from ..core.retarget.bone_mapping import auto_map_detail, missing_joints
+from ..core.retarget.floor import FOOT_JOINTS
+from ..core.retarget.quality import direction_errors_deg, motion_quality
 from ..core.retarget.rig_presets import RigKind, detect
-from ..core.retarget.transfer import FOOT_JOINTS, direction_errors_deg, motion_quality, retarget, source_leg_length
+from ..core.retarget.skeletons import source_leg_length
+from ..core.retarget.transfer import retarget
 from . import armature_io, skin_check
 
 _GROUND = {"FEET": "feet", "PELVIS": "pelvis", "REST": "none"}

@@ -7,8 +7,10 @@ import torch
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.model.kinematics import forward_kinematics
 from latenthuman.core.model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
+from latenthuman.core.retarget.alignment import to_smpl
 from latenthuman.core.retarget.bone_mapping import auto_map, missing_joints, normalise
-from latenthuman.core.retarget.transfer import SkeletonMotion, bone_direction_errors_deg, leg_length, resample, to_smpl
+from latenthuman.core.retarget.quality import bone_direction_errors_deg
+from latenthuman.core.retarget.skeletons import SkeletonMotion, leg_length, resample
 from scipy.spatial.transform import Rotation
 from test_kinematics import JOINTS as T_JOINTS
 

@@ -8,8 +8,9 @@ import pytest
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.retarget import gait
 from latenthuman.core.retarget.bone_mapping import auto_map, auto_map_detail
+from latenthuman.core.retarget.quality import direction_errors_deg, motion_quality
 from latenthuman.core.retarget.synthetic_rigs import BoneSpec, as_target, cartoon_rig, quadruped_rig, random_humanoid
-from latenthuman.core.retarget.transfer import direction_errors_deg, motion_quality, retarget
+from latenthuman.core.retarget.transfer import retarget
 from scipy.spatial.transform import Rotation
 
 

@@ -7,14 +7,10 @@ import numpy as np
 import pytest
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.retarget.bone_mapping import auto_map, load_preset, save_preset, structural_map
+from latenthuman.core.retarget.quality import direction_errors_deg
+from latenthuman.core.retarget.skeletons import TargetRig, pose_from_basis, source_leg_length
 from latenthuman.core.retarget.synthetic_rigs import as_arrays, cartoon_rig
-from latenthuman.core.retarget.transfer import (
-    TargetRig,
-    direction_errors_deg,
-    pose_from_basis,
-    retarget,
-    source_leg_length,
-)
+from latenthuman.core.retarget.transfer import retarget
 from scipy.spatial.transform import Rotation
 from test_retarget import _source
 

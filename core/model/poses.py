@@ -2,7 +2,7 @@
 
 * :func:`sample_procedural` - random poses inside per-joint rotation limits.
 * :func:`casual_apose` - the relaxed A-pose the paper initialises fitting from.
-Mocap clips come in through :mod:`latenthuman.core.retarget.transfer` (world-space rotation transfer).
+Mocap clips come in through :mod:`latenthuman.core.retarget.alignment` (world-space rotation transfer).
 
 Axes (project frame): X = the body's left, Y = backward (the body faces -Y), Z = up. Limits are
 Euler angles (radians) about X, Y, Z of the joint's local frame, given for the left side and the

@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 from ..model.kinematics import forward_kinematics
 from ..model.poses import casual_apose
 from ..model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
-from .transfer import SkeletonMotion
+from .skeletons import SkeletonMotion
 
 #: a typical adult T-pose (metres, project frame; soles at z = 0, about 1.75 m tall)
 TYPICAL_T_POSE: dict[str, tuple[float, float, float]] = {

@@ -206,7 +206,7 @@ def as_arrays(specs: list[BoneSpec]) -> tuple[list[str], list[int], np.ndarray]:
 
 def as_target(specs: list[BoneSpec], matrix_world: np.ndarray | None = None):
     """The rig as a retargeting target (rest matrices, lengths, the object's world matrix)."""
-    from .transfer import TargetRig
+    from .skeletons import TargetRig
 
     names, parents, rest = as_arrays(specs)
     lengths = np.array([np.linalg.norm(np.subtract(b.tail, b.head)) for b in specs])

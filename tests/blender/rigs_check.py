@@ -112,7 +112,7 @@ def main() -> None:
     bpy, module = install_extension(zip_path)
     gait = module("core.retarget.gait")
     rigs = module("core.retarget.synthetic_rigs")
-    core = module("core.retarget.transfer")
+    core = module("core.retarget.floor")
     aio = module("blender.armature_io")
     ops = module("blender.retarget")
     batch = module("blender.retarget_batch")
