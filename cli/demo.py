@@ -1,7 +1,7 @@
 """``latenthuman demo --out DIR``: the whole product headless on embedded defaults.
 
 Synthesises a held-out scan (an unseen Anny identity in a casual A-pose, with noise), fits a
-body to it in Blender through the add-on's operators, swaps shapes with a second body, drives the
+body to it in Blender through the functions the add-on's operators call (blender/), swaps shapes with a second body, drives the
 fitted body with a generated motion (AMASS-style .npz import), tracks a short point-cloud
 sequence of the same person, retargets the tracked motion onto Rigify's human meta-rig and onto
 a skinned character (the CC0 robot where the development data folder - $LATENTHUMAN_DATA or
@@ -85,18 +85,30 @@ def _skinned_character(bpy):
 
 
 def run(args: argparse.Namespace) -> int:
+    """The demo with the Blender library's schema registered alone (no add-on, no operators: the same functions
+    the operators call)."""
+    from ..blender.schema import registered
+
+    with registered():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     import bpy
     import torch
 
-    from .. import register_for_script as register_addon
     from ..blender import bodies
-    from ..core.fitting.config import TrackConfig
+    from ..blender.body_edits import add_body, apply_shapes, codes_from_source, import_amass_motion, shape_plan
+    from ..blender.model_cache import get_bundle, thread_request
+    from ..blender.retarget import retarget_onto
+    from ..blender.scan_fit import add_fitted_body, fit_job, fit_summary
+    from ..core.fitting.config import FitConfig, TrackConfig
     from ..core.fitting.track import track
     from ..core.geometry import sample_surface
     from ..core.io.amass import write_amass
-    from ..core.model.bundle import ModelBundle
     from ..core.model.kinematics import forward_kinematics
     from ..core.model.poses import smooth_motion
+    from ..core.threads import running_on
     from ..core.training.anny import AnnyRig
     from ..core.training.identities import test_identities
     from ..core.training.synthetic_scans import held_out_body
@@ -116,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
 
     print("LatentHuman demo", flush=True)
     t0 = time.perf_counter()
-    bundle = ModelBundle.load()
+    bundle = get_bundle()  # the shipped model, the one the Blender functions use
     rig = AnnyRig()
     held = held_out_body(rig, test_identities(1)[0], rng=np.random.default_rng(args.seed), jitter=0.04, placed=False)
     person, rng = held.body, held.rng
@@ -126,33 +138,30 @@ def run(args: argparse.Namespace) -> int:
     scan_pts = scan["points"] + rng.normal(scale=0.003, size=scan["points"].shape)
     # -- Blender scene ------------------------------------------------------------------------------
     bpy.ops.wm.read_homefile(use_empty=True)
-    register_addon()
-    scene = bpy.context.scene
+    ctx = bpy.context
+    scene = ctx.scene
     me = bpy.data.meshes.new("scan")
     me.from_pydata(scan_pts.tolist(), [], [])
     scan_obj = bpy.data.objects.new("scan", me)
     scene.collection.objects.link(scan_obj)
-    bpy.context.view_layer.objects.active = scan_obj
     t0 = time.perf_counter()
-    bpy.ops.latenthuman.fit_scan(heat_map=True)
+    # Fit to Scan's defaults (operators/fit_scan.py), as an artist's first click runs it
+    work, scan_world = fit_job(ctx, scan_obj, FitConfig(up_axis="z", mesh_resolution=128, pose_space="hybrid"))
+    with running_on(*thread_request(ctx)):
+        res = work(None)
+    fitted = add_fitted_body(ctx, scan_obj, res, scan_world)
+    print("  " + fit_summary(fitted.name, res.report), flush=True)
     timed("fit to scan (5000 points)", t0)
-    fitted = bpy.context.view_layer.objects.active
     metrics["fit_d_s2m_mm"] = round(float(fitted["latenthuman_fit_d_s2m_m"]) * 1000, 2)
     fitted.name = "Fitted"
     # -- a second body, then swap shapes --------------------------------------------------------------
     t0 = time.perf_counter()
-    bpy.ops.latenthuman.add_body(source="RANDOM", seed=7, name="Second")
+    second, _ = add_body(ctx, bundle, codes_from_source(bundle, "RANDOM", seed=7), "Second")
     timed("add body", t0)
-    second = bpy.data.objects["Second"]
     second.location = (1.2, 0.0, 0.0)
-    for o in bpy.context.selected_objects:
-        o.select_set(False)
-    fitted.select_set(True)
-    second.select_set(True)
-    bpy.context.view_layer.objects.active = fitted
     t0 = time.perf_counter()
-    bpy.ops.latenthuman.swap_shape()
-    bpy.ops.latenthuman.swap_shape()  # and back: the fitted body keeps the scan's shape
+    for _ in range(2):  # exchanged, and back: the fitted body keeps the scan's shape
+        apply_shapes(ctx, bundle, shape_plan([fitted, second], fitted, "EXCHANGE")[1])
     timed("swap shapes (twice)", t0)
     # -- drive the fitted body with a generated motion (AMASS-style npz) -----------------------------
     motion = smooth_motion(60, args.seed)
@@ -160,9 +169,8 @@ def run(args: argparse.Namespace) -> int:
     root[:, 1] = -np.linspace(0, 0.6, 60)
     npz = out / "generated_motion.npz"
     write_amass(npz, motion, root, 30.0)
-    bpy.context.view_layer.objects.active = fitted
     t0 = time.perf_counter()
-    bpy.ops.latenthuman.import_smpl_motion(filepath=str(npz))
+    import_amass_motion(scene, fitted, str(npz))
     timed("import 60-frame motion", t0)
     # -- track a short point-cloud sequence of the same person -----------------------------------------
     T = args.track_frames
@@ -182,11 +190,7 @@ def run(args: argparse.Namespace) -> int:
     # MPJPE against the person's true joints; the fitted skeleton differs slightly from the truth
     metrics["track_mpjpe_mm"] = round(float(np.linalg.norm(fk.joints.numpy() - np.stack(gt), axis=-1).mean()) * 1000, 1)
     metrics["track_fps"] = round(res.fps, 2)
-    bpy.ops.latenthuman.add_body(source="MEAN", name="Tracked")
-    tracked = bpy.data.objects["Tracked"]
-    fitted_codes = bodies.codes_of(fitted)
-    mesh = bodies.canonical_mesh(bundle, fitted_codes, 96)  # the template: the tracked body keeps its UVs
-    bodies.rebuild_body(bpy.context, tracked, fitted_codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
+    tracked, _ = add_body(ctx, bundle, bodies.codes_of(fitted), "Tracked", 96)  # the template: it keeps its UVs
     bodies.key_motion(tracked, res.theta, res.root, scene.frame_start, "tracked")
     tracked.location = (-1.2, 0.0, 0.0)
     # -- retarget the tracked motion onto Rigify's meta-rig and a skinned character ---------------------
@@ -214,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
         meta.location.z = character.location.z = floor
     t0 = time.perf_counter()
     for target in (meta, character):
-        bpy.ops.latenthuman.retarget(source="Tracked", target=target.name)
+        retarget_onto(tracked, target, scene.frame_start, scene.frame_end, name=f"Tracked->{target.name}")
         metrics[f"retarget_{target.name}_max_direction_error_deg"] = round(
             float(target.animation_data.action["latenthuman_max_direction_error_deg"]), 2)
         if "latenthuman_checked_median_deg" in target.animation_data.action:

@@ -10,27 +10,12 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from ..blender import bodies
 from ..blender.bodies import canonical_mesh
+from ..blender.body_edits import add_body, apply_shapes, codes_from_source, shape_plan
 from ..blender.model_cache import checkpoint_file_id, get_bundle
 from ..core.errors import UserInputError
 from ..core.io.codes import BodyCodes, load_codes, save_codes
 from ..core.progress import notify
 from .common import NpzFileOperator, WorkerOperator, begin_progress, guarded, progress
-
-
-def codes_from_source(bundle, source: str, seed: int, identity: int, filepath: str) -> BodyCodes:
-    if source == "MEAN":
-        return BodyCodes(bundle.mean_code.numpy(), bundle.mean_joints.numpy(), source="mean").validate()
-    if source == "RANDOM":
-        code, joints = bundle.sample_shape(seed)
-        return BodyCodes(code.numpy(), joints.numpy(), source=f"random:{seed}").validate()
-    if source == "IDENTITY":
-        return BodyCodes(bundle.identity_code(identity).numpy(), bundle.identity_joints(identity).numpy(),
-                         source=f"identity:{identity}").validate()
-    if source == "FILE":
-        if not filepath:
-            raise UserInputError("choose a code file (.npz)")
-        return load_codes(bpy.path.abspath(filepath), bundle.sdf.cfg.shape_dim)
-    raise UserInputError(f"unknown source {source}")
 
 
 def selected_bodies(context) -> list[bpy.types.Object]:
@@ -65,16 +50,8 @@ class LATENTHUMAN_OT_add_body(bpy.types.Operator):
         bundle = get_bundle(context)
         codes = codes_from_source(bundle, self.source, self.seed, self.identity, self.filepath)
         progress(context, 0.2)
-        mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
-        progress(context, 0.8)
-        arm = bodies.create_body(context, self.name, codes, mesh.vertices, mesh.faces, mesh.weights,
-                                 uvs=mesh.uvs)
-        if codes.theta is not None:
-            bodies.write_theta(arm, codes.theta, codes.root)
-        for o in context.selected_objects:
-            o.select_set(False)
-        arm.select_set(True)
-        context.view_layer.objects.active = arm
+        arm, mesh = add_body(context, bundle, codes, self.name, self.resolution, self.body_mesh,
+                             lambda f: progress(context, f))
         self.report({"INFO"}, f"Added {arm.name} ({codes.source}, {len(mesh.vertices)} vertices) "
                               f"in {time.perf_counter() - t0:.1f} s")
         return {"FINISHED"}
@@ -101,27 +78,10 @@ class LATENTHUMAN_OT_swap_shape(bpy.types.Operator):
     def execute(self, context):
         chosen = selected_bodies(context)
         active = context.active_object if bodies.is_body(context.active_object) else None
-        mode = self.mode
-        if mode == "AUTO":
-            mode = "EXCHANGE" if len(chosen) == 2 else "COPY"
-        if mode == "EXCHANGE" and len(chosen) != 2:
-            raise UserInputError(f"select exactly two LatentHuman bodies to exchange shapes ({len(chosen)} selected)")
-        if mode == "COPY" and (active is None or len(chosen) < 2):
-            raise UserInputError("select the bodies to change and make the one whose shape to copy active")
+        mode, plan = shape_plan(chosen, active, self.mode)
         bundle = get_bundle(context)
         begin_progress(context)
-        if mode == "EXCHANGE":
-            a, b = chosen
-            plan = [(a, bodies.codes_of(b)), (b, bodies.codes_of(a))]
-        else:
-            src = bodies.codes_of(active)
-            plan = [(o, src) for o in chosen if o != active]
-        meshes = []
-        for i, (_, codes) in enumerate(plan):  # compute everything before touching the scene
-            meshes.append(canonical_mesh(bundle, codes, self.resolution, self.body_mesh))
-            progress(context, (i + 1) / (len(plan) + 1))
-        for (obj, codes), mesh in zip(plan, meshes, strict=True):
-            bodies.rebuild_body(context, obj, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
+        apply_shapes(context, bundle, plan, self.resolution, self.body_mesh, lambda f: progress(context, f))
         names = ", ".join(o.name for o, _ in plan)
         self.report({"INFO"}, f"{'Exchanged shapes of' if mode == 'EXCHANGE' else 'Copied the shape to'} {names}")
         return {"FINISHED"}

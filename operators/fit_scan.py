@@ -5,13 +5,10 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
-from ..blender import bodies
-from ..blender.bodies import TOPOLOGIES, canonical_mesh
-from ..blender.model_cache import checkpoint_file_id, get_bundle
-from ..blender.scene_clouds import body_to_scan, heat_map, scan_points
+from ..blender.bodies import TOPOLOGIES
+from ..blender.scan_fit import add_fitted_body, fit_job, fit_summary
 from ..core.errors import UserInputError
-from ..core.fitting.fit import FitConfig, fit
-from ..core.io.codes import BodyCodes
+from ..core.fitting.config import FitConfig
 from .common import WorkerOperator
 
 
@@ -74,70 +71,14 @@ class LATENTHUMAN_OT_fit_scan(WorkerOperator, bpy.types.Operator):
 
     def prepare(self, context):
         self._scan = context.active_object
-        pts, normals, faces = scan_points(context, self._scan, with_faces=True)
-        self._scan_world = pts
-        bundle = get_bundle(context)
-        cfg = self._config(context)
-        return lambda progress: fit(bundle, pts, normals, cfg, progress, faces=faces)
+        work, self._scan_world = fit_job(context, self._scan, self._config(context))
+        return work
 
     def finish(self, context, res):
-        return self._finish(context, self._scan, res)
-
-    def _finish(self, context, scan, res):
-        bundle = get_bundle(context)
-        codes = BodyCodes(res.shape_code, res.joints, res.joint_latent, source=f"fit:{scan.name}",
-                          checkpoint=checkpoint_file_id(bundle)).validate()
-        mesh = canonical_mesh(bundle, codes, self.resolution, self.body_mesh)
-        arm = bodies.create_body(context, f"{scan.name}_body", codes, mesh.vertices, mesh.faces, mesh.weights,
-                                 uvs=mesh.uvs)
-        # the fit is in metres in world space; a scan in cm/mm gets a scaled body object
-        if res.scale_to_m != 1.0:
-            arm.scale = (1 / res.scale_to_m,) * 3
-        bodies.write_theta(arm, res.theta, res.root)
-        if self.heat_map and scan.type == "MESH" and len(scan.data.vertices) == len(res.residuals_m):
-            heat_map(scan, res.residuals_m)
-        for o in context.selected_objects:
-            o.select_set(False)
-        arm.select_set(True)
-        context.view_layer.objects.active = arm
-        r = res.report
-        if self.heat_map:  # the other side: how far each body vertex is from the scan
-            dist = body_to_scan(context, bodies.body_mesh(arm), self._scan_world) * res.scale_to_m  # metres
-            heat_map(bodies.body_mesh(arm), dist)
-        for key in ("d_s2m_m", "d_s2m_median_m", "d_m2s_median_m", "shape_radius_relative", "bone_asymmetry"):
-            if r.get(key) is not None:
-                arm[f"latenthuman_fit_{key}"] = float(r[key])
-        arm["latenthuman_fit_poor"] = bool(r["poor_fit"])
-        arm["latenthuman_fit_threads"] = int(r.get("threads", 0))
-        level = {"WARNING"} if r["poor_fit"] else {"INFO"}
-        self.report(level, fit_summary(arm.name, r))
+        arm = add_fitted_body(context, self._scan, res, self._scan_world, self.resolution, self.body_mesh,
+                              self.heat_map)
+        self.report({"WARNING"} if res.report["poor_fit"] else {"INFO"}, fit_summary(arm.name, res.report))
         return {"FINISHED"}
-
-
-def fit_summary(name: str, r: dict) -> str:
-    """One status-bar line: both distances, the free-space figure, plausibility, the scale used."""
-    parts = [f"Fitted {name}: scan to body {r['d_s2m_median_m'] * 1000:.1f} mm (median)"]
-    if r.get("d_m2s_median_m") is not None:
-        parts.append(f"body to scan {r['d_m2s_median_m'] * 1000:.1f} mm")
-    if "occluded_fraction" in r:
-        parts.append(f"{100 * r['occluded_fraction']:.0f} % of the view hidden by the body")
-    if "outside_silhouette_fraction" in r:
-        parts.append(f"{100 * r['outside_silhouette_fraction']:.0f} % of the seen body outside the silhouette")
-    if "outside_fraction" in r:
-        parts.append(f"{100 * r['outside_fraction']:.0f} % of the body outside the scan")
-    if r.get("person") is not None:
-        parts.append(f"{r['person_moved_mm']:.1f} mm from person {r['person']}'s own shape")
-    parts.append("plausible" if r["plausible"] else "NOT a plausible body")
-    if r["scale_to_m"] != 1.0:
-        parts.append(f"scale {r['units']} (x{r['scale_to_m']:g} to metres)")
-    if r["supports"]["planes"]:
-        parts.append(f"{len(r['supports']['planes'])} flat props ignored")
-    threads = r.get("threads")
-    parts.append(f"{r['seconds']:.0f} s" + (f" on {threads} thread{'s' if threads != 1 else ''}" if threads else ""))
-    text = ", ".join(parts)
-    if r["poor_fit"]:
-        text += ". The fit looks poor: " + "; ".join(r["poor_fit_reasons"])
-    return text
 
 
 CLASSES = (LATENTHUMAN_OT_fit_scan,)

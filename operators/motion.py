@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import bpy
-import torch
 
 from ..blender import bodies
+from ..blender.body_edits import import_amass_motion
 from ..core.errors import UserInputError
-from ..core.io.amass import read_amass, write_amass
-from ..core.io.frames import amass_trans_to_root, smpl_pose_to_project
+from ..core.io.amass import write_amass
 from .common import NpzFileOperator, guarded
 
 
@@ -24,17 +21,8 @@ class LATENTHUMAN_OT_import_smpl_motion(NpzFileOperator, bpy.types.Operator):
     @guarded
     def execute(self, context):
         arm = bodies.require_active_body(context, "to receive the motion")
-        smpl, trans, fps = read_amass(bpy.path.abspath(self.filepath))
-        smpl_t = torch.from_numpy(smpl)
-        theta = smpl_pose_to_project(smpl_t, world="amass").numpy()
-        root = amass_trans_to_root(torch.from_numpy(trans), smpl_t).numpy()
-        scene = context.scene
-        start = scene.frame_start
-        action = bodies.key_motion(arm, theta, root, start, Path(self.filepath).stem)
-        scene.render.fps = max(1, int(round(fps)))
-        scene.render.fps_base = scene.render.fps / fps
-        scene.frame_end = start + len(theta) - 1
-        self.report({"INFO"}, f"Imported {len(theta)} frames at {fps:g} fps onto {arm.name} (action {action.name})")
+        action, frames, fps = import_amass_motion(context.scene, arm, self.filepath)
+        self.report({"INFO"}, f"Imported {frames} frames at {fps:g} fps onto {arm.name} (action {action.name})")
         return {"FINISHED"}
 
 

@@ -10,11 +10,9 @@ import numpy as np
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from ..blender import bodies
-from ..blender.model_cache import get_bundle
 from ..blender.scene_clouds import scan_points
+from ..blender.tracking import key_tracking, tracking_job
 from ..core.errors import UserInputError
-from ..core.fitting.config import TrackConfig
-from ..core.fitting.track import track
 from ..core.io.scans import read_cloud_folder
 from .common import WorkerOperator
 
@@ -71,32 +69,12 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
 
     def prepare(self, context):
         arm = bodies.require_active_body(context, "to track with (its shape is kept)")
-        clouds = self._clouds(context, arm)
-        # world -> the armature's space (metres for the model)
-        inv = np.linalg.inv(np.array(arm.matrix_world))
-        local = [None if c is None else c @ inv[:3, :3].T + inv[:3, 3] for c in clouds]
-        codes = bodies.codes_of(arm)
-        theta0, root0 = bodies.read_theta(arm)
-        bundle = get_bundle(context)
-        cfg = TrackConfig(pose_space=self.pose_space)
         self._arm = arm
-        return lambda progress: track(bundle, local, codes.shape_code, codes.joints, cfg, init_theta=theta0,
-                                      init_root=root0, progress=progress)
+        return tracking_job(context, arm, self._clouds(context, arm), self.pose_space)
 
     def finish(self, context, res):
-        arm = self._arm
-        start = self.frame_start or context.scene.frame_start
-        action = bodies.key_motion(arm, res.theta, res.root, start, self.action_name)
-        residual_mm = np.asarray(res.residual_m) * 1000
-        action["latenthuman_residual_mm"] = [float(v) for v in np.nan_to_num(residual_mm, nan=-1.0)]
-        ok = residual_mm[np.isfinite(residual_mm)]
-        msg = (f"Tracked {len(residual_mm)} frames onto {arm.name} ('{action.name}') at {res.fps:.2f} frames/s "
-               f"({res.threads_chosen}); "
-               f"residual mean {ok.mean():.1f} mm, worst {ok.max():.1f} mm (frame {start + int(np.nanargmax(residual_mm))})")
-        if res.skipped:
-            self.report({"WARNING"}, msg + f"; skipped frames (too few points): {[start + i for i in res.skipped]}")
-        else:
-            self.report({"INFO"}, msg)
+        msg, attention = key_tracking(self._arm, res, self.frame_start or context.scene.frame_start, self.action_name)
+        self.report({"WARNING"} if attention else {"INFO"}, msg)
         return {"FINISHED"}
 
 

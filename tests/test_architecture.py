@@ -14,9 +14,6 @@ PACKAGES = ("core", "blender", "operators", "latenthuman_addon", "cli")
 
 
 ROOT_PACKAGE = "__root__"  #: the repository root's __init__.py (the package latenthuman itself)
-#: function-level imports that still point up, each a known debt (docs/design.md, "Layers"): the demo and the
-#: Blender benchmarks drive the UI layer (bpy.ops.latenthuman.*) and register the add-on for it
-KNOWN_UPWARD = {("cli.demo", ROOT_PACKAGE), ("cli.bench", ROOT_PACKAGE)}
 
 
 def _modules() -> dict[str, Path]:
@@ -103,7 +100,7 @@ def test_no_import_points_up_or_sideways():
     for name, targets in GRAPH.items():
         for target, _ in targets:
             pkg, tpkg = name.split(".")[0], target.split(".")[0]
-            if _layer(target) > _layer(name) and (name, target) not in KNOWN_UPWARD:
+            if _layer(target) > _layer(name):
                 bad.append(f"{name} -> {target}")
             if pkg == "operators" and tpkg == "operators" and target not in ("operators", "operators.common") \
                     and name != "operators":
@@ -113,22 +110,20 @@ def test_no_import_points_up_or_sideways():
             if pkg == "blender" and tpkg in ("operators", "latenthuman_addon", ROOT_PACKAGE):
                 bad.append(f"{name} -> {target} (blender/ owns its schema and registers nothing of the add-on)")
     assert not bad, "\n".join(bad)
-    # the known debts are still there (else take them off the list)
-    present = {(n, t) for n, ts in GRAPH.items() for t, _ in ts}
-    assert KNOWN_UPWARD <= present, KNOWN_UPWARD - present
 
 
-def test_the_cli_drives_no_operator_but_where_known():
-    """``bpy.ops.latenthuman.*`` from the CLI only in the modules of KNOWN_UPWARD."""
-    users = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "cli").rglob("*.py")
+def test_the_cli_and_the_blender_library_drive_no_operator():
+    """``bpy.ops.latenthuman.*`` (the UI layer) is called by neither the CLI (the demo and the Blender benchmarks
+    included) nor blender/: both call the functions the operators call."""
+    users = sorted(p.relative_to(ROOT).as_posix() for pkg in ("cli", "blender", "core") for p in (ROOT / pkg).rglob("*.py")
                    if "bpy.ops.latenthuman." in p.read_text())
-    assert users == sorted(f"{a.replace('.', '/')}.py" for a, _ in KNOWN_UPWARD), users
+    assert not users, users
 
 
 def test_no_import_circle():
     """Imports form no cycle, function-level ones included (a module-level cycle breaks as soon as one module
-    is imported first; a function-level one is a dependency running both ways), but for the known debts."""
-    edges = {name: {t for t, _ in targets if (name, t) not in KNOWN_UPWARD} for name, targets in GRAPH.items()}
+    is imported first; a function-level one is a dependency running both ways)."""
+    edges = {name: {t for t, _ in targets} for name, targets in GRAPH.items()}
     state: dict[str, int] = {}
     stack: list[str] = []
 

@@ -1,0 +1,158 @@
+"""``bench retarget`` in Blender: walks onto the rigs people use, judged on bones and on the skin (retarget_onto
+and skin_check, as the Retarget operator runs them); a procedural motion baked onto the 60-bone cartoon rig; a
+cloud sequence tracked onto a body (tracking_job, as Track Sequence runs it)."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from . import armature_io, bodies
+from .body_edits import add_body, codes_from_source
+from .model_cache import get_bundle
+from .retarget import retarget_onto
+from .retarget_batch import import_clip, remove_data
+from .tracking import key_tracking, tracking_job
+
+
+def _actor(context, name: str):
+    """A mean body with a marching-cubes mesh at 32^3 (the benchmark's actor and tracker)."""
+    bundle = get_bundle(context)
+    return add_body(context, bundle, codes_from_source(bundle, "MEAN"), name, 32, "MARCHING_CUBES")[0]
+
+
+def bake_figures(context, frames: int, log=print) -> dict:
+    """A body keyed with ``frames`` frames of procedural motion, retargeted and baked onto the 60-bone cartoon rig:
+    seconds per 1000 frames (ground contact, foot clean-up and the Blender check included)."""
+    from ..core.model.poses import smooth_motion
+    from ..core.retarget.synthetic_rigs import cartoon_rig
+
+    scene = context.scene
+    actor = _actor(context, "Actor")
+    theta = smooth_motion(frames, 3)
+    root = np.tile([0.0, 0.0, float(actor.pose.bones["pelvis"].head[2])], (frames, 1))
+    root[:, 1] = -np.linspace(0.0, 0.01 * frames, frames)
+    bodies.key_motion(actor, theta, root, 1, "motion")
+    scene.frame_start, scene.frame_end = 1, frames
+    specs = cartoon_rig()
+    cartoon = armature_io.build_armature(context, specs, "Cartoon")
+    t0 = time.perf_counter()
+    retarget_onto(actor, cartoon, scene.frame_start, scene.frame_end, name="Actor->Cartoon")
+    bake = time.perf_counter() - t0
+    log(f"retarget + bake: {frames} frames onto {len(specs)} bones in {bake:.2f} s")
+    return {"bake_1000_frames_seconds": bake * 1000 / frames, "frames": frames, "bones": len(specs),
+            "_theta": theta, "_root": root}
+
+
+def track_figures(context, frames: int, theta: np.ndarray | None = None, root: np.ndarray | None = None,
+                  log=print) -> dict:
+    """Tracking inside Blender: 1000-point clouds of the body's own model at known poses (5 mm noise), read from a
+    folder of .npy files and tracked onto a body: frames per second."""
+    import trimesh
+
+    from ..core.io.scans import read_cloud_folder
+    from ..core.model.extract import ExtractConfig, extract
+    from ..core.model.poses import smooth_motion
+    from ..core.threads import running_on
+    from .model_cache import thread_request
+
+    if theta is None:
+        theta = smooth_motion(frames, 3)
+        root = np.tile([0.0, 0.0, 0.95], (frames, 1))
+    bundle = get_bundle(context)
+    tracker = _actor(context, "Tracker")
+    codes = bodies.codes_of(tracker)
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as folder:
+        for t in range(frames):
+            m = extract(bundle.sdf, codes.shape_code, codes.joints, theta[t].astype(np.float32),
+                        root[t].astype(np.float32), cfg=ExtractConfig(resolution=64))
+            pts, _ = trimesh.sample.sample_surface(trimesh.Trimesh(m.vertices, m.faces, process=False), 1000, seed=t)
+            np.save(Path(folder) / f"frame_{t:04d}.npy", pts + rng.normal(scale=0.005, size=pts.shape))
+        bodies.write_theta(tracker, theta[0], root[0])
+        t0 = time.perf_counter()
+        work = tracking_job(context, tracker, read_cloud_folder(Path(folder)))
+        with running_on(*thread_request(context)):
+            res = work(None)
+        key_tracking(tracker, res, context.scene.frame_start)
+        seconds = time.perf_counter() - t0
+    fps = frames / seconds
+    log(f"tracking in Blender: {fps:.2f} frames/s ({frames} frames, 1000 points)")
+    return {"track_fps_in_blender": fps, "track_frames": frames}
+
+
+def rig_rows(data: Path | None = None, log=print) -> list[dict]:
+    """A CMU-style walk (and, with --data, CMU walks) onto Rigify's generated rig and meta-rig, a
+    Mixamo character at FBX scale, the cartoon rig (and the CC0 robot and chibi): per clip and
+    target the figures a user judges a retarget by (blender/retarget.py: retarget_onto)."""
+    import addon_utils
+
+    from ..core.retarget import gait
+    from ..core.retarget.synthetic_rigs import cartoon_rig, leaning_mannequin_rig, mixamo_rig, numbered_torso_rig
+
+    scene = bpy.context.scene
+    scene.render.fps = 30
+    addon_utils.enable("rigify", default_set=True)
+    bpy.ops.object.armature_human_metarig_add()
+    meta = bpy.context.active_object
+    meta.name = "metarig"
+    bpy.ops.object.armature_human_metarig_add()
+    before = set(bpy.data.objects)
+    bpy.ops.pose.rigify_generate()
+    rigify = next(o for o in bpy.data.objects if o not in before and o.type == "ARMATURE")
+    rigify.name = "rigify_generated"
+    mixamo = armature_io.build_armature(bpy.context, mixamo_rig(), "mixamo_fbx_scale")
+    mixamo.scale = (0.01,) * 3
+    cartoon = armature_io.build_armature(bpy.context, cartoon_rig(), "cartoon")
+    numbered = armature_io.build_armature(bpy.context, numbered_torso_rig(), "numbered_torso")
+    mannequin = armature_io.build_armature(bpy.context, leaning_mannequin_rig(), "leaning_mannequin")
+    for arm in (meta, cartoon, numbered, mannequin):  # a skin that tears and sinks as a character's does
+        armature_io.skin_armature(bpy.context, arm)
+    targets = [rigify, meta, mixamo, cartoon, numbered, mannequin]
+    if data is not None and (data / "rigs").is_dir():
+        for glb in sorted((data / "rigs").glob("*.glb")):
+            before = set(bpy.data.objects)
+            bpy.ops.import_scene.gltf(filepath=str(glb))
+            arm = next(o for o in bpy.data.objects if o not in before and o.type == "ARMATURE")
+            arm.name = glb.stem
+            targets.append(arm)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        th, root, joints = gait.walk(300)
+        clips = [gait.write_bvh(Path(tmp) / "cmu_style_walk.bvh", th, root, joints)]
+        if data is not None and (data / "mocap").is_dir():
+            clips += [p for p in sorted((data / "mocap").iterdir()) if "walk" in p.name]
+        for clip in clips:
+            source, made = import_clip(clip)
+            start, end = armature_io.action_frame_range(source)
+            for tgt in targets:
+                s = retarget_onto(source, tgt, start, end, name=f"{clip.stem}->{tgt.name}")
+                q = s["quality"]
+                row = {"clip": clip.name, "target": tgt.name, "kind": s["kind"], "frames": s["frames"],
+                       "seconds": round(s["seconds"], 2), "direction_median_deg": round(s["check"]["median_deg"], 2),
+                       "direction_max_deg": round(s["check"]["max_deg"], 2),
+                       "floor_median_cm": round(100 * q.get("floor_median_m", float("nan")), 2),
+                       "travel_ratio": round(q["travel_ratio"], 3),
+                       "sliding_cm_s": round(100 * q["sliding_mps"], 2) if "sliding_mps" in q else None,
+                       "source_sliding_cm_s": round(100 * q["source_sliding_mps"], 2) if "sliding_mps" in q else None}
+                k = s.get("skin") or {}
+                row.update({f"skin_{n}": k.get(n) for n in ("lowest_median_pct", "lowest_p5_pct", "stretch_max",
+                                                             "own_stretch_max", "trunk_median_deg", "head_median_deg",
+                                                             "warnings")})
+                rows.append(row)
+                log(f"{clip.name:36s} -> {tgt.name:28s} lowest foot {row['floor_median_cm']:+.1f} cm, travel "
+                      f"x{row['travel_ratio']:.2f}, planted feet {row['sliding_cm_s']} cm/s (source "
+                      f"{row['source_sliding_cm_s']}), bones {row['direction_median_deg']:.1f} deg median / "
+                      f"{row['direction_max_deg']:.1f} max, {row['frames']} frames in {row['seconds']:.1f} s"
+                      + (f"; skin lowest {k['lowest_median_pct']:+.1f} % (5th pct {k['lowest_p5_pct']:+.1f} %), "
+                         f"stretch {k['stretch_max']:.2f}x, trunk {k.get('trunk_median_deg', float('nan')):.0f} / head "
+                         f"{k.get('head_median_deg', float('nan')):.0f} deg" + (" WARNING" if k["warnings"] else "")
+                         if k else ""))
+            remove_data(made)
+    return rows
+
+
