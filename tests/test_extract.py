@@ -124,7 +124,7 @@ def test_ours_matches_dense_every_part_at_128(shipped, body):
 def test_sparse_narrow_band_helpers_match_dense_masks():
     """The finer levels look only at cells near the coarse surface (extract's sparse band): the
     helpers agree with dense references on random grids."""
-    from latenthuman.core.model import extract as ex
+    from latenthuman.core.model import sparse_grid as ex
 
     g = torch.Generator().manual_seed(0)
     values = torch.randn(9, 7, 8, generator=g) * 0.3
@@ -132,34 +132,34 @@ def test_sparse_narrow_band_helpers_match_dense_masks():
     # dense reference: a sign change or any corner within th
     corners = torch.stack([values[a:a + 8, b:b + 6, c:c + 7] for a, b, c in np.ndindex(2, 2, 2)])
     want = ((corners > 0).any(0) & (corners <= 0).any(0)) | (corners.abs().amin(0) < th)
-    assert torch.equal(ex._near_or_crossing(values, th), want)
-    assert torch.equal(ex._near_or_crossing(values, 0.0), (corners > 0).any(0) & (corners <= 0).any(0))
-    cells = ex._ravel(want.nonzero(), values.shape)  # cell sets are linear indices into the points' grid
+    assert torch.equal(ex.near_or_crossing(values, th), want)
+    assert torch.equal(ex.near_or_crossing(values, 0.0), (corners > 0).any(0) & (corners <= 0).any(0))
+    cells = ex.ravel(want.nonzero(), values.shape)  # cell sets are linear indices into the points' grid
     flat = values.reshape(-1)
-    cv = ex._corner_values(flat, cells, values.shape)
-    assert torch.equal(cv, corners.reshape(8, -1).T[ex._ravel(want.nonzero(), (8, 6, 7))])
-    assert torch.equal(ex._crosses(cv), ((corners > 0).any(0) & (corners <= 0).any(0))[want])
+    cv = ex.values_at_corners(flat, cells, values.shape)
+    assert torch.equal(cv, corners.reshape(8, -1).T[ex.ravel(want.nonzero(), (8, 6, 7))])
+    assert torch.equal(ex.crossing_cells(cv), ((corners > 0).any(0) & (corners <= 0).any(0))[want])
     pts = torch.tensor([[0, 0, 0], [3, 4, 5], [8, 6, 7], [8, 0, 3]])
-    touching = ex._touching_cells(pts, ex._ravel(pts, values.shape), values.shape)
+    touching = ex.touching_cells(pts, ex.ravel(pts, values.shape), values.shape)
     dense = torch.zeros(8, 6, 7, dtype=torch.bool)
     for p in pts.tolist():
         for o in np.ndindex(2, 2, 2):
             c = [p[i] - o[i] for i in range(3)]
             if all(0 <= c[i] < dense.shape[i] for i in range(3)):
                 dense[tuple(c)] = True
-    assert torch.equal(ex._unravel(touching, values.shape), dense.nonzero())
-    pts_of = ex._unravel(ex._corners(touching, values.shape), values.shape)
+    assert torch.equal(ex.unravel(touching, values.shape), dense.nonzero())
+    pts_of = ex.unravel(ex.corners(touching, values.shape), values.shape)
     assert len(pts_of) == len({tuple(x) for x in pts_of.tolist()}) and {(3, 4, 5)} <= {tuple(x) for x in pts_of.tolist()}
     fine_shape = (17, 13, 15)
-    fine = ex._unravel(ex._fine_cells(torch.tensor([[1, 2, 3]]), fine_shape), fine_shape)
+    fine = ex.unravel(ex.fine_cells(torch.tensor([[1, 2, 3]]), fine_shape), fine_shape)
     assert sorted(map(tuple, fine.tolist())) == [(2 + a, 4 + b, 6 + c) for a, b, c in np.ndindex(2, 2, 2)]
     # the dense helpers: the cells' corner range (two poolings) and the trilinear upsampling
     pool = torch.nn.functional.max_pool3d
-    lo, hi = ex._cell_range(values)
+    lo, hi = ex.cell_range(values)
     assert torch.equal(hi, pool(values[None, None], 2, stride=1)[0, 0])
     assert torch.equal(lo, -pool(-values[None, None], 2, stride=1)[0, 0])
     up = torch.nn.functional.interpolate(values[None, None], size=fine_shape, mode="trilinear", align_corners=True)
-    assert torch.allclose(ex._upsample(values), up[0, 0], atol=1e-6, rtol=0)
+    assert torch.allclose(ex.upsample(values), up[0, 0], atol=1e-6, rtol=0)
 
 
 def test_every_crossing_cell_is_meshed(shipped, body):

@@ -41,6 +41,20 @@ from ..errors import UserInputError
 from .capsules import candidate_parts, capsule_gaps, nearest_parts
 from .network import LatentHumanSDF
 from .posed_sdf import BodyEvaluator
+from .sparse_grid import (
+    CORNER_OFFSETS,
+    corners,
+    crossing_cells,
+    fine_cells,
+    grid_shape,
+    near_or_crossing,
+    ravel,
+    touching_cells,
+    union,
+    unravel,
+    upsample,
+    values_at_corners,
+)
 
 
 @dataclass
@@ -93,115 +107,6 @@ class Mesh:
     uvs: np.ndarray | None = None  #: texture coordinates: none on a marching-cubes mesh (core.model.template has them)
 
 
-def _grid_shape(lo: np.ndarray, hi: np.ndarray, resolution: int) -> tuple[float, np.ndarray]:
-    extent = hi - lo
-    h = float(extent.max()) / resolution
-    cells = np.maximum(np.ceil(extent / h).astype(int), 1)
-    return h, cells
-
-
-_OFFSETS = torch.tensor(list(np.ndindex(2, 2, 2)), dtype=torch.int64)  # (8, 3) a cell's corner offsets
-
-
-def _cell_range(values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Dense (n-1)^3 minimum and maximum of every cell's 2x2x2 corners: pairwise along each axis in
-    turn (six elementwise passes; measured at 256^3 a fifth of the time of two max poolings, which
-    also compute their indices)."""
-    lo = hi = values
-    for axis in range(3):
-        n = lo.shape[axis]
-        lo = torch.minimum(lo.narrow(axis, 0, n - 1), lo.narrow(axis, 1, n - 1))
-        hi = torch.maximum(hi.narrow(axis, 0, n - 1), hi.narrow(axis, 1, n - 1))
-    return lo, hi
-
-
-def _near_or_crossing(values: torch.Tensor, threshold: float) -> torch.Tensor:
-    """Dense (n-1)^3 cell mask: a sign change, or a corner with |value| < threshold."""
-    lo, hi = _cell_range(values)
-    # a crossing cell has lo <= 0 < hi; otherwise the nearest |value| is lo (all positive) or -hi (all
-    # non-positive): every case is one test on lo and one on hi
-    return ((lo < threshold) | (lo <= 0)) & (hi > -threshold)
-
-
-def _upsample(values: torch.Tensor) -> torch.Tensor:
-    """Trilinear upsampling of a grid of values to the grid twice as fine (2n - 1 points along each
-    axis, the old points kept), one axis at a time: a new point is the mean of its two neighbours
-    along the axis. Equal to ``interpolate(..., mode="trilinear", align_corners=True)`` up to float
-    rounding (the values it makes are only compared with the band's thresholds and signs)."""
-    out = values
-    for axis in range(3):
-        n = out.shape[axis]
-        shape = list(out.shape)
-        shape[axis] = 2 * n - 1
-        fine = out.new_empty(shape)
-        even, odd = [slice(None)] * 3, [slice(None)] * 3
-        even[axis], odd[axis] = slice(0, None, 2), slice(1, None, 2)
-        fine[tuple(even)] = out
-        torch.add(out.narrow(axis, 0, n - 1), out.narrow(axis, 1, n - 1), out=fine[tuple(odd)]).mul_(0.5)
-        out = fine
-    return out
-
-
-def _offsets(shape) -> torch.Tensor:
-    """(8,) a cell's corner offsets as linear indices into a grid of ``shape`` (cells are indexed
-    by their first corner, in the points' grid: every cell set below is a set of linear indices)."""
-    return _ravel(_OFFSETS, shape)
-
-
-def _fine_cells(coarse_cells: torch.Tensor, shape) -> torch.Tensor:
-    """(M, 3) cells of a grid -> (8M,) the cells of the grid twice as fine (``shape``: its points)
-    inside them."""
-    return (_ravel(coarse_cells * 2, shape)[:, None] + _offsets(shape)[None]).reshape(-1)
-
-
-def _ravel(idx: torch.Tensor, shape) -> torch.Tensor:
-    return (idx[..., 0] * shape[1] + idx[..., 1]) * shape[2] + idx[..., 2]
-
-
-def _unravel(lin: torch.Tensor, shape) -> torch.Tensor:
-    return torch.stack([lin // (shape[1] * shape[2]), (lin // shape[2]) % shape[1], lin % shape[2]], dim=1)
-
-
-def _corner_values(flat_values: torch.Tensor, cells: torch.Tensor, shape) -> torch.Tensor:
-    """(M,) cells -> (M, 8) the values at their corners."""
-    return flat_values[cells[:, None] + _offsets(shape)[None]]
-
-
-def _crosses(corner_values: torch.Tensor) -> torch.Tensor:
-    return (corner_values > 0).any(1) & (corner_values <= 0).any(1)
-
-
-def _unique(lin: torch.Tensor, shape) -> torch.Tensor:
-    """Sorted unique linear indices into a grid of ``shape``: sorted when they are few, else marked
-    in a dense boolean grid (measured on a 257^3 grid: 300,000 indices sort in 21 ms, the dense mark
-    and its nonzero take 118 ms; at 1.5 million the two are equal)."""
-    size = int(np.prod(shape))
-    if len(lin) * 16 < size:
-        return torch.unique(lin)
-    mark = torch.zeros(size, dtype=torch.bool)
-    mark[lin] = True
-    return mark.nonzero()[:, 0]
-
-
-def _touching_cells(points: torch.Tensor, lin: torch.Tensor, shape) -> torch.Tensor:
-    """Grid points ((M, 3) and their (M,) linear indices) -> the cells that have one of them as a
-    corner (unique, sorted)."""
-    # the cell p - o exists when, along every axis, p - o >= 0 (o = 1: p >= 1) and p - o < n - 1
-    # (o = 0: p < n - 1)
-    ok = torch.stack([points < torch.tensor(shape) - 1, points >= 1], dim=2)  # (M, 3, [o = 0, o = 1])
-    valid = ok[:, torch.arange(3)[None, :], _OFFSETS].all(2)  # (M, 8)
-    return _unique((lin[:, None] - _offsets(shape)[None])[valid], shape)
-
-
-def _union(a: torch.Tensor, b: torch.Tensor, shape) -> torch.Tensor:
-    return _unique(torch.cat([a, b]), shape)
-
-
-def _corners(cells: torch.Tensor, shape) -> torch.Tensor:
-    """(M,) cells -> the sorted, unique linear indices of their corner points."""
-    return _unique((cells[:, None] + _offsets(shape)[None]).reshape(-1), shape)
-
-
 def extract(
     model: LatentHumanSDF,
     shape_code,
@@ -219,7 +124,7 @@ def extract(
     t0 = time.perf_counter()
     ev = BodyEvaluator(model, shape_code, joints, theta, root, candidates=cfg.candidates)
     lo, hi = (b.numpy().astype(np.float64) for b in ev.bounds(cfg.padding_m))
-    h, cells = _grid_shape(lo, hi, cfg.resolution)
+    h, cells = grid_shape(lo, hi, cfg.resolution)
     start = min(cfg.start_resolution, cfg.resolution)
     levels = 0 if cfg.dense else max(0, int(np.floor(np.log2(cfg.resolution / start))))
     # the coarsest grid divides the final one by 2^levels exactly
@@ -256,7 +161,7 @@ def extract(
     for level in range(levels):
         step /= 2
         coarse = values
-        values = _upsample(values)
+        values = upsample(values)
         shape = values.shape
         flat_values = values.view(-1)
         seed_threshold = band * step * np.sqrt(3)
@@ -264,14 +169,14 @@ def extract(
         # have a corner within the threshold: trilinear upsampling keeps every other fine value between
         # its coarse cell's corner values, so no other fine cell can be near or crossing
         # (only these cells are looked at: the dense 256^3 masks were most of the extraction's time)
-        candidates = _fine_cells(_near_or_crossing(coarse, seed_threshold).nonzero(), shape)
-        corner_values = _corner_values(flat_values, candidates, shape)
+        candidates = fine_cells(near_or_crossing(coarse, seed_threshold).nonzero(), shape)
+        corner_values = values_at_corners(flat_values, candidates, shape)
         any_rule = not grow or level < cfg.any_corner_levels  # MISE's rule on the coarsest level(s)
         near = (corner_values.abs().amin(1) if any_rule else corner_values.abs().amax(1)) < seed_threshold
-        crosses = _crosses(corner_values)
+        crosses = crossing_cells(corner_values)
         crossing = candidates[crosses]
         seeds = candidates[near | crosses]
-        todo = _corners(seeds, shape)
+        todo = corners(seeds, shape)
         rows = torch.full(shape, -1, dtype=torch.int64)
         flat_rows = rows.view(-1)
         # grid points shared with the level above keep what was evaluated there (upsampling
@@ -281,7 +186,7 @@ def extract(
         flat_done = done.view(-1)
         coarse_lin = (rows_prev.view(-1) >= 0).nonzero()[:, 0]  # row-major on both grids: the same order
         shared = rows_prev.view(-1)[coarse_lin]
-        fine_lin = _ravel(_unravel(coarse_lin, rows_prev.shape) * 2, shape)  # no dense mask over the fine grid
+        fine_lin = ravel(unravel(coarse_lin, rows_prev.shape) * 2, shape)  # no dense mask over the fine grid
         flat_rows[fine_lin] = torch.arange(len(shared))
         flat_done[fine_lin] = True
         level_parts, level_vals, touched = [parts_prev[shared]], [vals_prev[shared]], []
@@ -289,7 +194,7 @@ def extract(
             new = todo[~flat_done[todo]]  # sorted linear indices: row-major, as the rows above
             if not len(new):
                 break
-            idx = _unravel(new, shape)
+            idx = unravel(new, shape)
             p = (idx.to(torch.float64) * step + torch.from_numpy(lo)).to(torch.float32)
             parts = None
             t_cull = time.perf_counter()
@@ -311,16 +216,16 @@ def extract(
             flat_rows[new] = torch.arange(len(new)) + sum(len(x) for x in level_parts)
             level_parts.append(pp)
             level_vals.append(pv)
-            touched.append(_touching_cells(idx, new, shape))  # the only cells whose corners changed
+            touched.append(touching_cells(idx, new, shape))  # the only cells whose corners changed
             flat_done[new] = True
             if not grow:
                 break
             # every cell the evaluated values say the surface crosses gets all its corners evaluated:
             # only cells touching the new points can have changed (and, the first time, the cells the
             # upsampled values already had crossing)
-            check = touched[-1] if len(touched) > 1 else _union(crossing, touched[-1], shape)
-            check = check[_crosses(_corner_values(flat_values, check, shape))]
-            todo = _corners(check, shape)
+            check = touched[-1] if len(touched) > 1 else union(crossing, touched[-1], shape)
+            check = check[crossing_cells(values_at_corners(flat_values, check, shape))]
+            todo = corners(check, shape)
         if level_parts:
             width = max(x.shape[1] for x in level_parts)
             parts_prev = torch.cat([torch.nn.functional.pad(x, (0, width - x.shape[1]), value=-1) for x in level_parts])
@@ -329,8 +234,8 @@ def extract(
         rows_prev = rows
     if levels:
         # the finest level's surface cells: crossing before (upsampled) or touching a new value
-        final_cells = _union(crossing, torch.cat(touched) if touched else crossing, shape)
-        final_cells = final_cells[_crosses(_corner_values(flat_values, final_cells, shape))]
+        final_cells = union(crossing, torch.cat(touched) if touched else crossing, shape)
+        final_cells = final_cells[crossing_cells(values_at_corners(flat_values, final_cells, shape))]
     vol = values.numpy()
     if not (v_range[0] < 0 < v_range[1]):
         raise UserInputError("the SDF has no zero crossing in the body's box (an empty or a full volume); "
@@ -338,9 +243,9 @@ def extract(
     # marching cubes makes faces only in cells with a sign change; scikit-image's mask is on grid
     # points and wants every corner of such a cell marked
     if final_cells is None:
-        final_cells = _ravel(_near_or_crossing(values, 0.0).nonzero(), values.shape)  # the sign changes
+        final_cells = ravel(near_or_crossing(values, 0.0).nonzero(), values.shape)  # the sign changes
     mask_pts = np.zeros(vol.size, dtype=bool)
-    mask_pts[_corners(final_cells, vol.shape).numpy()] = True
+    mask_pts[corners(final_cells, vol.shape).numpy()] = True
     mask_pts = mask_pts.reshape(vol.shape)
     from skimage import measure
 
@@ -455,8 +360,8 @@ def _inherit_parts(idx: torch.Tensor, rows_prev: torch.Tensor, parts_prev: torch
     m, P = len(idx), num_parts
     odd = (idx & 1).bool()
     # (point, offset) pairs with the offset only along the point's odd axes: its distinct parents
-    pt, off = (~(_OFFSETS.bool()[None] & ~odd[:, None, :]).any(2)).nonzero(as_tuple=True)
-    r = rows_prev.reshape(-1)[_ravel((idx[pt] >> 1) + _OFFSETS[off], rows_prev.shape)]
+    pt, off = (~(CORNER_OFFSETS.bool()[None] & ~odd[:, None, :]).any(2)).nonzero(as_tuple=True)
+    r = rows_prev.reshape(-1)[ravel((idx[pt] >> 1) + CORNER_OFFSETS[off], rows_prev.shape)]
     evaluated = r >= 0
     pt, r = pt[evaluated], r[evaluated]
     seen = torch.zeros(m, dtype=torch.bool)
