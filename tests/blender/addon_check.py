@@ -307,8 +307,8 @@ def injected_failures(bpy, scan) -> dict:
 
     out = {}
     for op, module, name, call in (
-            ("fit_scan", "operators.fit_scan", "fit", lambda: bpy.ops.latenthuman.fit_scan()),
-            ("add_body", "operators.body", "canonical_mesh", lambda: bpy.ops.latenthuman.add_body(source="MEAN"))):
+            ("fit_scan", "core.fitting.fit", "fit", lambda: bpy.ops.latenthuman.fit_scan()),
+            ("add_body", "blender.bodies", "canonical_mesh", lambda: bpy.ops.latenthuman.add_body(source="MEAN"))):
         mod = importlib.import_module(f"bl_ext.user_default.latenthuman.{module}")
         original = getattr(mod, name)
 
