@@ -12,8 +12,17 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 
 setup: $(VENV)/.installed
 
+# torch's CPU build: from PyTorch's CPU index where it can be reached (PyPI's torch for Linux brings several GB of
+# CUDA packages); otherwise from pip's own configuration (on the build machines a local CPU wheel that pip finds)
+TORCH_PIN := $(shell sed -n 's/^ *"\(torch==[^"]*\)".*/\1/p' pyproject.toml | head -1)
+TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
+
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@if $(PY) -c "import urllib.request; urllib.request.urlopen('$(TORCH_CPU_INDEX)/torch/', timeout=5)" 2>/dev/null; then \
+	  echo "torch: the CPU build from $(TORCH_CPU_INDEX)"; \
+	  $(PY) -m pip install --quiet --disable-pip-version-check '$(TORCH_PIN)' --index-url $(TORCH_CPU_INDEX) || exit 1; \
+	else echo "torch: $(TORCH_CPU_INDEX) not reachable; pip's configured indexes and find-links provide it"; fi
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[train,dev]'
 	touch $@
 

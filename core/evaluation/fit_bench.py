@@ -137,8 +137,7 @@ def run(checkpoint: str | None, limit: int, conditions: list[str] | None, overri
                             up_error_deg=float(np.degrees(np.arccos(np.clip(up_vec @ scene.up, -1, 1)))))
                 peers.append(prow)
                 log(f"{name} identity {k} (Anny parametric peer): "
-                      + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}" for a, b in prow.items()),
-                      flush=True)
+                      + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}" for a, b in prow.items()))
         keys = [key for key in rows[0] if isinstance(rows[0][key], (int, float)) and not isinstance(rows[0][key], bool)]
         out[name] = {key: float(np.mean([r[key] for r in rows])) for key in keys}
         out[name]["bodies"] = len(rows)
