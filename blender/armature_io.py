@@ -364,12 +364,22 @@ def skin_armature(context, arm: bpy.types.Object, name: str | None = None) -> bp
             radius[key[k]] = max(radius[key[k]], r)
         return key[k]
 
+    kept = set(bones)
     for b in bones:
         h, t = np.array(mw @ b.head_local), np.array(mw @ b.tail_local)
         r = float(np.clip(0.25 * np.linalg.norm(t - h), 0.02 * height, 0.07 * height))
         a, c = vid(h, r), vid(t, r)
         if a != c:
             edges.append((a, c))
+        up = b.parent
+        while up is not None and up not in kept:
+            up = up.parent
+        if up is not None:  # bridged to the nearest kept ancestor's nearer end: one skin, as a character's is
+            ends = [np.array(mw @ up.head_local), np.array(mw @ up.tail_local)]
+            e = ends[int(np.argmin([np.linalg.norm(h - x) for x in ends]))]
+            d = vid(e, r)
+            if d != a:
+                edges.append((d, a))
     me = bpy.data.meshes.new(name or f"{arm.name}_skin")
     me.from_pydata(verts, edges, [])
     obj = bpy.data.objects.new(me.name, me)
@@ -377,6 +387,21 @@ def skin_armature(context, arm: bpy.types.Object, name: str | None = None) -> bp
     obj.modifiers.new("Skin", "SKIN")
     for sv, r in zip(me.skin_vertices[0].data, radius, strict=True):
         sv.radius = (r, r)
+    # the Skin modifier needs a root in every connected piece (a rig whose root lies on the floor, left out, has two):
+    # a piece without one comes out as zero-area faces - legs that measure but do not render
+    group = list(range(len(verts)))
+
+    def find(i: int) -> int:
+        while group[i] != i:
+            group[i] = group[group[i]]
+            i = group[i]
+        return i
+
+    for a, c in edges:
+        group[find(a)] = find(c)
+    roots = {find(i) for i in range(len(verts))}
+    for i, sv in enumerate(me.skin_vertices[0].data):
+        sv.use_root = i in roots
     view_layer = context.view_layer
     prev = view_layer.objects.active
     for o in context.selected_objects:

@@ -85,14 +85,16 @@ def track_figures(context, frames: int, theta: np.ndarray | None = None, root: n
     return {"track_fps_in_blender": fps, "track_frames": frames}
 
 
-def rig_rows(data: Path | None = None, log=print) -> list[dict]:
+def rig_rows(data: Path | None = None, log=print, sheets: Path | None = None) -> list[dict]:
     """A CMU-style walk (and, with --data, CMU walks) onto Rigify's generated rig and meta-rig, a
     Mixamo character at FBX scale, the cartoon rig (and the CC0 robot and chibi): per clip and
-    target the figures a user judges a retarget by (blender/retarget.py: retarget_onto)."""
+    target the figures a user judges a retarget by (blender/retarget.py: retarget_onto); with ``sheets``, a
+    contact sheet per clip and skinned target in that folder (three frames from the side over its floor)."""
     import addon_utils
 
     from ..core.retarget import gait
     from ..core.retarget.synthetic_rigs import cartoon_rig, leaning_mannequin_rig, mixamo_rig, numbered_torso_rig
+    from .contact_sheet import contact_sheet
 
     scene = bpy.context.scene
     scene.render.fps = 30
@@ -132,6 +134,13 @@ def rig_rows(data: Path | None = None, log=print) -> list[dict]:
             for tgt in targets:
                 s = retarget_onto(source, tgt, start, end, name=f"{clip.stem}->{tgt.name}")
                 q = s["quality"]
+                if sheets is not None and s.get("skin"):
+                    third = (end - start) / 3
+                    frames = [int(round(start + third * (k + 0.5))) for k in range(3)]
+                    contact_sheet(tgt, frames, sheets / f"{clip.stem}__{tgt.name}.png", floor_z=s["skin"]["floor_z"],
+                                  title=f"{clip.name} -> {tgt.name}: lowest skin {s['skin']['lowest_median_pct']:+.1f} % "
+                                        f"of the height (5th pct {s['skin']['lowest_p5_pct']:+.1f} %), stretch "
+                                        f"{s['skin']['stretch_max']:.2f}x")
                 row = {"clip": clip.name, "target": tgt.name, "kind": s["kind"], "frames": s["frames"],
                        "seconds": round(s["seconds"], 2), "direction_median_deg": round(s["check"]["median_deg"], 2),
                        "direction_max_deg": round(s["check"]["max_deg"], 2),

@@ -42,7 +42,7 @@ def rest_skin(arm: bpy.types.Object, meshes: list[bpy.types.Object]) -> list[np.
     try:
         dg = bpy.context.evaluated_depsgraph_get()
         dg.update()
-        return [_evaluated_world(o, dg) for o in meshes]
+        return [evaluated_world(o, dg) for o in meshes]
     finally:
         data.pose_position = was
         bpy.context.evaluated_depsgraph_get().update()
@@ -54,7 +54,7 @@ def _edges(obj: bpy.types.Object) -> np.ndarray:
     return e.reshape(-1, 2)
 
 
-def _evaluated_world(obj: bpy.types.Object, depsgraph) -> np.ndarray:
+def evaluated_world(obj: bpy.types.Object, depsgraph) -> np.ndarray:
     ev = obj.evaluated_get(depsgraph)
     me = ev.to_mesh()
     try:
@@ -168,7 +168,7 @@ def skin_stretch_over(arm: bpy.types.Object, frames: list[int], meshes: list[bpy
             dg = bpy.context.evaluated_depsgraph_get()
             low, worst = np.inf, 1.0
             for o, r, e, rl in zip(meshes, rest, edges, rest_len, strict=True):
-                w = _evaluated_world(o, dg)
+                w = evaluated_world(o, dg)
                 low = min(low, float(w[:, 2].min()))
                 ok = rl > 1e-6 * max(float(rl.max()), 1e-12)
                 if ok.any() and len(w) == len(r):  # a modifier that changes the topology: no stretch
@@ -250,6 +250,7 @@ def skin_report(arm: bpy.types.Object, source_motion, smap: dict[str, str], tmap
     lowest, stretch = skin_stretch_over(arm, frames, meshes, rest)
     rel = (lowest - floor["floor"]) / floor["height"]
     out = {"meshes": [o.name for o in meshes], "frames": len(frames), "floor_on": floor["on"],
+           "floor_z": float(floor["floor"]),
            "lowest_median_pct": round(100 * float(np.median(rel)), 2),
            "lowest_p5_pct": round(100 * float(np.percentile(rel, 5)), 2),
            "stretch_max": round(float(stretch.max()), 3), "own_stretch_max": None if own is None else round(own, 3)}

@@ -67,6 +67,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--data", help="a folder with mocap/ (CMU clips) and rigs/ (CC0 characters), e.g. ../shared/data: "
                                   "its walks and characters join the synthetic CMU-style walk and the generated rigs")
     r.add_argument("--no-track", action="store_true", help="skip the tracking figure")
+    r.add_argument("--sheets", metavar="DIR", help="write a contact sheet per clip and skinned character into DIR "
+                   "(the skin from the side at three frames over the character's floor)")
     r.add_argument("--json", dest="json_out")
     r.set_defaults(func=run_retarget)
     rr = bsub.add_parser("render", help="seconds per interpolation step (extraction + render), Workbench 512x512")
@@ -218,9 +220,15 @@ def run_retarget(args: argparse.Namespace) -> int:
 
     if args.frames < 2 or args.track_frames < 1:
         raise CommandError("--frames must be at least 2 and --track-frames at least 1")
+    if args.sheets:
+        try:
+            Path(args.sheets).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CommandError(f"cannot create {args.sheets}: {exc.strerror}") from exc
     with schema.registered():
         bpy.ops.wm.read_homefile(use_empty=True)
-        rigs = rig_rows(Path(args.data) if args.data else None, log=_log)
+        rigs = rig_rows(Path(args.data) if args.data else None, log=_log,
+                        sheets=Path(args.sheets) if args.sheets else None)
         bpy.ops.wm.read_homefile(use_empty=True)
         bake = bake_figures(bpy.context, args.frames, log=_log)
         theta, root = bake.pop("_theta"), bake.pop("_root")

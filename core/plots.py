@@ -162,3 +162,57 @@ def body_grid(meshes: list[list[tuple[np.ndarray, np.ndarray]]], rows: list[str]
     fig.suptitle(title, fontsize=10)
     fig.savefig(out, dpi=100)
     plt.close(fig)
+
+
+#: how skin_sheet looks at a character: (horizontal axis, depth axis, depth sign: far side first)
+SKIN_VIEWS = {"side": (1, 0, 1.0), "front": (0, 1, -1.0)}
+
+
+def skin_sheet(panels: list[tuple[str, np.ndarray, np.ndarray]], floor_z: float, out: str | Path, title: str = "",
+               height_px: int = 300, views: tuple[str, ...] = ("side", "front")) -> None:
+    """A character's skin at several frames, a column each, one row per view ("side": from +X, the body's left,
+    a body facing -Y faces left; "front": from -Y), at one scale over its floor: ``panels`` are (label, world
+    vertices (V, 3), triangles (F, 3)), Z up; every triangle drawn far side first with flat shading; the floor a
+    line with the ground under it, the lowest skin point marked and its height above the floor written."""
+    from matplotlib.collections import PolyCollection
+
+    plt = _plt()
+    lows = [float(v[:, 2].min()) for _, v, _ in panels]
+    top = max(float(v[:, 2].max()) for _, v, _ in panels)
+    bottom = min(min(lows), floor_z)
+    span = top - bottom
+    half = max(max(float(np.ptp(v[:, a])) for _, v, _ in panels for a in (0, 1)) / 2, 0.3 * span)
+    light = np.array([1.0, -0.6, 0.8]) / np.linalg.norm([1.0, -0.6, 0.8])
+    aspect = 2 * half / (1.15 * span)
+    fig, axes = plt.subplots(len(views), len(panels), squeeze=False,
+                             figsize=(len(panels) * aspect * height_px / 100 + 0.1,
+                                      len(views) * height_px / 100 + (0.3 if title else 0)))
+    for r, view in enumerate(views):
+        h_axis, d_axis, sign = SKIN_VIEWS[view]
+        for ax, (label, v, f), low in zip(axes[r], panels, lows, strict=True):
+            tri = v[f]
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            n /= np.linalg.norm(n, axis=1, keepdims=True).clip(1e-12)
+            order = np.argsort(sign * tri.mean(1)[:, d_axis])
+            shade = (0.3 + 0.65 * np.abs(n @ light))[order]
+            centre = 0.5 * (float(v[:, h_axis].min()) + float(v[:, h_axis].max()))
+            ax.axhspan(bottom - span, floor_z, color=(0.78, 0.82, 0.88), zorder=0)
+            ax.axhline(floor_z, color=(0.25, 0.35, 0.55), linewidth=1.0, zorder=1)
+            ax.add_collection(PolyCollection(tri[order][:, :, [h_axis, 2]], edgecolors="none", zorder=2,
+                                             facecolors=np.c_[shade * 0.9, shade * 0.9, shade * 0.88]))
+            k = int(np.argmin(v[:, 2]))
+            ax.plot([v[k, h_axis]], [v[k, 2]], "o", color="red", markersize=3, zorder=3)
+            if r == 0:
+                ax.set_title(f"{label}: lowest {100 * (low - floor_z) / span:+.1f} %", fontsize=7)
+            ax.set_xlim(centre - half, centre + half)  # from -Y the viewer's right is +X, the body's left
+            ax.set_ylim(bottom - 0.05 * span, top + 0.03 * span)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            for side in ax.spines.values():
+                side.set_visible(False)
+    if title:
+        fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)

@@ -258,3 +258,47 @@ def test_presets_round_trip_and_refuse_garbage(tmp_path):
     (tmp_path / "junk.json").write_text("not json")
     with pytest.raises(UserInputError, match="not a readable"):
         load_preset(tmp_path / "junk.json")
+
+
+def test_a_claw_hand_of_several_palm_bones_turns_as_one_hand():
+    """A game robot's hand: three palm bones and a thumb side by side under the forearm, one called Palm1. The
+    palm straight under the forearm is the wrist (the joint that turns the hand), and its unmapped siblings
+    turn with it: left at rest while the mapped palm followed the source's hand, the hand's skin stretched
+    4.7x (the CC0 robot on CMU 131_01)."""
+    from dataclasses import replace
+
+    from latenthuman.core.retarget.synthetic_rigs import BoneSpec
+    from latenthuman.core.retarget.transfer import limb_end_followers
+
+    specs = cartoon_rig()
+    specs = [s for s in specs if not s.name.startswith(("Hand.", "Thumb", "Index", "Middle", "Ring", "Pinky"))]
+    for side in ("L", "R"):
+        fore = next(s for s in specs if s.name == f"LowerArm.{side}")
+        wrist, d = np.array(fore.tail), np.array(fore.tail) - np.array(fore.head)
+        d = d / np.linalg.norm(d)
+        for k, off in enumerate((0.0, 0.03, -0.03)):
+            specs.append(BoneSpec(f"Palm{k + 1}.{side}", fore.name, tuple(wrist), tuple(wrist + 0.08 * d + [0, off, 0])))
+        specs.append(BoneSpec(f"Thumb.{side}", fore.name, tuple(wrist + [0, -0.03, 0.02]),
+                              tuple(wrist + [0, -0.06, 0.05])))
+    specs = [replace(s) for s in specs]
+    names, parents, rest = as_arrays(specs)
+    target = TargetRig(names, parents, rest, np.eye(4), np.array([np.linalg.norm(np.subtract(s.tail, s.head))
+                                                                  for s in specs]))
+    tmap = auto_map(names, parents)
+    assert tmap.get("left_wrist") == "Palm1.L" and "left_hand" not in tmap, tmap
+    followers = {names[k]: names[v] for k, v in limb_end_followers(target, tmap).items()}
+    assert followers == {f"{b}.{s}": f"Palm1.{s}" for s in ("L", "R") for b in ("Palm2", "Palm3", "Thumb")}
+    motion = _source(T=30, seed=4)[0]
+    res = retarget(motion, auto_map(motion.names, motion.parents), target, tmap)
+    w = res.pose_world
+    for s in ("L", "R"):
+        lead = names.index(f"Palm1.{s}")
+        for b in ("Palm2", "Palm3", "Thumb"):
+            k = names.index(f"{b}.{s}")
+            # the same world rotation change as the mapped palm, every frame
+            d_lead = w[:, lead, :3, :3] @ rest[lead, :3, :3].T
+            d_k = w[:, k, :3, :3] @ rest[k, :3, :3].T
+            np.testing.assert_allclose(d_k, d_lead, atol=1e-6)
+            assert k in res.keyed
+    # a hand bone under a wrist bone stays the hand (the cartoon's Hand.L is its wrist by name)
+    assert auto_map(*as_arrays(cartoon_rig())[:2]).get("left_wrist") == "Hand.L"

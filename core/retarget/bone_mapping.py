@@ -139,6 +139,11 @@ def auto_map_detail(bone_names: Sequence[str], parents: Sequence[int], heads: np
         if side is not None:
             candidates.setdefault(f"{side}_{role}", []).append(i)
     found = {key: min(idx, key=lambda i: _rank(i, bone_names, parents)) for key, idx in candidates.items()}
+    for side in ("left", "right"):  # a palm (or toe) straight under the forearm (or shin) is the wrist (or ankle):
+        for end, joint, limb in (("hand", "wrist", "elbow"), ("foot", "ankle", "knee")):  # the joint that turns it
+            e, j, k = (found.get(f"{side}_{r}") for r in (end, joint, limb))
+            if e is not None and j is None and k is not None and parents[e] == k:
+                found[f"{side}_{joint}"] = found.pop(f"{side}_{end}")
     if heads is not None:
         _settle_by_geometry(found, candidates, info, parents, np.asarray(heads, dtype=np.float64))
     if "pelvis" in found:  # "hips" / "pelvis" before a floor-level "root"

@@ -24,6 +24,7 @@ from .skeletons import (
     SkeletonMotion,
     TargetRig,
     descendants,
+    inv_rigid,
     mean_leg_length,
     pose_chain,
     source_leg_length,
@@ -111,6 +112,8 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     if controls:
         pose, keyed, root = _drive_controls(fixed, target, target_map, controls, idx)
     else:
+        for f, leader in limb_end_followers(target, target_map).items():  # a claw's other palms move with the hand
+            fixed[f] = fixed[leader] @ (inv_rigid(w_rest[leader]) @ w_rest[f])[None]
         under = {pelvis} | set(descendants(pelvis, target.parents))
         pose = pose_chain(target, w_rest, len(geo.pose_world), {}, pelvis, fixed[pelvis][:, :3, 3], under, fixed=fixed)
         keyed, root = sorted(fixed), pelvis
@@ -199,6 +202,43 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
     return RetargetResult(basis=None, keyed=sorted(by_bone), root_bone=pelvis, pose_world=pose,
                           unmapped=unmapped, scale=scale, source_clearance=s_clear, target_clearance=t_clear,
                           flat_ankles=tuple(sorted(flat)))
+
+
+#: the joints whose bone may have unmapped siblings that are parts of the same hand or foot
+LIMB_ENDS = ("left_wrist", "right_wrist", "left_hand", "right_hand", "left_ankle", "right_ankle", "left_foot",
+             "right_foot")
+
+
+def limb_end_followers(target: TargetRig, target_map: dict[str, str], near: float = 0.75) -> dict[int, int]:
+    """Unmapped bones that are parts of a mapped hand or foot: siblings of the mapped bone (same parent) whose heads
+    lie within ``near`` of its length from its head and under which nothing is mapped, e.g. a game robot's three
+    palm bones side by side under the forearm, one of them mapped as the hand. Left at rest relative to the forearm
+    while the mapped palm turns with the source's hand, the hand's skin tore (edges 4.7x their rest length); they
+    follow the mapped bone rigidly instead. {follower bone index: leader bone index}."""
+    idx = {n: i for i, n in enumerate(target.names)}
+    mapped = {idx[b] for b in target_map.values()}
+    heads = target.world_rest()[:, :3, 3]
+    tails = target.world_tails()
+    out: dict[int, int] = {}
+    for j in LIMB_ENDS:
+        if j not in target_map:
+            continue
+        leader = idx[target_map[j]]
+        parent = target.parents[leader]
+        if parent < 0:
+            continue
+        length = float(np.linalg.norm(tails[leader] - heads[leader])) if tails is not None else 0.0
+        if length <= 0:
+            continue
+        for k, p in enumerate(target.parents):
+            if p != parent or k == leader or k in mapped or k in out:
+                continue
+            if np.linalg.norm(heads[k] - heads[leader]) > near * length:
+                continue
+            if any(d in mapped for d in descendants(k, target.parents)):
+                continue
+            out[k] = leader
+    return out
 
 
 def _require_upright(heads: dict[str, np.ndarray], up: int, role: str) -> None:

@@ -11,6 +11,29 @@ from pathlib import Path
 from scenario_utils import install_extension
 
 
+def mesh_figures(me) -> dict:
+    """How many connected pieces the skin has and what share of its triangles has no area (a Skin-modifier piece
+    without a root comes out flat: legs that are measured but do not render)."""
+    import numpy as np
+
+    me.calc_loop_triangles()
+    tri = np.array([list(t.vertices) for t in me.loop_triangles])
+    co = np.array([v.co[:] for v in me.vertices])
+    area = np.linalg.norm(np.cross(co[tri[:, 1]] - co[tri[:, 0]], co[tri[:, 2]] - co[tri[:, 0]]), axis=1) / 2
+    group = list(range(len(co)))
+
+    def find(i):
+        while group[i] != i:
+            group[i] = group[group[i]]
+            i = group[i]
+        return i
+
+    for e in me.edges:
+        group[find(e.vertices[0])] = find(e.vertices[1])
+    used = np.unique(tri)  # the Skin modifier may leave a loose vertex or two: no piece of skin
+    return {"pieces": len({find(int(i)) for i in used}), "flat_share": float((area < 1e-9).mean())}
+
+
 def main() -> None:
     zip_path, work = os.path.abspath(sys.argv[1]), Path(sys.argv[2])
     bpy, module = install_extension(zip_path)
@@ -32,6 +55,7 @@ def main() -> None:
                             ("cartoon", rigs.cartoon_rig())):
         arm = aio.build_armature(bpy.context, specs, rig_name)
         skin = aio.skin_armature(bpy.context, arm)
+        out[f"{rig_name}/mesh"] = mesh_figures(skin.data)
         for clip, path in clips.items():
             bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=False, update_scene_duration=False)
             src = bpy.context.active_object

@@ -45,3 +45,12 @@ def test_the_structure_overrides_a_misleading_name(scenario):
 def test_a_floating_rest_pose_stands_on_its_origin(scenario):
     assert scenario[0]["mannequin/walk"]["skin"]["floor_on"] == "origin"
     assert scenario[0]["numbered/walk"]["skin"]["floor_on"] == "soles"
+
+
+@pytest.mark.parametrize("rig", ["numbered", "mannequin", "cartoon"])
+def test_the_synthetic_skin_is_one_piece_with_real_faces(scenario, rig):
+    """The bare rig's skin (blender/armature_io.py skin_armature) is one piece, bridged across the gaps between
+    bones, and its triangles have area (a few flat ones where the Skin modifier joins branches): the cartoon's
+    once came out in five pieces, four of them flat - legs that were measured but not drawn."""
+    m = scenario[0][f"{rig}/mesh"]
+    assert m["pieces"] == 1 and m["flat_share"] < 0.05, m
