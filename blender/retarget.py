@@ -155,9 +155,10 @@ def retarget_onto(source: bpy.types.Object, target: bpy.types.Object, frame_star
     floor = skin_check.character_floor(target, meshes, own_lowest=own[0] if own else None, rest=rest)
     own = own[1] if own else None
     soles = skin_check.sole_points(target, tmap, meshes, deform_name=_deform_name, rest=rest) if floor else None
+    skin = skin_check.skin_points(target, meshes, rest=rest) if floor else None
     res = retarget(motion, smap, rig, tmap, in_place=in_place, foot_cleanup=foot_cleanup, ground=_GROUND[ground],
                    controls=controls or None, foot_ik=foot_ik, floor_offset=floor["offset"] if floor else 0.0,
-                   sole_points=soles or None)
+                   sole_points=soles or None, skin_points=skin)
     errors = direction_errors_deg(motion, smap, rig, tmap, res.pose_world)
     action = armature_io.bake_action(target, rig, res, frame_start, name, switches=kind.switches)
     worst = max(errors.values()) if errors else float("nan")

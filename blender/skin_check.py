@@ -146,6 +146,47 @@ def sole_points(arm: bpy.types.Object, tmap: dict[str, str], meshes: list[bpy.ty
     return out
 
 
+def skin_points(arm: bpy.types.Object, meshes: list[bpy.types.Object] | None = None, rest: list[np.ndarray] | None = None,
+                band: float = 0.08, count: int = 64, up: int = 2) -> dict | None:
+    """The rest skin's lowest vertices (within ``band`` of the character's height above its lowest point; at most
+    ``count``, spread over that band's extent), with their blend weights (deforming bones, normalised as the
+    Armature modifier normalises them), for the floor frame of core.retarget.transfer.retarget: a character whose
+    body reaches lower than its feet bones say (a chibi's round body) is kept on the floor by its skin."""
+    meshes = skinned_meshes(arm) if meshes is None else meshes
+    if not meshes:
+        return None
+    rests = rest_skin(arm, meshes) if rest is None else rest
+    deforming = {b.name for b in arm.data.bones if b.use_deform}
+    every = np.concatenate(rests)
+    low, height = float(every[:, up].min()), float(np.ptp(every[:, up])) or 1.0
+    pts, rows = [], []
+    for o, r in zip(meshes, rests, strict=True):
+        groups = {g.index: g.name for g in o.vertex_groups}
+        for v in o.data.vertices:
+            if v.index >= len(r) or r[v.index, up] > low + band * height:
+                continue
+            row = [(groups.get(g.group), g.weight) for g in v.groups if groups.get(g.group) in deforming and g.weight > 0]
+            if row:
+                pts.append(r[v.index])
+                rows.append(sorted(row, key=lambda e: -e[1])[:4])
+    if not pts:
+        return None
+    pts = np.asarray(pts)
+    if len(pts) > count:  # the lowest ones and a spread over the band (farthest-point order, deterministic)
+        pick = [int(np.argmin(pts[:, up]))]
+        d = np.linalg.norm(pts - pts[pick[0]], axis=1)
+        while len(pick) < count:
+            k = int(np.argmax(d))
+            pick.append(k)
+            d = np.minimum(d, np.linalg.norm(pts - pts[k], axis=1))
+        pts, rows = pts[pick], [rows[k] for k in pick]
+    width = max(len(r) for r in rows)
+    names = [[b for b, _ in r] + [r[0][0]] * (width - len(r)) for r in rows]
+    weights = np.array([[w for _, w in r] + [0.0] * (width - len(r)) for r in rows])
+    weights /= weights.sum(1, keepdims=True).clip(1e-12)
+    return {"points": pts, "bones": names, "weights": weights}
+
+
 def _frames(start: int, count: int, samples: int) -> list[int]:
     return sorted({start + int(round(x)) for x in np.linspace(0, count - 1, min(samples, count))})
 
@@ -257,6 +298,7 @@ def skin_report(arm: bpy.types.Object, source_motion, smap: dict[str, str], tmap
     # the trunk and the head against the source, from the deforming bones Blender evaluated
     src = {n: i for i, n in enumerate(source_motion.names)}
     trunk_top = next((j for j in ("neck", "spine3", "head") if j in smap and j in tmap), None)
+    hips = all(j in smap and j in tmap for j in ("left_hip", "right_hip"))
     trunk, head = [], []
     scene = bpy.context.scene
     current = scene.frame_current
@@ -266,9 +308,13 @@ def skin_report(arm: bpy.types.Object, source_motion, smap: dict[str, str], tmap
             k = min(f - frame_start, source_motion.pose.shape[0] - 1)
 
             def t(j):
+                if j == "pelvis" and hips:  # between the hips: a pelvis bone's head may lie anywhere (the chibi's
+                    return 0.5 * (t("left_hip") + t("right_hip"))  # is a foot in front of its body)
                 return np.array(arm.matrix_world @ arm.pose.bones[deform_name(arm, tmap[j])].head)
 
             def s(j, k=k):
+                if j == "pelvis" and hips:
+                    return 0.5 * (s("left_hip") + s("right_hip"))
                 return source_motion.pose[k, src[smap[j]], :3, 3]
 
             if trunk_top and "pelvis" in smap and "pelvis" in tmap:

@@ -302,3 +302,42 @@ def test_a_claw_hand_of_several_palm_bones_turns_as_one_hand():
             assert k in res.keyed
     # a hand bone under a wrist bone stays the hand (the cartoon's Hand.L is its wrist by name)
     assert auto_map(*as_arrays(cartoon_rig())[:2]).get("left_wrist") == "Hand.L"
+
+
+def test_a_round_body_below_one_bone_legs_stays_on_the_floor():
+    """A chibi: an egg of a body whose bottom is lower than its short one-bone legs reach. The feet bones alone put
+    the legs' tips on the floor and the body sank under it (4-10 % of the height, the CC0 chibi); with the skin's
+    lowest points (weighted to the body) the floor frame keeps the skin on the floor."""
+    from latenthuman.core.retarget.floor import skin_clearance
+    from latenthuman.core.retarget.synthetic_rigs import BoneSpec
+
+    specs = [BoneSpec("root", None, (0, 0, 0.35), (0, 0, 0.5)),
+             BoneSpec("body", "root", (0, 0, 0.5), (0, 0, 1.4)),
+             BoneSpec("head", "body", (0, 0, 1.4), (0, 0, 1.9)),
+             BoneSpec("arm_L", "body", (0.35, 0, 1.0), (0.8, 0, 0.8)),
+             BoneSpec("arm_R", "body", (-0.35, 0, 1.0), (-0.8, 0, 0.8)),
+             BoneSpec("leg_L", "root", (0.2, 0, 0.35), (0.22, 0, 0.05)),
+             BoneSpec("leg_R", "root", (-0.2, 0, 0.35), (-0.22, 0, 0.05))]
+    names, parents, rest = as_arrays(specs)
+    target = TargetRig(names, parents, rest, np.eye(4), np.array([np.linalg.norm(np.subtract(s.tail, s.head))
+                                                                  for s in specs]))
+    tmap = {"pelvis": "root", "spine2": "body", "head": "head", "left_hip": "leg_L", "right_hip": "leg_R",
+            "left_shoulder": "arm_L", "right_shoulder": "arm_R"}
+    # the egg's bottom: a ring at the legs' tips' height, the body's weight; its very bottom a little lower
+    ring = [(0.3 * np.cos(a), 0.3 * np.sin(a), 0.05) for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)]
+    skin = {"points": np.array(ring + [(0.0, 0.0, 0.0)]), "bones": [["root"]] * 13, "weights": np.ones((13, 1))}
+    motion = _source(T=60, seed=2)[0]
+    smap = auto_map(motion.names, motion.parents)
+    idx = {"root": names.index("root")}
+    full = {"points": skin["points"], "bones": np.full((13, 1), idx["root"]), "weights": skin["weights"]}
+    rest_w = target.world_rest()
+    feet_only = retarget(motion, smap, target, tmap)
+    with_skin = retarget(motion, smap, target, tmap, skin_points=skin)
+    height = 1.9
+    # the source's lowest foot above its floor, in target units: where the target's lowest point belongs
+    sunk = skin_clearance(feet_only.pose_world, rest_w, full) - feet_only.source_clearance
+    kept = skin_clearance(with_skin.pose_world, rest_w, full)
+    assert sunk.min() / height < -0.02, sunk.min()  # the case: the body below where the feet should be
+    # the lowest point (feet or skin) is where the source's lowest foot is, and the skin is never below it
+    np.testing.assert_allclose(with_skin.target_clearance, feet_only.target_clearance, atol=1e-9)
+    assert (kept >= with_skin.target_clearance - 1e-9).all()

@@ -222,3 +222,28 @@ def leg_ik(pose: np.ndarray, motion: SkeletonMotion, source_map: dict[str, str],
                     out[:, i] = delta @ out[:, i]
             out[:, seg] = new[seg]
     return out
+
+
+def skin_clearance(pose: np.ndarray, rest: np.ndarray, skin: dict, up: int = 2) -> np.ndarray:
+    """(T,) how far the lowest of the skin's sample points is above the lowest of them at rest, the points moved
+    as Blender's Armature modifier moves them (linear blend skinning): ``skin`` = {"points": (N, 3) world rest
+    positions, "bones": (N, K) indices into ``pose`` (-1: a bone that stays at rest), "weights": (N, K)};
+    ``pose`` (T, B, 4, 4) and ``rest`` (B, 4, 4) world matrices. A chibi's body reaches lower than its one-bone
+    legs: kept on the floor by its feet alone, its skin sank 4-10 % of its height into the floor."""
+    pts = np.asarray(skin["points"], dtype=np.float64)
+    bones = np.asarray(skin["bones"], dtype=np.int64)
+    weights = np.asarray(skin["weights"], dtype=np.float64)
+    homo = np.concatenate([pts, np.ones((len(pts), 1))], axis=1)
+    T = pose.shape[0]
+    moved = np.zeros((T, len(pts), 3))
+    for k in range(bones.shape[1]):
+        b, w = bones[:, k], weights[:, k]
+        live = b >= 0
+        if not live.any():
+            continue
+        m = pose[:, b[live]] @ inv_rigid(rest[b[live]])[None]  # (T, n, 4, 4) each point's bone: rest -> posed
+        moved[:, live] += w[live, None] * np.einsum("tnij,nj->tni", m, homo[live])[..., :3]
+        moved[:, ~live] += w[~live, None] * pts[~live][None]
+    rest_weight = 1.0 - weights.sum(1)  # weights that do not sum to one leave the rest of the point where it was
+    moved += rest_weight[None, :, None] * pts[None]
+    return moved[..., up].min(1) - pts[:, up].min()

@@ -19,7 +19,15 @@ from ..errors import UserInputError
 from ..model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 from .alignment import flat_ankles, role_rotations
 from .bone_mapping import ancestors
-from .floor import FOOT_JOINTS, foot_heights, leg_ik, plant_feet, source_contacts, source_floor_clearance
+from .floor import (
+    FOOT_JOINTS,
+    foot_heights,
+    leg_ik,
+    plant_feet,
+    skin_clearance,
+    source_contacts,
+    source_floor_clearance,
+)
 from .skeletons import (
     SkeletonMotion,
     TargetRig,
@@ -55,7 +63,7 @@ class RetargetResult:
 def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
              in_place: bool = False, foot_cleanup: bool = False, up: int = 2, ground: str = "feet",
              controls: dict[str, str] | None = None, foot_ik: bool = False, floor_offset: float = 0.0,
-             sole_points: dict | None = None) -> RetargetResult:
+             sole_points: dict | None = None, skin_points: dict | None = None) -> RetargetResult:
     """Source motion (world matrices) -> ``matrix_basis`` of every target bone, per frame.
 
     Mapped target bones take the source bones' world rotation change with rest compensation
@@ -88,6 +96,10 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     stand on z = 0) gives the difference here (blender/skin_check.py: character_floor).
     ``sole_points`` ({"left"/"right": [(foot bone name, point in its rest frame)]}): the foot's skin where it
     reaches lowest (blender/skin_check.py: sole_points), kept on the floor with the bones' foot points.
+    ``skin_points`` ({"points": (N, 3) world rest positions, "bones": [[bone name, ...]], "weights": (N, K)}): the
+    rest skin's lowest vertices with their blend weights (blender/skin_check.py: skin_points); the floor frame
+    keeps the lowest of them, moved as the Armature modifier moves them, off the floor too (a chibi whose body
+    reaches below its one-bone legs).
     """
     if ground not in ("feet", "pelvis", "none"):
         raise UserInputError(f"ground must be 'feet', 'pelvis' or 'none', not {ground!r}")
@@ -104,8 +116,9 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
     _require_upright({j: motion.rest[motion.index(b), :3, 3] for j, b in source_map.items()}, up, "source")
     # the mapped (geometry) bones as their own skeleton in SMPL's tree: the transfer happens there
     virtual, vmap, tips = _geometry_skeleton(target, target_map)
+    skin = _skin_on(virtual, target, skin_points) if skin_points else None
     geo = _transfer(motion, source_map, virtual, vmap, tips, in_place, foot_cleanup, up, ground, foot_ik, floor_offset,
-                    sole_points)
+                    sole_points, skin)
     w_rest = target.world_rest()
     fixed = {idx[b]: geo.pose_world[:, k] for k, b in enumerate(virtual.names)}
     pelvis = idx[target_map["pelvis"]]
@@ -127,7 +140,8 @@ def retarget(motion: SkeletonMotion, source_map: dict[str, str], target: TargetR
 
 def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: TargetRig, target_map: dict[str, str],
               tips: dict[str, tuple[str, np.ndarray]], in_place: bool, foot_cleanup: bool, up: int, ground: str,
-              foot_ik: bool, floor_offset: float = 0.0, sole_points: dict | None = None) -> RetargetResult:
+              foot_ik: bool, floor_offset: float = 0.0, sole_points: dict | None = None,
+              skin: dict | None = None) -> RetargetResult:
     """The transfer on a skeleton whose bones are all mapped and in SMPL's tree (see :func:`retarget`).
     ``tips``: joints without a bone of their own, at another bone's tail (a one-bone leg's ankle)."""
     names = target.names
@@ -159,8 +173,9 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
 
     tips = toe_tips(target, foot_bones, sole_points)
 
-    def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot point above its rest height
-        return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, tips).values()), 1).min(1)
+    def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot (or skin) point above its rest height
+        feet = np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, tips).values()), 1).min(1)
+        return feet if skin is None else np.minimum(feet, skin_clearance(p, w_rest, skin, up))
 
     feet = bool(foot_bones or tip_ankles) and any(j in source_map for j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"])
     s_clear = t_clear = None
@@ -239,6 +254,23 @@ def limb_end_followers(target: TargetRig, target_map: dict[str, str], near: floa
                 continue
             out[k] = leader
     return out
+
+
+def _skin_on(virtual: TargetRig, target: TargetRig, skin_points: dict) -> dict:
+    """``skin_points`` with bone names -> indices into the mapped bones' skeleton: a point's weight on an unmapped bone
+    goes to its nearest mapped ancestor (the transfer keeps unmapped bones at rest relative to their parents, so they
+    move rigidly with it); on a bone with no mapped ancestor (outside the pelvis' tree, at rest) to -1."""
+    where = {n: k for k, n in enumerate(virtual.names)}
+    parent = dict(zip(target.names, [target.names[p] if p >= 0 else None for p in target.parents], strict=True))
+
+    def mapped(name: str | None) -> int:
+        while name is not None and name not in where:
+            name = parent.get(name)
+        return -1 if name is None else where[name]
+
+    bones = np.array([[mapped(b) for b in row] for row in skin_points["bones"]], dtype=np.int64)
+    return {"points": np.asarray(skin_points["points"], dtype=np.float64), "bones": bones,
+            "weights": np.asarray(skin_points["weights"], dtype=np.float64)}
 
 
 def _require_upright(heads: dict[str, np.ndarray], up: int, role: str) -> None:

@@ -44,10 +44,12 @@ def test_walk_keeps_the_feet_on_the_floor(scenario, target):
     row = scenario["targets"][target]
     assert row["result"] == ["FINISHED"] and row["pairs"] >= 5
     assert row["direction_median_deg"] < 10.0, row
-    if target == "Robot":
-        # its foot bones lie on the floor, heel to toe: the bones' lowest point is no measure of where its feet
-        # are; its skin is (Blender's evaluation of its meshes; its soles in the floor frame). Measured: 0.0 % /
-        # 0.0 % (before the soles: -1.6 % / -2.7 %; before the toes were counted: -5.7 % / -6.4 %)
+    if target in ("Robot", "Chibi"):
+        # the robot's foot bones lie on the floor, heel to toe, and the chibi's round body reaches below its
+        # one-bone legs: the bones' lowest point is no measure of where their feet are; the skin is (Blender's
+        # evaluation of their meshes; soles and the skin's lowest points in the floor frame). Measured: robot
+        # 0.0 % / 0.0 % (before the soles: -1.6 % / -2.7 %; before the toes were counted: -5.7 % / -6.4 %);
+        # chibi 0.0 % / -0.4 % (before the skin's lowest points: -3.6 % / -4.7 %)
         assert abs(row["skin"]["median_pct"]) <= 1.5 and row["skin"]["p5_pct"] >= -3.0, row["skin"]
     else:
         assert abs(row["floor_median_m"]) < 0.03, row  # the lowest foot at the rest feet's height (median)
