@@ -173,9 +173,10 @@ def _transfer(motion: SkeletonMotion, source_map: dict[str, str], target: Target
 
     tips = toe_tips(target, foot_bones, sole_points)
 
-    def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot (or skin) point above its rest height
-        feet = np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, tips).values()), 1).min(1)
-        return feet if skin is None else np.minimum(feet, skin_clearance(p, w_rest, skin, up))
+    def lowest(p: np.ndarray) -> np.ndarray:  # (T,) the target's lowest foot point above its rest height
+        if skin is not None:  # the skin itself where it is known; the bones' foot points only stand in for it (an
+            return skin_clearance(p, w_rest, skin, up)  # ankle at its rest height held a pitched foot's skin 2 cm up)
+        return np.concatenate(list(foot_heights(p, w_rest, foot_bones, up, tip_ankles, tips).values()), 1).min(1)
 
     feet = bool(foot_bones or tip_ankles) and any(j in source_map for j in FOOT_JOINTS["left"] + FOOT_JOINTS["right"])
     s_clear = t_clear = None

@@ -64,7 +64,15 @@ def main() -> None:
                 out["operator"] = sorted(bpy.ops.latenthuman.retarget(source=src.name, target=arm.name,
                                                                      use_scene_range=False, frame_start=start,
                                                                      frame_end=end))
+            if rig_name == "cartoon" and clip == "walk":  # a pose left on a bone the bake does not key
+                arm.pose.bones["Hat"].rotation_mode = "XYZ"
+                arm.pose.bones["Hat"].rotation_euler = (1.2, 0.0, 0.0)
+                arm.pose.bones["Hat"].location = (0.0, 0.1, 0.0)
             s = lib.retarget_onto(src, arm, start, end, name=f"{clip}->{rig_name}")
+            if rig_name == "cartoon" and clip == "walk":
+                import numpy as np
+
+                out["cartoon/hat_reset"] = bool(np.allclose(np.array(arm.pose.bones["Hat"].matrix_basis), np.eye(4)))
             out[f"{rig_name}/{clip}"] = {"skin": s.get("skin", {}), "overridden": s.get("overridden"),
                                          "vertices": len(skin.data.vertices), "text": lib.summary_text(s, clip, rig_name)}
             bpy.data.objects.remove(src)

@@ -54,3 +54,9 @@ def test_the_synthetic_skin_is_one_piece_with_real_faces(scenario, rig):
     once came out in five pieces, four of them flat - legs that were measured but not drawn."""
     m = scenario[0][f"{rig}/mesh"]
     assert m["pieces"] == 1 and m["flat_share"] < 0.05, m
+
+
+def test_a_bake_starts_what_it_does_not_key_from_rest(scenario):
+    """A bone the bake does not key (the cartoon's hat) is at rest after it, not in the pose left before: baked a
+    second clip, the CC0 chibi kept its first clip's last pose on such bones and its skin sank 6 % of its height."""
+    assert scenario[0]["cartoon/hat_reset"] is True
