@@ -347,7 +347,8 @@ def bone_mesh(context, arm: bpy.types.Object, radius: float = 0.025, name: str |
 def skin_armature(context, arm: bpy.types.Object, name: str | None = None) -> bpy.types.Object:
     """A smooth, connected skin for a bare rig, made by Blender's own tools: a vertex per joint and an
     edge per deforming bone (fingers and bones shorter than 2 % of the rig's height left out), turned
-    into a closed quad mesh by the Skin modifier (radius a quarter of the bone, 2-7 % of the height)
+    into a closed quad mesh by the Skin modifier (radius a quarter of the bone, 2-4 % of the height: thicker, the
+    legs' skins merged into one web that tore between them)
     and bound with automatic (bone heat) weights. Used by the tests and the retarget benchmark to
     judge a retarget on a skin that stretches and tears as a character's does."""
     mw = arm.matrix_world
@@ -360,7 +361,10 @@ def skin_armature(context, arm: bpy.types.Object, name: str | None = None) -> bp
                   and (mw @ b.head_local)[2] < low + 0.05 * height and (mw @ b.tail_local)[2] < low + 0.05 * height]
     bones = [b for b in arm.data.bones if b.use_deform and b.length * max(mw.to_scale()) > 0.02 * height
              and b not in floor_root  # a floor-level root bone (a game rig's "root") carries no skin
-             and not any(k in b.name.lower() for k in ("thumb", "index", "middle", "ring", "pinky", "eye", "jaw", "hat"))]
+             and not any(k in b.name.lower() for k in ("thumb", "index", "middle", "ring", "pinky", "eye", "jaw", "hat",
+                                                       "breast"))
+             # Rigify's side pelvis bones run from the hips' centre to their front: as skin, a flap the thighs tore
+             and not (b.name.lower().startswith("pelvis.") and b.parent is not None)]
     verts, edges, radius, key = [], [], [], {}
 
     def vid(p, r) -> int:
@@ -376,7 +380,7 @@ def skin_armature(context, arm: bpy.types.Object, name: str | None = None) -> bp
     kept = set(bones)
     for b in bones:
         h, t = np.array(mw @ b.head_local), np.array(mw @ b.tail_local)
-        r = float(np.clip(0.25 * np.linalg.norm(t - h), 0.02 * height, 0.07 * height))
+        r = float(np.clip(0.25 * np.linalg.norm(t - h), 0.02 * height, 0.04 * height))
         a, c = vid(h, r), vid(t, r)
         if a != c:
             edges.append((a, c))
