@@ -222,14 +222,16 @@ def skin_stretch_over(arm: bpy.types.Object, frames: list[int], meshes: list[bpy
 
 
 def _animates(action: bpy.types.Action, arm: bpy.types.Object) -> bool:
-    """Whether an action keys this armature's bones (its first F-curves' bone names)."""
+    """Whether an action is made for this armature: nearly every bone it keys is one of the armature's (an imported
+    mocap clip shares a few names - Hips, Neck, Head - with a cartoon rig, and played on it tore its skin 28x,
+    which then passed for the character's own animation and hid every tear)."""
     bags = [action] if not hasattr(action, "layers") else [bag for layer in action.layers for strip in layer.strips
                                                           for bag in getattr(strip, "channelbags", [])]
-    for bag in bags:
-        for fc in list(bag.fcurves)[:20]:
-            if fc.data_path.startswith('pose.bones["') and fc.data_path.split('"')[1] in arm.data.bones:
-                return True
-    return False
+    keyed = {fc.data_path.split('"')[1] for bag in bags for fc in bag.fcurves if fc.data_path.startswith('pose.bones["')}
+    if not keyed:
+        return False
+    ours = sum(name in arm.data.bones for name in keyed)
+    return ours >= 0.9 * len(keyed)
 
 
 def own_animation(arm: bpy.types.Object, samples: int = 8, most: int = 6, rest: list[np.ndarray] | None = None

@@ -212,7 +212,9 @@ def skin_sheet(panels: list[tuple[str, np.ndarray, np.ndarray]], floor_z: float,
             for side in ax.spines.values():
                 side.set_visible(False)
     if title:
-        fig.suptitle(title, fontsize=8)
+        import textwrap
+
+        fig.suptitle(textwrap.fill(title, int(fig.get_figwidth() * 15)), fontsize=8)
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)

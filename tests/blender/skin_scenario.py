@@ -73,6 +73,11 @@ def main() -> None:
                 import numpy as np
 
                 out["cartoon/hat_reset"] = bool(np.allclose(np.array(arm.pose.bones["Hat"].matrix_basis), np.eye(4)))
+                sheet_mod = module("blender.contact_sheet")
+                frame = bpy.context.scene.frame_current
+                sheet = sheet_mod.contact_sheet(arm, [start, (start + end) // 2, end], work / "sheet.png",
+                                                floor_z=s["skin"]["floor_z"], title="walk -> cartoon")
+                out["cartoon/sheet"] = {"bytes": sheet.stat().st_size, "frame_kept": bpy.context.scene.frame_current == frame}
             out[f"{rig_name}/{clip}"] = {"skin": s.get("skin", {}), "overridden": s.get("overridden"),
                                          "vertices": len(skin.data.vertices), "text": lib.summary_text(s, clip, rig_name)}
             bpy.data.objects.remove(src)

@@ -60,3 +60,9 @@ def test_a_bake_starts_what_it_does_not_key_from_rest(scenario):
     """A bone the bake does not key (the cartoon's hat) is at rest after it, not in the pose left before: baked a
     second clip, the CC0 chibi kept its first clip's last pose on such bones and its skin sank 6 % of its height."""
     assert scenario[0]["cartoon/hat_reset"] is True
+
+
+def test_a_contact_sheet_draws_the_skin_and_leaves_the_scene(scenario):
+    """bench retarget --sheets: the deformed skin at three frames in one PNG; the scene's frame is restored."""
+    s = scenario[0]["cartoon/sheet"]
+    assert s["bytes"] > 20_000 and s["frame_kept"], s
