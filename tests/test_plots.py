@@ -6,7 +6,6 @@ import numpy as np
 def test_skin_sheet_draws_each_frame_side_and_front(tmp_path):
     """The retarget contact sheet (core.plots.skin_sheet): a column per frame, a row per view, one scale."""
     import matplotlib.image as mpimg
-
     from latenthuman.core.plots import skin_sheet
 
     v = np.array([[0, 0, 0], [0.3, 0, 0], [0, 0.3, 0], [0.1, 0.1, 1.7]], float)
