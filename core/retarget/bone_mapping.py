@@ -11,7 +11,9 @@ the neck are spread over spine1..spine3 by their order, so 1 to 6 spine bones al
 Conventions covered by name: SMPL, Mixamo (``mixamorig:``), Rigify meta-rig and generated rigs
 (``DEF-``/``ORG-``), MakeHuman/MPFB, CMU/MotionBuilder BVH and FBX, 3ds Max BVH, the Unreal
 mannequin, VRM humanoids (``J_Bip_L_UpperLeg``), Auto-Rig Pro's deform bones (``thigh.l``,
-``spine_01.x``), and generic ``.L/.R``, ``_l/_r``, ``Left/Right`` sides.
+``spine_01.x``), Character Creator / ActorCore (``CC_Base_L_Thigh``), HumanIK (``Character1_LeftUpLeg``), 3ds Max
+Biped (``Bip01 L Thigh``), Daz Genesis 8 (``lThighBend``, ``abdomenLower``) and 9 (``l_thigh``), MMD's Japanese
+names (``左足``, ``上半身``), and generic ``.L/.R``, ``_l/_r``, ``Left/Right`` sides.
 """
 
 from __future__ import annotations
@@ -23,12 +25,12 @@ import numpy as np
 
 from ..model.skeleton import JOINT_NAMES, PARENTS
 
-_PREFIXES = re.compile(r"^(mixamorig\d*:|.*:|def[-_.]|org[-_.]|mch[-_.]|bip0?1[ _]?|b_|j_|jnt_|bn_|cc_base_)",
-                       re.IGNORECASE)
+_PREFIXES = re.compile(r"^(mixamorig\d*:|.*:|def[-_.]|org[-_.]|mch[-_.]|bip0?0?1[ _]?|b_|j_|jnt_|bn_|cc_base_|"
+                       r"character\d*_)", re.IGNORECASE)
 _LIMB = r"(?=(hand|thumb|finger|hipjoint|toe|foot|arm|leg|shoulder|collar|clavicle|upleg|thigh))"
 _SIDE_PATTERNS = (
-    (re.compile(r"^(?i:left)|^L(?=[A-Z_.\-\s])|^l(?=[_.\-\s])|^(?i:l)" + _LIMB), "left"),
-    (re.compile(r"^(?i:right)|^R(?=[A-Z_.\-\s])|^r(?=[_.\-\s])|^(?i:r)" + _LIMB), "right"),
+    (re.compile(r"^(?i:left)|^L(?=[A-Z_.\-\s])|^l(?=[A-Z_.\-\s])|^(?i:l)" + _LIMB), "left"),  # lThighBend: Daz
+    (re.compile(r"^(?i:right)|^R(?=[A-Z_.\-\s])|^r(?=[A-Z_.\-\s])|^(?i:r)" + _LIMB), "right"),
     (re.compile(r"([_.\-\s](l|left)|left)(\.\d+)?$", re.IGNORECASE), "left"),
     (re.compile(r"([_.\-\s](r|right)|right)(\.\d+)?$", re.IGNORECASE), "right"),
 )
@@ -42,12 +44,13 @@ _ROLES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("hand", ("fingerbase", "handindex1", "palm", "metacarpal")),
     ("wrist", ("hand", "wrist")),
     ("elbow", ("forearm", "lowerarm", "elbow")),
-    ("shoulder", ("upperarm", "humerus")),
+    ("shoulder", ("upperarm", "humerus", "shldr")),
     ("collar", ("collar", "clavicle", "clav")),
     ("head", ("head",)),
-    ("neck", ("neck",)),
+    ("neck", ("neck", "necklower")),
     ("pelvis", ("hips", "pelvis", "hip", "root")),
-    ("spine", ("spine", "chest", "upperchest", "back", "torso", "abdomen", "lowerback", "waist")),
+    ("spine", ("spine", "chest", "upperchest", "back", "torso", "abdomen", "lowerback", "waist", "abdomenlower",
+               "abdomenupper", "chestlower", "chestupper")),
 )
 _IGNORE = re.compile(r"(end|twist|roll|ik|pole|target|helper|nub|finger\d|index|middle|ring|pinky|thumb|eye|jaw|"
                      r"hipjoint|breast|toe[2-9]|bend)", re.IGNORECASE)
@@ -57,8 +60,31 @@ _VRM = re.compile(r"^(?:j_)?bip_([lrc])_", re.IGNORECASE)  # VRM humanoids: J_Bi
 _CENTRE = re.compile(r"\.x$", re.IGNORECASE)  # Auto-Rig Pro's mid-line suffix: spine_01.x, root.x
 
 
+#: MMD's Japanese bone names, longest first -> the English words the keyword tables know
+_MMD_WORDS = (("上半身2", "Chest"), ("上半身", "Spine"), ("下半身", "Hips"), ("センター", "Center"), ("つま先", "Toe"),
+              ("手首", "Hand"), ("足首", "Foot"), ("ひじ", "Forearm"), ("ひざ", "Knee"), ("親指", "Thumb"), ("人指", "Index"),
+              ("中指", "Middle"), ("薬指", "Ring"), ("小指", "Pinky"), ("首", "Neck"), ("頭", "Head"), ("肩", "Shoulder"),
+              ("腕", "Arm"), ("足", "Leg"), ("目", "Eye"))
+_DAZ_BEND = re.compile(r"^(shldr|forearm|thigh|shin)bend$")  # Daz Genesis 8: the Bend bone deforms, the Twist rolls
+
+
+def _from_mmd(name: str) -> str:
+    """An MMD (Japanese) bone name in English words: 左足首 -> LeftFoot, 上半身2 -> Chest; others unchanged."""
+    import unicodedata
+
+    n = unicodedata.normalize("NFKC", name)  # full-width ＩＫ -> IK
+    if not any("\u3040" <= c <= "\u30ff" or "\u4e00" <= c <= "\u9fff" for c in n):
+        return n
+    side = "Left" if n.startswith("左") else "Right" if n.startswith("右") else ""
+    n = n[1:] if side else n
+    for jp, en in _MMD_WORDS:
+        n = n.replace(jp, en)
+    return side + n
+
+
 def normalise(name: str) -> tuple[str, str | None]:
     """(side-free lower-case base, 'left' / 'right' / None)."""
+    name = _from_mmd(name)
     vrm = _VRM.match(name.strip())
     if vrm:
         base = re.sub(r"[^a-z0-9]", "", name.strip()[vrm.end():].lower())
@@ -71,7 +97,7 @@ def normalise(name: str) -> tuple[str, str | None]:
             side = s
             n = n[: m.start()] + n[m.end() :]
             break
-    base = re.sub(r"[^a-z0-9]", "", n.lower())
+    base = _DAZ_BEND.sub(r"\1", re.sub(r"[^a-z0-9]", "", n.lower()))
     return base, side
 
 
@@ -156,6 +182,12 @@ def auto_map_detail(bone_names: Sequence[str], parents: Sequence[int], heads: np
         if lca is not None:
             found["pelvis"] = lca
     spine = _depth_sorted(spine, parents)
+    if "pelvis" in found and spine and not any(_is_ancestor(found["pelvis"], i, parents) for i in spine):
+        # the spine hangs beside the legs' bone, not under it (MMD: センター carries 下半身 and 上半身; Daz: hip carries
+        # pelvis and the abdomen): the pelvis is where both legs and the spine meet
+        meet = _common_ancestor(found["pelvis"], spine[0], parents)
+        if meet is not None:
+            found["pelvis"] = meet
     if "pelvis" not in found and spine:
         found["pelvis"] = spine.pop(0)
     if "pelvis" in found:

@@ -9,7 +9,8 @@ follow the chest, which makes the control hierarchy rigid, so that each control'
 its deform bone's (the geometry the transfer computes) times a constant rest offset.
 
 :func:`detect` names the kind from the bones (Rigify generated and meta-rig, Auto-Rig Pro,
-Mixamo, Unreal mannequin, MPFB/MakeHuman, CMU/MotionBuilder and 3ds Max mocap, VRM humanoid);
+Mixamo, Unreal mannequin, MPFB/MakeHuman, CMU/MotionBuilder and 3ds Max mocap, VRM humanoid, Character
+Creator / ActorCore, HumanIK, 3ds Max Biped, Daz Genesis 8/9, MMD);
 :data:`RIGIFY_CONTROLS`, :data:`RIGIFY_GEOMETRY` and :data:`RIGIFY_SWITCHES` are the Rigify preset (Rigify 0.6+ names,
 Blender 4.x-5.x's bundled Rigify).
 """
@@ -47,7 +48,8 @@ RIGIFY_SWITCHES: dict[str, dict[str, float]] = {
 
 @dataclass
 class RigKind:
-    kind: str  #: "rigify", "rigify_meta", "auto_rig_pro", "mixamo", "unreal", "mpfb", "cmu", "max", "vrm", "generic"
+    kind: str  #: "rigify", "rigify_meta", "auto_rig_pro", "mixamo", "unreal", "mpfb", "cmu", "max", "vrm", "cc",
+    #: "humanik", "biped", "daz", "mmd", "generic"
     label: str  #: for reports
     controls: dict[str, str] = field(default_factory=dict)  #: joint -> bone to key instead of the mapped one
     geometry: dict[str, str] = field(default_factory=dict)  #: joint -> bone giving the geometry (empty: auto map)
@@ -79,6 +81,16 @@ def detect(names: Sequence[str]) -> RigKind:
         return RigKind("cmu", "CMU / MotionBuilder mocap")
     if {"lefthip", "leftknee", "leftankle"} <= low:
         return RigKind("max", "3ds Max-style mocap")
+    if any(n.startswith("cc_base_") for n in low):
+        return RigKind("cc", "Character Creator / ActorCore")
+    if any(n.startswith("character1_") for n in low):
+        return RigKind("humanik", "HumanIK (Maya, MotionBuilder)")
+    if any(n.startswith(("bip01", "bip001")) for n in low):
+        return RigKind("biped", "3ds Max Biped")
+    if {"lthighbend", "lshldrbend"} <= low or {"l_thigh", "l_upperarm", "hip", "pelvis"} <= low:
+        return RigKind("daz", "Daz Genesis")
+    if any("下半身" in n for n in names):
+        return RigKind("mmd", "MMD (MikuMikuDance)")
     return RigKind("generic", "humanoid rig")
 
 
