@@ -13,9 +13,9 @@ def iou_against(bundle, codes, joints, theta, root, verts, faces, rng, n=100_000
     """IoU (%) of the fitted body's SDF against a true mesh, on ``n`` points in its padded box."""
     import torch
 
-    from ..evaluation.metrics import iou
     from ..model.posed_sdf import BodyEvaluator
     from ..training.sdf_samples import evaluation_ground_truth
+    from .metrics import iou
 
     gt = evaluation_ground_truth(verts, faces, rng, count=n)
     ev = BodyEvaluator(bundle.sdf, codes, joints, theta, root)
@@ -25,7 +25,6 @@ def iou_against(bundle, codes, joints, theta, root, verts, faces, rng, n=100_000
 
 def fit_row(name: str, res, scene, peer_vertices=None, peer_faces=None) -> dict:
     """The figures of one fitted body against the truth of a realistic scan (scene_scan)."""
-
     from ..geometry import inside, point_to_mesh_distance
     from ..model.skeleton import JOINT_INDEX
 
@@ -137,7 +136,7 @@ def run(checkpoint: str | None, limit: int, conditions: list[str] | None, overri
                             up_error_deg=float(np.degrees(np.arccos(np.clip(up_vec @ scene.up, -1, 1)))))
                 peers.append(prow)
                 log(f"{name} identity {k} (Anny parametric peer): "
-                      + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}" for a, b in prow.items()))
+                    + ", ".join(f"{a} {b:.2f}" if isinstance(b, float) else f"{a} {b}" for a, b in prow.items()))
         keys = [key for key in rows[0] if isinstance(rows[0][key], (int, float)) and not isinstance(rows[0][key], bool)]
         out[name] = {key: float(np.mean([r[key] for r in rows])) for key in keys}
         out[name]["bodies"] = len(rows)

@@ -14,7 +14,6 @@ def run(checkpoint: str | None, frames: int, points: list[int], shape_source: st
     code) in an unseen procedural motion of ``frames`` frames, tracked from ``points``-point clouds with 5 mm noise
     (paper Table 2) and in both pose spaces at 1000 points (Table 4); ``settings``: TrackConfig fields to override.
     Per run: IoU against the true body, MPJPE, frames/s and threads."""
-
     from ..fitting.config import FitConfig, TrackConfig
     from ..fitting.fit import fit
     from ..fitting.track import track
@@ -49,8 +48,7 @@ def run(checkpoint: str | None, frames: int, points: list[int], shape_source: st
     # the point-count rows use the default tracker (TrackConfig: direct 6D rotations); the two
     # pose-space rows are the paper's Table 4 comparison at 1000 points
     default_space = TrackConfig().pose_space
-    runs = [(str(p), p, default_space) for p in points] + [("direct_1000", 1000, "direct"),
-                                                                ("latent_1000", 1000, "latent")]
+    runs = [(str(p), p, default_space) for p in points] + [("direct_1000", 1000, "direct"), ("latent_1000", 1000, "latent")]
     for name, n_points, space in runs:
         clouds = []
         for t in range(frames):
@@ -66,10 +64,10 @@ def run(checkpoint: str | None, frames: int, points: list[int], shape_source: st
                                 torch.from_numpy(res.root).float())
         mpjpe = float(np.linalg.norm(fk.joints.numpy() - np.stack(gt_joints), axis=-1).mean())
         ious = [iou_against(bundle, shape.shape_code, shape.joints, res.theta[t], res.root[t], gt_verts[t],
-                             body.faces, rng, n=20_000) for t in range(frames)]
+                            body.faces, rng, n=20_000) for t in range(frames)]
         out[name] = {"iou": float(np.mean(ious)), "mpjpe_m": mpjpe, "fps": res.fps, "threads": res.threads}
         log(f"{name}: IoU {out[name]['iou']:.2f} %, MPJPE {mpjpe * 1000:.1f} mm, {res.fps:.2f} frames/s "
-              f"({res.threads_chosen})")
+            f"({res.threads_chosen})")
     return out
 
 
