@@ -433,3 +433,17 @@ def test_more_rig_standards_map_by_name_and_structure(convention):
     assert not any("IK" in b or "ＩＫ" in b for b in mapping.values()), mapping
     kind = detect(names).kind
     assert kind == {"daz8": "daz", "daz9": "daz"}.get(convention, convention), kind
+
+
+@pytest.mark.parametrize("convention", ["biped", "daz8", "mmd"])
+def test_a_walk_onto_production_rig_layouts(convention):
+    """The conventions whose structure is unusual, laid out as a character artist's file has them
+    (synthetic_rigs.standard_rig), retargeted: every mapped bone points where the source's does."""
+    from latenthuman.core.retarget.synthetic_rigs import standard_rig
+
+    names, parents, rest = as_arrays(standard_rig(convention))
+    target = TargetRig(names, parents, rest, np.eye(4))
+    tmap = auto_map(names, parents)
+    assert {"pelvis", "left_hip", "left_knee", "left_ankle", "left_shoulder", "left_elbow", "neck", "head"} <= set(tmap)
+    assert not any("ＩＫ" in b or "Twist" in b for b in tmap.values()), tmap
+    _check(_source(T=20, seed=6)[0], target, min_bones=14)

@@ -37,7 +37,7 @@ _SIDE_PATTERNS = (
 
 #: role -> keywords of the normalised, side-free base name (first match wins, in this order)
 _ROLES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foot", ("toebase", "toes", "toe", "ball", "toe1")),
+    ("foot", ("toebase", "toes", "toe", "ball", "toe0", "toe1")),
     ("ankle", ("foot", "ankle")),
     ("knee", ("lowerleg", "shin", "calf", "knee", "crus")),
     ("hip", ("upleg", "upperleg", "thigh", "femur")),

@@ -342,3 +342,72 @@ def _limbs(p, side: str, chest: str, pelvis: str, arm: list[str], leg: list[str]
                      p(leg_joints[k + 1]) if k + 1 < len(leg_joints) else p(leg_joints[k], dy=-0.06))
             for k, n in enumerate(leg)]
     return out
+
+
+def standard_rig(convention: str) -> list[BoneSpec]:
+    """A rig laid out as a production convention lays it out, on the typical T-pose's joints: ``"biped"`` (3ds Max
+    Biped: the thighs hang from ``Bip01 Spine``, the pelvis is a short bone above the centre of mass),
+    ``"daz8"`` (Daz Genesis 8: ``hip`` carries both ``pelvis``, which carries the legs, and the abdomen; Bend bones
+    deform, Twist bones roll between them), ``"mmd"`` (MikuMikuDance's Japanese names: センター carries both 下半身
+    with the legs and 上半身; IK targets parented to the root)."""
+    from .gait import TYPICAL_T_POSE as J
+
+    def p(name, dz=0.0, dy=0.0, dx=0.0):
+        x, y, z = J[name]
+        return (x + dx, y + dy, z + dz)
+
+    def mid(a, b):
+        return tuple(0.5 * (np.asarray(p(a)) + np.asarray(p(b))))
+
+    bones: list[BoneSpec] = []
+    if convention == "biped":
+        bones = [BoneSpec("Bip01", None, p("pelvis", dz=-0.02), p("pelvis", dz=-0.02, dy=0.1)),
+                 BoneSpec("Bip01 Pelvis", "Bip01", p("pelvis", dz=-0.02), p("pelvis")),
+                 BoneSpec("Bip01 Spine", "Bip01 Pelvis", p("pelvis"), p("spine1")),
+                 BoneSpec("Bip01 Spine1", "Bip01 Spine", p("spine1"), p("spine2")),
+                 BoneSpec("Bip01 Spine2", "Bip01 Spine1", p("spine2"), p("neck")),
+                 BoneSpec("Bip01 Neck", "Bip01 Spine2", p("neck"), p("head")),
+                 BoneSpec("Bip01 Head", "Bip01 Neck", p("head"), p("head", dz=0.2))]
+        for side, s in (("left", "L"), ("right", "R")):
+            bones += _limbs(p, side, "Bip01 Neck", "Bip01 Spine",
+                            [f"Bip01 {s} Clavicle", f"Bip01 {s} UpperArm", f"Bip01 {s} Forearm", f"Bip01 {s} Hand"],
+                            [f"Bip01 {s} Thigh", f"Bip01 {s} Calf", f"Bip01 {s} Foot", f"Bip01 {s} Toe0"])
+    elif convention == "daz8":
+        bones = [BoneSpec("hip", None, p("pelvis"), p("pelvis", dz=-0.05)),
+                 BoneSpec("pelvis", "hip", p("pelvis"), p("pelvis", dz=-0.08)),
+                 BoneSpec("abdomenLower", "hip", p("pelvis"), p("spine1")),
+                 BoneSpec("abdomenUpper", "abdomenLower", p("spine1"), p("spine2")),
+                 BoneSpec("chestLower", "abdomenUpper", p("spine2"), p("spine3")),
+                 BoneSpec("chestUpper", "chestLower", p("spine3"), p("neck")),
+                 BoneSpec("neckLower", "chestUpper", p("neck"), mid("neck", "head")),
+                 BoneSpec("neckUpper", "neckLower", mid("neck", "head"), p("head")),
+                 BoneSpec("head", "neckUpper", p("head"), p("head", dz=0.2))]
+        for side, s in (("left", "l"), ("right", "r")):
+            sh, el, wr = f"{side}_shoulder", f"{side}_elbow", f"{side}_wrist"
+            bones += [BoneSpec(f"{s}Collar", "chestUpper", p(f"{side}_collar"), p(sh)),
+                      BoneSpec(f"{s}ShldrBend", f"{s}Collar", p(sh), mid(sh, el)),
+                      BoneSpec(f"{s}ShldrTwist", f"{s}ShldrBend", mid(sh, el), p(el)),
+                      BoneSpec(f"{s}ForearmBend", f"{s}ShldrTwist", p(el), mid(el, wr)),
+                      BoneSpec(f"{s}ForearmTwist", f"{s}ForearmBend", mid(el, wr), p(wr)),
+                      BoneSpec(f"{s}Hand", f"{s}ForearmTwist", p(wr), p(f"{side}_hand"))]
+            hp, kn = f"{side}_hip", f"{side}_knee"
+            bones += [BoneSpec(f"{s}ThighBend", "pelvis", p(hp), mid(hp, kn)),
+                      BoneSpec(f"{s}ThighTwist", f"{s}ThighBend", mid(hp, kn), p(kn)),
+                      BoneSpec(f"{s}Shin", f"{s}ThighTwist", p(kn), p(f"{side}_ankle")),
+                      BoneSpec(f"{s}Foot", f"{s}Shin", p(f"{side}_ankle"), p(f"{side}_foot")),
+                      BoneSpec(f"{s}Toe", f"{s}Foot", p(f"{side}_foot"), p(f"{side}_foot", dy=-0.06))]
+    elif convention == "mmd":
+        bones = [BoneSpec("全ての親", None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1)),
+                 BoneSpec("センター", "全ての親", p("pelvis", dz=-0.1), p("pelvis", dz=-0.05)),
+                 BoneSpec("上半身", "センター", p("pelvis"), p("spine2")),
+                 BoneSpec("上半身2", "上半身", p("spine2"), p("neck")),
+                 BoneSpec("首", "上半身2", p("neck"), p("head")),
+                 BoneSpec("頭", "首", p("head"), p("head", dz=0.2)),
+                 BoneSpec("下半身", "センター", p("pelvis"), p("pelvis", dz=-0.1))]
+        for side, s in (("left", "左"), ("right", "右")):
+            bones += _limbs(p, side, "上半身2", "下半身", [f"{s}肩", f"{s}腕", f"{s}ひじ", f"{s}手首"],
+                            [f"{s}足", f"{s}ひざ", f"{s}足首", f"{s}つま先"])
+            bones.append(BoneSpec(f"{s}足ＩＫ", "全ての親", p(f"{side}_ankle"), p(f"{side}_ankle", dy=0.1)))
+    else:
+        raise ValueError(f"no standard rig {convention!r}")
+    return bones
