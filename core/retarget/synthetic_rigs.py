@@ -278,12 +278,8 @@ def numbered_torso_rig() -> list[BoneSpec]:
     carries both legs and the spine and whose chest two links up is ``torso_joint_3`` (the glTF
     sample characters' layout): Auto Map used to take the chest for the pelvis by its name, the legs
     then hung from a bone that no longer moved with the hips and the skin tore at the hips."""
-    from .gait import TYPICAL_T_POSE as J
 
-    def p(name, dz=0.0, dy=0.0, dx=0.0):
-        x, y, z = J[name]
-        return (x + dx, y + dy, z + dz)
-
+    p = _typical
     bones = [BoneSpec("Skeleton_torso_joint_1", None, p("pelvis"), p("spine2")),
              BoneSpec("Skeleton_torso_joint_2", "Skeleton_torso_joint_1", p("spine2"), p("spine3")),
              BoneSpec("torso_joint_3", "Skeleton_torso_joint_2", p("spine3"), p("neck")),
@@ -331,6 +327,14 @@ def leaning_mannequin_rig(lean_deg: float = 30.0, head_deg: float = 20.0, lift_m
     return bones
 
 
+def _typical(name: str, dz: float = 0.0, dy: float = 0.0, dx: float = 0.0) -> tuple[float, float, float]:
+    """A joint of the typical T-pose (core.retarget.gait.TYPICAL_T_POSE), moved by (dx, dy, dz)."""
+    from .gait import TYPICAL_T_POSE
+
+    x, y, z = TYPICAL_T_POSE[name]
+    return (x + dx, y + dy, z + dz)
+
+
 def _limbs(p, side: str, chest: str, pelvis: str, arm: list[str], leg: list[str]) -> list[BoneSpec]:
     """One side's arm (collar, upper arm, forearm, hand) and leg (thigh, shin, foot, toe) chains, named
     ``arm`` and ``leg``, with the joint positions ``p(joint name, dz=, dy=)``."""
@@ -350,12 +354,8 @@ def standard_rig(convention: str) -> list[BoneSpec]:
     ``"daz8"`` (Daz Genesis 8: ``hip`` carries both ``pelvis``, which carries the legs, and the abdomen; Bend bones
     deform, Twist bones roll between them), ``"mmd"`` (MikuMikuDance's Japanese names: センター carries both 下半身
     with the legs and 上半身; IK targets parented to the root)."""
-    from .gait import TYPICAL_T_POSE as J
 
-    def p(name, dz=0.0, dy=0.0, dx=0.0):
-        x, y, z = J[name]
-        return (x + dx, y + dy, z + dz)
-
+    p = _typical
     def mid(a, b):
         return tuple(0.5 * (np.asarray(p(a)) + np.asarray(p(b))))
 
