@@ -278,11 +278,12 @@ def bake_action(obj: bpy.types.Object, rig, result, frame_start: int, name: str,
 
     # what the new action does not key starts from rest, not from the pose the previous action left: a bone the
     # previous bake moved and this one does not key kept that pose (a chibi's legs, baked a second time, sank 6 %)
-    keyed = {rig.names[i] for i in result.keyed} | {rig.names[i] for i in located}
+    moved = {rig.names[i] for i in located}
+    keyed = {rig.names[i] for i in result.keyed} | moved
     for pb in obj.pose.bones:
         if pb.name not in keyed:
             pb.matrix_basis.identity()
-        elif pb.name not in {rig.names[i] for i in located}:
+        elif pb.name not in moved:
             pb.location = (0.0, 0.0, 0.0)
         pb.scale = (1.0, 1.0, 1.0)
     anim.assign(obj, action, slot)

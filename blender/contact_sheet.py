@@ -11,23 +11,7 @@ import numpy as np
 
 from ..core.io.files import atomic_path
 from ..core.plots import skin_sheet
-from .skin_check import skinned_meshes
-
-
-def evaluated_triangles(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray]:
-    """(world vertices (V, 3), triangles (F, 3)) of ``obj`` as the depsgraph evaluates it."""
-    ev = obj.evaluated_get(depsgraph)
-    me = ev.to_mesh()
-    try:
-        co = np.empty(3 * len(me.vertices))
-        me.vertices.foreach_get("co", co)
-        me.calc_loop_triangles()
-        tri = np.empty(3 * len(me.loop_triangles), dtype=np.int64)
-        me.loop_triangles.foreach_get("vertices", tri)
-        m = np.array(ev.matrix_world)
-        return co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3], tri.reshape(-1, 3)
-    finally:
-        ev.to_mesh_clear()
+from .skin_check import evaluated_world, skinned_meshes
 
 
 def contact_sheet(arm: bpy.types.Object, frames: list[int], path: str | Path, floor_z: float | None = None,
@@ -44,7 +28,7 @@ def contact_sheet(arm: bpy.types.Object, frames: list[int], path: str | Path, fl
         for f in frames:
             scene.frame_set(f)
             depsgraph = bpy.context.evaluated_depsgraph_get()
-            parts = [evaluated_triangles(o, depsgraph) for o in meshes]
+            parts = [evaluated_world(o, depsgraph, triangles=True) for o in meshes]
             offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
             panels.append((f"frame {f}", np.concatenate([v for v, _ in parts]),
                            np.concatenate([t + k for (_, t), k in zip(parts, offsets, strict=True)])))

@@ -46,3 +46,13 @@ def checkpoint_file_id(bundle) -> str:
 
         bundle.__dict__["_file_id"] = checkpoint_id(bundle.path or DEFAULT_CHECKPOINT)
     return bundle.__dict__["_file_id"]
+
+
+def run_work(work, progress, requested: int, reserve: int):
+    """``work(progress)`` on the threads core.threads chooses (``requested`` > 0: exactly that many; ``reserve``
+    cores left to Blender; both as :func:`thread_request` gives them), in whichever thread calls it: returns
+    (result, Threads). The operators' workers, the demo and the Blender benchmark run their work through it."""
+    from ..core.threads import running_on
+
+    with running_on(requested, reserve) as th:
+        return work(progress), th

@@ -25,9 +25,10 @@ def _actor(context, name: str):
     return add_body(context, bundle, codes_from_source(bundle, "MEAN"), name, 32, "MARCHING_CUBES")[0]
 
 
-def bake_figures(context, frames: int, log=print) -> dict:
+def bake_figures(context, frames: int, log=print) -> tuple[dict, np.ndarray, np.ndarray]:
     """A body keyed with ``frames`` frames of procedural motion, retargeted and baked onto the 60-bone cartoon rig:
-    seconds per 1000 frames (ground contact, foot clean-up and the Blender check included)."""
+    (seconds per 1000 frames - ground contact, foot clean-up and the Blender check included -, the motion's theta
+    and root, for :func:`track_figures`)."""
     from ..core.model.poses import smooth_motion
     from ..core.retarget.synthetic_rigs import cartoon_rig
 
@@ -44,25 +45,18 @@ def bake_figures(context, frames: int, log=print) -> dict:
     retarget_onto(actor, cartoon, scene.frame_start, scene.frame_end, name="Actor->Cartoon")
     bake = time.perf_counter() - t0
     log(f"retarget + bake: {frames} frames onto {len(specs)} bones in {bake:.2f} s")
-    return {"bake_1000_frames_seconds": bake * 1000 / frames, "frames": frames, "bones": len(specs),
-            "_theta": theta, "_root": root}
+    return {"bake_1000_frames_seconds": bake * 1000 / frames, "frames": frames, "bones": len(specs)}, theta, root
 
 
-def track_figures(context, frames: int, theta: np.ndarray | None = None, root: np.ndarray | None = None,
-                  log=print) -> dict:
-    """Tracking inside Blender: 1000-point clouds of the body's own model at known poses (5 mm noise), read from a
-    folder of .npy files and tracked onto a body: frames per second."""
+def track_figures(context, frames: int, theta: np.ndarray, root: np.ndarray, log=print) -> dict:
+    """Tracking inside Blender: 1000-point clouds of the body's own model at the first ``frames`` poses of
+    ``theta``/``root`` (5 mm noise), read from a folder of .npy files and tracked onto a body: frames per second."""
     import trimesh
 
     from ..core.io.scans import read_cloud_folder
     from ..core.model.extract import ExtractConfig, extract
-    from ..core.model.poses import smooth_motion
-    from ..core.threads import running_on
-    from .model_cache import thread_request
+    from .model_cache import run_work, thread_request
 
-    if theta is None:
-        theta = smooth_motion(frames, 3)
-        root = np.tile([0.0, 0.0, 0.95], (frames, 1))
     bundle = get_bundle(context)
     tracker = _actor(context, "Tracker")
     codes = bodies.codes_of(tracker)
@@ -76,8 +70,7 @@ def track_figures(context, frames: int, theta: np.ndarray | None = None, root: n
         bodies.write_theta(tracker, theta[0], root[0])
         t0 = time.perf_counter()
         work = tracking_job(context, tracker, read_cloud_folder(Path(folder)))
-        with running_on(*thread_request(context)):
-            res = work(None)
+        res, _ = run_work(work, None, *thread_request(context))
         key_tracking(tracker, res, context.scene.frame_start)
         seconds = time.perf_counter() - t0
     fps = frames / seconds

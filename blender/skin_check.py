@@ -54,14 +54,22 @@ def _edges(obj: bpy.types.Object) -> np.ndarray:
     return e.reshape(-1, 2)
 
 
-def evaluated_world(obj: bpy.types.Object, depsgraph) -> np.ndarray:
+def evaluated_world(obj: bpy.types.Object, depsgraph, triangles: bool = False):
+    """World vertices (V, 3) of ``obj`` as the depsgraph evaluates it; with ``triangles``, (vertices, (F, 3)
+    triangles) - what the contact sheets draw."""
     ev = obj.evaluated_get(depsgraph)
     me = ev.to_mesh()
     try:
         co = np.empty(3 * len(me.vertices))
         me.vertices.foreach_get("co", co)
         m = np.array(ev.matrix_world)
-        return co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+        world = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+        if not triangles:
+            return world
+        me.calc_loop_triangles()
+        tri = np.empty(3 * len(me.loop_triangles), dtype=np.int64)
+        me.loop_triangles.foreach_get("vertices", tri)
+        return world, tri.reshape(-1, 3)
     finally:
         ev.to_mesh_clear()
 

@@ -230,8 +230,7 @@ def run_retarget(args: argparse.Namespace) -> int:
         rigs = rig_rows(Path(args.data) if args.data else None, log=_log,
                         sheets=Path(args.sheets) if args.sheets else None)
         bpy.ops.wm.read_homefile(use_empty=True)
-        bake = bake_figures(bpy.context, args.frames, log=_log)
-        theta, root = bake.pop("_theta"), bake.pop("_root")
+        bake, theta, root = bake_figures(bpy.context, args.frames, log=_log)
         out = {**bake, "rigs": rigs, "machine": f"{platform.machine()} {os.cpu_count()} CPUs",
                "torch_threads": _threads()}
         if not args.no_track:

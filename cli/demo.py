@@ -99,7 +99,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from ..blender import bodies
     from ..blender.body_edits import add_body, apply_shapes, codes_from_source, import_amass_motion, shape_plan
-    from ..blender.model_cache import get_bundle, thread_request
+    from ..blender.model_cache import get_bundle, run_work, thread_request
     from ..blender.retarget import retarget_onto
     from ..blender.scan_fit import add_fitted_body, fit_job, fit_summary
     from ..core.fitting.config import FitConfig, TrackConfig
@@ -108,7 +108,6 @@ def _run(args: argparse.Namespace) -> int:
     from ..core.io.amass import write_amass
     from ..core.model.kinematics import forward_kinematics
     from ..core.model.poses import smooth_motion
-    from ..core.threads import running_on
     from ..core.training.anny import AnnyRig
     from ..core.training.identities import test_identities
     from ..core.training.synthetic_scans import held_out_body
@@ -147,8 +146,7 @@ def _run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     # Fit to Scan's defaults (operators/fit_scan.py), as an artist's first click runs it
     work, scan_world = fit_job(ctx, scan_obj, FitConfig(up_axis="z", mesh_resolution=128, pose_space="hybrid"))
-    with running_on(*thread_request(ctx)):
-        res = work(None)
+    res, _ = run_work(work, None, *thread_request(ctx))
     fitted = add_fitted_body(ctx, scan_obj, res, scan_world)
     print("  " + fit_summary(fitted.name, res.report), flush=True)
     timed("fit to scan (5000 points)", t0)

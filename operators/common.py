@@ -11,7 +11,7 @@ import traceback
 import bpy
 from bpy.props import StringProperty
 
-from ..blender.model_cache import thread_request
+from ..blender.model_cache import run_work, thread_request
 from ..core.errors import LatentHumanError
 from ..core.progress import Cancelled
 
@@ -118,15 +118,6 @@ def begin_progress(context) -> None:
     wm = context.window_manager
     if wm is not None:
         wm.progress_begin(0, 1000)
-
-
-def run_work(work, progress, requested: int, reserve: int):
-    """``work(progress)`` on the threads core.threads chooses (``requested`` > 0: exactly that many;
-    ``reserve`` cores left to Blender), in whichever thread calls it: returns (result, Threads)."""
-    from ..core.threads import running_on
-
-    with running_on(requested, reserve) as th:
-        return work(progress), th
 
 
 class WorkerOperator:
