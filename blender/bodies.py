@@ -388,7 +388,7 @@ def canonical_mesh(bundle, codes: BodyCodes, resolution: int, topology: str = "T
     if topology == "TEMPLATE":
         from ..core.model.template import template_body
 
-        return template_body(bundle, codes.shape_code, codes.joints, previous=previous)
+        return template_body(bundle, codes.shape_code, codes.joints, previous=previous, measure=previous is None)
     from ..core.model.extract import ExtractConfig, extract
 
     return extract(bundle.sdf, codes.shape_code, codes.joints, np.zeros((24, 3), np.float32),

@@ -104,10 +104,11 @@ def run(args: argparse.Namespace) -> int:
             lo, hi = _bounds(theta, steps)
             stage = Stage(job.engine, job.width, job.height, job.samples, lo, hi)
             records = []
+            warm = None  # the previous step's template body, canonical and posed: the next one starts from it
             for s in mine:
                 z, joints = steps[s]
                 t0 = time.perf_counter()
-                mesh = _body_mesh(bundle, z, joints, theta, job)
+                mesh, warm = _body_mesh(bundle, z, joints, theta, job, warm)
                 t1 = time.perf_counter()
                 stage.show(mesh.vertices, mesh.faces)
                 picture = folder / f"step_{s:03d}.png"
@@ -148,28 +149,32 @@ def _bounds(theta, steps):
     return lo, hi
 
 
-def _body_mesh(bundle, z, joints, theta, job):
-    """One step's posed body: the template carried onto the canonical SDF and moved onto the posed
-    one (core.model.template), or a marching-cubes surface of the posed SDF."""
+def _body_mesh(bundle, z, joints, theta, job, warm=None):
+    """(mesh, warm): one step's posed body, the template carried onto the canonical SDF and moved onto the posed
+    one (core.model.template), warm-started from the previous step's (``warm``: what the last call returned;
+    the template's vertices then move only by the residual of the small change, in one network pass or a few),
+    or a marching-cubes surface of the posed SDF (``warm`` None)."""
     import numpy as np
 
     theta = theta.astype(np.float32)
     if job.body_mesh == "template":
         from ..core.model.template import pose_template, shipped_template, template_body
 
-        body = template_body(bundle, z, joints)
+        previous = None if warm is None else (warm[0].vertices, warm[2], warm[3])
+        body = template_body(bundle, z, joints, previous=previous, measure=False)
         posed = pose_template(bundle.sdf, z, joints, theta, None, body.vertices, body.weights, body.faces,
-                              neighbours=shipped_template().neighbours)
+                              neighbours=shipped_template().neighbours, previous=None if warm is None else warm[1],
+                              measure=False)
         import trimesh
 
         from ..core.model.extract import Mesh
 
         v = posed.vertices.astype(np.float32)
         normals = trimesh.Trimesh(v, body.faces, process=False).vertex_normals.astype(np.float32)
-        return Mesh(vertices=v, faces=body.faces, normals=normals, weights=body.weights, uvs=body.uvs)
+        return Mesh(vertices=v, faces=body.faces, normals=normals, weights=body.weights, uvs=body.uvs), (body, posed, z, joints)
     from ..core.model.extract import ExtractConfig, extract
 
-    return extract(bundle.sdf, z, joints, theta, cfg=ExtractConfig(resolution=job.mesh_resolution))
+    return extract(bundle.sdf, z, joints, theta, cfg=ExtractConfig(resolution=job.mesh_resolution)), None
 
 
 def _save_mesh(mesh, path: Path) -> str:

@@ -67,7 +67,9 @@ class LATENTHUMAN_PT_body(_SubPanel, bpy.types.Panel):
             op = row.operator("latenthuman.swap_shape", icon="UV_SYNC_SELECT")
             op.resolution, op.body_mesh = settings.resolution, settings.body_mesh
             row.operator("latenthuman.add_shape_keys", icon="SHAPEKEY_DATA")
-            col.operator("latenthuman.set_shape", text="Set Shape (height, weight, age ...)", icon="MOD_SIMPLEDEFORM")
+            row = col.row(align=True)
+            row.operator("latenthuman.set_shape", text="Set Shape (height, weight, age ...)", icon="MOD_SIMPLEDEFORM")
+            row.operator("latenthuman.shape_components", text="Shape 1..8", icon="MOD_LATTICE")
             row = col.row(align=True)
             op = row.operator("latenthuman.import_codes", icon="IMPORT")
             op.resolution, op.body_mesh = settings.resolution, settings.body_mesh

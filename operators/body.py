@@ -1,4 +1,5 @@
-"""Body operators: Add Body, Swap Shape, Set Shape (height, weight, age ...), Refine Pose, Import/Export Codes."""
+"""Body operators: Add Body, Swap Shape, Set Shape (height, weight, age ...), Shape Components (Shape 1..8), Refine
+Pose, Import/Export Codes."""
 
 from __future__ import annotations
 
@@ -307,7 +308,6 @@ class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
     def execute(self, context):
         from ..blender.shape_controls import phenotype_map
         from ..core.model.phenotypes import ShapeRequest
-        from ..core.model.template import shipped_template
 
         arm = bodies.require_active_body(context, "to shape")
         bundle = get_bundle(context)
@@ -316,15 +316,7 @@ class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
             height_m=self.height_cm / 100, mass_kg=self.weight_kg, age_years=self.age_years))
         codes = BodyCodes(ans.code, ans.joints, source="phenotype:" + ",".join(
             f"{k}={v:.3f}" for k, v in ans.phenotype.items()), checkpoint=checkpoint_file_id(bundle)).validate()
-        mesh_obj = bodies.body_mesh(arm)
-        template = shipped_template()
-        on_template = mesh_obj is not None and bodies.same_topology(mesh_obj.data, template.vertices, template.faces)
-        previous = None
-        if on_template:  # start from the body's current mesh (its basis shape: the artist's keys stay offsets)
-            old = bodies.codes_of(arm)
-            previous = (bodies.rest_geometry(mesh_obj.data)[0], old.shape_code, old.joints)
-        mesh = canonical_mesh(bundle, codes, 128, "TEMPLATE" if on_template else "MARCHING_CUBES", previous)
-        bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
+        reshape(context, arm, codes)
         text = f"Shaped {arm.name}: {100 * ans.predicted_height_m:.0f} cm, {ans.predicted_mass_kg:.0f} kg"
         if ans.clamped:
             self.report({"WARNING"}, text + "; " + "; ".join(ans.clamped) + " (kept to the training range)")
@@ -333,5 +325,83 @@ class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_set_shape, LATENTHUMAN_OT_refine_pose,
+def reshape(context, arm, codes: BodyCodes) -> None:
+    """Give the body ``arm`` the shape ``codes``: a template body's mesh moved from its current vertices (its
+    basis shape: the artist's keys stay offsets; one network pass for a small change), another body's mesh
+    made anew by marching cubes; the rest skeleton follows, the pose and animation play on."""
+    from ..core.model.template import shipped_template
+
+    bundle = get_bundle(context)
+    mesh_obj = bodies.body_mesh(arm)
+    template = shipped_template()
+    on_template = mesh_obj is not None and bodies.same_topology(mesh_obj.data, template.vertices, template.faces)
+    previous = None
+    if on_template:
+        old = bodies.codes_of(arm)
+        previous = (bodies.rest_geometry(mesh_obj.data)[0], old.shape_code, old.joints)
+    mesh = canonical_mesh(bundle, codes, 128, "TEMPLATE" if on_template else "MARCHING_CUBES", previous)
+    bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
+
+
+def _component(k: int):
+    return FloatProperty(name=f"Shape {k}", default=0.0, min=-3.0, max=3.0, soft_min=-3.0, soft_max=3.0, step=10,
+                         description=f"The body along the training people's principal direction {k} of shape "
+                                     "(standard deviations)")
+
+
+class LATENTHUMAN_OT_shape_components(bpy.types.Operator):
+    """Shape the active body along the leading principal directions of the training people's shapes (Shape 1 is
+    the direction they differ along most); its pose, animation, UVs, materials and groups stay. Change the values
+    in the operator's panel (F9) and the body follows"""
+
+    bl_idname = "latenthuman.shape_components"
+    bl_label = "Shape Components"
+    bl_options = {"REGISTER", "UNDO"}
+
+    shape_1: _component(1)  # type: ignore[valid-type]
+    shape_2: _component(2)  # type: ignore[valid-type]
+    shape_3: _component(3)  # type: ignore[valid-type]
+    shape_4: _component(4)  # type: ignore[valid-type]
+    shape_5: _component(5)  # type: ignore[valid-type]
+    shape_6: _component(6)  # type: ignore[valid-type]
+    shape_7: _component(7)  # type: ignore[valid-type]
+    shape_8: _component(8)  # type: ignore[valid-type]
+
+    def invoke(self, context, event):
+        """Start from where the active body is along each direction."""
+        from ..core.model.shape_components import component_values
+        from ..core.model.template import shipped_template
+
+        try:
+            arm = bodies.require_active_body(context, "to shape")
+            values = component_values(get_bundle(context), bodies.codes_of(arm).shape_code, shipped_template())
+        except (UserInputError, OSError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc).splitlines()[0])
+            return {"CANCELLED"}
+        for k, value in enumerate(values):
+            setattr(self, f"shape_{k + 1}", float(np.clip(value, -3.0, 3.0)))
+        return self.execute(context)
+
+    @guarded
+    def execute(self, context):
+        from ..core.model.shape_components import COMPONENTS, with_components
+        from ..core.model.template import shipped_template
+
+        arm = bodies.require_active_body(context, "to shape")
+        bundle = get_bundle(context)
+        old = bodies.codes_of(arm)
+        values = [getattr(self, f"shape_{k + 1}") for k in range(COMPONENTS)]
+        moved = with_components(bundle, old.shape_code, old.joints, values, shipped_template())
+        codes = BodyCodes(moved.code, moved.joints, source="components:" + ",".join(f"{v:+.2f}" for v in moved.values),
+                          checkpoint=checkpoint_file_id(bundle)).validate()
+        reshape(context, arm, codes)
+        text = f"Shaped {arm.name} along the shape components: " + ", ".join(f"{v:+.1f}" for v in moved.values)
+        warnings = list(moved.clamped)
+        if not moved.joints_follow:
+            warnings.append("the skeleton kept its joints (the body template was made for another model)")
+        self.report({"WARNING"} if warnings else {"INFO"}, text + ("; " + "; ".join(warnings) if warnings else ""))
+        return {"FINISHED"}
+
+
+CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_shape_components, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_set_shape, LATENTHUMAN_OT_refine_pose,
            LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes, LATENTHUMAN_OT_add_shape_keys)

@@ -87,7 +87,7 @@ def test_a_small_shape_change_starts_from_the_current_mesh(shipped, template):
     """A slider's next value (Set Shape): the template warm-started from the body's current mesh lands on the
     new surface as closely as a fresh carry (|SDF| median <= 0.5 mm, 99 % <= 2 mm, nothing folded)."""
     from latenthuman.core.model.phenotypes import PhenotypeMap, ShapeRequest
-    from latenthuman.core.model.template import template_body
+    from latenthuman.core.model.template import smooth_weights, template_body
 
     pmap = PhenotypeMap.load()
     before = pmap.solve(ShapeRequest(height_m=1.72, mass_kg=70))
@@ -105,3 +105,41 @@ def test_a_small_shape_change_starts_from_the_current_mesh(shipped, template):
         assert folded_faces(now.vertices, warm.vertices, template.faces) <= folded_faces(now.vertices, fresh.vertices,
                                                                                          template.faces) + 1
         assert warm.vertices[:, 2].max() - now.vertices[:, 2].max() > 0.01  # it did move to the taller shape
+        # the slider's path: no measuring pass, the skinning weights from the projection's own evaluation, as
+        # the weights evaluated at the final vertices would be
+        quick = template_body(shipped, after.code, after.joints, template, previous=(now.vertices, before.code,
+                                                                                     before.joints), measure=False)
+        assert np.isnan(quick.fit.sdf_abs_median_m) and np.allclose(quick.vertices, warm.vertices)
+        w = smooth_weights(ev.part_weights(torch.from_numpy(quick.vertices)), template.neighbours, 2).numpy()
+        d = np.abs(quick.weights - w).max(1)  # where the SoftMin switches parts within a millimetre or two, a
+        assert np.quantile(d, 0.99) < 0.01 and d.max() < 0.15, (np.quantile(d, 0.99), d.max())  # few differ
+
+
+def test_shape_sliders_move_the_code_along_one_principal_direction_and_the_skeleton_with_it(shipped, template):
+    """Shape 1..8: a slider changes the code's coordinate along its direction only, the joints by the template's
+    predicted change (Shape 2 is a height direction of the training people: the head rises), and the values the
+    training people never reached are clamped, said, and bad slider numbers refused."""
+    from latenthuman.core.model.phenotypes import measure_body
+    from latenthuman.core.model.shape_components import LIMIT_STD, component_values, with_components
+    from latenthuman.core.model.template import template_body
+
+    code, joints = shipped.train_codes[3].numpy(), shipped.train_joints[3].numpy()
+    now = component_values(shipped, code, template)
+    assert now.shape == (8,) and np.isfinite(now).all()
+    up = with_components(shipped, code, joints, {1: now[1] - 2.0}, template)
+    after = component_values(shipped, up.code, template)
+    assert abs(after[1] - (now[1] - 2.0)) < 1e-4 and np.abs(np.delete(after - now, 1)).max() < 1e-4
+    assert up.joints_follow and up.joints[15, 2] - joints[15, 2] > 0.05 and not up.clamped
+    base = template_body(shipped, code, joints, template)
+    moved = template_body(shipped, up.code, up.joints, template, previous=(base.vertices, code, joints))
+    assert measure_body(moved.vertices, template.faces)[0] > measure_body(base.vertices, template.faces)[0] + 0.05
+    assert moved.fit.sdf_abs_p99_m < 0.002 and folded_faces(moved.fit.start, moved.vertices, template.faces) == 0
+    # the same body given all eight of its own values back is the same body
+    same = with_components(shipped, code, joints, now, template)
+    np.testing.assert_allclose(same.code, code, atol=1e-5)
+    np.testing.assert_allclose(same.joints, joints, atol=1e-5)
+    far = with_components(shipped, code, joints, {0: 9.0}, template)
+    assert far.values[0] == LIMIT_STD and "beyond" in far.clamped[0]
+    for bad in ({8: 1.0}, {0: float("nan")}):
+        with pytest.raises(UserInputError, match="shape component"):
+            with_components(shipped, code, joints, bad, template)

@@ -103,13 +103,19 @@ class BodyEvaluator:
     @torch.no_grad()
     def part_weights(self, points: torch.Tensor, chunk: int = 32768) -> torch.Tensor:
         """(N, 3) -> (N, 24) SoftMin weights of the parts (rows sum to 1)."""
+        return self.sdf_and_part_weights(points, chunk)[1]
+
+    @torch.no_grad()
+    def sdf_and_part_weights(self, points: torch.Tensor, chunk: int = 32768) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 3) -> ((N,) body SDF, (N, 24) SoftMin part weights) from one evaluation of the parts."""
         points = torch.as_tensor(points, dtype=torch.float32)
+        values = torch.empty(points.shape[0])
         out = torch.zeros(points.shape[0], self.model.cfg.num_parts)
         for i in range(0, points.shape[0], chunk):
             s, parts, _ = self.part_values(points[i : i + chunk])
-            w = self.model.blend(s)[1]
+            values[i : i + chunk], w = self.model.blend(s)
             out[i : i + chunk].scatter_add_(1, parts, w)
-        return out
+        return values, out
 
     def surface_points(self, count: int = 3000, seed: int = 0, steps: int = 3) -> torch.Tensor:
         """(<= count, 3) points on the body's zero level set, spread over it: random points of the

@@ -141,6 +141,15 @@ def _face_normals(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     return torch.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=1)
 
 
+def vertex_normals(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(V, 3) unit vertex normals: the sum of the adjacent triangles' area-weighted normals."""
+    n = _face_normals(v, faces)
+    out = torch.zeros_like(v)
+    for k in range(3):
+        out.index_add_(0, faces[:, k], n)
+    return out / out.norm(dim=1, keepdim=True).clamp_min(1e-12)
+
+
 def _min_angles(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F,) each triangle's smallest angle in degrees."""
     tri = v[faces]
@@ -153,12 +162,15 @@ def _min_angles(v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 
 def fit_template(model, shape_code, joints, template: Template, coefficients: np.ndarray | None = None,
-                 previous: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None, **kwargs) -> TemplateFit:
+                 previous: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None, measure: bool = True,
+                 **kwargs) -> TemplateFit:
     """Carry ``template`` onto the canonical (T-pose) surface of the body (``shape_code``, ``joints``);
     ``coefficients``: the code's shape-space coordinates, for the predicted start mesh; ``previous``:
     (vertices, joints, coefficients) of the same template on the body's previous shape (a slider's last
     value): the start is then those vertices moved by the change of the predicted start, so that only the
-    residual is projected (warm start); ``kwargs``: :func:`project_onto_sdf`'s settings."""
+    residual is projected (warm start); ``measure`` False leaves the |SDF| figures NaN (a caller that
+    evaluates the vertices anyway fills them, :func:`template_body`); ``kwargs``: :func:`project_onto_sdf`'s
+    settings."""
     from .posed_sdf import BodyEvaluator
 
     t0 = time.perf_counter()
@@ -167,12 +179,16 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     if previous is not None:
         old_vertices, old_joints, old_coefficients = previous
         start = np.asarray(old_vertices, np.float64) + start - retarget(template, np.asarray(old_joints), old_coefficients)
-    v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **kwargs)
+    v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **{**CANONICAL_PROJECTION, **kwargs})
+    if not measure:
+        return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
+                           sdf_abs_p99_m=float("nan"), steps=steps)
     return _measured(ev, v, start, t0, steps)
 
 
-def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int) -> TemplateFit:
-    a = ev.sdf(torch.from_numpy(v).float()).abs().numpy()
+def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int, sdf: np.ndarray | None = None) -> TemplateFit:
+    """The fit with its |SDF| at the vertices (``sdf``: their values, when already evaluated)."""
+    a = np.abs(ev.sdf(torch.from_numpy(v).float()).numpy() if sdf is None else np.asarray(sdf))
     return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0,
                        sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
 
@@ -180,7 +196,9 @@ def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int) -> Te
 def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple[np.ndarray, np.ndarray] | None = None,
                      steps: int = 4, smooth: int = 4,
                      max_step_m: float = 0.02, backtracks: int = 4, sliver_deg: float = 8.0, repairs: int = 6,
-                     tol_m: float = 5e-5) -> tuple[np.ndarray, int]:
+                     tol_m: float = 5e-5, directions: str = "gradient",
+                     part_weights: torch.Tensor | None = None, polish: int = 0,
+                     polish_m: float = 5e-4, reference: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """((V, 3) vertices, steps): a mesh's vertices (``start``, its triangles ``faces``; ``neighbours``:
     :func:`mesh_neighbours`, made when None) moved onto the zero level set of ``ev`` (a
     :class:`.posed_sdf.BodyEvaluator`, canonical or posed), its triangles kept.
@@ -195,16 +213,28 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
     toes, fingertips: the network's resolution) projection squashes triangles into slivers; the
     vertices of triangles under ``sliver_deg`` then move toward their neighbours' mean within the
     tangent plane and are projected again (``repairs`` rounds; only there, so the texture does not
-    slide elsewhere)."""
+    slide elsewhere).
+
+    ``directions``: "gradient", the SDF's own gradient (a network evaluation with its backward pass), or
+    "normals", the mesh's area-weighted vertex normals with |g| = 1 (the eikonal term trains |grad s| to
+    1) and only the SDF's values evaluated, about half the cost: for a mesh already within millimetres of
+    the surface and shaped like it (a warm start: a slider's small step, an interpolation's next step),
+    where the normal and the gradient agree to second order in the residual. With "normals", a (V, P)
+    ``part_weights`` is filled with the SoftMin part weights of every vertex where it was last evaluated
+    (the same pass: a warm start's skinning weights without a pass of their own). ``polish`` gradient
+    steps follow where the last evaluation left more than ``polish_m``. ``reference``: the mesh whose
+    triangles' orientation a fold is judged against (default: ``start``)."""
+    plan = [directions] if isinstance(directions, str) else list(directions)
+    if not plan or any(d not in ("gradient", "normals") for d in plan):
+        raise ValueError(f"directions must be 'gradient' or 'normals' (or one per step), not {directions!r}")
+    if part_weights is not None and "gradient" in plan:
+        raise ValueError("part_weights are filled only with directions='normals'")
     v = torch.from_numpy(np.asarray(start, np.float64)).float()
     edges, valence = neighbours or mesh_neighbours(faces, len(v))
     faces = torch.from_numpy(np.asarray(faces, np.int64))
     e = torch.from_numpy(edges)
     val = torch.from_numpy(np.maximum(valence, 1)).float()[:, None]
-    n_start = _face_normals(v.double(), faces)
-
-    def folds(x: torch.Tensor) -> torch.Tensor:
-        return _reversed(n_start, x, faces)
+    n_start = _face_normals(v.double() if reference is None else torch.from_numpy(np.asarray(reference, np.float64)), faces)
 
     def neighbour_mean(x: torch.Tensor) -> torch.Tensor:
         return torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]]) / val
@@ -216,15 +246,23 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
         return out
 
     off = torch.ones(len(v), dtype=torch.bool)  # vertices not yet on the surface (all, at first)
-    folded_before = folds(v)  # a start that is already folded (a posed start's candy-wrapper): not ours to undo
+    residual = torch.full((len(v),), float("inf"))  # each vertex's |SDF| where it was last evaluated
+    folded_before = _reversed(n_start, v, faces)  # a start that is already folded (a posed start's candy-wrapper): not ours to undo
 
-    def step(v: torch.Tensor, active: torch.Tensor, relax: bool = False) -> torch.Tensor:
+    def step(v: torch.Tensor, active: torch.Tensor, direction: str, relax: bool = False) -> torch.Tensor:
         # only the ``active`` vertices are evaluated (measured: after two steps 90 % are within
         # tol_m and need no network evaluation); the others do not move by themselves
         idx = torch.nonzero(active).squeeze(1)
-        s, g_a = ev.sdf_and_gradient(v[idx])
+        if direction == "normals":
+            s, w = ev.sdf_and_part_weights(v[idx])
+            g_a = vertex_normals(v, faces)[idx]
+            if part_weights is not None:
+                part_weights[idx] = w
+        else:
+            s, g_a = ev.sdf_and_gradient(v[idx])
         off[:] = False
         off[idx] = s.abs() > tol_m
+        residual[idx] = s.abs()
         g = torch.zeros_like(v)
         g[idx] = g_a
         g2 = (g * g).sum(1, keepdim=True).clamp_min(1e-8)
@@ -239,27 +277,35 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
             tangential[idx] = (lap - (lap * n).sum(1, keepdim=True) * n)[idx]
             move = move + 0.5 * tangential
         scale = torch.ones(len(v), 1)
+        # only the triangles of moved vertices can fold (a sliver repair moves a few hundred)
+        check = (move != 0).any(1)[faces].any(1)
+        f_check, n_check, before_check = faces[check], n_start[check], folded_before[check]
         attempt = 0
         while True:
             trial = v + scale * move
-            folded = folds(trial) & ~folded_before
+            folded = _reversed(n_check, trial, f_check) & ~before_check
             if not folded.any():
                 return trial
-            bad = torch.unique(faces[folded].reshape(-1))
+            bad = torch.unique(f_check[folded].reshape(-1))
             if attempt >= backtracks and not scale[bad].any():
                 return v  # cannot happen with an unfolded v; kept so that the loop surely ends
             scale[bad] = scale[bad] * 0.5 if attempt < backtracks else 0.0
             attempt += 1
 
     for i in range(steps):
-        v = step(v, off if i == 0 else ring(off))
-    for _ in range(repairs):
+        v = step(v, off if i == 0 else ring(off), plan[min(i, len(plan) - 1)])
+    for _ in range(polish):  # gradient steps where value-only steps left more than polish_m
+        far = residual > polish_m
+        if not far.any():
+            break
+        v = step(v, ring(far), "gradient")
+    for r in range(repairs):
         sliver = _min_angles(v, faces) < sliver_deg
         if not sliver.any():
             break
         mask = torch.zeros(len(v), dtype=torch.bool)
         mask[torch.unique(faces[sliver].reshape(-1))] = True
-        v = step(v, mask, relax=True)
+        v = step(v, mask, plan[min(steps + r, len(plan) - 1)], relax=True)
     return v.numpy().astype(np.float64), steps
 
 
@@ -287,7 +333,8 @@ def blend_transforms(weights: np.ndarray, bone_transforms: np.ndarray) -> np.nda
 
 def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndarray, weights: np.ndarray,
                   faces: np.ndarray, bone_transforms: np.ndarray | None = None,
-                  neighbours: tuple[np.ndarray, np.ndarray] | None = None, **kwargs) -> PosedTemplate:
+                  neighbours: tuple[np.ndarray, np.ndarray] | None = None,
+                  previous: PosedTemplate | None = None, measure: bool = True, **kwargs) -> PosedTemplate:
     """A body mesh (``rest_vertices`` in the canonical pose, triangles ``faces``, skinned with
     ``weights``; the template or any other) at pose (``theta``, ``root``), moved from where skinning
     puts it onto the posed SDF: the paper's pose-dependent shape (section 3.2, the pose features'
@@ -297,7 +344,11 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
     ``bone_transforms`` (24, 4, 4), canonical -> posed: the rig's own (Blender's pose matrices,
     so that the corrective matches the Armature modifier exactly); by default the model's
     kinematics of ``theta``. The corrective is each projected vertex taken back through its own
-    blended transform: x_rest' = A_v^-1 x_posed (A_v invertible: a blend of near rotations)."""
+    blended transform: x_rest' = A_v^-1 x_posed (A_v invertible: a blend of near rotations).
+
+    ``previous``: the same mesh posed for the body's previous shape at the same pose (an interpolation's
+    last step): the start is then its projected vertices moved by the change of the skinned ones, and only
+    that residual is projected (:data:`WARM_PROJECTION`); ``measure`` False leaves the |SDF| figures NaN."""
     from .kinematics import forward_kinematics
     from .posed_sdf import BodyEvaluator
 
@@ -313,9 +364,37 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
     a = blend_transforms(weights, bone_transforms)
     rest = np.asarray(rest_vertices, np.float64)
     skinned = np.einsum("vkl,vl->vk", a[:, :3, :3], rest) + a[:, :3, 3]
-    v, steps = project_onto_sdf(ev, skinned, faces, neighbours, **{"steps": 8, "smooth": 2, **kwargs})
+    if previous is None:
+        start, settings = skinned, {"steps": 8, "smooth": 2, **kwargs}
+    else:
+        start = _unfolded_offsets(skinned, previous.vertices - previous.skinned, faces)
+        settings = {**WARM_POSED_PROJECTION, "reference": skinned, **kwargs}
+    v, steps = project_onto_sdf(ev, start, faces, neighbours, **settings)
     corrective = np.linalg.solve(a[:, :3, :3], (v - a[:, :3, 3])[..., None])[..., 0]
-    return PosedTemplate(vertices=v, skinned=skinned, corrective=corrective, fit=_measured(ev, v, skinned, t0, steps))
+    if measure:
+        fit = _measured(ev, v, skinned, t0, steps)
+    else:
+        fit = TemplateFit(vertices=v, start=skinned, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
+                          sdf_abs_p99_m=float("nan"), steps=steps)
+    return PosedTemplate(vertices=v, skinned=skinned, corrective=corrective, fit=fit)
+
+
+def _unfolded_offsets(base: np.ndarray, offsets: np.ndarray, faces: np.ndarray, halvings: int = 5) -> np.ndarray:
+    """``base + offsets`` with the offsets of folded triangles' vertices halved (up to ``halvings`` times, then
+    dropped) until no triangle is reversed against ``base``'s: a warm start that carries the previous shape's
+    posed corrections over, without the triangles that those corrections squashed flat in a crease and that
+    the new shape's small change turns over."""
+    f = torch.from_numpy(np.asarray(faces, np.int64))
+    b, off = torch.from_numpy(np.asarray(base, np.float64)), torch.from_numpy(np.asarray(offsets, np.float64))
+    n_base = _face_normals(b, f)
+    scale = torch.ones(len(b), 1, dtype=torch.float64)
+    for attempt in range(halvings + 1):
+        folded = _reversed(n_base, b + scale * off, f)
+        if not folded.any():
+            break
+        bad = torch.unique(f[folded].reshape(-1))
+        scale[bad] = scale[bad] * 0.5 if attempt < halvings else 0.0
+    return (b + scale * off).numpy()
 
 
 def _reversed(reference_normals: torch.Tensor, v: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -371,32 +450,61 @@ def shipped_template() -> Template:
 
 
 def template_body(bundle, shape_code, joints, template: Template | None = None, smooth: int = 2,
-                  previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> TemplateBody:
+                  previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, measure: bool = True) -> TemplateBody:
     """The template carried onto the body (:func:`fit_template`, its start predicted from the code, or
     warm-started from ``previous``: (vertices, shape code, joints) of the body's last shape on the same
     template), with skinning weights from the model's SoftMin part weights at the vertices, averaged with
-    their neighbours ``smooth`` times (the SoftMin switches parts within a few millimetres)."""
+    their neighbours ``smooth`` times (the SoftMin switches parts within a few millimetres).
+
+    A warm start projects the residual of the predicted change in one value-only step along the mesh's
+    normals (:data:`WARM_PROJECTION`) and takes the skinning weights from that same evaluation (the
+    vertices move a fraction of a millimetre after it: nothing a weight smoothed over the neighbours
+    shows); ``measure`` False then skips the pass that measures |SDF| at the final vertices (the fit's
+    figures are NaN): a slider's shape change in one network pass over the mesh."""
     from .posed_sdf import BodyEvaluator
 
+    t0 = time.perf_counter()
     template = template or shipped_template()
     code = torch.as_tensor(np.asarray(shape_code), dtype=torch.float32).reshape(-1)
+    joints = np.asarray(joints, np.float32)
     warm = None
     if previous is not None:
         old_vertices, old_code, old_joints = previous
         old_code = torch.as_tensor(np.asarray(old_code), dtype=torch.float32).reshape(-1)
         warm = (old_vertices, np.asarray(old_joints, np.float32), template.coefficients(bundle, old_code))
-    # warm: one projection step and one sliver repair (measured on slider changes of 0.5-8 cm and 0.5-10 kg:
-    # 0.23-0.26 s instead of 0.58-0.66 s, |SDF| median 0.10-0.11 mm, 99 % 0.93-0.97 mm, no folds)
-    res = fit_template(bundle.sdf, code, np.asarray(joints, np.float32), template, template.coefficients(bundle, code),
-                       previous=warm, **({"steps": 1, "repairs": 1} if warm else {}))
-    ev = BodyEvaluator(bundle.sdf, code, np.asarray(joints, np.float32), np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32))
-    w = ev.part_weights(torch.from_numpy(res.vertices).float()).numpy().astype(np.float64)
-    edges, valence = template.neighbours
-    for _ in range(smooth):
-        acc = w.copy()
-        np.add.at(acc, edges[:, 0], w[edges[:, 1]])
-        np.add.at(acc, edges[:, 1], w[edges[:, 0]])
-        w = acc / (1 + valence)[:, None]
-    w /= w.sum(1, keepdims=True)
+    coefficients = template.coefficients(bundle, code)
+    if warm is None:  # cold: gradient steps from the predicted mesh, then the weights and figures in one pass
+        res = fit_template(bundle.sdf, code, joints, template, coefficients, measure=False)
+        ev = BodyEvaluator(bundle.sdf, code, joints, np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32))
+        sdf, w = ev.sdf_and_part_weights(torch.from_numpy(res.vertices).float())
+        res = _measured(ev, res.vertices, res.start, t0, res.steps, sdf.numpy())
+    else:
+        w = torch.zeros(len(template.vertices), bundle.sdf.cfg.num_parts)
+        res = fit_template(bundle.sdf, code, joints, template, coefficients, previous=warm, measure=measure,
+                           part_weights=w, **WARM_PROJECTION)
+    w = smooth_weights(w, template.neighbours, smooth)
+    res.seconds = time.perf_counter() - t0
     return TemplateBody(vertices=res.vertices.astype(np.float32), faces=template.faces, uvs=template.uvs,
-                        weights=w.astype(np.float32), fit=res)
+                        weights=w.numpy(), fit=res)
+
+
+#: :func:`fit_template`'s projection from the predicted mesh: value-only steps along the mesh's normals, then
+#: gradient steps where they left more than half a millimetre (measured on 3 training identities and 3 sampled
+#: shapes against four gradient steps and six repairs: 0.32-0.42 s instead of 0.72-0.97 s, |SDF| median
+#: 0.13-0.16 mm instead of 0.12-0.14, 99 % 1.06-1.89 mm instead of 1.10-1.68, no folded triangle instead of one)
+CANONICAL_PROJECTION = {"steps": 3, "repairs": 4, "directions": "normals", "polish": 2}
+#: :func:`project_onto_sdf`'s settings for a warm start (a small shape change from the body's current mesh)
+WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals"}
+#: :func:`pose_template`'s settings from the previous shape's posed mesh
+WARM_POSED_PROJECTION = {"steps": 3, "smooth": 2, "repairs": 1, "directions": "normals", "polish": 2}
+
+
+def smooth_weights(weights: torch.Tensor, neighbours: tuple[np.ndarray, np.ndarray], passes: int) -> torch.Tensor:
+    """(V, P) per-vertex weights averaged with their mesh neighbours ``passes`` times, rows renormalised."""
+    edges, valence = neighbours
+    e = torch.from_numpy(edges)
+    w = weights.double()
+    denominator = torch.from_numpy(1.0 + valence)[:, None]
+    for _ in range(passes):
+        w = (w.clone().index_add_(0, e[:, 0], w[e[:, 1]]).index_add_(0, e[:, 1], w[e[:, 0]])) / denominator
+    return (w / w.sum(1, keepdim=True)).float()

@@ -81,6 +81,23 @@ def shape_checks(bpy, bodies) -> dict:
             bpy.context.scene.frame_set(frame)
             poses.append(np.array(a.pose.bones["left_elbow"].matrix_basis).tolist())
         out[f"{name}_animates"] = not np.allclose(poses[0], poses[1])
+    # Shape 1..8: one slider moved from where the body is (Shape 2, a direction the training people's heights
+    # vary along), the others kept
+    components = importlib.import_module("bl_ext.user_default.latenthuman.core.model.shape_components")
+    template = importlib.import_module("bl_ext.user_default.latenthuman.core.model.template").shipped_template()
+    bundle = importlib.import_module("bl_ext.user_default.latenthuman.blender.model_cache").get_bundle(bpy.context)
+    a = bpy.data.objects["S"]
+    now = components.component_values(bundle, np.array(a["latenthuman_shape_code"]), template)
+    values = {f"shape_{k + 1}": float(v) for k, v in enumerate(now)}
+    values["shape_2"] = float(np.clip(now[1] - 1.5, -3, 3))
+    t0 = time.perf_counter()
+    out["components_result"] = sorted(bpy.ops.latenthuman.shape_components("EXEC_DEFAULT", True, **values))
+    out["components_seconds"] = time.perf_counter() - t0
+    out["components"] = state()
+    after = components.component_values(bundle, np.array(bpy.data.objects["S"]["latenthuman_shape_code"]), template)
+    out["components_moved"] = (after - now).tolist()
+    bpy.ops.ed.undo()
+    out["undo_components"] = state()
     bpy.ops.ed.undo()
     out["undo_one"] = state()
     bpy.ops.ed.undo()

@@ -2,6 +2,7 @@
 tests/blender/addon_check.py); each assertion is a behaviour an artist relies on."""
 
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.blender
@@ -121,6 +122,14 @@ def test_set_shape_moves_the_template_body_and_its_skeleton_and_undoes(scenario)
     assert abs(tall_h - 1.80) < 0.02 and abs(tall_m - 85) < 5, sh["tall"]["measured"]
     assert abs(short_h - 1.60) < 0.02 and abs(short_m - 55) < 5, sh["short"]["measured"]
     assert sh["tall"]["head_z"] > sh["short"]["head_z"] + 0.1  # the rest skeleton follows the shape
+    # Shape 2 moved 1.5 std down (taller, as the training people differ along it), the other sliders kept
+    assert sh["components_result"] == ["FINISHED"], sh
+    assert {k: sh["components"][k] for k in keep} == {k: before[k] for k in keep}, sh["components"]
+    moved = np.array(sh["components_moved"])
+    assert abs(moved[1] + 1.5) < 1e-3 and np.abs(np.delete(moved, 1)).max() < 1e-3, moved
+    assert sh["components"]["measured"][0] > short_h + 0.04, (sh["components"]["measured"], short_h)
+    assert sh["components"]["head_z"] > sh["short"]["head_z"] + 0.04  # the rest skeleton follows
+    assert sh["undo_components"]["code"] == sh["short"]["code"], sh
     assert sh["undo_one"]["code"] == sh["tall"]["code"] and sh["undo_two"]["code"] == before["code"], sh
     assert abs(sh["estimate"]["height_m"] - before["measured"][0]) < 1e-6  # the panel's height: the rest mesh's
     # Add Shape Keys, Height and Weight: keys 10 cm taller and 10 kg heavier than the body
