@@ -71,7 +71,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(the skin from the side at three frames over the character's floor)")
     r.add_argument("--json", dest="json_out")
     r.set_defaults(func=run_retarget)
-    rr = bsub.add_parser("render", help="seconds per interpolation step (extraction + render), Workbench 512x512")
+    rr = bsub.add_parser("render", help="seconds per interpolation step (the body + render), Workbench 512x512")
     rr.add_argument("--steps", type=int, default=6)
     rr.add_argument("--resolution", type=int, default=512)
     rr.add_argument("--engine", default="workbench")
@@ -330,13 +330,18 @@ def run_render(args: argparse.Namespace) -> int:
         manifest = json.loads((Path(tmp) / "out" / "manifest.json").read_text())
     steps = manifest["steps"]
     per_step = [s["extract_seconds"] + s["render_seconds"] for s in steps]
+    later = per_step[1:] or per_step  # after the first step each body starts from the previous one's
     out = {"engine": args.engine, "resolution": args.resolution, "steps": len(steps),
-           "seconds_per_step": sum(per_step) / len(per_step),
+           "seconds_per_step": sum(per_step) / len(per_step), "first_step_seconds": per_step[0],
+           "later_step_seconds": sum(later) / len(later),
+           "later_extract_seconds": sum(s["extract_seconds"] for s in steps[1:] or steps) / len(later),
            "extract_seconds_per_step": sum(s["extract_seconds"] for s in steps) / len(steps),
            "render_seconds_per_step": sum(s["render_seconds"] for s in steps) / len(steps),
            "wall_seconds_with_startup": wall, "machine": f"{platform.machine()} {os.cpu_count()} CPUs"}
     print(f"{args.engine} {args.resolution}x{args.resolution}: {out['seconds_per_step']:.2f} s/step "
-          f"(extract {out['extract_seconds_per_step']:.2f} s + render {out['render_seconds_per_step']:.2f} s); "
+          f"(extract {out['extract_seconds_per_step']:.2f} s + render {out['render_seconds_per_step']:.2f} s); first step "
+          f"{out['first_step_seconds']:.2f} s, each later one {out['later_step_seconds']:.2f} s (its body "
+          f"{out['later_extract_seconds']:.2f} s, warm-started from the step before); "
           f"{wall:.1f} s wall for {len(steps)} steps with start-up")
     print(json.dumps(out))
     if args.json_out:

@@ -19,6 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                             "muscle, proportions (0-1; gender 0 female, 1 male); unset values are the training "
                             "people's mean")
     p.add_argument("--phenotypes", help="the semantic map (default: the shipped weights/phenotypes.npz)")
+    p.add_argument("--shape", nargs="+", metavar="K=VALUE", default=[],
+                   help="then move the body along shape components 1-8 (the Shape 1..8 sliders; standard deviations "
+                        "of the training people), e.g. --shape 2=-1.5")
     p.add_argument("--out", required=True, help=".npz code file to write")
     p.add_argument("--checkpoint", help="model file (default: the shipped one)")
     p.set_defaults(func=run)
@@ -54,7 +57,30 @@ def run(args: argparse.Namespace) -> int:
     else:
         code, joints, source = bundle.identity_code(args.identity), bundle.identity_joints(args.identity), \
             f"identity:{args.identity}"
+    if args.shape:
+        from ..core.model.shape_components import with_components
+        from ..core.model.template import shipped_template
+
+        moved = with_components(bundle, code.numpy(), joints.numpy(), _components(args.shape), shipped_template())
+        code, joints = torch.from_numpy(moved.code), torch.from_numpy(moved.joints)
+        source += ";components:" + ",".join(f"{v:+.2f}" for v in moved.values)
+        for note in moved.clamped:
+            print(f"note: {note}; clamped")
     save_codes(args.out, BodyCodes(code.numpy(), joints.numpy(), source=source,
                                    checkpoint=checkpoint_id(args.checkpoint or DEFAULT_CHECKPOINT)))
     print(f"wrote {args.out} ({source})")
     return 0
+
+
+def _components(items: list[str]) -> dict[int, float]:
+    """``K=VALUE`` items (K 1-based) as with_components reads them."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            out[int(key) - 1] = float(value)
+        except ValueError:
+            raise CommandError(f"--shape takes K=VALUE (a component 1-8 and standard deviations), not {item!r}") from None
+        if not sep:
+            raise CommandError(f"--shape takes K=VALUE (a component 1-8 and standard deviations), not {item!r}")
+    return out

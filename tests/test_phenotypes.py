@@ -89,3 +89,14 @@ def test_codes_writes_a_body_asked_for_in_units(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--phenotype", "height=tall", "--out",
                           str(tmp_path / "x.npz")], capture_output=True, text=True)
     assert bad.returncode == 1 and "cannot read 'tall'" in bad.stderr and not (tmp_path / "x.npz").exists()
+    # then along Shape 2 (the sliders' direction); a bad component refused, nothing written
+    moved = tmp_path / "taller.npz"
+    r = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--phenotype", "height=178cm", "--shape", "2=-1.5",
+                        "--out", str(moved)], capture_output=True, text=True)
+    assert r.returncode == 0 and "components:" in r.stdout, r.stderr
+    assert r.stdout.split("components:")[1].split(",")[1] == "-1.50", r.stdout  # Shape 2 set, in std
+    with np.load(out) as a, np.load(moved) as b:  # a new code and a skeleton that followed it
+        assert np.abs(b["shape_code"] - a["shape_code"]).max() > 0.01 and np.abs(b["joints"] - a["joints"]).max() > 0.005
+    bad = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--mean", "--shape", "9=1", "--out",
+                          str(tmp_path / "y.npz")], capture_output=True, text=True)
+    assert bad.returncode == 1 and "shape component 9" in bad.stderr and not (tmp_path / "y.npz").exists()

@@ -176,9 +176,12 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     t0 = time.perf_counter()
     ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
     start = retarget(template, np.asarray(joints), coefficients)
-    if previous is not None:
+    if previous is not None:  # folds judged against the previous mesh; the change's own folds halved away first
         old_vertices, old_joints, old_coefficients = previous
-        start = np.asarray(old_vertices, np.float64) + start - retarget(template, np.asarray(old_joints), old_coefficients)
+        old_vertices = np.asarray(old_vertices, np.float64)
+        change = start - retarget(template, np.asarray(old_joints), old_coefficients)
+        start = _unfolded_offsets(old_vertices, change, template.faces)
+        kwargs = {"reference": old_vertices, **kwargs}
     v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **{**CANONICAL_PROJECTION, **kwargs})
     if not measure:
         return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
