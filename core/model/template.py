@@ -390,13 +390,16 @@ def _unfolded_offsets(base: np.ndarray, offsets: np.ndarray, faces: np.ndarray, 
     f = torch.from_numpy(np.asarray(faces, np.int64))
     b, off = torch.from_numpy(np.asarray(base, np.float64)), torch.from_numpy(np.asarray(offsets, np.float64))
     n_base = _face_normals(b, f)
+    degenerate = _reversed(n_base, b, f)  # no orientation to keep
     scale = torch.ones(len(b), 1, dtype=torch.float64)
-    for attempt in range(halvings + 1):
-        folded = _reversed(n_base, b + scale * off, f)
+    attempt = 0
+    while True:  # ends: every round after the halvings zeroes a vertex of each folded triangle, and at zero none folds
+        folded = _reversed(n_base, b + scale * off, f) & ~degenerate
         if not folded.any():
             break
         bad = torch.unique(f[folded].reshape(-1))
         scale[bad] = scale[bad] * 0.5 if attempt < halvings else 0.0
+        attempt += 1
     return (b + scale * off).numpy()
 
 
