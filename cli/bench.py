@@ -76,12 +76,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rr.add_argument("--resolution", type=int, default=512)
     rr.add_argument("--engine", default="workbench")
     rr.add_argument("--json", dest="json_out")
+    add_shared_machine_options(rr)
     rr.set_defaults(func=run_render)
     tp = bsub.add_parser("template", help="the fixed-topology body: surface error against the SDF, triangle "
                                           "quality, Chamfer to the marching-cubes mesh, seconds per shape")
     tp.add_argument("--limit", type=int, default=3, help="bodies of each kind (training identities, sampled shapes)")
     tp.add_argument("--checkpoint")
     tp.add_argument("--json", dest="json_out")
+    add_shared_machine_options(tp)
     tp.set_defaults(func=run_template)
     ft = bsub.add_parser("finetune", help="fine-tuning judged against the true body: people and capture kinds the "
                                           "settings were not chosen on, base model vs fine-tuned")
@@ -151,7 +153,10 @@ def add_shared_machine_options(p: argparse.ArgumentParser) -> None:
 @contextmanager
 def busy_cores(args: argparse.Namespace):
     """``args.load`` processes that each keep one core busy until the block ends."""
+    from ..core.threads import cpu_times, stolen_share
+
     procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(getattr(args, "load", 0))]
+    start = cpu_times()
     try:
         if procs:
             time.sleep(0.5)  # let them reach full speed before anything is measured
@@ -161,6 +166,10 @@ def busy_cores(args: argparse.Namespace):
         for proc in procs:
             proc.kill()
             proc.wait()
+        share = stolen_share(start, cpu_times())
+        if share is not None:
+            print(f"hypervisor steal while it ran: {100 * share:.0f} % of the CPU time (on a shared VM the same "
+                  "benchmark runs slower by about that share)", flush=True)
 
 
 def run_extract_one(args: argparse.Namespace) -> int:
@@ -323,7 +332,8 @@ def run_render(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         r = subprocess.run([sys.executable, "-m", "latenthuman", "render-interpolation", "--codes", *codes, "--steps",
                             str(args.steps), "--resolution", str(args.resolution), "--engine", args.engine,
-                            "--out", str(Path(tmp) / "out")], capture_output=True, text=True)
+                            "--threads", str(args.threads), "--out", str(Path(tmp) / "out")], capture_output=True,
+                           text=True)
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise CommandError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "render failed")

@@ -107,6 +107,25 @@ def _read_proc(cpus: list[int] | None) -> tuple[float, float] | None:
     return busy, own
 
 
+def cpu_times() -> tuple[float, float] | None:
+    """(busy ticks, stolen ticks) of the whole machine so far (/proc/stat's first line), None without /proc."""
+    try:
+        with open("/proc/stat") as f:
+            v = [float(x) for x in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return v[0] + v[1] + v[2] + v[5] + v[6], v[7]
+
+
+def stolen_share(before: tuple[float, float] | None, after: tuple[float, float] | None) -> float | None:
+    """The share of the CPU time between two :func:`cpu_times` that a hypervisor gave to other guests while this
+    machine wanted it (steal): on a shared VM what makes the same benchmark run up to twice as long."""
+    if before is None or after is None:
+        return None
+    busy, steal = after[0] - before[0], after[1] - before[1]
+    return steal / (busy + steal) if busy + steal > 0 else 0.0
+
+
 class LoadSampler:
     """Cores kept busy by *other* processes, from the difference of two ``/proc`` snapshots: the
     first call waits :data:`SAMPLE_S`; later calls use the time since the previous one (re-checks

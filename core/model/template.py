@@ -168,9 +168,9 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     ``coefficients``: the code's shape-space coordinates, for the predicted start mesh; ``previous``:
     (vertices, joints, coefficients) of the same template on the body's previous shape (a slider's last
     value): the start is then those vertices moved by the change of the predicted start, so that only the
-    residual is projected (warm start); ``measure`` False leaves the |SDF| figures NaN (a caller that
-    evaluates the vertices anyway fills them, :func:`template_body`); ``kwargs``: :func:`project_onto_sdf`'s
-    settings."""
+    residual is projected (warm start; :data:`WARM_PROJECTION`, else :data:`CANONICAL_PROJECTION`); ``measure``
+    False leaves the |SDF| figures NaN (a caller that evaluates the vertices anyway fills them,
+    :func:`template_body`); ``kwargs``: :func:`project_onto_sdf`'s settings over those."""
     from .posed_sdf import BodyEvaluator
 
     t0 = time.perf_counter()
@@ -182,7 +182,8 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
         change = start - retarget(template, np.asarray(old_joints), old_coefficients)
         start = _unfolded_offsets(old_vertices, change, template.faces)
         kwargs = {"reference": old_vertices, **kwargs}
-    v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **{**CANONICAL_PROJECTION, **kwargs})
+    settings = {**(CANONICAL_PROJECTION if previous is None else WARM_PROJECTION), **kwargs}
+    v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **settings)
     if not measure:
         return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
                            sdf_abs_p99_m=float("nan"), steps=steps)
@@ -487,7 +488,7 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
     else:
         w = torch.zeros(len(template.vertices), bundle.sdf.cfg.num_parts)
         res = fit_template(bundle.sdf, code, joints, template, coefficients, previous=warm, measure=measure,
-                           part_weights=w, **WARM_PROJECTION)
+                           part_weights=w)
     w = smooth_weights(w, template.neighbours, smooth)
     res.seconds = time.perf_counter() - t0
     return TemplateBody(vertices=res.vertices.astype(np.float32), faces=template.faces, uvs=template.uvs,
