@@ -95,11 +95,13 @@ def test_a_small_shape_change_starts_from_the_current_mesh(shipped, template):
     for height, mass in ((1.74, 72), (1.80, 82)):
         after = pmap.solve(ShapeRequest(height_m=height, mass_kg=mass))
         warm = template_body(shipped, after.code, after.joints, template, previous=(now.vertices, before.code, before.joints))
-        assert warm.fit.steps == 1  # the warm start's single projection step
+        # a 2 cm, 2 kg step is a slider's drag (warm: one projection step); 8 cm and 12 kg at once start afresh
+        assert warm.fit.warm == (height < 1.75) and warm.fit.steps == (1 if warm.fit.warm else 3), warm.fit
         ev = BodyEvaluator(shipped.sdf, torch.from_numpy(after.code), after.joints, np.zeros((24, 3), np.float32))
         s = ev.sdf(torch.from_numpy(warm.vertices).float()).abs().numpy()
         assert np.median(s) < 0.0005 and np.quantile(s, 0.99) < 0.002, (np.median(s), np.quantile(s, 0.99))
-        assert folded_faces(warm.fit.start, warm.vertices, template.faces) == 0
+        came_from = now.vertices if warm.fit.warm else warm.fit.start  # a drag: judged against the last mesh
+        assert folded_faces(came_from, warm.vertices, template.faces) == 0
         fresh = template_body(shipped, after.code, after.joints, template)
         # against the previous shape's mesh, no triangle turns over that a fresh carry keeps
         assert folded_faces(now.vertices, warm.vertices, template.faces) <= folded_faces(now.vertices, fresh.vertices,
@@ -109,7 +111,8 @@ def test_a_small_shape_change_starts_from_the_current_mesh(shipped, template):
         # the weights evaluated at the final vertices would be
         quick = template_body(shipped, after.code, after.joints, template, previous=(now.vertices, before.code,
                                                                                      before.joints), measure=False)
-        assert np.isnan(quick.fit.sdf_abs_median_m) and np.allclose(quick.vertices, warm.vertices)
+        # (a cold start measures anyway: its weights come from a pass at the final vertices)
+        assert np.isnan(quick.fit.sdf_abs_median_m) == warm.fit.warm and np.allclose(quick.vertices, warm.vertices)
         w = smooth_weights(ev.part_weights(torch.from_numpy(quick.vertices)), template.neighbours, 2).numpy()
         d = np.abs(quick.weights - w).max(1)  # where the SoftMin switches parts within a millimetre or two, a
         assert np.quantile(d, 0.99) < 0.01 and d.max() < 0.15, (np.quantile(d, 0.99), d.max())  # few differ

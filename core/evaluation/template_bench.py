@@ -108,7 +108,7 @@ def _small_steps(bundle, template, code, joints, body, component_values, with_co
         a = ev.sdf(torch.from_numpy(step.vertices).float()).abs().numpy()
         medians.append(1000 * float(np.median(a)))
         p99s.append(1000 * float(np.quantile(a, 0.99)))
-        folded += folded_faces(last[0], step.vertices, template.faces)
+        folded += folded_faces(last[0], step.vertices, template.faces)  # turned over against the mesh it came from
         last = (step.vertices, moved.code, moved.joints)
     return {"small_seconds": float(np.median(seconds)), "small_seconds_max": float(max(seconds)),
             "small_sdf_abs_median_mm": max(medians), "small_sdf_abs_p99_mm": max(p99s), "small_folded": folded}

@@ -124,6 +124,7 @@ class TemplateFit:
     sdf_abs_median_m: float
     sdf_abs_p99_m: float
     steps: int
+    warm: bool = False  #: started from the previous shape's mesh (a small change), not from the predicted mesh
 
 
 def retarget(template: Template, joints: np.ndarray, coefficients: np.ndarray | None = None) -> np.ndarray:
@@ -167,8 +168,8 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     """Carry ``template`` onto the canonical (T-pose) surface of the body (``shape_code``, ``joints``);
     ``coefficients``: the code's shape-space coordinates, for the predicted start mesh; ``previous``:
     (vertices, joints, coefficients) of the same template on the body's previous shape (a slider's last
-    value): the start is then those vertices moved by the change of the predicted start, so that only the
-    residual is projected (warm start; :data:`WARM_PROJECTION`, else :data:`CANONICAL_PROJECTION`); ``measure``
+    value): where the change of the predicted start moves no vertex more than :data:`WARM_MAX_M`, the start is
+    those vertices moved by it, so that only the residual is projected (warm start; :data:`WARM_PROJECTION`, else :data:`CANONICAL_PROJECTION`); ``measure``
     False leaves the |SDF| figures NaN (a caller that evaluates the vertices anyway fills them,
     :func:`template_body`); ``kwargs``: :func:`project_onto_sdf`'s settings over those."""
     from .posed_sdf import BodyEvaluator
@@ -176,25 +177,31 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     t0 = time.perf_counter()
     ev = BodyEvaluator(model, shape_code, joints, np.zeros((model.cfg.num_parts, 3), np.float32))
     start = retarget(template, np.asarray(joints), coefficients)
-    if previous is not None:  # folds judged against the previous mesh; the change's own folds halved away first
+    warm = False
+    if previous is not None:  # the change's own folds against the previous mesh halved away first
         old_vertices, old_joints, old_coefficients = previous
-        old_vertices = np.asarray(old_vertices, np.float64)
         change = start - retarget(template, np.asarray(old_joints), old_coefficients)
-        start = _unfolded_offsets(old_vertices, change, template.faces)
-        kwargs = {"reference": old_vertices, **kwargs}
-    settings = {**(CANONICAL_PROJECTION if previous is None else WARM_PROJECTION), **kwargs}
+        warm = float(np.abs(change).max()) <= WARM_MAX_M
+    if warm:
+        start = _unfolded_offsets(np.asarray(old_vertices, np.float64), change, template.faces, halvings=10, drop=False,
+                                  spread=SPREAD, neighbours=template.neighbours)
+        kwargs = {"reference": old_vertices, **kwargs}  # a triangle turned over while dragging is judged by the last mesh
+    settings = {**(WARM_PROJECTION if warm else CANONICAL_PROJECTION), **kwargs}
+    if not warm:
+        settings.pop("part_weights", None)
     v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **settings)
     if not measure:
         return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
-                           sdf_abs_p99_m=float("nan"), steps=steps)
-    return _measured(ev, v, start, t0, steps)
+                           sdf_abs_p99_m=float("nan"), steps=steps, warm=warm)
+    return _measured(ev, v, start, t0, steps, warm=warm)
 
 
-def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int, sdf: np.ndarray | None = None) -> TemplateFit:
+def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int, sdf: np.ndarray | None = None,
+              warm: bool = False) -> TemplateFit:
     """The fit with its |SDF| at the vertices (``sdf``: their values, when already evaluated)."""
     a = np.abs(ev.sdf(torch.from_numpy(v).float()).numpy() if sdf is None else np.asarray(sdf))
-    return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0,
-                       sdf_abs_median_m=float(np.median(a)), sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps)
+    return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float(np.median(a)),
+                       sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps, warm=warm)
 
 
 def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple[np.ndarray, np.ndarray] | None = None,
@@ -202,7 +209,8 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
                      max_step_m: float = 0.02, backtracks: int = 4, sliver_deg: float = 8.0, repairs: int = 6,
                      tol_m: float = 5e-5, directions: str = "gradient",
                      part_weights: torch.Tensor | None = None, polish: int = 0,
-                     polish_m: float = 5e-4, reference: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+                     polish_m: float = 5e-4, polish_direction: str = "gradient",
+                     reference: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """((V, 3) vertices, steps): a mesh's vertices (``start``, its triangles ``faces``; ``neighbours``:
     :func:`mesh_neighbours`, made when None) moved onto the zero level set of ``ev`` (a
     :class:`.posed_sdf.BodyEvaluator`, canonical or posed), its triangles kept.
@@ -224,9 +232,10 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
     1) and only the SDF's values evaluated, about half the cost: for a mesh already within millimetres of
     the surface and shaped like it (a warm start: a slider's small step, an interpolation's next step),
     where the normal and the gradient agree to second order in the residual. With "normals", a (V, P)
-    ``part_weights`` is filled with the SoftMin part weights of every vertex where it was last evaluated
-    (the same pass: a warm start's skinning weights without a pass of their own). ``polish`` gradient
-    steps follow where the last evaluation left more than ``polish_m``. ``reference``: the mesh whose
+    ``part_weights`` is filled with the SoftMin part weights of every vertex where a value-only step last
+    evaluated it (the same pass: a warm start's skinning weights without a pass of their own). ``polish`` steps (along
+    ``polish_direction``) follow where the steps before are expected to have left more than ``polish_m``
+    (the evaluated SDF plus its first-order change by the move applied). ``reference``: the mesh whose
     triangles' orientation a fold is judged against (default: ``start``)."""
     plan = [directions] if isinstance(directions, str) else list(directions)
     if not plan or any(d not in ("gradient", "normals") for d in plan):
@@ -250,10 +259,11 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
         return out
 
     off = torch.ones(len(v), dtype=torch.bool)  # vertices not yet on the surface (all, at first)
-    residual = torch.full((len(v),), float("inf"))  # each vertex's |SDF| where it was last evaluated
+    residual = torch.full((len(v),), float("inf"))  # each vertex's |SDF| expected after its last step
     folded_before = _reversed(n_start, v, faces)  # a start that is already folded (a posed start's candy-wrapper): not ours to undo
 
-    def step(v: torch.Tensor, active: torch.Tensor, direction: str, relax: bool = False) -> torch.Tensor:
+    def step(v: torch.Tensor, active: torch.Tensor, direction: str, relax: bool = False,
+             passes: int = smooth) -> torch.Tensor:
         # only the ``active`` vertices are evaluated (measured: after two steps 90 % are within
         # tol_m and need no network evaluation); the others do not move by themselves
         idx = torch.nonzero(active).squeeze(1)
@@ -266,13 +276,12 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
             s, g_a = ev.sdf_and_gradient(v[idx])
         off[:] = False
         off[idx] = s.abs() > tol_m
-        residual[idx] = s.abs()
         g = torch.zeros_like(v)
         g[idx] = g_a
         g2 = (g * g).sum(1, keepdim=True).clamp_min(1e-8)
         move = torch.zeros_like(v)
         move[idx] = (-s[:, None] * g_a / g2[idx]).clamp(-max_step_m, max_step_m)
-        for _ in range(0 if relax else smooth):
+        for _ in range(0 if relax else passes):
             move = 0.5 * move + 0.5 * neighbour_mean(move)
         if relax:  # the slivers' vertices: toward the neighbours' mean, in the tangent plane
             lap = neighbour_mean(v) - v
@@ -289,20 +298,25 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
             trial = v + scale * move
             folded = _reversed(n_check, trial, f_check) & ~before_check
             if not folded.any():
-                return trial
+                break
             bad = torch.unique(f_check[folded].reshape(-1))
             if attempt >= backtracks and not scale[bad].any():
-                return v  # cannot happen with an unfolded v; kept so that the loop surely ends
+                trial = v  # cannot happen with an unfolded v; kept so that the loop surely ends
+                break
             scale[bad] = scale[bad] * 0.5 if attempt < backtracks else 0.0
             attempt += 1
+        # what the step is expected to have left, to first order: where a move was smoothed away, halved at a
+        # fold or clamped, more than the Newton step's own error (the polish steps go there)
+        residual[idx] = (s + (g_a * (trial - v)[idx]).sum(1)).abs()
+        return trial
 
     for i in range(steps):
         v = step(v, off if i == 0 else ring(off), plan[min(i, len(plan) - 1)])
-    for _ in range(polish):  # gradient steps where value-only steps left more than polish_m
+    for _ in range(polish):  # steps where the ones before are expected to have left more than polish_m
         far = residual > polish_m
         if not far.any():
             break
-        v = step(v, ring(far), "gradient")
+        v = step(v, ring(far), polish_direction, passes=0)  # unsmoothed: a few vertices among unevaluated ones
     for r in range(repairs):
         sliver = _min_angles(v, faces) < sliver_deg
         if not sliver.any():
@@ -383,23 +397,36 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
     return PosedTemplate(vertices=v, skinned=skinned, corrective=corrective, fit=fit)
 
 
-def _unfolded_offsets(base: np.ndarray, offsets: np.ndarray, faces: np.ndarray, halvings: int = 5) -> np.ndarray:
-    """``base + offsets`` with the offsets of folded triangles' vertices halved (up to ``halvings`` times, then
-    dropped) until no triangle is reversed against ``base``'s: a warm start that carries the previous shape's
-    posed corrections over, without the triangles that those corrections squashed flat in a crease and that
-    the new shape's small change turns over."""
+def _unfolded_offsets(base: np.ndarray, offsets: np.ndarray, faces: np.ndarray, halvings: int = 5,
+                      drop: bool = True, spread: int = 0,
+                      neighbours: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """``base + offsets`` with the offsets of folded triangles' vertices halved (up to ``halvings`` times, then,
+    with ``drop``, zeroed until none folds) where a triangle is reversed against ``base``'s: a warm start that
+    carries the previous shape's posed corrections over, without the triangles that those corrections squashed
+    flat in a crease and that the new shape's small change turns over. Without ``drop`` the halvings are all
+    (a shape change's start: zeroing spreads, each zeroed vertex turning a neighbour over, and leaves whole
+    regions behind; what still folds after the halvings is a sliver the projection's guard then keeps);
+    ``spread``: each cut is spread over that many rings of neighbours (a scale no larger than their mean), so
+    that a cut vertex does not turn its neighbours over in turn (``neighbours``: :func:`mesh_neighbours`)."""
     f = torch.from_numpy(np.asarray(faces, np.int64))
     b, off = torch.from_numpy(np.asarray(base, np.float64)), torch.from_numpy(np.asarray(offsets, np.float64))
     n_base = _face_normals(b, f)
     degenerate = _reversed(n_base, b, f)  # no orientation to keep
+    if spread:
+        edges, counts = neighbours or mesh_neighbours(np.asarray(faces), len(b))
+        e, valence = torch.from_numpy(edges), torch.from_numpy(np.maximum(counts, 1)).double()[:, None]
     scale = torch.ones(len(b), 1, dtype=torch.float64)
     attempt = 0
-    while True:  # ends: every round after the halvings zeroes a vertex of each folded triangle, and at zero none folds
-        folded = _reversed(n_base, b + scale * off, f) & ~degenerate
+    while drop or attempt < halvings:  # with drop it ends: each round after the halvings zeroes a vertex of each
+        folded = _reversed(n_base, b + scale * off, f) & ~degenerate  # folded triangle, and at zero none folds
         if not folded.any():
             break
         bad = torch.unique(f[folded].reshape(-1))
         scale[bad] = scale[bad] * 0.5 if attempt < halvings else 0.0
+        if spread:  # the cut spread over the neighbourhood, so that a cut vertex does not turn its neighbours over
+            for _ in range(spread):
+                lower = torch.zeros_like(scale).index_add_(0, e[:, 0], scale[e[:, 1]]).index_add_(0, e[:, 1], scale[e[:, 0]])
+                scale = torch.minimum(scale, lower / valence)
         attempt += 1
     return (b + scale * off).numpy()
 
@@ -463,11 +490,12 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
     template), with skinning weights from the model's SoftMin part weights at the vertices, averaged with
     their neighbours ``smooth`` times (the SoftMin switches parts within a few millimetres).
 
-    A warm start projects the residual of the predicted change in one value-only step along the mesh's
-    normals (:data:`WARM_PROJECTION`) and takes the skinning weights from that same evaluation (the
-    vertices move a fraction of a millimetre after it: nothing a weight smoothed over the neighbours
-    shows); ``measure`` False then skips the pass that measures |SDF| at the final vertices (the fit's
-    figures are NaN): a slider's shape change in one network pass over the mesh."""
+    A warm start (a change that moves no vertex more than :data:`WARM_MAX_M`) projects the residual of the
+    predicted change in one value-only step along the mesh's normals, then gradient steps only where that
+    left more than half a millimetre (:data:`WARM_PROJECTION`), and takes the skinning weights from the
+    value-only evaluation (the vertices move a fraction of a millimetre after it: nothing a weight smoothed
+    over the neighbours shows); ``measure`` False then skips the pass that measures |SDF| at the final
+    vertices (the fit's figures are NaN): a slider's shape change in about one network pass over the mesh."""
     from .posed_sdf import BodyEvaluator
 
     t0 = time.perf_counter()
@@ -480,15 +508,13 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
         old_code = torch.as_tensor(np.asarray(old_code), dtype=torch.float32).reshape(-1)
         warm = (old_vertices, np.asarray(old_joints, np.float32), template.coefficients(bundle, old_code))
     coefficients = template.coefficients(bundle, code)
-    if warm is None:  # cold: gradient steps from the predicted mesh, then the weights and figures in one pass
-        res = fit_template(bundle.sdf, code, joints, template, coefficients, measure=False)
+    w = torch.zeros(len(template.vertices), bundle.sdf.cfg.num_parts)
+    res = fit_template(bundle.sdf, code, joints, template, coefficients, previous=warm, measure=False, part_weights=w)
+    if not res.warm or measure:  # cold (from the predicted mesh): the weights and figures in one pass at the end
         ev = BodyEvaluator(bundle.sdf, code, joints, np.zeros((bundle.sdf.cfg.num_parts, 3), np.float32))
-        sdf, w = ev.sdf_and_part_weights(torch.from_numpy(res.vertices).float())
-        res = _measured(ev, res.vertices, res.start, t0, res.steps, sdf.numpy())
-    else:
-        w = torch.zeros(len(template.vertices), bundle.sdf.cfg.num_parts)
-        res = fit_template(bundle.sdf, code, joints, template, coefficients, previous=warm, measure=measure,
-                           part_weights=w)
+        sdf, w_end = ev.sdf_and_part_weights(torch.from_numpy(res.vertices).float())
+        w = w if res.warm else w_end
+        res = _measured(ev, res.vertices, res.start, t0, res.steps, sdf.numpy(), warm=res.warm)
     w = smooth_weights(w, template.neighbours, smooth)
     res.seconds = time.perf_counter() - t0
     return TemplateBody(vertices=res.vertices.astype(np.float32), faces=template.faces, uvs=template.uvs,
@@ -500,8 +526,14 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
 #: shapes against four gradient steps and six repairs: 0.32-0.42 s instead of 0.72-0.97 s, |SDF| median
 #: 0.13-0.16 mm instead of 0.12-0.14, 99 % 1.06-1.89 mm instead of 1.10-1.68, no folded triangle instead of one)
 CANONICAL_PROJECTION = {"steps": 3, "repairs": 4, "directions": "normals", "polish": 2}
+#: a warm start's cut offsets spread over this many rings of neighbours (:func:`_unfolded_offsets`): measured on 12
+#: slider steps of 3 bodies, the start's folds against the last mesh 0-41 a step without, 0-13 with 4 rings
+SPREAD = 4
+#: the largest move of a vertex by the predicted change that is still a warm start (a slider's drag; a value typed
+#: far from the last starts from the predicted mesh)
+WARM_MAX_M = 0.02
 #: :func:`project_onto_sdf`'s settings for a warm start (a small shape change from the body's current mesh)
-WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals"}
+WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals", "polish": 2}
 #: :func:`pose_template`'s settings from the previous shape's posed mesh
 WARM_POSED_PROJECTION = {"steps": 3, "smooth": 2, "repairs": 1, "directions": "normals", "polish": 2}
 
