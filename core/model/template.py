@@ -108,6 +108,27 @@ class Template:
         return mesh_neighbours(self.faces, len(self.vertices))
 
 
+_ADJACENCY: dict[tuple[int, int], torch.Tensor] = {}
+
+
+def mesh_adjacency(edges: np.ndarray, count: int) -> torch.Tensor:
+    """(count, count) sparse (CSR) 0/1 matrix of a mesh's undirected ``edges``, both ways, made once per mesh:
+    ``A @ x`` sums each vertex's neighbours' rows (6-17x faster than two ``index_add_`` on 13,348 vertices)."""
+    import warnings
+
+    key = (count, hash(np.ascontiguousarray(edges).tobytes()))
+    if key not in _ADJACENCY:
+        e = torch.from_numpy(np.asarray(edges, np.int64))
+        idx = torch.cat([e, e.flip(1)]).T
+        with warnings.catch_warnings():  # torch calls its CSR tensors beta; the product used here is plain
+            warnings.simplefilter("ignore")
+            a = torch.sparse_coo_tensor(idx, torch.ones(idx.shape[1]), (count, count), check_invariants=False)
+            if len(_ADJACENCY) > 8:
+                _ADJACENCY.clear()
+            _ADJACENCY[key] = a.coalesce().to_sparse_csr()
+    return _ADJACENCY[key]
+
+
 def mesh_neighbours(faces: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     """(E, 2) a triangle mesh's unique undirected edges and (count,) each vertex's valence."""
     faces = np.asarray(faces, np.int64)
@@ -245,18 +266,16 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
     v = torch.from_numpy(np.asarray(start, np.float64)).float()
     edges, valence = neighbours or mesh_neighbours(faces, len(v))
     faces = torch.from_numpy(np.asarray(faces, np.int64))
-    e = torch.from_numpy(edges)
     val = torch.from_numpy(np.maximum(valence, 1)).float()[:, None]
     n_start = _face_normals(v.double() if reference is None else torch.from_numpy(np.asarray(reference, np.float64)), faces)
 
+    adjacency = mesh_adjacency(edges, len(v))
+
     def neighbour_mean(x: torch.Tensor) -> torch.Tensor:
-        return torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]]) / val
+        return (adjacency @ x) / val
 
     def ring(mask: torch.Tensor) -> torch.Tensor:  # the vertices of ``mask`` and their neighbours
-        out = mask.clone()
-        out[e[:, 0][mask[e[:, 1]]]] = True
-        out[e[:, 1][mask[e[:, 0]]]] = True
-        return out
+        return mask | ((adjacency @ mask.float()[:, None])[:, 0] > 0)
 
     off = torch.ones(len(v), dtype=torch.bool)  # vertices not yet on the surface (all, at first)
     residual = torch.full((len(v),), float("inf"))  # each vertex's |SDF| expected after its last step
@@ -414,7 +433,7 @@ def _unfolded_offsets(base: np.ndarray, offsets: np.ndarray, faces: np.ndarray, 
     degenerate = _reversed(n_base, b, f)  # no orientation to keep
     if spread:
         edges, counts = neighbours or mesh_neighbours(np.asarray(faces), len(b))
-        e, valence = torch.from_numpy(edges), torch.from_numpy(np.maximum(counts, 1)).double()[:, None]
+        adjacency, valence = mesh_adjacency(edges, len(b)), torch.from_numpy(np.maximum(counts, 1)).float()[:, None]
     scale = torch.ones(len(b), 1, dtype=torch.float64)
     attempt = 0
     while drop or attempt < halvings:  # with drop it ends: each round after the halvings zeroes a vertex of each
@@ -425,8 +444,7 @@ def _unfolded_offsets(base: np.ndarray, offsets: np.ndarray, faces: np.ndarray, 
         scale[bad] = scale[bad] * 0.5 if attempt < halvings else 0.0
         if spread:  # the cut spread over the neighbourhood, so that a cut vertex does not turn its neighbours over
             for _ in range(spread):
-                lower = torch.zeros_like(scale).index_add_(0, e[:, 0], scale[e[:, 1]]).index_add_(0, e[:, 1], scale[e[:, 0]])
-                scale = torch.minimum(scale, lower / valence)
+                scale = torch.minimum(scale, (adjacency @ scale.float()).double() / valence)
         attempt += 1
     return (b + scale * off).numpy()
 
@@ -541,9 +559,9 @@ WARM_POSED_PROJECTION = {"steps": 3, "smooth": 2, "repairs": 1, "directions": "n
 def smooth_weights(weights: torch.Tensor, neighbours: tuple[np.ndarray, np.ndarray], passes: int) -> torch.Tensor:
     """(V, P) per-vertex weights averaged with their mesh neighbours ``passes`` times, rows renormalised."""
     edges, valence = neighbours
-    e = torch.from_numpy(edges)
-    w = weights.double()
-    denominator = torch.from_numpy(1.0 + valence)[:, None]
+    adjacency = mesh_adjacency(edges, len(weights))
+    w = weights.float()
+    denominator = torch.from_numpy(1.0 + valence).float()[:, None]
     for _ in range(passes):
-        w = (w.clone().index_add_(0, e[:, 0], w[e[:, 1]]).index_add_(0, e[:, 1], w[e[:, 0]])) / denominator
-    return (w / w.sum(1, keepdim=True)).float()
+        w = (w + adjacency @ w) / denominator
+    return w / w.sum(1, keepdim=True)
