@@ -552,8 +552,10 @@ SPREAD = 4
 WARM_MAX_M = 0.02
 #: :func:`project_onto_sdf`'s settings for a warm start (a small shape change from the body's current mesh)
 WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals", "polish": 2}
-#: :func:`pose_template`'s settings from the previous shape's posed mesh
-WARM_POSED_PROJECTION = {"steps": 3, "smooth": 2, "repairs": 1, "directions": "normals", "polish": 2}
+#: :func:`pose_template`'s settings from the previous shape's posed mesh (an interpolation's next step; measured on 11 steps
+#: between two training identities in an A-pose: one step 0.18 s, 2.3 network passes, |SDF| 99 % 0.27-0.34 mm, no fold;
+#: three steps: 0.35 s, 0.20-0.32 mm)
+WARM_POSED_PROJECTION = {"steps": 1, "smooth": 2, "repairs": 1, "directions": "normals", "polish": 2}
 
 
 def smooth_weights(weights: torch.Tensor, neighbours: tuple[np.ndarray, np.ndarray], passes: int) -> torch.Tensor:
