@@ -104,11 +104,20 @@ def run(args: argparse.Namespace) -> int:
             lo, hi = _bounds(theta, steps)
             stage = Stage(job.engine, job.width, job.height, job.samples, lo, hi)
             records = []
-            warm = None  # the previous step's template body, canonical and posed: the next one starts from it
+            warm, last = None, None  # the previous step's template body (canonical and posed) and its index
             for s in mine:
                 z, joints = steps[s]
                 t0 = time.perf_counter()
+                # each step starts from the one before within chains of CHAIN steps that start afresh, so that a
+                # farm's slices give the very pictures one run gives: a slice that begins inside a chain first
+                # makes the chain's earlier bodies (not rendered)
+                anchor = s - s % CHAIN
+                if s == anchor or last != s - 1:
+                    warm = None
+                    for p in range(anchor, s):
+                        _, warm = _body_mesh(bundle, *steps[p], theta, job, warm)
                 mesh, warm = _body_mesh(bundle, z, joints, theta, job, warm)
+                last = s
                 t1 = time.perf_counter()
                 stage.show(mesh.vertices, mesh.faces)
                 picture = folder / f"step_{s:03d}.png"
@@ -129,6 +138,10 @@ def run(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - total_t0
     print(f"rendered {done} steps in {seconds:.1f} s ({seconds / max(done, 1):.2f} s/step) into {out}")
     return 0
+
+
+#: steps of an interpolation whose bodies start from the step before (then one starts from the predicted mesh again)
+CHAIN = 10
 
 
 def _bounds(theta, steps):
