@@ -336,8 +336,13 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
         if not far.any():
             break
         v = step(v, ring(far), polish_direction, passes=0)  # unsmoothed: a few vertices among unevaluated ones
+    # slivers the mesh came with (a warm start's last mesh, repaired as far as it would go) are not repaired again
+    inherited = None if reference is None else _min_angles(torch.from_numpy(np.asarray(reference, np.float64)),
+                                                           faces) < sliver_deg
     for r in range(repairs):
         sliver = _min_angles(v, faces) < sliver_deg
+        if inherited is not None:
+            sliver &= ~inherited
         if not sliver.any():
             break
         mask = torch.zeros(len(v), dtype=torch.bool)
@@ -540,10 +545,11 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
 
 
 #: :func:`fit_template`'s projection from the predicted mesh: value-only steps along the mesh's normals, then
-#: gradient steps where they left more than half a millimetre (measured on 3 training identities and 3 sampled
-#: shapes against four gradient steps and six repairs: 0.32-0.42 s instead of 0.72-0.97 s, |SDF| median
-#: 0.13-0.16 mm instead of 0.12-0.14, 99 % 1.06-1.89 mm instead of 1.10-1.68, no folded triangle instead of one)
-CANONICAL_PROJECTION = {"steps": 3, "repairs": 4, "directions": "normals", "polish": 2}
+#: unsmoothed gradient steps where they are expected to have left more than half a millimetre (measured on 3 training
+#: identities and 3 sampled shapes, two runs interleaved, against four gradient steps and six repairs: 0.43-0.61 s
+#: instead of 0.72-0.97 s, |SDF| median 0.013-0.038 mm instead of 0.12-0.14, 99 % 0.48-1.66 mm instead of
+#: 1.10-1.68, no folded triangle instead of one; three value-only steps: 0.49-0.90 s, the same surface)
+CANONICAL_PROJECTION = {"steps": 2, "repairs": 4, "directions": "normals", "polish": 2}
 #: a warm start's cut offsets spread over this many rings of neighbours (:func:`_unfolded_offsets`): measured on 12
 #: slider steps of 3 bodies, the start's folds against the last mesh 0-41 a step without, 0-13 with 4 rings
 SPREAD = 4
