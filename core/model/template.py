@@ -336,13 +336,8 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
         if not far.any():
             break
         v = step(v, ring(far), polish_direction, passes=0)  # unsmoothed: a few vertices among unevaluated ones
-    # slivers the mesh came with (a warm start's last mesh, repaired as far as it would go) are not repaired again
-    inherited = None if reference is None else _min_angles(torch.from_numpy(np.asarray(reference, np.float64)),
-                                                           faces) < sliver_deg
     for r in range(repairs):
         sliver = _min_angles(v, faces) < sliver_deg
-        if inherited is not None:
-            sliver &= ~inherited
         if not sliver.any():
             break
         mask = torch.zeros(len(v), dtype=torch.bool)
