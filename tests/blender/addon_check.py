@@ -102,6 +102,19 @@ def shape_checks(bpy, bodies) -> dict:
     out["undo_one"] = state()
     bpy.ops.ed.undo()
     out["undo_two"] = state()
+    # a value dragged in the redo panel: Blender undoes the operator and runs it again with the next value, so
+    # the body's own mesh is the one from before the drag; the next step starts from the last value's mesh
+    body_ops = importlib.import_module("bl_ext.user_default.latenthuman.operators.body")
+    bpy.context.view_layer.objects.active = bpy.data.objects["S"]
+    bpy.ops.ed.undo_push(message="before the drag")
+    drag = []
+    for height in (172.0, 173.0):
+        bpy.ops.latenthuman.set_shape("EXEC_DEFAULT", True, height_cm=height, weight_kg=70, age_years=40, gender=0.5)
+        drag.append({"warm": body_ops.last_reshape_warm, "measured": state()["measured"]})
+        bpy.ops.ed.undo()
+        bpy.context.view_layer.objects.active = bpy.data.objects["S"]
+    out["drag"] = drag
+    out["after_drag"] = state()
     # morph targets for engines: the semantic directions as shape keys, deltas on the body's own vertices
     a = bpy.data.objects["S"]
     bpy.context.view_layer.objects.active = a

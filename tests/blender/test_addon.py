@@ -130,6 +130,11 @@ def test_set_shape_moves_the_template_body_and_its_skeleton_and_undoes(scenario)
     assert sh["components"]["measured"][0] > short_h + 0.04, (sh["components"]["measured"], short_h)
     assert sh["components"]["head_z"] > sh["short"]["head_z"] + 0.04  # the rest skeleton follows
     assert sh["undo_components"]["code"] == sh["short"]["code"], sh
+    # a drag in the redo panel: the second value starts from the first value's mesh (warm), not the body's own
+    d = sh["drag"]
+    assert [x["warm"] for x in d] == [False, True], d
+    assert abs(d[0]["measured"][0] - 1.72) < 0.02 and abs(d[1]["measured"][0] - 1.73) < 0.02, d
+    assert sh["after_drag"]["code"] == before["code"], sh["after_drag"]  # each value undone
     assert sh["undo_one"]["code"] == sh["tall"]["code"] and sh["undo_two"]["code"] == before["code"], sh
     assert abs(sh["estimate"]["height_m"] - before["measured"][0]) < 1e-6  # the panel's height: the rest mesh's
     # Add Shape Keys, Height and Weight: keys 10 cm taller and 10 kg heavier than the body
