@@ -101,7 +101,8 @@ class LATENTHUMAN_OT_refine_pose(WorkerOperator, bpy.types.Operator):
     frame_end: IntProperty(name="End", default=-1)  # type: ignore[valid-type]
 
     def prepare(self, context):
-        from ..core.model.template import mesh_neighbours, pose_template
+        from ..core.model.mesh_projection import mesh_neighbours
+        from ..core.model.template import pose_template
 
         arm = bodies.require_active_body(context)
         mesh_obj = bodies.body_mesh(arm)
@@ -426,5 +427,6 @@ class LATENTHUMAN_OT_shape_components(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_shape_components, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_set_shape, LATENTHUMAN_OT_refine_pose,
-           LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes, LATENTHUMAN_OT_add_shape_keys)
+CLASSES = (LATENTHUMAN_OT_add_body, LATENTHUMAN_OT_swap_shape, LATENTHUMAN_OT_set_shape, LATENTHUMAN_OT_shape_components,
+           LATENTHUMAN_OT_refine_pose, LATENTHUMAN_OT_export_codes, LATENTHUMAN_OT_import_codes,
+           LATENTHUMAN_OT_add_shape_keys)

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 import torch
 from latenthuman.core.errors import UserInputError
+from latenthuman.core.model.mesh_projection import folded_faces, triangle_quality
 from latenthuman.core.model.posed_sdf import BodyEvaluator
-from latenthuman.core.model.template import Template, fit_template, folded_faces, triangle_quality
+from latenthuman.core.model.template import Template, fit_template
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +87,9 @@ def test_a_refined_pose_moves_the_same_vertices_onto_the_posed_sdf(shipped, temp
 def test_a_small_shape_change_starts_from_the_current_mesh(shipped, template):
     """A slider's next value (Set Shape): the template warm-started from the body's current mesh lands on the
     new surface as closely as a fresh carry (|SDF| median <= 0.5 mm, 99 % <= 2 mm, nothing folded)."""
+    from latenthuman.core.model.mesh_projection import smooth_weights
     from latenthuman.core.model.phenotypes import PhenotypeMap, ShapeRequest
-    from latenthuman.core.model.template import smooth_weights, template_body
+    from latenthuman.core.model.template import template_body
 
     pmap = PhenotypeMap.load()
     before = pmap.solve(ShapeRequest(height_m=1.72, mass_kg=70))

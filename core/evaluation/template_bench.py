@@ -15,8 +15,9 @@ def run(checkpoint: str | None, limit: int, log=print) -> dict:
     from ..geometry import point_to_mesh_distance
     from ..model.bundle import ModelBundle
     from ..model.extract import ExtractConfig, extract
+    from ..model.mesh_projection import folded_faces, triangle_quality
     from ..model.shape_components import component_values, with_components
-    from ..model.template import folded_faces, shipped_template, template_body, triangle_quality
+    from ..model.template import shipped_template, template_body
 
     bundle = ModelBundle.load(checkpoint)
     template = shipped_template()
@@ -92,8 +93,9 @@ def _small_steps(bundle, template, code, joints, body, component_values, with_co
     one's mesh), timed as the slider runs them (warm, no measuring pass), then measured against the SDF."""
     import time
 
+    from ..model.mesh_projection import folded_faces
     from ..model.posed_sdf import BodyEvaluator
-    from ..model.template import folded_faces, template_body
+    from ..model.template import template_body
 
     now = component_values(bundle, code, template)
     seconds, medians, p99s, folded = [], [], [], 0
