@@ -14,14 +14,16 @@ def _run(*args):
                           timeout=300)
 
 
-def test_codes_command_writes_identity_random_and_mean(tmp_path, shipped):
+def test_codes_command_writes_identity_random_and_mean(tmp_path, shipped, capsys):
+    from latenthuman.cli import main
+
     ident = int(shipped.train_identities[3])
     files = {}
+    # in this process (the command's own code; its exit status and the real entry point: the subprocess below)
     for name, args in (("id", ["--identity", str(ident)]), ("r1", ["--random", "1"]), ("r2", ["--random", "2"]),
                        ("mean", ["--mean"])):
         out = tmp_path / f"{name}.npz"
-        r = _run(*args, "--out", str(out))
-        assert r.returncode == 0, r.stderr
+        assert main(["codes", *args, "--out", str(out)]) == 0, capsys.readouterr().err
         files[name] = load_codes(out)
     np.testing.assert_allclose(files["id"].shape_code, shipped.identity_code(ident).numpy())
     np.testing.assert_allclose(files["mean"].shape_code, shipped.mean_code.numpy(), atol=1e-6)

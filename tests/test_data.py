@@ -81,6 +81,7 @@ def _build(out, *extra):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow  # ~40 s of two builds and a resume (make test-all)
 def test_data_build_is_deterministic_and_resumable(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     r = _build(a)

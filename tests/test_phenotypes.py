@@ -80,23 +80,22 @@ def test_a_held_out_persons_values_give_their_body_and_their_body_gives_their_va
         assert abs(est[k] - ident.phenotype[k]) < 0.1, (k, est[k], ident.phenotype[k])
 
 
-def test_codes_writes_a_body_asked_for_in_units(tmp_path):
+def test_codes_writes_a_body_asked_for_in_units(tmp_path, capsys):
+    from latenthuman.cli import main
+
     out = tmp_path / "tall.npz"
-    r = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--phenotype", "height=178cm", "weight=75kg",
-                        "--out", str(out)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    assert "178.0 cm" in r.stdout and out.exists()
+    assert main(["codes", "--phenotype", "height=178cm", "weight=75kg", "--out", str(out)]) == 0
+    assert "178.0 cm" in capsys.readouterr().out and out.exists()
+    # the entry point as users run it: a bad value is one line and exit status 1, nothing written
     bad = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--phenotype", "height=tall", "--out",
                           str(tmp_path / "x.npz")], capture_output=True, text=True)
     assert bad.returncode == 1 and "cannot read 'tall'" in bad.stderr and not (tmp_path / "x.npz").exists()
     # then along Shape 2 (the sliders' direction); a bad component refused, nothing written
     moved = tmp_path / "taller.npz"
-    r = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--phenotype", "height=178cm", "--shape", "2=-1.5",
-                        "--out", str(moved)], capture_output=True, text=True)
-    assert r.returncode == 0 and "components:" in r.stdout, r.stderr
-    assert r.stdout.split("components:")[1].split(",")[1] == "-1.50", r.stdout  # Shape 2 set, in std
+    assert main(["codes", "--phenotype", "height=178cm", "--shape", "2=-1.5", "--out", str(moved)]) == 0
+    printed = capsys.readouterr().out
+    assert printed.split("components:")[1].split(",")[1] == "-1.50", printed  # Shape 2 set, in std
     with np.load(out) as a, np.load(moved) as b:  # a new code and a skeleton that followed it
         assert np.abs(b["shape_code"] - a["shape_code"]).max() > 0.01 and np.abs(b["joints"] - a["joints"]).max() > 0.005
-    bad = subprocess.run([sys.executable, "-m", "latenthuman", "codes", "--mean", "--shape", "9=1", "--out",
-                          str(tmp_path / "y.npz")], capture_output=True, text=True)
-    assert bad.returncode == 1 and "shape component 9" in bad.stderr and not (tmp_path / "y.npz").exists()
+    assert main(["codes", "--mean", "--shape", "9=1", "--out", str(tmp_path / "y.npz")]) == 1
+    assert "shape component 9" in capsys.readouterr().err and not (tmp_path / "y.npz").exists()

@@ -118,7 +118,7 @@ def test_job_file_with_a_range_across_interpolations(codes, tmp_path):
     assert (tmp_path / "farm/two/step_000.png").exists() and not (tmp_path / "farm/two/manifest.json").exists()
 
 
-def test_bad_input_exits_1_with_one_line(codes, tmp_path):
+def test_bad_input_exits_1_with_one_line(codes, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     wrong = tmp_path / "wrong.npz"
@@ -132,10 +132,17 @@ def test_bad_input_exits_1_with_one_line(codes, tmp_path):
         "unwritable": (["--codes", *codes, "--out", blocker / "sub"], "cannot write"),
         "other model": (["--codes", codes[0], wrong], "another model"),
     }
+    from latenthuman.cli import main
+
     for name, (args, message) in cases.items():
         out = [] if "--out" in args else ["--out", tmp_path / name.replace(" ", "_")]
-        r = cli("render-interpolation", *args, *out)
-        assert r.returncode == 1, (name, r.stderr[-500:])
-        lines = r.stderr.strip().splitlines()
-        assert len(lines) == 1 and message in lines[0], (name, r.stderr)
+        argv = ["render-interpolation", *(str(a) for a in (*args, *out))]
+        if name == "missing":  # the entry point as users run it (exit status, one line)
+            r = cli(*argv)
+            status, err = r.returncode, r.stderr
+        else:  # the same command in this process (its checks are what is tested; no interpreter start-up)
+            status, err = main(argv), capsys.readouterr().err
+        assert status == 1, (name, err[-500:])
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (name, err)
         assert not list(tmp_path.glob("**/manifest.json"))
