@@ -325,8 +325,10 @@ SPREAD = 4
 #: the largest move of a vertex by the predicted change that is still a warm start (a slider's drag; a value typed
 #: far from the last starts from the predicted mesh)
 WARM_MAX_M = 0.02
-#: :func:`project_onto_sdf`'s settings for a warm start (a small shape change from the body's current mesh)
-WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals", "polish": 2}
+#: :func:`project_onto_sdf`'s settings for a warm start (a small shape change from the body's current mesh; chosen on
+#: 16 drag steps of 4 bodies: one polish step where more than 1 mm is expected left, 99 % at most 1.21 mm and 3 folds,
+#: against two where more than 0.5 mm: 2.03 mm and 5 folds, none: 3.56 mm)
+WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals", "polish": 1, "polish_m": 1e-3}
 #: :func:`pose_template`'s settings from the previous shape's posed mesh (an interpolation's next step; measured on 11 steps
 #: between two training identities in an A-pose: one step 0.18 s, 2.3 network passes, |SDF| 99 % 0.27-0.34 mm, no fold;
 #: three steps: 0.35 s, 0.20-0.32 mm)
