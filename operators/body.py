@@ -213,6 +213,10 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
     semantic: BoolProperty(name="Height and Weight", default=False,  # type: ignore[valid-type]
                            description="Also keys that make the body 10 cm taller and 10 kg heavier (morph targets "
                                        "an animator or a game engine can drive; the skeleton does not follow)")
+    components: BoolProperty(name="Shape 1..8", default=False,  # type: ignore[valid-type]
+                             description="Also a key per shape component: the body one standard deviation further "
+                                         "along each of the eight leading principal directions (the skeleton does "
+                                         "not follow)")
 
     @guarded
     def execute(self, context):
@@ -229,9 +233,9 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
         if self.filepath:
             path = bpy.path.abspath(self.filepath)
             sources.append((bpy.path.display_name_from_filepath(path), load_codes(path, bundle.sdf.cfg.shape_dim)))
-        if not sources and not self.semantic:
+        if not sources and not self.semantic and not self.components:
             raise UserInputError("select the bodies whose shapes to add (and make the one to receive them active), "
-                                 "give a code file, or tick Height and Weight")
+                                 "give a code file, or tick Height and Weight or Shape 1..8")
         begin_progress(context)
         keys = []
         for i, (_, codes) in enumerate(sources):  # everything computed before the mesh is touched
@@ -239,6 +243,10 @@ class LATENTHUMAN_OT_add_shape_keys(bpy.types.Operator):
             progress(context, (i + 1) / (len(sources) + 2))
         if self.semantic:
             for name, verts in semantic_keys(context, arm, mesh_obj):
+                sources.append((name, None))
+                keys.append(verts)
+        if self.components:
+            for name, verts in component_keys(context, arm, mesh_obj):
                 sources.append((name, None))
                 keys.append(verts)
         me = mesh_obj.data
@@ -272,6 +280,28 @@ def semantic_keys(context, arm, mesh_obj) -> list[tuple[str, np.ndarray]]:
     base = template_vertices(now["height_m"], now["mass_kg"])
     return [(name, rest + template_vertices(now["height_m"] + dh, now["mass_kg"] + dm) - base)
             for name, dh, dm in (("Height +10 cm", 0.10, 0.0), ("Weight +10 kg", 0.0, 10.0))]
+
+
+def component_keys(context, arm, mesh_obj) -> list[tuple[str, np.ndarray]]:
+    """("Shape k +1", vertices) for the eight leading shape components: the body's rest vertices moved by what the
+    body template changes between the body's shape and that shape one standard deviation further along k."""
+    from ..core.model.shape_components import COMPONENTS, component_values, with_components
+    from ..core.model.template import shipped_template, template_body
+
+    bundle = get_bundle(context)
+    template = shipped_template()
+    codes = bodies.codes_of(arm)
+    rest, _ = bodies.rest_geometry(mesh_obj.data)
+    base = template_body(bundle, codes.shape_code, codes.joints, template).vertices
+    now = component_values(bundle, codes.shape_code, template)
+    out = []
+    for k in range(COMPONENTS):
+        moved = with_components(bundle, codes.shape_code, codes.joints, {k: now[k] + 1.0}, template)
+        verts = template_body(bundle, moved.code, moved.joints, template, previous=(base, codes.shape_code,
+                                                                                    codes.joints)).vertices
+        out.append((f"Shape {k + 1} +1", rest + verts - base))
+        progress(context, (k + 1) / COMPONENTS)
+    return out
 
 
 class LATENTHUMAN_OT_set_shape(bpy.types.Operator):

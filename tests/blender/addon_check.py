@@ -118,7 +118,7 @@ def shape_checks(bpy, bodies) -> dict:
     # morph targets for engines: the semantic directions as shape keys, deltas on the body's own vertices
     a = bpy.data.objects["S"]
     bpy.context.view_layer.objects.active = a
-    out["semantic_keys"] = sorted(bpy.ops.latenthuman.add_shape_keys(semantic=True))
+    out["semantic_keys"] = sorted(bpy.ops.latenthuman.add_shape_keys(semantic=True, components=True))
     me = bodies.body_mesh(a).data
     _, faces = bodies.rest_geometry(me)
     measured = {}

@@ -143,6 +143,9 @@ def test_set_shape_moves_the_template_body_and_its_skeleton_and_undoes(scenario)
     base_h, base_m = m["Basis"]
     assert abs(m["Height +10 cm"][0] - base_h - 0.10) < 0.02 and abs(m["Weight +10 kg"][1] - base_m - 10) < 3, m
     assert abs(m["Weight +10 kg"][0] - base_h) < 0.02, m
+    # Shape 1..8: a key per component, one standard deviation along it (Shape 2 the height direction: shorter)
+    assert [k for k in m if k.startswith("Shape ")] == [f"Shape {k} +1" for k in range(1, 9)], list(m)
+    assert m["Shape 2 +1"][0] < base_h - 0.03 and abs(m["Shape 1 +1"][1] - base_m) > 5, m
 
 
 def test_bad_input_reports_and_changes_nothing(scenario):
