@@ -17,7 +17,7 @@ set of any body's canonical SDF:
    jump across a thin limb), the moves smoothed over the mesh so that the template's spacing is kept,
    halved where a triangle would fold; then a local repair of the slivers that projection makes where
    the SDF is smoother than the template. A small shape change (a slider's drag) starts from the body's
-   current mesh instead (:data:`WARM_PROJECTION`).
+   current mesh instead (:data:`WARM_PROJECTION`: one value-only step, a gradient step where over 1 mm is left).
 
 The result is posed by the armature as every body is (its skinning weights are the model's part
 weights at the vertices, :meth:`BodyEvaluator.part_weights`), and a shape swap moves the same
@@ -283,8 +283,8 @@ def template_body(bundle, shape_code, joints, template: Template | None = None, 
     their neighbours ``smooth`` times (the SoftMin switches parts within a few millimetres).
 
     A warm start (a change that moves no vertex more than :data:`WARM_MAX_M`) projects the residual of the
-    predicted change in one value-only step along the mesh's normals, then gradient steps only where that
-    left more than half a millimetre (:data:`WARM_PROJECTION`), and takes the skinning weights from the
+    predicted change in one value-only step along the mesh's normals, then one gradient step only where that
+    is expected to have left more than a millimetre (:data:`WARM_PROJECTION`), and takes the skinning weights from the
     value-only evaluation (the vertices move a fraction of a millimetre after it: nothing a weight smoothed
     over the neighbours shows); ``measure`` False then skips the pass that measures |SDF| at the final
     vertices (the fit's figures are NaN): a slider's shape change in about one network pass over the mesh."""
