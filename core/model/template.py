@@ -161,18 +161,20 @@ def fit_template(model, shape_code, joints, template: Template, coefficients: np
     if not warm:
         settings.pop("part_weights", None)
     v, steps = project_onto_sdf(ev, start, template.faces, template.neighbours, **settings)
-    if not measure:
-        return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
-                           sdf_abs_p99_m=float("nan"), steps=steps, warm=warm)
-    return _measured(ev, v, start, t0, steps, warm=warm)
+    return _measured(ev, v, start, t0, steps, warm=warm, measure=measure)
 
 
 def _measured(ev, v: np.ndarray, start: np.ndarray, t0: float, steps: int, sdf: np.ndarray | None = None,
-              warm: bool = False) -> TemplateFit:
-    """The fit with its |SDF| at the vertices (``sdf``: their values, when already evaluated)."""
-    a = np.abs(ev.sdf(torch.from_numpy(v).float()).numpy() if sdf is None else np.asarray(sdf))
-    return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=float(np.median(a)),
-                       sdf_abs_p99_m=float(np.quantile(a, 0.99)), steps=steps, warm=warm)
+              warm: bool = False, measure: bool = True) -> TemplateFit:
+    """The fit with its |SDF| at the vertices (``sdf``: their values, when already evaluated; ``measure`` False:
+    NaN, no evaluation)."""
+    if not measure:
+        median = p99 = float("nan")
+    else:
+        a = np.abs(ev.sdf(torch.from_numpy(v).float()).numpy() if sdf is None else np.asarray(sdf))
+        median, p99 = float(np.median(a)), float(np.quantile(a, 0.99))
+    return TemplateFit(vertices=v, start=start, seconds=time.perf_counter() - t0, sdf_abs_median_m=median,
+                       sdf_abs_p99_m=p99, steps=steps, warm=warm)
 
 
 @dataclass
@@ -237,11 +239,7 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
         settings = {**WARM_POSED_PROJECTION, "reference": skinned, **kwargs}
     v, steps = project_onto_sdf(ev, start, faces, neighbours, **settings)
     corrective = np.linalg.solve(a[:, :3, :3], (v - a[:, :3, 3])[..., None])[..., 0]
-    if measure:
-        fit = _measured(ev, v, skinned, t0, steps)
-    else:
-        fit = TemplateFit(vertices=v, start=skinned, seconds=time.perf_counter() - t0, sdf_abs_median_m=float("nan"),
-                          sdf_abs_p99_m=float("nan"), steps=steps)
+    fit = _measured(ev, v, skinned, t0, steps, measure=measure)
     return PosedTemplate(vertices=v, skinned=skinned, corrective=corrective, fit=fit)
 
 
