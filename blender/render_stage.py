@@ -14,11 +14,12 @@ from mathutils import Vector
 
 from ..core.io.files import atomic_path
 from ..core.model.interpolation import ENGINES
-from .bodies import fill_mesh, skin_material
+from .bodies import fill_mesh, same_topology, skin_material
 
 
 class Stage:
-    def __init__(self, engine: str, width: int, height: int, samples: int, lo: np.ndarray, hi: np.ndarray) -> None:
+    def __init__(self, engine: str, width: int, height: int, samples: int, lo: np.ndarray, hi: np.ndarray,
+                 antialiasing: str = "fxaa") -> None:
         bpy.ops.wm.read_homefile(use_empty=True)
         self.scene = scene = bpy.context.scene
         scene.render.engine = ENGINES[engine]
@@ -45,16 +46,21 @@ class Stage:
             shading.color_type = "MATERIAL"
             shading.show_shadows = True
             shading.show_cavity = True
-            scene.display.render_aa = "8"
+            scene.display.render_aa = antialiasing.upper()
+            # world-space cavity is sampled per pass: one pass (FXAA) takes more samples, at no visible cost
+            scene.display.matcap_ssao_samples = 64 if antialiasing == "fxaa" else 16
         self.material = skin_material("skin")
         self._ground(lo)
         self._camera(lo, hi, width / height)
         self._lights(lo, hi)
         self.body = None
 
+    #: half the ground plane's side (metres)
+    GROUND = 30.0
+
     def _ground(self, lo: np.ndarray) -> None:
         me = bpy.data.meshes.new("ground")
-        s = 30.0
+        s = self.GROUND
         me.from_pydata([(-s, -s, 0), (s, -s, 0), (s, s, 0), (-s, s, 0)], [], [(0, 1, 2, 3)])
         mat = bpy.data.materials.new("ground")
         mat.diffuse_color = (0.55, 0.55, 0.57, 1.0)
@@ -86,7 +92,9 @@ class Stage:
         offset = Vector((math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el))) * dist
         cam.location = centre + offset
         cam.rotation_euler = (-offset).to_track_quat("-Z", "Y").to_euler()
-        cam_data.clip_end = dist * 4
+        # the whole ground inside the far plane: Workbench's shadow volumes clipped by it darkened the body
+        # wherever the sky was behind it (above the horizon)
+        cam_data.clip_end = dist + float(np.linalg.norm(centre[:2])) + 1.5 * self.GROUND  # > the farthest corner
         self.scene.camera = cam
 
     def _lights(self, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -104,7 +112,13 @@ class Stage:
             self.scene.collection.objects.link(obj)
 
     def show(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        """Replace the body mesh with this step's."""
+        """This step's body: the last step's mesh moved when it has the same triangles (the body
+        template), else replaced."""
+        if self.body is not None and same_topology(self.body.data, vertices, faces):
+            me = self.body.data
+            me.vertices.foreach_set("co", np.asarray(vertices, dtype=np.float32).reshape(-1))
+            me.update()
+            return
         if self.body is not None:
             old = self.body.data
             bpy.data.objects.remove(self.body)

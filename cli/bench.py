@@ -75,6 +75,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rr.add_argument("--steps", type=int, default=6)
     rr.add_argument("--resolution", type=int, default=512)
     rr.add_argument("--engine", default="workbench")
+    rr.add_argument("--antialiasing", default="fxaa", help="Workbench: fxaa (default) or 5, 8, 11, 16, 32 passes")
     rr.add_argument("--json", dest="json_out")
     add_shared_machine_options(rr)
     rr.set_defaults(func=run_render)
@@ -332,7 +333,8 @@ def run_render(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         r = subprocess.run([sys.executable, "-m", "latenthuman", "render-interpolation", "--codes", *codes, "--steps",
                             str(args.steps), "--resolution", str(args.resolution), "--engine", args.engine,
-                            "--threads", str(args.threads), "--out", str(Path(tmp) / "out")], capture_output=True,
+                            "--antialiasing", args.antialiasing, "--threads", str(args.threads),
+                            "--out", str(Path(tmp) / "out")], capture_output=True,
                            text=True)
         wall = time.perf_counter() - t0
         if r.returncode != 0:
@@ -341,14 +343,14 @@ def run_render(args: argparse.Namespace) -> int:
     steps = manifest["steps"]
     per_step = [s["extract_seconds"] + s["render_seconds"] for s in steps]
     later = per_step[1:] or per_step  # after the first step each body starts from the previous one's
-    out = {"engine": args.engine, "resolution": args.resolution, "steps": len(steps),
+    out = {"engine": args.engine, "antialiasing": args.antialiasing, "resolution": args.resolution, "steps": len(steps),
            "seconds_per_step": sum(per_step) / len(per_step), "first_step_seconds": per_step[0],
            "later_step_seconds": sum(later) / len(later),
            "later_extract_seconds": sum(s["extract_seconds"] for s in steps[1:] or steps) / len(later),
            "extract_seconds_per_step": sum(s["extract_seconds"] for s in steps) / len(steps),
            "render_seconds_per_step": sum(s["render_seconds"] for s in steps) / len(steps),
            "wall_seconds_with_startup": wall, "machine": f"{platform.machine()} {os.cpu_count()} CPUs"}
-    print(f"{args.engine} {args.resolution}x{args.resolution}: {out['seconds_per_step']:.2f} s/step "
+    print(f"{args.engine} {args.resolution}x{args.resolution} ({args.antialiasing}): {out['seconds_per_step']:.2f} s/step "
           f"(extract {out['extract_seconds_per_step']:.2f} s + render {out['render_seconds_per_step']:.2f} s); first step "
           f"{out['first_step_seconds']:.2f} s, each later one {out['later_step_seconds']:.2f} s (its body "
           f"{out['later_extract_seconds']:.2f} s, warm-started from the step before); "

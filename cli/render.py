@@ -35,6 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     p.add_argument("--samples", type=int, default=16, help="Cycles/EEVEE samples")
+    p.add_argument("--antialiasing", default="fxaa", help="Workbench: fxaa (default: one pass, edges smoothed) or "
+                                                           "5, 8, 11, 16, 32 passes averaged (each costs a pass)")
     p.add_argument("--body-mesh", default="template", help="template (default: one topology and UV map for every step, "
                                                           "the same vertices moved onto each posed body) or marching-cubes")
     p.add_argument("--mesh-resolution", type=int, default=128, help="marching-cubes grid (default 128)")
@@ -59,8 +61,8 @@ def _interpolations(args):
     height = args.height or args.resolution or 512
     return [Interpolation(codes=[str(Path(c).resolve()) for c in args.codes], name=args.name, steps=args.steps,
                           through=args.through, pose=args.pose, engine=args.engine, width=width, height=height,
-                          samples=args.samples, mesh_resolution=args.mesh_resolution, body_mesh=args.body_mesh,
-                          meshes=list(args.meshes),
+                          samples=args.samples, antialiasing=args.antialiasing, mesh_resolution=args.mesh_resolution,
+                          body_mesh=args.body_mesh, meshes=list(args.meshes),
                           mp4=args.mp4, fps=args.fps).check()]
 
 
@@ -102,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
             ensure_writable_dir(folder)
             # the framing depends on every step of the interpolation (not the slice): slices agree
             lo, hi = _bounds(theta, steps)
-            stage = Stage(job.engine, job.width, job.height, job.samples, lo, hi)
+            stage = Stage(job.engine, job.width, job.height, job.samples, lo, hi, job.antialiasing)
             records = []
             warm, last = None, None  # the previous step's template body (canonical and posed) and its index
             for s in mine:
@@ -178,13 +180,10 @@ def _body_mesh(bundle, z, joints, theta, job, warm=None):
         posed = pose_template(bundle.sdf, z, joints, theta, None, body.vertices, body.weights, body.faces,
                               neighbours=shipped_template().neighbours, previous=None if warm is None else warm[1],
                               measure=False)
-        import trimesh
-
         from ..core.model.extract import Mesh
 
-        v = posed.vertices.astype(np.float32)
-        normals = trimesh.Trimesh(v, body.faces, process=False).vertex_normals.astype(np.float32)
-        return Mesh(vertices=v, faces=body.faces, normals=normals, weights=body.weights, uvs=body.uvs), (body, posed, z, joints)
+        v = posed.vertices.astype(np.float32)  # no normals: Blender makes its own, the files take the UV map's
+        return Mesh(vertices=v, faces=body.faces, normals=None, weights=body.weights, uvs=body.uvs), (body, posed, z, joints)
     from ..core.model.extract import ExtractConfig, extract
 
     return extract(bundle.sdf, z, joints, theta, cfg=ExtractConfig(resolution=job.mesh_resolution)), None

@@ -101,7 +101,7 @@ class ExtractConfig:
 class Mesh:
     vertices: np.ndarray  #: (V, 3) float32, metres, posed space
     faces: np.ndarray  #: (F, 3) int64
-    normals: np.ndarray  #: (V, 3) unit outward normals
+    normals: np.ndarray | None  #: (V, 3) unit outward normals (None: not made, a render's template body)
     weights: np.ndarray  #: (V, 24) part weights from the SoftMin (rows sum to 1)
     stats: dict = field(default_factory=dict)
     uvs: np.ndarray | None = None  #: texture coordinates: none on a marching-cubes mesh (core.model.template has them)

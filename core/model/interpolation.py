@@ -33,6 +33,11 @@ from .skeleton import NUM_JOINTS
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES", "eevee": "BLENDER_EEVEE"}
 PATHS = ("linear", "prior")
 BODY_MESHES = ("template", "marching-cubes")
+#: Workbench's anti-aliasing (Blender's ``scene.display.render_aa``): "fxaa" renders the scene once and
+#: smooths its edges; a number renders it that many times, jittered, and averages. Every sample redraws
+#: Workbench's shadow volumes: with software OpenGL (a render farm's CPU node, the 2-core EPYC build
+#: machine) `latenthuman bench render --resolution 320` measured 0.25 s a picture with fxaa and 1.6 s with 8
+ANTIALIASING = ("fxaa", "5", "8", "11", "16", "32")
 
 
 @dataclass
@@ -47,7 +52,8 @@ class Interpolation:
     engine: str = "workbench"
     width: int = 512
     height: int = 512
-    samples: int = 16
+    samples: int = 16  #: Cycles / EEVEE samples
+    antialiasing: str = "fxaa"  #: Workbench (:data:`ANTIALIASING`)
     mesh_resolution: int = 128  #: the marching-cubes grid (body_mesh "marching-cubes")
     #: "template": the body template (one topology and UV map for every step, posed onto the SDF);
     #: "marching-cubes": a new surface per step (core.model.extract)
@@ -73,6 +79,10 @@ class Interpolation:
             raise UserInputError(f"{self.name}: mesh resolution must be 16..1024")
         if self.samples < 1:
             raise UserInputError(f"{self.name}: samples must be at least 1")
+        if str(self.antialiasing).lower() not in ANTIALIASING:
+            raise UserInputError(f"{self.name}: unknown anti-aliasing {self.antialiasing!r}; use "
+                                 f"{', '.join(ANTIALIASING)}")
+        self.antialiasing = str(self.antialiasing).lower()
         bad = [m for m in self.meshes if m not in ("ply", "glb")]
         if bad:
             raise UserInputError(f"{self.name}: unknown mesh formats {bad}; use ply or glb")

@@ -129,6 +129,7 @@ def test_bad_input_exits_1_with_one_line(codes, tmp_path, capsys):
         "one step": (["--codes", *codes, "--steps", 1], "at least 2"),
         "engine": (["--codes", *codes, "--engine", "povray"], "unknown engine"),
         "body mesh": (["--codes", *codes, "--body-mesh", "voxels"], "unknown body mesh"),
+        "antialiasing": (["--codes", *codes, "--antialiasing", "9"], "unknown anti-aliasing"),
         "unwritable": (["--codes", *codes, "--out", blocker / "sub"], "cannot write"),
         "other model": (["--codes", codes[0], wrong], "another model"),
     }
@@ -146,3 +147,20 @@ def test_bad_input_exits_1_with_one_line(codes, tmp_path, capsys):
         lines = err.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], (name, err)
         assert not list(tmp_path.glob("**/manifest.json"))
+
+
+@pytest.mark.parametrize("antialiasing", ["fxaa", "8"])
+def test_the_stage_sees_its_whole_ground(antialiasing):
+    """Workbench's shadow volumes clipped by the camera's far plane darkened the body wherever the sky was behind
+    it: the far plane must lie beyond every corner of the ground. The anti-aliasing asked for is the render's."""
+    import bpy  # noqa: F401  (Blender's own modules, mathutils among them, come with it)
+    from latenthuman.blender.render_stage import Stage
+    from mathutils import Vector
+
+    lo, hi = np.array([-0.6, -0.4, -1.2]), np.array([0.7, 0.3, 0.9])
+    stage = Stage("workbench", 64, 48, 1, lo, hi, antialiasing)
+    cam = stage.scene.camera
+    g = Stage.GROUND
+    far = max((cam.location - Vector((x, y, lo[2]))).length for x in (-g, g) for y in (-g, g))
+    assert cam.data.clip_end > far, (cam.data.clip_end, far)
+    assert stage.scene.display.render_aa == antialiasing.upper()
