@@ -43,9 +43,6 @@ def add_finetune_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tangent-mm", type=float, default=round(C.tangent_sdf_m * 1000, 6),
                    help="near points within this of the scans take the signed distance to their tangent planes "
                         "(0: off; default: %(default)s)")
-    p.add_argument("--pose-consistency", type=float, default=C.pose_consistency,
-                   help="weight of the network's change kept the same in every pose, so that scans in a few poses teach "
-                        "the person rather than those poses (0: off; default: %(default)s)")
 
 
 def finetune_config(args: argparse.Namespace, **more):
@@ -55,8 +52,7 @@ def finetune_config(args: argparse.Namespace, **more):
     return FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes,
                           dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
                           tangent_sdf_m=args.tangent_mm / 1000, codes_steps=args.codes_steps,
-                          check_every=args.check_every, patience=args.patience,
-                          pose_consistency=args.pose_consistency, **more)
+                          check_every=args.check_every, patience=args.patience, **more)
 
 
 def run(args: argparse.Namespace) -> int:

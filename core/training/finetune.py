@@ -81,7 +81,6 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
                      net_frozen_steps=cfg.codes_steps if cfg.network_lr > 0 else 0,
-                     pose_consistency=cfg.pose_consistency,
                      model=ModelConfig(**bundle.header["model"]),
                      losses=LossWeights(dual_manifold=cfg.dual_manifold, normal=cfg.normal_weight,
                                         eikonal=cfg.eikonal_weight))

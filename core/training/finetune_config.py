@@ -45,5 +45,3 @@ class FinetuneConfig:
     #: and 8 neighbours (a thin ear smoothed away), held-out scans 6 / 8 / 5 1.65 / 1.72 / 1.43 -> 1.59 /
     #: 1.49 / 1.39 mm with 5 mm and 4
     tangent_sdf_m: float = 0.005
-    #: the weight of the network's change kept the same in every pose (core.training.pose_consistency; 0: off)
-    pose_consistency: float = 0.0

@@ -38,7 +38,7 @@ from .raw_data import is_raw
 
 STATE_FILE = "train_state.pt"
 LOSS_NAMES = ("total", "manifold", "dual_manifold", "normal", "eikonal", "non_manifold", "one_sided",
-              "shape_code", "sdf", "part_bound", "pose_consistency")
+              "shape_code", "sdf", "part_bound")
 
 
 @dataclass
@@ -62,10 +62,6 @@ class TrainConfig:
     far_parts: int = 0  #: random extra parts per point held above the body SDF (see part_bound_loss)
     init_from: str = ""  #: start from another run's train_state.pt (network and codes; fine-tuning)
     net_frozen_steps: int = 0  #: the network's learning rate is 0 for this many steps (fine-tuning: codes first)
-    #: fine-tuning: the weight of the network's change kept the same in every pose (core.training.pose_consistency;
-    #: 0: off), on this many samples a step
-    pose_consistency: float = 0.0
-    pose_consistency_points: int = 512
     model: ModelConfig = field(default_factory=ModelConfig)
     losses: LossWeights = field(default_factory=LossWeights)
 
@@ -225,7 +221,6 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.data = data or TrainingData(cfg.data)
         self.model = LatentHumanSDF(cfg.model)
-        self.base = base
         if base is None:
             self.model.part_radius.copy_(self.data.part_radii())
         else:  # the base network, trainable again (a loaded bundle is frozen)
@@ -317,13 +312,6 @@ class Trainer:
             bound = part_bound_loss(s, s_far, far, batch, cfg)
             terms["part_bound"] = bound
             terms["total"] = terms["total"] + cfg.losses.part_bound * bound
-        if cfg.pose_consistency and not frozen and self.base is not None and self.base.pose_prior is not None:
-            from .pose_consistency import pose_consistency_loss
-
-            pc = pose_consistency_loss(self.model, self.base.sdf, batch, skel, feat, codes, parts, self.base.pose_prior,
-                                       self.gen, cfg.pose_consistency_points)
-            terms["pose_consistency"] = pc
-            terms["total"] = terms["total"] + cfg.pose_consistency * pc
         self.opt.zero_grad(set_to_none=False)
         terms["total"].backward()
         if self.world > 1:
