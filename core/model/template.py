@@ -207,7 +207,8 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
     ``weights``; the template or any other) at pose (``theta``, ``root``), moved from where skinning
     puts it onto the posed SDF: the paper's pose-dependent shape (section 3.2, the pose features'
     effect) on the same vertices, never a new mesh. ``kwargs``: :func:`project_onto_sdf`'s settings
-    (here 8 steps, each smoothed twice: skinning leaves vertices centimetres off in deep bends).
+    (here :data:`NEAR_POSED_PROJECTION` where skinning leaves the mesh within :data:`SKIN_NEAR_M` of the surface,
+    else :data:`POSED_PROJECTION`).
 
     ``bone_transforms`` (24, 4, 4), canonical -> posed: the rig's own (Blender's pose matrices,
     so that the corrective matches the Armature modifier exactly); by default the model's
@@ -233,7 +234,7 @@ def pose_template(model, shape_code, joints, theta, root, rest_vertices: np.ndar
     rest = np.asarray(rest_vertices, np.float64)
     skinned = np.einsum("vkl,vl->vk", a[:, :3, :3], rest) + a[:, :3, 3]
     if previous is None:
-        start, settings = skinned, {"steps": 8, "smooth": 2, **kwargs}
+        start, settings = skinned, {**_cold_posed_projection(ev, skinned), **kwargs}
     else:
         start = unfolded_offsets(skinned, previous.vertices - previous.skinned, faces)
         settings = {**WARM_POSED_PROJECTION, "reference": skinned, **kwargs}
@@ -327,6 +328,24 @@ WARM_MAX_M = 0.02
 #: 16 drag steps of 4 bodies: one polish step where more than 1 mm is expected left, 99 % at most 1.21 mm and 3 folds,
 #: against two where more than 0.5 mm: 2.03 mm and 5 folds, none: 3.56 mm)
 WARM_PROJECTION = {"steps": 1, "repairs": 1, "directions": "normals", "polish": 1, "polish_m": 1e-3}
+#: :func:`pose_template`'s settings from the skinned mesh: eight gradient steps, each smoothed twice (skinning leaves
+#: vertices centimetres off in deep bends: `bench template`'s seated and crouching bodies, 99 % 26-33 mm)
+POSED_PROJECTION = {"steps": 8, "smooth": 2}
+#: ... and where skinning leaves 99 % of the vertices within :data:`SKIN_NEAR_M` of the posed surface (an A- or
+#: T-pose: 3-4 mm): two value-only steps along the normals, two polish steps and four sliver repairs. Chosen on
+#: training identities 0, 3 and 7 in an A- and a T-pose against the eight steps: 0.20-0.23 s instead of 0.96-1.21 s,
+#: |SDF| 99 % 0.32-0.43 mm instead of 0.17-0.36, no fold
+NEAR_POSED_PROJECTION = {"steps": 2, "directions": "normals", "polish": 2, "repairs": 4}
+SKIN_NEAR_M = 0.01
+
+
+def _cold_posed_projection(ev, skinned: np.ndarray) -> dict:
+    """:data:`NEAR_POSED_PROJECTION` or :data:`POSED_PROJECTION` for a mesh skinned to ``skinned``, by the 99th
+    percentile of |SDF| there (one value pass, the one the near projection's first step repeats)."""
+    off = ev.sdf(torch.from_numpy(skinned).float()).abs()
+    return NEAR_POSED_PROJECTION if float(off.quantile(0.99)) <= SKIN_NEAR_M else POSED_PROJECTION
+
+
 #: :func:`pose_template`'s settings from the previous shape's posed mesh (an interpolation's next step; measured on 11 steps
 #: between two training identities in an A-pose: one step 0.18 s, 2.3 network passes, |SDF| 99 % 0.27-0.34 mm, no fold;
 #: three steps: 0.35 s, 0.20-0.32 mm)
