@@ -334,7 +334,9 @@ POSED_PROJECTION = {"steps": 8, "smooth": 2}
 #: ... and where skinning leaves 99 % of the vertices within :data:`SKIN_NEAR_M` of the posed surface (an A- or
 #: T-pose: 3-4 mm): two value-only steps along the normals, two polish steps and four sliver repairs. Chosen on
 #: training identities 0, 3 and 7 in an A- and a T-pose against the eight steps: 0.20-0.23 s instead of 0.96-1.21 s,
-#: |SDF| 99 % 0.32-0.43 mm instead of 0.17-0.36, no fold
+#: |SDF| 99 % 0.32-0.43 mm instead of 0.17-0.36, no fold; checked on identities 10-12 and sampled shapes 4-5 in A-, T- and
+#: casual A-poses: 0.24-0.49 s instead of 0.50-0.85 s, 99 % 0.38-0.47 mm instead of 0.27-0.87; a single deeply bent knee
+#: (99 % of the skinned vertices within 6 mm) comes out as well as with the eight steps
 NEAR_POSED_PROJECTION = {"steps": 2, "directions": "normals", "polish": 2, "repairs": 4}
 SKIN_NEAR_M = 0.01
 
