@@ -69,7 +69,7 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
                      tol_m: float = 5e-5, directions: str = "gradient",
                      part_weights: torch.Tensor | None = None, polish: int = 0,
                      polish_m: float = 5e-4, polish_direction: str = "gradient",
-                     reference: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+                     reference: np.ndarray | None = None, start_sdf: torch.Tensor | None = None) -> tuple[np.ndarray, int]:
     """((V, 3) vertices, steps): a mesh's vertices (``start``, its triangles ``faces``; ``neighbours``:
     :func:`mesh_neighbours`, made when None) moved onto the zero level set of ``ev`` (a
     :class:`.posed_sdf.BodyEvaluator`, canonical or posed), its triangles kept.
@@ -95,7 +95,9 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
     evaluated it (the same pass: a warm start's skinning weights without a pass of their own). ``polish`` steps (along
     ``polish_direction``) follow where the steps before are expected to have left more than ``polish_m``
     (the evaluated SDF plus its first-order change by the move applied). ``reference``: the mesh whose
-    triangles' orientation a fold is judged against (default: ``start``)."""
+    triangles' orientation a fold is judged against (default: ``start``). ``start_sdf``: the SDF at ``start``'s
+    vertices when the caller has evaluated it already; a first value-only step then uses it instead of evaluating
+    again (without ``part_weights``, which that evaluation does not give)."""
     plan = [directions] if isinstance(directions, str) else list(directions)
     if not plan or any(d not in ("gradient", "normals") for d in plan):
         raise ValueError(f"directions must be 'gradient' or 'normals' (or one per step), not {directions!r}")
@@ -121,12 +123,12 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
     folded_before = reversed_faces(n_start, v, faces)
 
     def step(v: torch.Tensor, active: torch.Tensor, direction: str, relax: bool = False,
-             passes: int = smooth) -> torch.Tensor:
+             passes: int = smooth, known: torch.Tensor | None = None) -> torch.Tensor:
         # only the ``active`` vertices are evaluated (measured: after two steps 90 % are within
         # tol_m and need no network evaluation); the others do not move by themselves
         idx = torch.nonzero(active).squeeze(1)
-        if direction == "normals":
-            s, w = ev.sdf_and_part_weights(v[idx])
+        if direction == "normals":  # ``known``: the values at v, evaluated by the caller
+            s, w = ev.sdf_and_part_weights(v[idx]) if known is None else (known[idx], None)
             g_a = vertex_normals(v, faces)[idx]
             if part_weights is not None:
                 part_weights[idx] = w
@@ -168,8 +170,10 @@ def project_onto_sdf(ev, start: np.ndarray, faces: np.ndarray, neighbours: tuple
         residual[idx] = (s + (g_a * (trial - v)[idx]).sum(1)).abs()
         return trial
 
+    if part_weights is not None:
+        start_sdf = None  # the weights need their own evaluation
     for i in range(steps):
-        v = step(v, off if i == 0 else ring(off), plan[min(i, len(plan) - 1)])
+        v = step(v, off if i == 0 else ring(off), plan[min(i, len(plan) - 1)], known=start_sdf if i == 0 else None)
     for _ in range(polish):  # steps where the ones before are expected to have left more than polish_m
         far = residual > polish_m
         if not far.any():

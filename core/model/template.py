@@ -343,9 +343,11 @@ SKIN_NEAR_M = 0.01
 
 def _cold_posed_projection(ev, skinned: np.ndarray) -> dict:
     """:data:`NEAR_POSED_PROJECTION` or :data:`POSED_PROJECTION` for a mesh skinned to ``skinned``, by the 99th
-    percentile of |SDF| there (one value pass, the one the near projection's first step repeats)."""
-    off = ev.sdf(torch.from_numpy(skinned).float()).abs()
-    return NEAR_POSED_PROJECTION if float(off.quantile(0.99)) <= SKIN_NEAR_M else POSED_PROJECTION
+    percentile of |SDF| there (one value pass: the near projection's first step takes its values)."""
+    sdf = ev.sdf(torch.from_numpy(skinned).float())
+    if float(sdf.abs().quantile(0.99)) <= SKIN_NEAR_M:
+        return {**NEAR_POSED_PROJECTION, "start_sdf": sdf}
+    return POSED_PROJECTION
 
 
 #: :func:`pose_template`'s settings from the previous shape's posed mesh (an interpolation's next step; measured on 11 steps
