@@ -242,6 +242,79 @@ def test_a_depth_views_body_is_no_plane():
 
     hb = held_out_body(AnnyRig(), 9, 0, "apose", on_floor=True)
     scene = scene_scan(hb.vertices, hb.body.faces, hb.body.part_labels, "depth_view", hb.rng)
+    from latenthuman.core.fitting.sensor import thin_depth_view
+
     prep = prepare_scan(scene.vertices, None, FitConfig(seed=0))
     assert prep.info["depth_view"] and prep.info["supports"]["planes"] == [], prep.info["supports"]
-    assert len(prep.all_points) > 0.95 * len(scene.vertices)
+    thinned = thin_depth_view(scene.vertices, None, np.zeros(3), np.eye(3), FitConfig().prep_points)[0]
+    assert len(prep.all_points) > 0.95 * len(thinned)
+
+
+def test_a_depth_view_thins_alike_at_any_resolution():
+    """A noisy far wall as a Kinect sees it at 2.5-3 m (depth noise along the rays, several cm): a cubic grid cuts
+    it into layers and keeps more cells the denser the frame (the same scene came to the fit as 18,768, 10,506 and
+    7,599 person points at 0.5x, 1x and 4x); the view's own grid keeps one cell per column at every density."""
+    from latenthuman.core.fitting.sensor import noise_at_depth, thin_depth_view
+
+    rng = np.random.default_rng(3)
+    clouds = []
+    for n in (150_000, 600_000, 2_400_000):  # 0.5x, 1x, 4x of one 1.5 x 1 m wall patch (4-64 points a column)
+        xy = rng.uniform([-0.75, -0.5], [0.75, 0.5], (n, 2))
+        z = 2.75 + 0.2 * xy[:, 0]  # a wall at an angle to the view
+        z = z + rng.normal(size=n) * noise_at_depth(z) / 3.0
+        clouds.append(np.c_[xy * z[:, None] / 2.75, z])
+    counts = []
+    for c in clouds:
+        thin, _, cell = thin_depth_view(c, None, np.zeros(3), np.eye(3), 150_000)
+        assert cell == pytest.approx(0.006)
+        counts.append(len(thin))
+    assert max(counts) < 1.1 * min(counts), counts
+    # the cubic grid's cells: what the old thinning kept grew with the density (here unbounded)
+    from latenthuman.core.fitting.sensor import voxel_keys
+
+    layered = [len(np.unique(voxel_keys(c - c.min(0), 0.01))) for c in clouds]
+    assert layered[2] > 1.5 * layered[0], layered
+    # bounded: a count below the cells widens them
+    thin, _, cell = thin_depth_view(clouds[2], None, np.zeros(3), np.eye(3), 5_000)
+    assert len(thin) <= 5_000 and cell > 0.006
+
+
+def test_planes_of_a_room_seen_by_a_depth_camera():
+    """The support search's pieces on what a depth camera gives: a noise-wide band whose plain least-squares plane
+    leans towards a neighbouring surface (refitted with Tukey's weights), a floor cut in two by the person's shadow
+    (one plane, not a second that ends the search), a face seen obliquely (fills its outline, not its box), a ring
+    where a plane slices a body (fills neither)."""
+    from latenthuman.core.fitting.supports import _extent_and_fill, _same_surface, _tukey_plane, find_planes
+
+    rng = np.random.default_rng(4)
+    # a table top 0.9 x 0.5 m, 1 cm noise, with its front edge's vertical face below it inside the 3 cm band
+    top = np.c_[rng.uniform(0, 0.9, 4000), rng.uniform(0, 0.5, 4000), rng.normal(0, 0.006, 4000)]
+    edge = np.c_[rng.uniform(0, 0.9, 1500), np.zeros(1500), rng.uniform(-0.3, 0.0, 1500)]
+    pts = np.concatenate([top, edge])
+    tol = np.full(len(pts), 0.03)
+    inl = np.flatnonzero(np.abs(pts[:, 2]) < 0.03)
+    c = pts[inl].mean(0)
+    n_ls = np.linalg.svd(pts[inl] - c, full_matrices=False)[2][2]
+    n, d, kept = _tukey_plane(pts, tol, inl, n_ls, float(n_ls @ c))
+    assert np.degrees(np.arccos(abs(n[2]))) < 1.0 and abs(d * np.sign(n[2])) < 0.005
+    assert np.median(np.abs(pts[kept] @ n - d)) < 0.3 * 0.03  # flat enough to be a plane
+    # the same surface found twice (sign flipped) is one; a parallel one 10 cm above is not
+    planes = [{"normal": np.array([0.0, 0.0, 1.0]), "offset": 0.0}]
+    assert _same_surface(planes, np.array([0.0, 0.02, -1.0]) / np.linalg.norm([0, 0.02, 1]), 0.01, 0.03) is planes[0]
+    assert _same_surface(planes, np.array([0.0, 0.0, 1.0]), 0.10, 0.03) is None
+    # a trapezoid (a face seen obliquely) against a ring of the same outline
+    u, v = rng.uniform(0, 1, (2, 20_000))
+    trap = np.c_[u * 1.4, v * (0.2 + 0.5 * u), np.zeros_like(u)]
+    _, fill_trap = _extent_and_fill(trap, 0.03)
+    t = rng.uniform(0, 2 * np.pi, 3000)
+    ring = np.c_[0.2 * np.cos(t), 0.35 * np.sin(t), np.zeros_like(t)] + rng.normal(0, 0.004, (3000, 3)) * [1, 1, 0]
+    _, fill_ring = _extent_and_fill(ring, 0.03)
+    assert fill_trap > 0.8 and fill_ring < 0.45, (fill_trap, fill_ring)
+    # a floor in two pieces (the person's shadow between them) is found as one plane
+    a = np.c_[rng.uniform(0, 2, 6000), rng.uniform(0, 1, 6000), rng.normal(0, 0.003, 6000)]
+    b = np.c_[rng.uniform(0, 0.8, 1500), rng.uniform(1.3, 1.55, 1500), rng.normal(0, 0.003, 1500)]
+    wall = np.c_[rng.uniform(0, 2, 4000), np.full(4000, 2.0) + rng.normal(0, 0.003, 4000), rng.uniform(0, 1, 4000)]
+    found = find_planes(np.concatenate([a, b, wall]), threshold_m=0.01)
+    assert len(found) == 2, [(p["normal"].round(2), len(p["inliers"])) for p in found]
+    floor = next(p for p in found if abs(p["normal"][2]) > 0.99)
+    assert len(floor["inliers"]) > 7000  # both pieces

@@ -49,6 +49,13 @@ class FitConfig(OptimConfig):
     #: after 8 in 11); pruning 8 to 2 at step 12 saves 78 of the A-pose fit's ~500 steps
     align_prune_steps: int = 12
     align_keep: int = 2
+    #: the alignment's steps on the grid (align_grid), every candidate to the end: a step costs ~6 ms there, so
+    #: pruning saves nothing, and 25 steps left the candidates unconverged. Measured on a 640 x 480 Kinect frame
+    #: of a standing person (held-out identity 9, `bench sensor`): after 12 steps the heading facing the camera
+    #: scored worst of four (and was pruned), after 25 it was still 20 cm too high (12 mm from the true body; its
+    #: 0.5x and 4x frames 28 and 92 mm apart); after 60 all three densities within 0.8 mm of each other, 2.7 mm
+    #: from the true body
+    align_grid_steps: int = 60
     #: a whole body's alignment (fixed shape and pose, moved rigidly) samples the body once on a grid
     #: (core.fitting.rigid_grid) instead of evaluating the network every step; a partial scan (a bust)
     #: always uses the network (the grid gave the real bust 11.2 mm instead of 5.9); False: the network

@@ -44,6 +44,7 @@ from .sensor import (
     sensor_units,
     sensor_viewpoint,
     thin_cloud,
+    thin_depth_view,
     up_from_planes,
 )
 from .supports import remove_supports
@@ -336,9 +337,14 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
                                                  cfg.seed)
         closed_mesh = (np.nan_to_num(vertices), faces[good]) if closed and good.all() else None
     else:
-        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud)
-        cloud, cloud_n, voxel = thin_cloud(vertices[finite], None if normals is None else normals[finite],
-                                           cfg.prep_points, cfg.seed)
+        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud); a depth
+        # view on a grid along its rays, so that its noisy far surfaces thin the same at any sensor resolution
+        kept_n = None if normals is None else normals[finite]
+        if sensor_cam is not None:
+            cloud, cloud_n, voxel = thin_depth_view(vertices[finite], kept_n, sensor_cam * scale,
+                                                    camera_axes(viewpoint), cfg.prep_points, seed=cfg.seed)
+        else:
+            cloud, cloud_n, voxel = thin_cloud(vertices[finite], kept_n, cfg.prep_points, cfg.seed)
         cloud, cloud_n, evened = even_density(cloud, cloud_n, cfg.seed)
     vp_given = None
     if viewpoint is not None:
