@@ -167,13 +167,25 @@ def run(identity: int = 9, cloud_points: int = 2_000_000, work: Path | None = No
             _frame_picture(frames[case], row["mesh"], picture)
     meshes = {c: out["cases"][c].get("mesh") for c in ("kinect_half", "kinect_1x", "kinect_4x") if c in out["cases"]}
     if "kinect_1x" in meshes and meshes["kinect_1x"]:
+        from scipy.spatial import cKDTree
+
         from ..geometry import point_to_mesh_distance
 
         ref = trimesh.load(meshes["kinect_1x"], process=False)
+        # the part of the body the camera saw (within 5 cm of its person points): the rest is the prior's guess
+        seen_pts = cKDTree(frames["kinect_1x"].points[frames["kinect_1x"].person])
+
+        def seen(v):
+            return seen_pts.query(v, distance_upper_bound=0.05)[0] < 0.05
+
         for c, m in meshes.items():
             if c != "kinect_1x" and m:
                 other = trimesh.load(m, process=False)
-                d = max(float(np.median(point_to_mesh_distance(other.vertices, ref.vertices, ref.faces))),
-                        float(np.median(point_to_mesh_distance(ref.vertices, other.vertices, other.faces))))
-                out["cases"][c]["vs_1x_mm"] = round(1000 * d, 2)
+                a = point_to_mesh_distance(other.vertices, ref.vertices, ref.faces)
+                b = point_to_mesh_distance(ref.vertices, other.vertices, other.faces)
+                out["cases"][c]["vs_1x_mm"] = round(1000 * max(float(np.median(a)), float(np.median(b))), 2)
+                sa, sb = seen(np.asarray(other.vertices)), seen(np.asarray(ref.vertices))
+                if sa.any() and sb.any():
+                    out["cases"][c]["vs_1x_seen_mm"] = round(1000 * max(float(np.median(a[sa])),
+                                                                        float(np.median(b[sb]))), 2)
     return out
