@@ -44,7 +44,8 @@ class FitConfig(OptimConfig):
     headings: int = 4  #: initial headings tried about the up axis
     align_steps: int = 25
     #: after this many alignment steps only the align_keep best candidates (of up axes x headings) go on
-    #: (a whole body; a partial scan keeps them all). Measured (4 synthetic conditions x 3 unseen bodies,
+    #: (a whole body aligned by the network, align_grid False; a partial scan keeps them all; on the grid every
+    #: candidate runs align_grid_steps). Measured (4 synthetic conditions x 3 unseen bodies,
     #: 8 candidates each): the candidate best after 25 steps was the best after 12 in 12 of 12 fits (and
     #: after 8 in 11); pruning 8 to 2 at step 12 saves 78 of the A-pose fit's ~500 steps
     align_prune_steps: int = 12
