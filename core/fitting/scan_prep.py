@@ -362,7 +362,8 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
         noise = depth_noise_m(cloud, cam) if cam is not None and not mesh_scan else 0.0
-        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise)
+        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise,
+                                        depth_view=cam is not None and not mesh_scan)
         if keep.sum() < 100:
             raise UserInputError("after removing the floor and props fewer than 100 points are left; "
                                  "turn off prop removal if the scan is only the person")

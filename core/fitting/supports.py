@@ -22,8 +22,8 @@ def _plane_from(p: np.ndarray) -> tuple[np.ndarray, float] | None:
 
 
 def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float | np.ndarray = 0.008, min_extent_m: float = 0.3,
-                min_fraction: float = 0.02, max_planes: int = 8, iterations: int = 300, max_rejects: int = 3
-                ) -> list[dict]:
+                min_fraction: float = 0.02, max_planes: int = 8, iterations: int = 300, max_rejects: int = 3,
+                robust_refit: bool = False) -> list[dict]:
     """Large planar patches of a cloud (RANSAC, one plane at a time, inliers removed): each
     {normal, offset, inliers (indices), extent (m, m)}. A patch counts only if its inliers span
     ``min_extent_m`` in both directions of the plane after dropping stray inliers (the largest
@@ -32,7 +32,8 @@ def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float | np.ndarr
     distance, one for all or one a point (a depth sensor's noise grows with the square of depth).
     A best candidate that is no patch (a band through the person) leaves the search's pool and the
     search goes on, ``max_rejects`` times: stopping at the first one left a Kinect frame's side of a
-    table, found two candidates later, in the person's cloud."""
+    table, found two candidates later, in the person's cloud. ``robust_refit`` (a depth sensor's noise-wide
+    bands): each patch's plane refitted on its own points with Tukey's weights (:func:`_tukey_plane`)."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(seed)
@@ -64,15 +65,15 @@ def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float | np.ndarr
             break
         n, d = best
         inl = np.flatnonzero(np.abs(pts @ n - d) < tol)
-        # refine by least squares on the inliers, keep the largest connected piece of the patch, and refine
-        # the plane on that piece alone
+        # refine by least squares on the inliers and keep the largest connected piece of the patch
         c = pts[inl].mean(0)
         n = np.linalg.svd(pts[inl] - c, full_matrices=False)[2][2]
         d = float(n @ c)
         inl = np.flatnonzero(np.abs(pts @ n - d) < tol)
         spacing = float(np.median(cKDTree(pts[inl]).query(pts[inl], k=2)[0][:, 1])) if len(inl) > 2 else float(tol.min())
         inl = inl[_largest_cluster(pts[inl], max(4 * spacing, 0.02))]
-        n, d, inl = _tukey_plane(pts, tol, inl, n, d)
+        if robust_refit:
+            n, d, inl = _tukey_plane(pts, tol, inl, n, d)
         same = _same_surface(planes, n, d, float(np.median(tol[inl])))
         if same is not None:
             # the rest of a plane already found: a floor or wall cut in two by the person's shadow leaves its
@@ -101,7 +102,9 @@ def _tukey_plane(pts: np.ndarray, tol: np.ndarray, inl: np.ndarray, n: np.ndarra
     """(normal, offset, inliers) of a patch's plane refitted on its own points, each weighted by Tukey's biweight
     of its residual in units of its tolerance (iteratively reweighted least squares). The plain least-squares
     fit over a noise-wide band leans towards whatever else the band holds: a Kinect frame's table top came out
-    8-9 degrees tilted (the band held the table's edges), its median residual then too large for a plane."""
+    8-9 degrees tilted (the band held the table's edges), its median residual then too large for a plane. Only
+    for a sensor's wide bands: on a scan's 8 mm band the plain fit is the plane already, and the reweighted one
+    found a 'plane' in two shins side by side (a seated body: 2 % of its surface removed, the fit 2.5 -> 3.1 mm)."""
     for _ in range(steps):
         q = pts[inl]
         w = (1.0 - ((q @ n - d) / tol[inl]) ** 2).clip(0.0) ** 2
@@ -200,16 +203,17 @@ def _hem(points: np.ndarray, normals: np.ndarray, plane: dict, others: np.ndarra
 
 def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.1,
                     normals: np.ndarray | None = None, tolerance_m: float | np.ndarray = 0.0,
-                    far_m: float = 0.3) -> tuple[np.ndarray, dict]:
+                    far_m: float = 0.3, depth_view: bool = False) -> tuple[np.ndarray, dict]:
     """Boolean mask of the person's points: large planes removed (floor, pedestal, chair, stool
     faces) with a margin, then every cluster smaller than ``keep_fraction`` of the largest and
     more than 10 cm from it (a prop's leftovers, a stray object). With oriented ``normals`` (a mesh
     scan), the flat bottom of a garment with legs below it is no support (:func:`_hem`): it joins the
     legs to the person while the clusters are found, then its own points go. ``tolerance_m``: the
     measurement noise to allow beyond the plane's own thickness, one for all or one a point (a depth
-    sensor's, core.fitting.sensor.depth_noise_m). Returns (mask, report)."""
+    sensor's, core.fitting.sensor.depth_noise_m). ``depth_view``: the planes refitted robustly
+    (find_planes ``robust_refit``). Returns (mask, report)."""
     noise = np.broadcast_to(np.asarray(tolerance_m, dtype=np.float64), (len(points),))
-    planes = find_planes(points, seed=seed, threshold_m=0.008 + noise)
+    planes = find_planes(points, seed=seed, threshold_m=0.008 + noise, robust_refit=depth_view)
     hem_planes = []
     if normals is not None and planes:
         in_planes = np.zeros(len(points), dtype=bool)
@@ -272,7 +276,7 @@ def _flat_patch(q: np.ndarray, noise_m: float) -> bool:
     if len(q) < 100:
         return False
     return bool(find_planes(q, threshold_m=0.008 + noise_m, min_extent_m=0.2, min_fraction=0.3, max_planes=1,
-                            max_rejects=0))
+                            max_rejects=0, robust_refit=noise_m > 0))
 
 
 def _near(points: np.ndarray, patch: np.ndarray, radius: float) -> np.ndarray:
