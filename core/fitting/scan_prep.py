@@ -44,7 +44,6 @@ from .sensor import (
     sensor_units,
     sensor_viewpoint,
     thin_cloud,
-    thin_depth_view,
     up_from_planes,
 )
 from .supports import remove_supports
@@ -337,14 +336,9 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
                                                  cfg.seed)
         closed_mesh = (np.nan_to_num(vertices), faces[good]) if closed and good.all() else None
     else:
-        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud); a depth
-        # view on a grid along its rays, so that its noisy far surfaces thin the same at any sensor resolution
-        kept_n = None if normals is None else normals[finite]
-        if sensor_cam is not None:
-            cloud, cloud_n, voxel = thin_depth_view(vertices[finite], kept_n, sensor_cam * scale,
-                                                    camera_axes(viewpoint), cfg.prep_points, seed=cfg.seed)
-        else:
-            cloud, cloud_n, voxel = thin_cloud(vertices[finite], kept_n, cfg.prep_points, cfg.seed)
+        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud)
+        cloud, cloud_n, voxel = thin_cloud(vertices[finite], None if normals is None else normals[finite],
+                                           cfg.prep_points, cfg.seed)
         cloud, cloud_n, evened = even_density(cloud, cloud_n, cfg.seed)
     vp_given = None
     if viewpoint is not None:
@@ -362,8 +356,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
         noise = depth_noise_m(cloud, cam) if cam is not None and not mesh_scan else 0.0
-        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise,
-                                        depth_view=cam is not None and not mesh_scan)
+        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise)
         if keep.sum() < 100:
             raise UserInputError("after removing the floor and props fewer than 100 points are left; "
                                  "turn off prop removal if the scan is only the person")
