@@ -51,7 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                      "(or a (T, M, 3) .npy), tracked as skin-attached points (MoSh's model)")
     t.add_argument("--marker-units", default="auto", choices=("auto", "m", "cm", "mm"),
                    help="the markers' units (auto: metres unless they span more than a person)")
-    t.add_argument("--shape", required=True, help="code file of the body (from 'latenthuman fit')")
+    t.add_argument("--shape", help="code file of the body (from 'latenthuman fit'); without it, a depth camera's "
+                                   "frames fit it on their first frame, the room the sequence shows taken out")
+    t.add_argument("--save-shape", help="with a folder of depth frames and no --shape: write the body fitted to the "
+                                        "first frame here (a code file)")
     t.add_argument("--out", required=True, help="AMASS-style motion .npz to write")
     t.add_argument("--checkpoint")
     t.add_argument("--fps", type=float, help="frame rate of the sequence (default: a marker file's own, else 30)")
@@ -139,7 +142,7 @@ def fit_text(r: dict) -> str:
 def run_track(args: argparse.Namespace) -> int:
     from ..core.fitting.config import TrackConfig
     from ..core.fitting.scan_prep import UNIT_SCALE
-    from ..core.fitting.track import DEPTH_GATE_M, prepare_frames, track
+    from ..core.fitting.track import DEPTH_GATE_M, prepare_frames, sequence_room, track
     from ..core.io.amass import write_amass
     from ..core.io.codes import load_codes
     from ..core.io.scans import read_cloud_folder
@@ -148,13 +151,19 @@ def run_track(args: argparse.Namespace) -> int:
 
     if (args.folder is None) == (args.markers is None):
         raise CommandError("give a folder of clouds or --markers FILE (one of them)")
-    codes = load_codes(args.shape)
+    if args.shape is None and args.markers:
+        raise CommandError("tracking markers needs the body: give --shape CODES.npz (from 'latenthuman fit')")
+    codes = load_codes(args.shape) if args.shape else None
     bundle = ModelBundle.load(args.checkpoint)
     if args.markers:
         return _track_markers(args, bundle, codes)
     # a depth camera's frames (organised PCDs, depth PNGs: the room around the person) become the person's points,
     # in metres from their depth; other clouds are in --units
-    clouds, depth = prepare_frames(read_cloud_folder(args.folder))
+    raw = read_cloud_folder(args.folder)
+    room = sequence_room(raw)
+    if codes is None:
+        codes = _fit_first_frame(args, bundle, raw, room)
+    clouds, depth = prepare_frames(raw, room=room)
     sensor = set(depth)
     frames = [None if c is None else c if i in sensor else c * UNIT_SCALE[args.units] for i, c in enumerate(clouds)]
     with bar(len(frames), "tracking", unit="frame") as pbar:
@@ -171,6 +180,33 @@ def run_track(args: argparse.Namespace) -> int:
     print(f"tracked {len(frames)} frames{sensor_note} at {res.fps:.2f} frames/s, mean residual "
           f"{np.nanmean(res.residual_m) * 1000:.2f} mm{skipped}; wrote {args.out}")
     return 0
+
+
+def _fit_first_frame(args: argparse.Namespace, bundle, clouds: list, room: list):
+    """The body of a depth camera's sequence: Fit to Scan on its first frame with points, the sequence's room taken
+    out (core.fitting.track.sequence_room); its verdict printed, its codes written to --save-shape if given."""
+    from ..core.fitting.config import FitConfig
+    from ..core.fitting.fit import fit
+    from ..core.fitting.track import is_sensor_frame
+    from ..core.io.codes import BodyCodes, save_codes
+    from .progress import bar, reporter
+
+    first = next((i for i, c in enumerate(clouds) if c is not None and is_sensor_frame(c)), None)
+    if first is None:
+        raise CommandError("without --shape the folder must hold a depth camera's frames (organised PCDs or depth "
+                           "images); for other clouds fit one with 'latenthuman fit' and give --shape")
+    with bar(100, f"fitting frame {first}", unit="%") as pbar:
+        res = fit(bundle, clouds[first], None, FitConfig(threads=args.threads, seed=0),
+                  reporter(pbar, percent=True, show_what=True), room=room)
+    r = res.report
+    verdict = ("POOR: " + "; ".join(r["poor_fit_reasons"])) if r["poor_fit"] else "not flagged poor"
+    print(f"fitted the body to frame {first}: scan to body {1000 * r['d_s2m_median_m']:.1f} mm, body to scan "
+          f"{1000 * (r.get('d_m2s_median_m') or float('nan')):.1f} mm (medians), {verdict}")
+    codes = BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent, theta=res.theta,
+                      root=res.root, source=f"fit:frame {first} of {Path(args.folder).name}")
+    if args.save_shape:
+        save_codes(args.save_shape, codes)
+    return codes
 
 
 def _track_markers(args: argparse.Namespace, bundle, codes) -> int:

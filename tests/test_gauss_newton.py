@@ -7,7 +7,7 @@ import torch
 from latenthuman.core.errors import UserInputError
 from latenthuman.core.fitting.body import Body, body_sdf, posed_state
 from latenthuman.core.fitting.config import TrackConfig
-from latenthuman.core.fitting.gauss_newton import apply_increment, gauss_newton_step, linearise
+from latenthuman.core.fitting.gauss_newton import Support, apply_increment, gauss_newton_step, linearise
 from latenthuman.core.model.extract import ExtractConfig, extract
 from latenthuman.core.model.kinematics import forward_kinematics
 from latenthuman.core.model.poses import casual_apose
@@ -86,6 +86,34 @@ def test_gauss_newton_recovers_a_perturbed_pose(shipped):
         gauss_newton_step(shipped, body, pts, 0.08 * (0.015 / 0.08) ** min(1.0, i / 6))
     after = error()
     assert before > 0.02 and after < 0.006, (before, after)
+
+
+def test_an_arm_the_frames_stop_seeing_is_held(shipped):
+    """A person turned sideways to a depth camera: the far arm leaves the frames but a few stray points (noise, a
+    flying pixel) lie beside it. Plain Levenberg-Marquardt damping scales with what the data tell of each joint,
+    nothing for the hidden arm, so those points swing it away; the sequence's memory (Support) holds it."""
+    theta = casual_apose().float()
+    root = np.array([0.0, 0.0, 1.0])
+    pts = _surface(shipped, theta, root, 1500, 0)
+    joints = shipped.mean_joints.float()
+    start = forward_kinematics(theta[None], joints[None], torch.from_numpy(root).float()[None]).joints[0]
+    on_arm = torch.isin(torch.cdist(pts, start).argmin(1), torch.tensor([16, 18, 20, 22]))  # the left arm's points
+    assert on_arm.sum() > 100
+    stray = start[20] + torch.tensor([0.0, -0.12, 0.05]) + 0.01 * torch.randn(6, 3, generator=torch.Generator().manual_seed(0))
+    hidden = torch.cat([pts[~on_arm], stray])
+    moved = {}
+    for held in (False, True):
+        body = _body(shipped, theta, root)
+        support = Support() if held else None
+        for _ in range(5):  # frames that see the whole body
+            gauss_newton_step(shipped, body, pts, 0.015, support=support)
+        for _ in range(15):  # frames that do not see the arm
+            gauss_newton_step(shipped, body, hidden, 0.015, support=support)
+        with torch.no_grad():
+            now = forward_kinematics(body.theta()[None], joints[None], body.trans[None]).joints[0]
+        moved[held] = (float((now[20] - start[20]).norm()), float((now[21] - start[21]).norm()))
+    assert moved[False][0] > 0.05, moved  # the stray points do pull an unheld arm
+    assert moved[True][0] < 0.01 and moved[True][1] < 0.01, moved  # held: the arm and the seen one stay
 
 
 def test_the_solver_is_chosen_and_checked(shipped):

@@ -105,23 +105,65 @@ def test_the_frame_as_a_depth_image_with_its_intrinsics(frame, tmp_path):
 
 
 def test_depth_frames_are_prepared_for_tracking(frame):
-    """A sequence's depth frames (camera coordinates, the room around) get their units from their depth, lose their
-    flying pixels and are thinned; the tracker's gate then keeps what lies near the body. A whole-body cloud in a
-    world frame passes unchanged."""
+    """A sequence's depth frames (camera coordinates, the room around) get their units from their depth, lose the
+    room's planes and their flying pixels and are thinned: what is left is the person. A whole-body cloud in a world
+    frame passes unchanged."""
     from latenthuman.core.fitting.track import prepare_frames
+    from scipy.spatial import cKDTree
 
     fr, _ = frame
     body = np.random.default_rng(1).normal(size=(3000, 3)) * [0.2, 0.15, 0.5] + [0.0, 0.0, 1.0]
     out, depth = prepare_frames([fr.points * 1000.0, body, None])  # the frame in millimetres, as a driver writes it
     assert depth == [0] and out[1] is body and out[2] is None
     pts = out[0]
-    assert 15_000 <= len(pts) <= 20_000 and np.isfinite(pts).all()
+    assert 2_000 <= len(pts) <= 20_000 and np.isfinite(pts).all()
     assert 0.3 < np.median(pts[:, 2]) < 4.5  # metres
-    from scipy.spatial import cKDTree
-
+    person = fr.points[fr.person]
+    d = cKDTree(person).query(pts)[0]
+    assert ((d > 0.04) & (d < 0.25)).mean() < 0.03  # the room's planes gone: none left within the tracker's gate
+    assert (cKDTree(pts).query(person[::7])[0] < 0.03).mean() > 0.97  # the person is not
     flying = fr.points[fr.flying]
     d, _ = cKDTree(pts).query(flying[np.isfinite(flying).all(1)])
-    assert (d > 1e-6).mean() > 0.5  # most flying pixels gone (a voxel grid keeps one point in ~20)
+    assert (d > 1e-6).mean() > 0.5  # most flying pixels gone
+
+
+def test_a_fixed_cameras_room_is_found_in_its_frames_together():
+    """From 2.9 m a Kinect's noise band holds a table's front and a person's chest as one surface: that frame alone
+    does not show the room apart from the person. The sequence's frames together do (the camera stands still), and
+    the room goes from every frame; a camera that moved keeps its frame."""
+    pytest.importorskip("anny")
+    from latenthuman.core.evaluation.depth_sequence_bench import depth_sequence
+    from latenthuman.core.fitting.supports import on_room, room_planes
+    from latenthuman.core.fitting.track import prepare_frames, sequence_room
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import held_out_body
+    from scipy.spatial import cKDTree
+
+    hb = held_out_body(AnnyRig(), 12, 0, "apose", on_floor=True, placed=False)
+    seq, _, _ = depth_sequence(hb.body, 6, np.random.default_rng([12, 44]))
+    clouds = [fr.points for fr in seq]
+
+    def room_left(prepared, fr):
+        return float((cKDTree(fr.points[fr.person]).query(prepared)[0] > 0.04).mean())
+
+    alone = prepare_frames(clouds[:1])[0][0]
+    room = sequence_room(clouds, looks=3)
+    together = prepare_frames(clouds, room=room)[0]
+    assert room_left(alone, seq[0]) > 0.2, room_left(alone, seq[0])
+    left = [room_left(p, fr) for p, fr in zip(together, seq, strict=True)]
+    assert max(left) < 0.05, left
+    covered = cKDTree(together[0]).query(seq[0].points[seq[0].person][::5])[0] < 0.03
+    assert covered.mean() > 0.95, covered.mean()
+    # a wall and a floor; then the camera sees only a blob where the wall was
+    rng = np.random.default_rng(0)
+    wall = np.c_[rng.uniform(-1, 1, 20_000), rng.uniform(-1, 1, 20_000), 3.0 + rng.normal(0, 0.005, 20_000)]
+    floor = np.c_[rng.uniform(-1, 1, 20_000), np.full(20_000, 1.2) + rng.normal(0, 0.005, 20_000), rng.uniform(1, 3, 20_000)]
+    planes = room_planes(np.concatenate([wall, floor]), np.full(40_000, 0.01))
+    assert len(planes) == 2
+    again = np.concatenate([wall, floor]) + rng.normal(0, 0.003, (40_000, 3))
+    assert on_room(again, np.full(40_000, 0.01), planes).mean() > 0.97
+    pitched = again @ np.array([[1, 0, 0], [0, np.cos(0.3), np.sin(0.3)], [0, -np.sin(0.3), np.cos(0.3)]])
+    assert on_room(pitched, np.full(40_000, 0.01), planes).mean() < 0.1  # a camera that moved keeps its frame
 
 
 @pytest.mark.slow
@@ -133,6 +175,7 @@ def test_a_person_turning_in_front_of_a_depth_camera_is_tracked():
     from latenthuman.core.evaluation.depth_sequence_bench import run
 
     r = run(frames=30)
+    assert not r["first_frame_poor_fit"], r
     assert r["upper_body_only_frames"] >= 10, r
     assert r["mpjpe_visible_m"] <= 0.03 and r["heading_error_max_deg"] <= 30.0, r
     assert r["carried"] == [] or all(isinstance(t, int) for t in r["carried"]), r
@@ -242,6 +285,123 @@ def test_a_depth_views_body_is_no_plane():
 
     hb = held_out_body(AnnyRig(), 9, 0, "apose", on_floor=True)
     scene = scene_scan(hb.vertices, hb.body.faces, hb.body.part_labels, "depth_view", hb.rng)
+    from latenthuman.core.fitting.sensor import thin_depth_view
+
     prep = prepare_scan(scene.vertices, None, FitConfig(seed=0))
     assert prep.info["depth_view"] and prep.info["supports"]["planes"] == [], prep.info["supports"]
-    assert len(prep.all_points) > 0.95 * len(scene.vertices)
+    thinned = thin_depth_view(scene.vertices, None, np.zeros(3), np.eye(3), FitConfig().prep_points)[0]
+    assert len(prep.all_points) > 0.95 * len(thinned)
+
+
+def test_a_depth_view_thins_alike_at_any_resolution():
+    """A noisy far wall as a Kinect sees it at 2.5-3 m (depth noise along the rays, several cm): a cubic grid cuts
+    it into layers and keeps more cells the denser the frame (the same scene came to the fit as 18,768, 10,506 and
+    7,599 person points at 0.5x, 1x and 4x); the view's own grid keeps one cell per column at every density."""
+    from latenthuman.core.fitting.sensor import noise_at_depth, thin_depth_view
+
+    rng = np.random.default_rng(3)
+    clouds = []
+    for n in (150_000, 600_000, 2_400_000):  # 0.5x, 1x, 4x of one 1.5 x 1 m wall patch (4-64 points a column)
+        xy = rng.uniform([-0.75, -0.5], [0.75, 0.5], (n, 2))
+        z = 2.75 + 0.2 * xy[:, 0]  # a wall at an angle to the view
+        z = z + rng.normal(size=n) * noise_at_depth(z) / 3.0
+        clouds.append(np.c_[xy * z[:, None] / 2.75, z])
+    counts = []
+    for c in clouds:
+        thin, _, cell = thin_depth_view(c, None, np.zeros(3), np.eye(3), 150_000)
+        assert cell == pytest.approx(0.006)
+        counts.append(len(thin))
+    assert max(counts) < 1.1 * min(counts), counts
+    # the cubic grid's cells: what the old thinning kept grew with the density (here unbounded)
+    from latenthuman.core.fitting.sensor import voxel_keys
+
+    layered = [len(np.unique(voxel_keys(c - c.min(0), 0.01))) for c in clouds]
+    assert layered[2] > 1.5 * layered[0], layered
+    # bounded: a count below the cells widens them
+    thin, _, cell = thin_depth_view(clouds[2], None, np.zeros(3), np.eye(3), 5_000)
+    assert len(thin) <= 5_000 and cell > 0.006
+
+
+def test_planes_of_a_room_seen_by_a_depth_camera():
+    """The support search's pieces on what a depth camera gives: a noise-wide band whose plain least-squares plane
+    leans towards a neighbouring surface (refitted with Tukey's weights), a floor cut in two by the person's shadow
+    (one plane, not a second that ends the search), a face seen obliquely (fills its outline, not its box), a ring
+    where a plane slices a body (fills neither)."""
+    from latenthuman.core.fitting.supports import _extent_and_fill, _same_surface, _tukey_plane, find_planes
+
+    rng = np.random.default_rng(4)
+    # a table top 0.9 x 0.5 m, 1 cm noise, with its front edge's vertical face below it inside the 3 cm band
+    top = np.c_[rng.uniform(0, 0.9, 4000), rng.uniform(0, 0.5, 4000), rng.normal(0, 0.006, 4000)]
+    edge = np.c_[rng.uniform(0, 0.9, 1500), np.zeros(1500), rng.uniform(-0.3, 0.0, 1500)]
+    pts = np.concatenate([top, edge])
+    tol = np.full(len(pts), 0.03)
+    inl = np.flatnonzero(np.abs(pts[:, 2]) < 0.03)
+    c = pts[inl].mean(0)
+    n_ls = np.linalg.svd(pts[inl] - c, full_matrices=False)[2][2]
+    n, d, kept = _tukey_plane(pts, tol, inl, n_ls, float(n_ls @ c))
+    assert np.degrees(np.arccos(abs(n[2]))) < 1.0 and abs(d * np.sign(n[2])) < 0.005
+    assert np.median(np.abs(pts[kept] @ n - d)) < 0.3 * 0.03  # flat enough to be a plane
+    # the same surface found twice (sign flipped) is one; a parallel one 10 cm above is not
+    planes = [{"normal": np.array([0.0, 0.0, 1.0]), "offset": 0.0}]
+    assert _same_surface(planes, np.array([0.0, 0.02, -1.0]) / np.linalg.norm([0, 0.02, 1]), 0.01, 0.03) is planes[0]
+    assert _same_surface(planes, np.array([0.0, 0.0, 1.0]), 0.10, 0.03) is None
+    # a trapezoid (a face seen obliquely) against a ring of the same outline
+    u, v = rng.uniform(0, 1, (2, 20_000))
+    trap = np.c_[u * 1.4, v * (0.2 + 0.5 * u), np.zeros_like(u)]
+    _, fill_trap = _extent_and_fill(trap, 0.03)
+    t = rng.uniform(0, 2 * np.pi, 3000)
+    ring = np.c_[0.2 * np.cos(t), 0.35 * np.sin(t), np.zeros_like(t)] + rng.normal(0, 0.004, (3000, 3)) * [1, 1, 0]
+    _, fill_ring = _extent_and_fill(ring, 0.03)
+    assert fill_trap > 0.8 and fill_ring < 0.45, (fill_trap, fill_ring)
+    # a floor in two pieces (the person's shadow between them) is found as one plane
+    a = np.c_[rng.uniform(0, 2, 6000), rng.uniform(0, 1, 6000), rng.normal(0, 0.003, 6000)]
+    b = np.c_[rng.uniform(0, 0.8, 1500), rng.uniform(1.3, 1.55, 1500), rng.normal(0, 0.003, 1500)]
+    wall = np.c_[rng.uniform(0, 2, 4000), np.full(4000, 2.0) + rng.normal(0, 0.003, 4000), rng.uniform(0, 1, 4000)]
+    found = find_planes(np.concatenate([a, b, wall]), threshold_m=0.01)
+    assert len(found) == 2, [(p["normal"].round(2), len(p["inliers"])) for p in found]
+    floor = next(p for p in found if abs(p["normal"][2]) > 0.99)
+    assert len(floor["inliers"]) > 7000  # both pieces
+
+
+def _track_cli(*args):
+    return subprocess.run([sys.executable, "-m", "latenthuman", "track", *map(str, args)], capture_output=True,
+                          text=True, timeout=900)
+
+
+def test_tracking_without_a_body_needs_a_depth_cameras_frames(tmp_path):
+    """Without --shape only a depth camera's frames can give the body; other clouds are refused with what to do,
+    and nothing is written."""
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        np.save(tmp_path / f"f{i}.npy", rng.normal(size=(2000, 3)) * [0.2, 0.15, 0.5] + [0.0, 0.0, 1.0])
+    r = _track_cli(tmp_path, "--out", tmp_path / "motion.npz")
+    assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
+    assert "--shape" in r.stderr and "depth camera" in r.stderr, r.stderr
+    assert not (tmp_path / "motion.npz").exists()
+    r = _track_cli("--markers", tmp_path / "f0.npy", "--out", tmp_path / "motion.npz")
+    assert r.returncode != 0 and "--shape" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.mark.slow
+def test_a_folder_of_depth_frames_is_tracked_without_a_body_given(tmp_path):
+    """``latenthuman track FOLDER`` on a depth camera's PCDs and no --shape: the body fitted to the first frame with
+    the sequence's room taken out (from 2.9 m, where that frame alone keeps half the room), then tracked."""
+    pytest.importorskip("anny")
+    from latenthuman.core.evaluation.depth_sequence_bench import depth_sequence
+    from latenthuman.core.io.codes import load_codes
+    from latenthuman.core.io.scans import write_pcd
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import held_out_body
+
+    hb = held_out_body(AnnyRig(), 12, 0, "apose", on_floor=True, placed=False)
+    seq, _, _ = depth_sequence(hb.body, 4, np.random.default_rng([12, 44]))
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, fr in enumerate(seq):
+        write_pcd(folder / f"frame_{i:03d}.pcd", fr.points, rgb=fr.rgb, width=fr.width, height=fr.height)
+    r = _track_cli(folder, "--out", tmp_path / "motion.npz", "--save-shape", tmp_path / "body.npz")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "fitted the body to frame 0" in r.stdout and "not flagged poor" in r.stdout, r.stdout
+    motion = np.load(tmp_path / "motion.npz")
+    assert motion["poses"].shape[0] == 4 and np.isfinite(motion["poses"]).all()
+    assert load_codes(tmp_path / "body.npz").shape_code.shape == (64,)

@@ -5,7 +5,8 @@ The sequence: a held-out Anny person turns half around (180 degrees about the ve
 to ~1.5 m in front of one fixed Kinect v1 (640 x 480, the room's walls, floor and a table behind, the sensor's
 noise, dropout and flying pixels: core/evaluation/sensor_frames.py), moving the arms and legs through an unseen
 motion; near the camera only the upper body is in view. The body's shape and first pose come from Fit to Scan on
-the first frame, as a user would do it. Measured against the truth, in the camera's coordinates: the joints'
+the first frame with the room the sequence shows taken out (``latenthuman track`` without ``--shape``).
+Measured against the truth, in the camera's coordinates: the joints'
 error over the joints in the camera's view, the heading error about the vertical per frame (a tracker that flips
 the body front to back shows it here), and which frames the tracker carried."""
 
@@ -62,7 +63,7 @@ def run(identity: int = 9, frames: int = 60, work: Path | None = None, checkpoin
         log=print) -> dict:
     from ..fitting.config import FitConfig, TrackConfig
     from ..fitting.fit import fit
-    from ..fitting.track import DEPTH_GATE_M, prepare_frames, track
+    from ..fitting.track import DEPTH_GATE_M, prepare_frames, sequence_room, track
     from ..model.bundle import ModelBundle
     from ..model.kinematics import forward_kinematics
     from ..rotations import axis_angle_to_matrix
@@ -74,10 +75,11 @@ def run(identity: int = 9, frames: int = 60, work: Path | None = None, checkpoin
     rng = np.random.default_rng([identity, 44])
     seq, true_joints, true_forward = depth_sequence(hb.body, frames, rng)
     clouds = [fr.points for fr in seq]
-    first = fit(bundle, clouds[0], None, FitConfig())  # with its mesh: the two-sided verdict a user would see
+    room = sequence_room(clouds)  # the fixed camera's room, from frames spread over the sequence
+    first = fit(bundle, clouds[0], None, FitConfig(), room=room)  # with its mesh: the two-sided verdict a user sees
     log(f"fitted the first frame: {first.report['seconds']:.0f} s, initial pose {first.report['initial_pose']}, "
         + ("POOR: " + "; ".join(first.report["poor_fit_reasons"]) if first.report["poor_fit"] else "not flagged"))
-    prepared, depth = prepare_frames(clouds)
+    prepared, depth = prepare_frames(clouds, room=room)
     res = track(bundle, prepared, first.shape_code, first.joints, TrackConfig(gate_m=DEPTH_GATE_M),
                 init_theta=first.theta, init_root=first.root)
     fk = forward_kinematics(torch.from_numpy(res.theta).float(),

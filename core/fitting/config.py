@@ -44,11 +44,19 @@ class FitConfig(OptimConfig):
     headings: int = 4  #: initial headings tried about the up axis
     align_steps: int = 25
     #: after this many alignment steps only the align_keep best candidates (of up axes x headings) go on
-    #: (a whole body; a partial scan keeps them all). Measured (4 synthetic conditions x 3 unseen bodies,
+    #: (a whole body aligned by the network, align_grid False; a partial scan keeps them all; on the grid every
+    #: candidate runs align_grid_steps). Measured (4 synthetic conditions x 3 unseen bodies,
     #: 8 candidates each): the candidate best after 25 steps was the best after 12 in 12 of 12 fits (and
     #: after 8 in 11); pruning 8 to 2 at step 12 saves 78 of the A-pose fit's ~500 steps
     align_prune_steps: int = 12
     align_keep: int = 2
+    #: the alignment's steps on the grid (align_grid), every candidate to the end: a step costs ~6 ms there, so
+    #: pruning saves nothing, and 25 steps left the candidates unconverged. Measured on a 640 x 480 Kinect frame
+    #: of a standing person (held-out identity 9, `bench sensor`): after 12 steps the heading facing the camera
+    #: scored worst of four (and was pruned), after 25 it was still 20 cm too high (12 mm from the true body; its
+    #: 0.5x and 4x frames 28 and 92 mm apart); after 60 all three densities within 0.8 mm of each other, 2.7 mm
+    #: from the true body
+    align_grid_steps: int = 60
     #: a whole body's alignment (fixed shape and pose, moved rigidly) samples the body once on a grid
     #: (core.fitting.rigid_grid) instead of evaluating the network every step; a partial scan (a bust)
     #: always uses the network (the grid gave the real bust 11.2 mm instead of 5.9); False: the network
@@ -159,6 +167,8 @@ class TrackConfig(OptimConfig):
     first_frame_gn_steps: int = 12
     gn_points: int = 1000  #: points of a frame used by every Gauss-Newton step (a fixed subset)
     gn_damping: float = 0.1  #: Levenberg-Marquardt: lambda times the diagonal of J^T W J
+    #: Gauss-Newton: the joints a frame hardly sees held where the frame starts (core.fitting.gauss_newton.Support)
+    hold_hidden: bool = True
     #: keep only a frame's points within this distance of the body where the frame starts (0: all): a depth
     #: camera's frames keep some of the room after its removal (the walls of a view from 3 m), which dragged the body
     gate_m: float = 0.0

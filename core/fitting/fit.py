@@ -58,17 +58,20 @@ def fit(
     extract_mesh: bool = True,
     faces: np.ndarray | None = None,
     viewpoint: np.ndarray | None = None,
+    room: list[dict] | None = None,
 ) -> FitResult:
     """Fit a body to a scan: a point cloud, or a mesh's vertices with its ``faces`` (sampled by
     area; a closed mesh also gives free space). ``viewpoint``: a depth camera's pose (a PCD
-    VIEWPOINT, in scan units). ``progress(done, total, stage)`` may return True to cancel
-(core.progress). It runs on ``cfg.threads`` threads, or on the count :mod:`..threads` chooses
-for the machine's load when that is 0."""
+    VIEWPOINT, in scan units). ``room``: the planes of a fixed depth camera's room found in its
+    sequence (core.fitting.track.sequence_room), taken out of a depth view before its own are looked
+    for. ``progress(done, total, stage)`` may return True to cancel (core.progress). It runs on
+    ``cfg.threads`` threads, or on the count :mod:`..threads` chooses for the machine's load when
+    that is 0."""
     cfg = cfg or FitConfig()
     if cfg.shape_space not in ("pca", "free"):
         raise UserInputError(f"unknown shape space {cfg.shape_space!r}; use pca or free")
     with running_on(cfg.threads) as th:
-        result = _fit(bundle, points, normals, cfg, progress, extract_mesh, faces, viewpoint)
+        result = _fit(bundle, points, normals, cfg, progress, extract_mesh, faces, viewpoint, room)
     result.report["threads"] = th.threads
     result.report["threads_chosen"] = th.choice.describe()
     return result
@@ -76,9 +79,9 @@ for the machine's load when that is 0."""
 
 def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
          progress: Progress | None, extract_mesh: bool, faces: np.ndarray | None,
-         viewpoint: np.ndarray | None) -> FitResult:
+         viewpoint: np.ndarray | None, room: list[dict] | None = None) -> FitResult:
     t0 = time.perf_counter()
-    prep = prepare_scan(points, normals, cfg, faces, viewpoint)
+    prep = prepare_scan(points, normals, cfg, faces, viewpoint, room)
     vertices = prep.info.pop("_vertices")
     info = {k: v for k, v in prep.info.items() if k != "planes"}
     pts_np, scale = prep.points, prep.scale_to_m
@@ -172,9 +175,6 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
     partial = float(robust_extent(pts_np).max()) < 1.1
     if partial:
         total += len(ups) * cfg.headings * cfg.align_steps
-    # a whole body's candidates are pruned to the best align_keep after align_prune_steps (successive
-    # halving); a partial scan keeps every candidate (the opposite heading is refined below)
-    first = min(cfg.align_prune_steps, cfg.align_steps)
     started = []
     # the candidates move the same body rigidly: its SDF is sampled once (rigid_grid); the pose stages
     # below evaluate the network itself. A partial scan (a bust) keeps the network: measured on the real
@@ -182,6 +182,12 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
     # (tests/blender/test_real_bust.py); a head alone puts its candidates' losses a few percent apart
     grid = alignment_grid(bundle, new_body(np.zeros(3), np.zeros(3), apose)) if cfg.align_grid and not partial \
         else None
+    # on the grid every candidate runs cfg.align_grid_steps (a step costs milliseconds); with the network a
+    # whole body's candidates are pruned to the best align_keep after align_prune_steps (successive
+    # halving) and a partial scan keeps every candidate (the opposite heading is refined below)
+    align_steps = cfg.align_grid_steps if grid is not None else cfg.align_steps
+    total += len(ups) * cfg.headings * (align_steps - cfg.align_steps)
+    first = align_steps if grid is not None else min(cfg.align_prune_steps, align_steps)
     for orient in orientations(pts_np, cfg.up_axis, cfg.headings, prep.up_hint):
         starts = [centroid]
         if partial:
@@ -189,14 +195,14 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
             starts.append(_head_at_top(bundle, pts_np, up, centroid))
         for start in starts:
             body = new_body(orient, start, apose)
-            advance = stage_runner(body, [body.orient, body.trans], cfg.align_steps, "align", normals_on=False,
+            advance = stage_runner(body, [body.orient, body.trans], align_steps, "align", normals_on=False,
                                    grid=grid)
             started.append((advance(0, first), body, advance))
     started.sort(key=lambda t: t[0])
-    keep = len(started) if partial else max(1, cfg.align_keep)
-    total -= max(0, len(started) - keep) * (cfg.align_steps - first)
-    tried = sorted(((advance(first, cfg.align_steps), body) for _, body, advance in started[:keep]),
-                   key=lambda t: t[0])
+    keep = len(started) if partial or grid is not None else max(1, cfg.align_keep)
+    total -= max(0, len(started) - keep) * (align_steps - first)
+    tried = sorted(((advance(first, align_steps) if first < align_steps else loss, body)
+                    for loss, body, advance in started[:keep]), key=lambda t: t[0])
     best = tried[0]
 
     if partial and cfg.partial_heading_steps:

@@ -76,10 +76,30 @@ def linearise(bundle: ModelBundle, body: Body, pts: torch.Tensor):
     return r.detach(), jac, skel
 
 
+class Support:
+    """What the data tell of each of the 75 step parameters, remembered across a sequence's steps: the running
+    maximum (decaying by ``decay`` a step) of its information (the diagonal of J^T W J). A parameter whose
+    information in a step falls below ``hidden`` of that reference is one the frame hardly sees (an arm behind the
+    torso of a person turned sideways to a depth camera) and is held where the frame started by a damping of
+    ``hold`` times its reference: plain Levenberg-Marquardt damping scales with the information itself, so a few
+    stray points moved such an arm freely (a hidden wrist went 0.5 m in three frames of a depth sequence)."""
+
+    def __init__(self, hidden: float = 0.2, hold: float = 10.0, decay: float = 0.995):
+        self.hidden, self.hold, self.decay = hidden, hold, decay
+        self.reference: torch.Tensor | None = None
+
+    def damping(self, info: torch.Tensor) -> torch.Tensor:
+        ref = info.clone() if self.reference is None else torch.maximum(self.reference * self.decay, info)
+        self.reference = ref
+        ratio = info / ref.clamp_min(1e-12)
+        return self.hold * ref * ((self.hidden - ratio) / self.hidden).clamp_min(0.0)
+
+
 def gauss_newton_step(bundle: ModelBundle, body: Body, pts: torch.Tensor, scale: float, damping: float = 0.1,
-                      outside_weight: float = 1.0) -> float:
+                      outside_weight: float = 1.0, support: Support | None = None) -> float:
     """One Levenberg-Marquardt step of the pose (rotations, orientation, root) of a "direct" body
-    at robust ``scale``; returns the weighted mean squared residual before the step."""
+    at robust ``scale``; returns the weighted mean squared residual before the step. ``support``: a sequence's
+    memory of what the data tell of each parameter (:class:`Support`): the parameters a frame hardly sees held."""
     if body.pose_space != "direct":
         raise ValueError("Gauss-Newton steps need the direct pose space")
     r, jac, skel = linearise(bundle, body, pts)
@@ -88,10 +108,28 @@ def gauss_newton_step(bundle: ModelBundle, body: Body, pts: torch.Tensor, scale:
     h = jw.T @ jac
     rhs = -(jw.T @ r)
     diag = torch.diagonal(h)
-    h = h + torch.diag(damping * diag + 1e-6 * float(diag.mean().clamp_min(1e-12)))
+    extra = support.damping(diag) if support is not None else 0.0
+    h = h + torch.diag(damping * diag + extra + 1e-6 * float(diag.mean().clamp_min(1e-12)))
     delta = torch.linalg.solve(h.double(), rhs.double()).float()
-    apply_increment(body, skel.global_rotations[0], delta)
+    apply_increment(body, skel.global_rotations[0], clip_step(delta))
     return float((w * r**2).mean())
+
+
+#: the most one step may turn a joint (rad) and move the root (m): a linearisation holds for small moves only
+MAX_STEP_RAD, MAX_STEP_M = 0.3, 0.1
+
+
+def clip_step(delta: torch.Tensor) -> torch.Tensor:
+    """``delta`` (75,) with every joint's rotation no larger than MAX_STEP_RAD and the root's move no longer than
+    MAX_STEP_M (each scaled down alone). A solve at a frame where the points hardly pin the body (the person side-on,
+    the feet entering the view) gave the root half a turn in one step: the body upside down, and no later frame
+    brought it back (a depth sequence's joints 0.85 m off from there on)."""
+    rot = delta[:-3].reshape(NUM_JOINTS, 3)
+    angle = rot.norm(dim=1, keepdim=True)
+    rot = rot * (MAX_STEP_RAD / angle.clamp_min(MAX_STEP_RAD))
+    move = delta[-3:]
+    move = move * (MAX_STEP_M / move.norm().clamp_min(MAX_STEP_M))
+    return torch.cat([rot.reshape(-1), move])
 
 
 def apply_increment(body: Body, global_rotations: torch.Tensor, delta: torch.Tensor) -> None:

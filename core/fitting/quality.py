@@ -11,10 +11,11 @@ scan. The report therefore measures both directions:
   depth view the body vertices the camera would see (facing it, not hidden by the body itself,
   inside the observed field of view);
 * **free space**: for a depth view, the fraction of observed points the body hides (the camera's
-  ray enters the body more than 1 cm before the point) and the fraction of the body the camera
-  would see where it saw no person (outside the observed silhouette grown by 3 cm, inside the
-  image frame: a body beside the observed points); for a closed scan, the fraction of body
-  vertices outside it by more than 1 cm (a body must lie inside its clothes).
+  ray enters the body more than the sensor's error before the point: 1 cm up to 1.8 m, 2.7 cm at
+  3 m) and the fraction of the body the camera would see where it saw no person (outside the
+  observed silhouette grown by 3 cm, inside the image frame: a body beside the observed points);
+  for a closed scan, the fraction of body vertices outside it by more than 1 cm (a body must lie
+  inside its clothes).
 """
 
 from __future__ import annotations
@@ -40,10 +41,10 @@ def body_up(theta: np.ndarray) -> np.ndarray:
     return root_axis(theta[0], (0.0, 0.0, 1.0))
 
 
-def _ray_blocked(ev: BodyEvaluator, camera: np.ndarray, targets: np.ndarray, stop_m: float = 0.01,
+def _ray_blocked(ev: BodyEvaluator, camera: np.ndarray, targets: np.ndarray, stop_m: float | np.ndarray = 0.01,
                  step_m: float = 0.01, depth_m: float = 0.005) -> np.ndarray:
-    """(N,) whether the segment camera -> each target (ending ``stop_m`` short of it) passes
-    through the body (SDF below -``depth_m`` somewhere along it, sampled every ``step_m``)."""
+    """(N,) whether the segment camera -> each target (ending ``stop_m`` short of it: one for all or one a
+    target) passes through the body (SDF below -``depth_m`` somewhere along it, sampled every ``step_m``)."""
     ray = targets - camera
     length = np.linalg.norm(ray, axis=1)
     n_steps = int(np.ceil(length.max() / step_m)) + 1
@@ -51,7 +52,8 @@ def _ray_blocked(ev: BodyEvaluator, camera: np.ndarray, targets: np.ndarray, sto
     blocked = np.zeros(len(targets), dtype=bool)
     for i0 in range(0, len(targets), 512):
         sl = slice(i0, i0 + 512)
-        frac = np.clip(1.0 - stop_m / np.maximum(length[sl], 1e-6), 0.0, 1.0)
+        stop = np.broadcast_to(np.asarray(stop_m, dtype=np.float64), length.shape)[sl]
+        frac = np.clip(1.0 - stop / np.maximum(length[sl], 1e-6), 0.0, 1.0)
         samples = camera + ray[sl, None, :] * (t[None, :, None] * frac[:, None, None])
         with torch.no_grad():
             s = ev.sdf(torch.from_numpy(samples.reshape(-1, 3)).float()).numpy().reshape(samples.shape[:2])
@@ -95,7 +97,13 @@ def fit_quality(bundle, result, prep, vertices: np.ndarray, max_points: int = 20
     if prep.viewpoint is not None:
         cam = prep.viewpoint
         sel = rng.choice(len(sample), min(2000, len(sample)), replace=False)
-        out["occluded_fraction"] = float(_ray_blocked(ev, cam, sample[sel]).mean())
+        # a point counts as hidden when the body lies in front of it by more than the sensor's error there (half its
+        # three sigmas and half-step, 1 cm at least): at 3 m a Kinect's points scatter +-2.7 cm about the surface,
+        # and a 1 cm margin called 9 % of a well fitted body's frame (joints 12 mm from the truth) hidden
+        from .sensor import depth_noise_m
+
+        stop = np.maximum(0.01, 0.5 * depth_noise_m(sample[sel], cam)) if not prep.info.get("mesh_scan") else 0.01
+        out["occluded_fraction"] = float(_ray_blocked(ev, cam, sample[sel], stop_m=stop).mean())
         # the body vertices this camera would see: facing it, not behind the body, inside the cone of observed rays
         to_cam = cam - body
         facing = (mesh.normals * to_cam).sum(1) > 0

@@ -44,9 +44,10 @@ from .sensor import (
     sensor_units,
     sensor_viewpoint,
     thin_cloud,
+    thin_depth_view,
     up_from_planes,
 )
-from .supports import remove_supports
+from .supports import on_room, remove_supports
 
 #: factor to metres -> name, in the order a tie is broken
 SCALE_FACTORS: tuple[tuple[float, str], ...] = ((1.0, "m"), (0.01, "cm"), (0.001, "mm"), (100.0, "x100 (FBX 0.01)"))
@@ -285,10 +286,12 @@ def free_space_points(prep: PreparedScan, count: int, rng: np.random.Generator, 
 
 
 def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig, faces: np.ndarray | None = None,
-                 viewpoint: np.ndarray | None = None) -> PreparedScan:
+                 viewpoint: np.ndarray | None = None, room: list[dict] | None = None) -> PreparedScan:
     """The fit's view of a scan (core.fitting.scan_prep): finite points, scaled to metres by human size,
     mesh scans sampled by area, the camera of a depth view, floors and props removed,
-    subsampled to ``cfg.max_points``. ``faces`` (F, 3) when ``points`` are a mesh's vertices."""
+    subsampled to ``cfg.max_points``. ``faces`` (F, 3) when ``points`` are a mesh's vertices. ``room``: a fixed
+    depth camera's planes from its sequence (core.fitting.supports.room_planes, in metres): a depth view's points
+    on them go first, and they count among the view's planes for its up."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise UserInputError(f"points must be (N, 3), got {pts.shape}")
@@ -336,9 +339,14 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
                                                  cfg.seed)
         closed_mesh = (np.nan_to_num(vertices), faces[good]) if closed and good.all() else None
     else:
-        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud)
-        cloud, cloud_n, voxel = thin_cloud(vertices[finite], None if normals is None else normals[finite],
-                                           cfg.prep_points, cfg.seed)
+        # bounded density before any neighbourhood is built (a Kinect frame, a dense photogrammetry cloud); a depth
+        # view on a grid along its rays, so that its noisy far surfaces thin the same at any sensor resolution
+        kept_n = None if normals is None else normals[finite]
+        if sensor_cam is not None:
+            cloud, cloud_n, voxel = thin_depth_view(vertices[finite], kept_n, sensor_cam * scale,
+                                                    camera_axes(viewpoint), cfg.prep_points, seed=cfg.seed)
+        else:
+            cloud, cloud_n, voxel = thin_cloud(vertices[finite], kept_n, cfg.prep_points, cfg.seed)
         cloud, cloud_n, evened = even_density(cloud, cloud_n, cfg.seed)
     vp_given = None
     if viewpoint is not None:
@@ -356,7 +364,19 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
         noise = depth_noise_m(cloud, cam) if cam is not None and not mesh_scan else 0.0
-        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise)
+        known = []
+        if room and cam is not None and not mesh_scan:
+            on = on_room(cloud, noise, room)
+            known = [{"normal": pl["normal"].round(3).tolist(), "offset": round(float(pl["offset"]), 4),
+                      "points": int(pl["fraction"] * len(cloud)), "from": "the sequence"} for pl in room]
+            cloud, noise = cloud[~on], noise[~on]
+            cloud_n = None if cloud_n is None else cloud_n[~on]
+            if len(cloud) < 100:
+                raise UserInputError("after removing the room fewer than 100 points are left")
+        keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise,
+                                        depth_view=cam is not None and not mesh_scan)
+        removal["planes"] = known + removal["planes"]
+        removal["room_points"] = len(on) - len(cloud) if known else 0
         if keep.sum() < 100:
             raise UserInputError("after removing the floor and props fewer than 100 points are left; "
                                  "turn off prop removal if the scan is only the person")

@@ -97,7 +97,11 @@ def depth_noise_m(points: np.ndarray, camera: np.ndarray) -> np.ndarray:
     """(N,) three standard deviations of a depth sensor's error at each point's depth, with half its
     depth step: sigma = 1.2 mm + 1.9 mm (z - 0.4 m)^2 (Nguyen et al. 2012, Kinect), step 2.85e-3 z^2 m
     (Khoshelham & Oude Elberink 2012). 11 mm at 1 m, 46 mm at 2.5 m: a far wall is a thick plane."""
-    z = np.linalg.norm(points - np.asarray(camera, dtype=np.float64)[:3], axis=1)
+    return noise_at_depth(np.linalg.norm(points - np.asarray(camera, dtype=np.float64)[:3], axis=1))
+
+
+def noise_at_depth(z: np.ndarray) -> np.ndarray:
+    """:func:`depth_noise_m` at depths ``z`` (m)."""
     return 3.0 * (0.0012 + 0.0019 * np.maximum(z - 0.4, 0.0) ** 2) + 0.5 * 2.85e-3 * z**2
 
 
@@ -206,6 +210,50 @@ def thin_cloud(points: np.ndarray, normals: np.ndarray | None, count: int, seed:
     if len(first) > count:  # the last step still over: a random subset of the cells
         first = rng.choice(first, count, replace=False)
     keep = order[np.sort(first)]
+    return points[keep], None if normals is None else normals[keep], voxel
+
+
+#: a depth view's working density: one point a surface in every column of this width across the view (m).
+#: Measured on `bench sensor`'s Kinect frames of three held-out people at 0.5x, 1x and 4x (room points left
+#: after the supports' removal, share of the person's cloud): 5 mm columns overflow the 150,000-point bound at
+#: 4x (the columns widen, 5.2-5.4 mm: no longer the same cloud); 6 mm 0.1-2.3 %, the three densities' person
+#: clouds within 3 % of each other's size; 8 mm 0.2-7.6 %; 10 mm 0.7-12 % (fewer room points: fewer planes found)
+VIEW_VOXEL_M = 0.006
+
+
+def thin_depth_view(points: np.ndarray, normals: np.ndarray | None, camera: np.ndarray, axes: np.ndarray, count: int,
+                    voxel_m: float = VIEW_VOXEL_M, seed: int = 0) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """(points, normals, cell width in m): a depth view thinned to one random point per surface in every column
+    ``voxel_m`` wide across the view (the camera's right and down: ``axes`` rows). Along a column the points are
+    sorted by their distance from the camera and split where two consecutive ones lie further apart than the
+    sensor's noise there (:func:`noise_at_depth`): each piece is one surface. A cubic grid (:func:`thin_cloud`)
+    cuts a noisy far wall into layers, and how many of them hold a point grows with the sensor's resolution: one
+    Kinect scene kept 150,000 cells at 5.8, 8.8 and 11.4 mm from its 0.5x, 1x and 4x frames, so the person came
+    to the fit as 18,768, 10,506 and 7,599 points and the three fits differed by up to 10 mm. Here a surface keeps
+    one point a column at any density above one point a column. Wider columns only if more than ``count``
+    pieces are found (a bounded cloud whatever the view)."""
+    rng = np.random.default_rng(seed)
+    rel = (points - np.asarray(camera, dtype=np.float64)[:3]) @ np.asarray(axes, dtype=np.float64).T
+    r = np.linalg.norm(rel, axis=1)
+    gap = noise_at_depth(r)
+    lo = rel[:, :2].min(0)
+    voxel = float(voxel_m)
+    for _ in range(8):
+        cells = np.floor((rel[:, :2] - lo) / voxel).astype(np.int64)
+        column = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
+        order = np.lexsort((r, column))
+        col, depth = column[order], r[order]
+        new = np.r_[True, (col[1:] != col[:-1]) | (np.diff(depth) > gap[order][1:])]
+        group = np.cumsum(new) - 1
+        if group[-1] + 1 <= count:
+            break
+        voxel *= float(np.sqrt((group[-1] + 1) / count)) * 1.02
+    pick = np.lexsort((rng.random(len(group)), group))  # a random point of each piece, not its nearest
+    first = pick[np.r_[True, group[pick][1:] != group[pick][:-1]]]
+    keep = order[first]
+    if len(keep) > count:
+        keep = rng.choice(keep, count, replace=False)
+    keep = np.sort(keep)
     return points[keep], None if normals is None else normals[keep], voxel
 
 

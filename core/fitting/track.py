@@ -17,7 +17,7 @@ from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..threads import Threads, running_on
 from .body import Body, capsule_radius, coverage, data_loss, prior_loss
 from .config import TrackConfig
-from .gauss_newton import gauss_newton_step
+from .gauss_newton import Support, gauss_newton_step
 from .stages import annealed_scale, run_stage
 
 
@@ -89,6 +89,7 @@ def _track(bundle: ModelBundle, frames: list[np.ndarray], shape_code: np.ndarray
     # Gauss-Newton on the direct pose (gauss_newton.py); the latent and hybrid spaces and the
     # coverage term go through Adam
     gauss_newton = cfg.solver == "gauss_newton" and cfg.pose_space == "direct" and not cfg.coverage_weight
+    support = Support() if cfg.hold_hidden else None
     if cfg.solver not in ("gauss_newton", "adam"):
         raise UserInputError(f"unknown solver {cfg.solver!r}; use gauss_newton or adam")
     for fi, frame in enumerate(frames):
@@ -117,7 +118,10 @@ def _track(bundle: ModelBundle, frames: list[np.ndarray], shape_code: np.ndarray
         if cfg.extrapolate and len(history) >= 2 and history[-1][0] == fi - 1 and history[-2][0] == fi - 2:
             with torch.no_grad():
                 for p_, a, b in zip(params, history[-2][1], history[-1][1], strict=True):
-                    p_.copy_(b + cfg.extrapolate * (b - a))
+                    if p_ is body.orient:
+                        p_.copy_(_extrapolate_rotation(a, b, cfg.extrapolate))
+                    else:
+                        p_.copy_(b + cfg.extrapolate * (b - a))
         def step_loss(scale: float, p_all=p_all) -> torch.Tensor:
             i = torch.randint(len(p_all), (min(cfg.batch_points, len(p_all)),), generator=g)
             loss, _ = data_loss(bundle, body, p_all[i], None, scale, 0.0)
@@ -131,7 +135,8 @@ def _track(bundle: ModelBundle, frames: list[np.ndarray], shape_code: np.ndarray
             sel = torch.randperm(len(p_all), generator=g)[: cfg.gn_points]
             for i in range(n_gn):
                 gauss_newton_step(bundle, body, p_all[sel], annealed_scale(i, n_gn, cfg.robust_scale_m,
-                                                                           cfg.coarse_scale_m), cfg.gn_damping)
+                                                                           cfg.coarse_scale_m), cfg.gn_damping,
+                                  support=support)
         else:
             run_stage(opt, steps, cfg.lr, cfg.lr_final, cfg.robust_scale_m, cfg.coarse_scale_m, step_loss)
         with torch.no_grad():
@@ -154,34 +159,102 @@ def _track(bundle: ModelBundle, frames: list[np.ndarray], shape_code: np.ndarray
 DEPTH_GATE_M = 0.25
 
 
-def prepare_frames(clouds: list[np.ndarray | None], count: int = 20_000, seed: int = 0
-                   ) -> tuple[list[np.ndarray | None], list[int]]:
-    """A sequence as a depth camera records it -> what the tracker fits: each frame that is a sensor's view (points
-    in the camera's coordinates: an organised PCD, a depth image) gets its units from its depth, loses its flying
-    pixels (the veil between a person's edge and the wall behind) and is thinned on a voxel grid to ``count``
-    points; the room is left to the tracker's gate (TrackConfig.gate_m), which keeps what lies near the body where
-    the frame starts. (Fit to Scan's removal of the room, built for one frame, picked the wall over the person in
-    side views from 2-3 m: 0 % of the person kept in 3 of 10 frames.) Other clouds pass unchanged. Returns (frames,
-    the indices of the sensor's frames)."""
-    from .sensor import drop_veil_points, sensor_units, sensor_viewpoint, thin_cloud
+def _sensor_frame(cloud: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(points in metres, camera) of a depth camera's frame (points in the camera's coordinates: an organised PCD,
+    a depth image), its units from its depth; None for any other cloud."""
+    from .sensor import sensor_units, sensor_viewpoint
 
+    if cloud is None:
+        return None
+    pts = np.asarray(cloud, dtype=np.float64)
+    pts = pts[np.isfinite(pts).all(1) & (np.abs(pts).sum(1) > 0)]
+    cam = sensor_viewpoint(pts)[0] if len(pts) >= 100 else None
+    if cam is None:
+        return None
+    scale, _ = sensor_units(pts, cam)
+    return pts * scale, cam * scale
+
+
+def is_sensor_frame(cloud: np.ndarray) -> bool:
+    """Whether a cloud is a depth camera's frame (:func:`prepare_frames` treats it as one)."""
+    return _sensor_frame(cloud) is not None
+
+
+def sequence_room(clouds: list[np.ndarray | None], looks: int = 6, room_points: int = 150_000, seed: int = 0,
+                  agree: float = 0.6) -> list[dict]:
+    """The room of a fixed depth camera: the planes (core.fitting.supports.room_planes) of ``looks`` of its frames
+    spread over the sequence, each kept if the looks agree on it: in most of them (the median) it holds at least
+    ``agree`` of the points it held where it was found. One frame may not show the room apart from the person: from
+    2.9 m a Kinect's noise band holds a table's front and the person's chest as one flat surface (a plane that took
+    87 % of the person), and the frame alone kept 55 % of the room in the person's cloud (another person); the
+    person moves and the room does not, so in the other looks such a plane holds only the table's part. Planes
+    found again are kept once. Empty when no frame is a depth camera's."""
+    from .sensor import camera_axes, depth_noise_m, thin_depth_view
+    from .supports import _same_surface, on_room, room_planes
+
+    sensor = [i for i, c in enumerate(clouds) if c is not None]
+    picks = sorted({sensor[int(k)] for k in np.linspace(0, len(sensor) - 1, min(looks, len(sensor)))}) if sensor else []
+    views, found = [], []
+    for i in picks:
+        frame = _sensor_frame(clouds[i])
+        if frame is None:
+            continue
+        pts, cam = frame
+        view = thin_depth_view(pts, None, cam, camera_axes(None), room_points, seed=seed)[0]
+        noise = depth_noise_m(view, cam)
+        views.append((view, noise))
+        found += room_planes(view, noise, seed)
+    planes: list[dict] = []
+    for pl in found:
+        held = [on_room(v, n, [pl], min_share=0.0).mean() / pl["fraction"] for v, n in views]
+        if np.median(held) < agree:
+            continue
+        same = _same_surface(planes, pl["normal"], pl["offset"], 0.03)
+        if same is None:
+            planes.append(pl)
+        elif pl["fraction"] > same["fraction"]:
+            planes[next(k for k, q in enumerate(planes) if q is same)] = pl
+    return planes
+
+
+def prepare_frames(clouds: list[np.ndarray | None], count: int = 20_000, seed: int = 0, room_points: int = 150_000,
+                   room: list[dict] | None = None) -> tuple[list[np.ndarray | None], list[int]]:
+    """A sequence as a depth camera records it -> what the tracker fits: each frame that is a sensor's view (points
+    in the camera's coordinates: an organised PCD, a depth image) gets its units from its depth, is thinned as Fit to
+    Scan thins a depth view (core.fitting.sensor.thin_depth_view), loses the room's planes (``room``, or
+    :func:`sequence_room`'s: the camera stands still, so planes seen in any frame are the room of all) and its flying
+    pixels (the veil between a person's edge and the wall behind), and is thinned to ``count`` points; what is left of
+    the room (a table's legs, a wall's strip) is the tracker's gate's (TrackConfig.gate_m), which keeps what lies
+    near the body where the frame starts. Other clouds pass unchanged. Returns (frames, the indices of the sensor's
+    frames)."""
+    from .sensor import camera_axes, depth_noise_m, drop_veil_points, thin_cloud, thin_depth_view
+    from .supports import on_room
+
+    if room is None:
+        room = sequence_room(clouds, room_points=room_points, seed=seed)
     out: list[np.ndarray | None] = []
     depth: list[int] = []
     for i, c in enumerate(clouds):
-        if c is None:
-            out.append(None)
-            continue
-        pts = np.asarray(c, dtype=np.float64)
-        pts = pts[np.isfinite(pts).all(1) & (np.abs(pts).sum(1) > 0)]
-        cam = sensor_viewpoint(pts)[0] if len(pts) >= 100 else None
-        if cam is None:
+        frame = _sensor_frame(c)
+        if frame is None:
             out.append(c)
             continue
         depth.append(i)
-        scale, _ = sensor_units(pts, cam)
-        pts = thin_cloud(pts * scale, None, count, seed)[0]
-        out.append(pts[drop_veil_points(pts, cam * scale)])
+        pts, cam = frame
+        pts = thin_depth_view(pts, None, cam, camera_axes(None), room_points, seed=seed)[0]
+        pts = pts[~on_room(pts, depth_noise_m(pts, cam), room)]
+        pts = thin_cloud(pts, None, count, seed)[0]
+        out.append(pts[drop_veil_points(pts, cam)])
     return out, depth
+
+
+def _extrapolate_rotation(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
+    """The axis-angle rotation ``b`` moved on by ``k`` times the turn from ``a`` to it (on rotations, not on their
+    axis-angle vectors: a body turning through half a turn has its vector flip from +pi to -pi about the same axis,
+    and that difference, extrapolated, threw the root upside down)."""
+    ra, rb = axis_angle_to_matrix(a.double()), axis_angle_to_matrix(b.double())
+    turn = matrix_to_axis_angle(rb @ ra.transpose(-1, -2))
+    return matrix_to_axis_angle(axis_angle_to_matrix(k * turn) @ rb).to(b.dtype)
 
 
 def _smooth(theta: np.ndarray, strength: float) -> np.ndarray:
