@@ -372,7 +372,8 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
             cloud, noise = cloud[~on], noise[~on]
             cloud_n = None if cloud_n is None else cloud_n[~on]
             if len(cloud) < 100:
-                raise UserInputError("after removing the room fewer than 100 points are left")
+                raise UserInputError("after removing the room the sequence shows, fewer than 100 points of this "
+                                     "frame are left: is the person in view? Fit another frame")
         keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise,
                                         depth_view=cam is not None and not mesh_scan)
         removal["planes"] = known + removal["planes"]
