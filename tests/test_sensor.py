@@ -327,7 +327,7 @@ def test_planes_of_a_room_seen_by_a_depth_camera():
     leans towards a neighbouring surface (refitted with Tukey's weights), a floor cut in two by the person's shadow
     (one plane, not a second that ends the search), a face seen obliquely (fills its outline, not its box), a ring
     where a plane slices a body (fills neither)."""
-    from latenthuman.core.fitting.supports import _extent_and_fill, _same_surface, _tukey_plane, find_planes
+    from latenthuman.core.fitting.supports import _extent_and_fill, _tukey_plane, find_planes, same_surface
 
     rng = np.random.default_rng(4)
     # a table top 0.9 x 0.5 m, 1 cm noise, with its front edge's vertical face below it inside the 3 cm band
@@ -343,8 +343,8 @@ def test_planes_of_a_room_seen_by_a_depth_camera():
     assert np.median(np.abs(pts[kept] @ n - d)) < 0.3 * 0.03  # flat enough to be a plane
     # the same surface found twice (sign flipped) is one; a parallel one 10 cm above is not
     planes = [{"normal": np.array([0.0, 0.0, 1.0]), "offset": 0.0}]
-    assert _same_surface(planes, np.array([0.0, 0.02, -1.0]) / np.linalg.norm([0, 0.02, 1]), 0.01, 0.03) is planes[0]
-    assert _same_surface(planes, np.array([0.0, 0.0, 1.0]), 0.10, 0.03) is None
+    assert same_surface(planes, np.array([0.0, 0.02, -1.0]) / np.linalg.norm([0, 0.02, 1]), 0.01, 0.03) is planes[0]
+    assert same_surface(planes, np.array([0.0, 0.0, 1.0]), 0.10, 0.03) is None
     # a trapezoid (a face seen obliquely) against a ring of the same outline
     u, v = rng.uniform(0, 1, (2, 20_000))
     trap = np.c_[u * 1.4, v * (0.2 + 0.5 * u), np.zeros_like(u)]

@@ -364,11 +364,12 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
     removal = {"planes": [], "removed_points": 0, "removed_clusters": 0, "garment_hems": 0}
     if cfg.remove_supports:
         noise = depth_noise_m(cloud, cam) if cam is not None and not mesh_scan else 0.0
-        known = []
+        known, on_walls = [], 0
         if room and cam is not None and not mesh_scan:
             on = on_room(cloud, noise, room)
             known = [{"normal": pl["normal"].round(3).tolist(), "offset": round(float(pl["offset"]), 4),
                       "points": int(pl["fraction"] * len(cloud)), "from": "the sequence"} for pl in room]
+            on_walls = int(on.sum())
             cloud, noise = cloud[~on], noise[~on]
             cloud_n = None if cloud_n is None else cloud_n[~on]
             if len(cloud) < 100:
@@ -377,7 +378,7 @@ def prepare_scan(points: np.ndarray, normals: np.ndarray | None, cfg: FitConfig,
         keep, removal = remove_supports(cloud, cfg.seed, normals=cloud_n, tolerance_m=noise,
                                         depth_view=cam is not None and not mesh_scan)
         removal["planes"] = known + removal["planes"]
-        removal["room_points"] = len(on) - len(cloud) if known else 0
+        removal["room_points"] = on_walls
         if keep.sum() < 100:
             raise UserInputError("after removing the floor and props fewer than 100 points are left; "
                                  "turn off prop removal if the scan is only the person")

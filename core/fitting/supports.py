@@ -61,7 +61,7 @@ def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float | np.ndarr
         p_pts, p_tol = pts[probe], tol[probe]
         for tri in picks:
             plane = _plane_from(pts[tri])
-            if plane is None or _same_surface(rejects, plane[0], plane[1], float(np.median(p_tol)), 8.0):
+            if plane is None or same_surface(rejects, plane[0], plane[1], float(np.median(p_tol)), 8.0):
                 continue
             count = int((np.abs(p_pts @ plane[0] - plane[1]) < p_tol).sum())
             if count > best_count:
@@ -81,7 +81,7 @@ def find_planes(points: np.ndarray, seed: int = 0, threshold_m: float | np.ndarr
         inl = inl[_largest_cluster(pts[inl], max(4 * spacing, 0.02))]
         if robust_refit:
             n, d, inl = _tukey_plane(pts, tol, inl, n, d)
-        same = _same_surface(planes, n, d, float(np.median(tol[inl])))
+        same = same_surface(planes, n, d, float(np.median(tol[inl])))
         if same is not None:
             # the rest of a plane already found: a floor or wall cut in two by the person's shadow leaves its
             # smaller piece behind (a Kinect frame's floor beside the feet, 0.8 x 0.26 m); it is that plane's, and
@@ -152,7 +152,7 @@ def _extent_and_fill(patch: np.ndarray, cell: float) -> tuple[np.ndarray, float]
     return extent, occupied / max(1.0, outline)
 
 
-def _same_surface(planes: list[dict], n: np.ndarray, d: float, tol: float, max_deg: float = 5.0) -> dict | None:
+def same_surface(planes: list[dict], n: np.ndarray, d: float, tol: float, max_deg: float = 5.0) -> dict | None:
     """The plane of ``planes`` that (n, d) lies on (normals within ``max_deg``, offsets within ``tol``), or None."""
     for pl in planes:
         c = float(pl["normal"] @ n)
@@ -229,8 +229,7 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
     sensor's, core.fitting.sensor.depth_noise_m). ``depth_view``: the planes refitted robustly
     (find_planes ``robust_refit``). Returns (mask, report)."""
     noise = np.broadcast_to(np.asarray(tolerance_m, dtype=np.float64), (len(points),))
-    planes = find_planes(points, seed=seed, threshold_m=0.008 + noise, robust_refit=depth_view,
-                         min_fraction=0.01 if depth_view else 0.02)
+    planes = _support_planes(points, noise, seed, depth_view)
     hem_planes = []
     if normals is not None and planes:
         in_planes = np.zeros(len(points), dtype=bool)
@@ -245,8 +244,7 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
     keep = np.ones(len(points), dtype=bool)
     for pl in planes:
         # the plane itself, a finger's width thick: what touches it (soles, a seat) loses a few mm
-        keep &= ~((np.abs(points @ pl["normal"] - pl["offset"]) < 0.012 + np.asarray(tolerance_m))
-                  & _near(points, points[pl["inliers"]], 0.02))
+        keep &= ~(_in_band(points, pl, noise) & _near(points, points[pl["inliers"]], 0.02))
     # a hem's own points are the garment's closing surface, not the body: they go too, but only
     # after the clusters are found, through them the legs below stay joined to the person
     hem_points = np.zeros(len(points), dtype=bool)
@@ -285,6 +283,19 @@ def remove_supports(points: np.ndarray, seed: int = 0, keep_fraction: float = 0.
     return keep, report
 
 
+def _support_planes(points: np.ndarray, noise: np.ndarray, seed: int, depth_view: bool) -> list[dict]:
+    """:func:`find_planes` as the supports are looked for: inliers within 8 mm plus the measurement ``noise``; a
+    depth view's planes refitted robustly and holding 1 % of its points (a far table top held 1.3 %), a scan's 2 %."""
+    return find_planes(points, seed=seed, threshold_m=0.008 + noise, robust_refit=depth_view,
+                       min_fraction=0.01 if depth_view else 0.02)
+
+
+def _in_band(points: np.ndarray, plane: dict, noise: np.ndarray) -> np.ndarray:
+    """(N,) whether points lie in a support plane's removal band: the plane a finger's width thick (12 mm, what
+    touches it - soles, a seat - loses a few mm) plus the measurement ``noise``."""
+    return np.abs(points @ plane["normal"] - plane["offset"]) < 0.012 + noise
+
+
 def _flat_patch(q: np.ndarray, noise_m: float) -> bool:
     """Whether a cluster holds a prop's flat face (:func:`find_planes` on the cluster alone: 30 % of its points
     on a plane within the measurement noise ``noise_m``, spanning 0.2 m both ways and filling its outline). No
@@ -309,7 +320,7 @@ def room_planes(points: np.ndarray, noise_m: np.ndarray, seed: int = 0) -> list[
     (:func:`on_room`)."""
     from scipy.spatial import Delaunay
 
-    planes = find_planes(points, seed=seed, threshold_m=0.008 + noise_m, robust_refit=True, min_fraction=0.01)
+    planes = _support_planes(points, noise_m, seed, depth_view=True)
     out = []
     for pl in planes:
         q = points[pl["inliers"]]
@@ -325,13 +336,12 @@ def room_planes(points: np.ndarray, noise_m: np.ndarray, seed: int = 0) -> list[
 
 def on_room(points: np.ndarray, noise_m: np.ndarray, planes: list[dict], min_share: float = 0.05) -> np.ndarray:
     """(N,) whether a frame's points lie on the room's ``planes`` (:func:`room_planes`, from another frame of the
-    same camera): within the plane's band (as :func:`remove_supports` removes it) and inside its outline. A plane
+    same camera): within the plane's removal band (:func:`_in_band`) and inside its outline. A plane
     on which this frame has fewer than ``min_share`` of the points it held there is skipped (the camera moved: its
     band now slices whatever stands there)."""
     hit = np.zeros(len(points), dtype=bool)
     for pl in planes:
-        band = np.abs(points @ pl["normal"] - pl["offset"]) < 0.012 + noise_m
-        idx = np.flatnonzero(band)
+        idx = np.flatnonzero(_in_band(points, pl, noise_m))
         if not len(idx):
             continue
         inside = pl["hull"].find_simplex(points[idx] @ pl["basis"].T) >= 0

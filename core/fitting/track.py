@@ -190,10 +190,10 @@ def sequence_room(clouds: list[np.ndarray | None], looks: int = 6, room_points: 
     person moves and the room does not, so in the other looks such a plane holds only the table's part. Planes
     found again are kept once. Empty when no frame is a depth camera's."""
     from .sensor import camera_axes, depth_noise_m, thin_depth_view
-    from .supports import _same_surface, on_room, room_planes
+    from .supports import on_room, room_planes, same_surface
 
-    sensor = [i for i, c in enumerate(clouds) if c is not None]
-    picks = sorted({sensor[int(k)] for k in np.linspace(0, len(sensor) - 1, min(looks, len(sensor)))}) if sensor else []
+    present = [i for i, c in enumerate(clouds) if c is not None]
+    picks = sorted({present[int(k)] for k in np.linspace(0, len(present) - 1, min(looks, len(present)))}) if present else []
     views, found = [], []
     for i in picks:
         frame = _sensor_frame(clouds[i])
@@ -209,7 +209,7 @@ def sequence_room(clouds: list[np.ndarray | None], looks: int = 6, room_points: 
         held = [on_room(v, n, [pl], min_share=0.0).mean() / pl["fraction"] for v, n in views]
         if np.median(held) < agree:
             continue
-        same = _same_surface(planes, pl["normal"], pl["offset"], 0.03)
+        same = same_surface(planes, pl["normal"], pl["offset"], 0.03)
         if same is None:
             planes.append(pl)
         elif pl["fraction"] > same["fraction"]:
