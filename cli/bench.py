@@ -130,6 +130,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ds.add_argument("--identity", type=int, default=9, help="a held-out (test) Anny identity")
     ds.add_argument("--frames", type=int, default=60)
     ds.add_argument("--checkpoint")
+    ds.add_argument("--picture", help="write a PNG of four frames' person points over the tracked body")
     ds.add_argument("--json", dest="json_out")
     add_threads_option(ds)
     ds.set_defaults(func=run_depth_sequence)
@@ -296,7 +297,7 @@ def run_depth_sequence(args: argparse.Namespace) -> int:
     from ..core.threads import running_on
 
     with running_on(args.threads):
-        result = run(args.identity, args.frames, None, args.checkpoint, log=_log)
+        result = run(args.identity, args.frames, None, args.checkpoint, log=_log, picture=args.picture)
     return _written(args, result)
 
 

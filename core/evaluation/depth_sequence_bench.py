@@ -59,8 +59,26 @@ def _in_view(points_cam: np.ndarray, intrinsics, width: int, height: int) -> np.
     return (z > 0.4) & (u >= 0) & (u < width) & (w >= 0) & (w < height)
 
 
+def _picture(bundle, seq, res, first, out: str, shown: int = 4) -> None:
+    """Four frames' person points (every 30th) over the tracked body, side and front, in the room's upright axes."""
+    from ..model.extract import ExtractConfig, extract
+    from ..plots import skin_sheet
+
+    panels, marks = [], []
+    for t in np.linspace(0, len(seq) - 1, shown).round().astype(int):
+        fr = seq[t]
+        mesh = extract(bundle.sdf, torch.as_tensor(first.shape_code), torch.as_tensor(first.joints),
+                       torch.from_numpy(res.theta[t]).float(), torch.from_numpy(res.root[t]).float(),
+                       ExtractConfig(resolution=96))
+        to_world = fr.camera_from_world  # rows: the camera's axes in world coordinates
+        panels.append((f"frame {t}", np.asarray(mesh.vertices) @ to_world + fr.camera, np.asarray(mesh.faces)))
+        marks.append(fr.points[fr.person][::30] @ to_world + fr.camera)
+    skin_sheet(panels, 0.0, out, title="A depth sequence: the person's points (blue) over the tracked body",
+               marks=marks, height_px=320)
+
+
 def run(identity: int = 9, frames: int = 60, work: Path | None = None, checkpoint: str | None = None,
-        log=print) -> dict:
+        log=print, picture: str | None = None) -> dict:
     from ..fitting.config import FitConfig, TrackConfig
     from ..fitting.fit import fit
     from ..fitting.track import DEPTH_GATE_M, prepare_frames, sequence_room, track
@@ -110,6 +128,8 @@ def run(identity: int = 9, frames: int = 60, work: Path | None = None, checkpoin
     log(f"{frames} depth frames ({out['upper_body_only_frames']} with the upper body only): joints in view "
         f"{1000 * mpjpe:.1f} mm (MPJPE), heading {out['heading_error_median_deg']:.1f} deg median, "
         f"{out['heading_error_max_deg']:.1f} max; carried frames {res.skipped}; {res.fps:.2f} frames/s")
+    if picture:
+        _picture(bundle, seq, res, first, picture)
     if work is not None:
         np.savez(Path(work) / "depth_sequence_result.npz", theta=res.theta, root=res.root, heading_err=heading_err)
     return out
