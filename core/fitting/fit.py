@@ -253,11 +253,16 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
         # short SDF refinement of the best few; kept only if it beats the aligned A-pose
         orients = orientations(pts_np, cfg.up_axis, cfg.search_headings, prep.up_hint)
         closest = None  # the best searched body, margin or not
-        for theta0, root0 in pose_search(bundle, pts_np, orients, centroid, cfg.search_samples, cfg.search_keep,
-                                         cfg.seed):
+        raced = [best]  # every body of the race, the aligned A-pose first
+        # the candidates after the search_keep best: the one facing the other way (pose_search's rival), raced on
+        # batches of its own so that the others' race is the same with or without it
+        rival_gen = torch.Generator().manual_seed(cfg.seed + 104729)
+        for i, (theta0, root0) in enumerate(pose_search(bundle, pts_np, orients, centroid, cfg.search_samples,
+                                                        cfg.search_keep, cfg.seed)):
             cand = new_body(theta0[0], root0, torch.from_numpy(theta0).float())
             loss = run(cand, [*cand.pose_params(), cand.orient, cand.trans], cfg.search_steps, "pose search",
-                       gen=search_gen)  # its own batches: a rejected search leaves the fit as it was
+                       gen=search_gen if i < cfg.search_keep else rival_gen)  # a rejected search leaves the fit as it was
+            raced.append((loss, cand))
             if closest is None or loss < closest[0]:
                 closest = (loss, cand)
             if loss < best[0] * (cfg.search_margin if best[1] is aligned else 1.0):
@@ -284,6 +289,12 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
             info["search_tie"] = [round(x, 4) for x in scores]
             if scores[1] < scores[0]:
                 best = closest
+        total += (len(raced) - 1 - cfg.search_keep) * cfg.search_steps  # the rival's race
+        rival = _facing_away(best, raced)
+        if rival is not None and cfg.search_tie_steps and not info["closed_scan"]:
+            # as the tie, not on a closed scan: its inside and outside should judge there (not built)
+            total += 2 * cfg.search_tie_steps
+            best = _heading_check(bundle, best, rival, pts, cfg, info, rival_gen, run)
         if best[1] is not aligned:
             initial_pose = "searched pose"
         body = best[1]
@@ -366,6 +377,40 @@ def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, with
 def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond_m: float) -> float:
     """The fraction of scan points more than ``beyond_m`` outside the body."""
     return float((_scan_sdf(bundle, body, pts) > beyond_m).float().mean())
+
+
+def _facing_away(best: tuple, raced: list[tuple]) -> tuple | None:
+    """The best (loss, body) of the race that faces away from ``best``'s body, if any."""
+    fwd = _forward(best[1])
+    away = [t for t in raced if float(_forward(t[1]) @ fwd) < 0]
+    return min(away, key=lambda t: t[0]) if away else None
+
+
+def _heading_check(bundle, best: tuple, rival: tuple, pts: torch.Tensor, cfg: FitConfig, info: dict, gen,
+                   run) -> tuple:
+    """The race's winner against the best body of the race that faces the other way (pose_search
+    adds one when all its best candidates face alike): a body's front and back differ in a few
+    centimetres (face, chest, feet), which the race's coarse-to-fine loss after a few steps barely
+    sees (measured: a dense scan of a person with an arm raised, 0.7382 facing the right way against
+    0.7434 backwards; the backward body ended 5.2 mm from the scan with its feet pointing back, the
+    other 1.2 mm). Both are refined ``search_tie_steps`` more on batches of their own and judged on
+    the same fixed points at the fine robust scale (as a tie is); returns the better (loss, body),
+    the winner as the race left it when it stays."""
+    judge = pts[torch.randperm(len(pts), generator=torch.Generator().manual_seed(cfg.seed + 2))[:4096]]
+    scores = []
+    params = [*best[1].pose_params(), best[1].orient, best[1].trans]
+    kept = [p.detach().clone() for p in params]
+    for _, b in (best, rival):
+        run(b, [*b.pose_params(), b.orient, b.trans], cfg.search_tie_steps, "pose search", gen=gen)
+        with torch.no_grad():
+            scores.append(float(data_loss(bundle, b, judge, None, cfg.robust_scale_m, 0.0, cfg.outside_weight)[0]))
+    info["heading_check"] = [round(x, 4) for x in scores]
+    if scores[1] < scores[0]:
+        return rival
+    with torch.no_grad():  # the winner as the race left it: the check's extra steps only judged
+        for p, v in zip(params, kept, strict=True):
+            p.copy_(v)
+    return best
 
 
 def _forward(body: Body) -> np.ndarray:

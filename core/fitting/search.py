@@ -10,13 +10,13 @@ from ..geometry import point_segment_distance, point_segment_distance_batched
 from ..model.bundle import ModelBundle
 from ..model.capsules import bone_segments
 from ..model.poses import casual_apose
-from ..rotations import matrix_to_axis_angle
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from .body import bone_samples, capsule_radius, uncovered
 
 
 def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarray], centroid: np.ndarray,
                 samples: int = 1024, keep: int = 4, seed: int = 0, n_points: int = 256, refine: int = 96,
-                refine_steps: int = 150) -> list[tuple]:
+                refine_steps: int = 150, rival: bool = True) -> list[tuple]:
     """Initial poses for bodies in arbitrary poses (FitConfig.pose_search; the paper starts every
     fit from the casual A-pose, section 4.4, which fails for a crouch or a raised leg).
 
@@ -26,7 +26,10 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     on the cloud's centroid. Score (cheap: the mean skeleton's bone capsules, no network):
     scan points outside every capsule (a robust one-sided distance) plus capsules with no scan
     point near them (what is not covered). Returns the ``keep`` best (theta (24, 3), root (3,)),
-    best first, for a short SDF refinement each."""
+    best first, for a short SDF refinement each, and with ``rival`` the best one facing away from
+    the first (when none of those does): bone capsules barely tell a body's front from its back, so
+    the ``keep`` best can all face the wrong way (measured: a dense scan of a person with one arm
+    raised, every kept candidate backwards; the fit ended 5 mm from the scan, its feet pointing back)."""
     from ..model.poses import key_poses
 
     pose_prior, _ = bundle.require_priors()
@@ -43,7 +46,13 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     top = torch.argsort(scores)[:refine]
     theta, shift = _refine_skeletons(bundle, points, theta[top], shift[top], refine_steps, seed, n_points)
     scores, _ = skeleton_scores(bundle, points, theta, centroid, seed, n_points, shift=shift)
-    best = torch.argsort(scores)[:keep]
+    order = torch.argsort(scores)
+    best = order[:keep]
+    if rival:
+        front = (axis_angle_to_matrix(theta[:, 0].double()) @ torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64))
+        away = order[(front[order] @ front[order[0]]) < 0]
+        if len(away) and not bool((front[best] @ front[order[0]] < 0).any()):
+            best = torch.cat([best, away[:1]])
     return [(theta[i].numpy().astype(np.float64), shift[i].numpy().astype(np.float64)) for i in best.tolist()]
 
 
