@@ -79,6 +79,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..core.model.bundle import ModelBundle
     from .progress import bar, reporter
 
+    check_fit_outputs(args.out, args.mesh)
     intrinsics = None
     if args.intrinsics:
         from ..core.io.depth import Intrinsics
@@ -104,6 +105,19 @@ def run_fit(args: argparse.Namespace) -> int:
         write_json(args.report, r)
     print(fit_text(r) + f"; wrote {args.out}")
     return 0
+
+
+MESH_SUFFIXES = (".ply", ".obj", ".stl", ".glb", ".off")  #: what ``fit --mesh`` writes (trimesh's exporters)
+
+
+def check_fit_outputs(out: str, mesh: str | None) -> None:
+    """Refuse outputs the fit could not write, before it runs (nothing written): ``--out`` is a code
+    file (.npz; a name like body.ply would get the codes under a mesh's name), ``--mesh`` a mesh format."""
+    if Path(out).suffix.lower() != ".npz":
+        raise CommandError(f"--out {out}: the fit writes a code file, which ends in .npz (the body's mesh: --mesh "
+                           "BODY.ply)")
+    if mesh and Path(mesh).suffix.lower() not in MESH_SUFFIXES:
+        raise CommandError(f"--mesh {mesh}: write the body as {', '.join(MESH_SUFFIXES)}")
 
 
 def fit_text(r: dict) -> str:

@@ -68,6 +68,22 @@ def test_an_unexpected_failure_is_one_line_exit_3_and_writes_nothing(tmp_path, m
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]
 
 
+def test_fit_refuses_outputs_it_could_not_write_before_fitting(tmp_path, monkeypatch, capsys):
+    """``fit --out body.ply`` wrote the codes (an npz) under a mesh's name; an unknown --mesh format failed after
+    the codes were written. Both are refused before the fit runs, and nothing is written."""
+    import numpy as np
+    from latenthuman.core.fitting import fit as fit_module
+
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.random.default_rng(0).normal(size=(500, 3)))
+    monkeypatch.setattr(fit_module, "fit", lambda *a, **k: (_ for _ in ()).throw(AssertionError("fitted")))
+    assert main(["fit", str(scan), "--out", str(tmp_path / "body.ply")]) == 1
+    assert "ends in .npz" in capsys.readouterr().err
+    assert main(["fit", str(scan), "--out", str(tmp_path / "codes.npz"), "--mesh", str(tmp_path / "body.fbx")]) == 1
+    assert "--mesh" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]
+
+
 def test_progress_in_a_log_is_a_line_every_few_seconds(monkeypatch):
     """Not a terminal (a log file, CI): plain lines at most every interval, and the last state at
     the end - not thousands of carriage-return frames."""

@@ -207,6 +207,49 @@ def test_pose_search_finds_an_arbitrary_pose_better_than_the_apose(shipped, unse
     assert mpjpe(*found[0]) < 0.6 * mpjpe(a, true_joints[0]), (mpjpe(*found[0]), mpjpe(a, true_joints[0]))
 
 
+def test_pose_search_keeps_its_best_candidate_facing_the_other_way(shipped, unseen_body):
+    """Bone capsules barely tell front from back: the search's best candidates can all face one way. Then the best
+    one facing the other way comes with them, last, for the fit's race (and, on open scans, its heading check)."""
+    from latenthuman.core.fitting.quality import root_axis
+    from latenthuman.core.fitting.scan_prep import inliers
+    from latenthuman.core.fitting.search import pose_search
+    from latenthuman.core.model.poses import casual_apose
+
+    theta = casual_apose().double().reshape(24, 3).clone()
+    theta[0] = torch.tensor([0.0, 0.0, 0.4], dtype=torch.float64)
+    pts, _, _ = _scan(unseen_body, theta, [0.0, 0.0, 1.0], 1000, 3)
+    headings = [Rotation.from_rotvec([0, 0, 0.4 + a]).as_rotvec() for a in (0.0, 0.3, np.pi)]
+
+    def front(found):
+        return [root_axis(th[0], (0.0, -1.0, 0.0)) for th, _ in found]
+
+    found = pose_search(shipped, pts, headings, inliers(pts).mean(0), samples=64, keep=2, refine=16, refine_steps=20)
+    f = front(found)
+    assert len(found) == 3 and all(x @ f[0] > 0 for x in f[:2]) and f[2] @ f[0] < 0, f
+    assert len(pose_search(shipped, pts, headings, inliers(pts).mean(0), samples=64, keep=2, refine=16,
+                           refine_steps=20, rival=False)) == 2
+
+
+@pytest.mark.slow
+def test_a_dense_scan_seen_from_all_sides_is_not_fitted_backwards(shipped):
+    """A dense whole-body cloud (40,000 points, 0.5 mm; bench finetune's dense capture, its fresh person 0's sixth
+    scan, an arm raised): every candidate the pose search kept faced backwards, and the fit ended there, 5.2 mm from
+    the scan with its feet pointing back (reported good). With the search's best body facing the other way raced
+    and, within the search's margin of the winner, fitted to the end beside it: 1.2 mm."""
+    from latenthuman.core.evaluation.finetune_bench import CAPTURES, FRESH_SEED
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.synthetic_scans import ScanConfig, held_out_body, simulate_scan
+
+    cap = CAPTURES["dense"]
+    held = held_out_body(AnnyRig(), 0, n=5, pose="any", seed=FRESH_SEED, rng=np.random.default_rng([FRESH_SEED, 0, 5, 36]))
+    pts, _ = simulate_scan(held.vertices, held.body.faces, ScanConfig(views=cap.views, noise_m=cap.noise_m,
+                                                                      holes=cap.holes, points=cap.points), held.rng)
+    res = fit(shipped, pts, None, FitConfig())
+    r = res.report
+    assert r["d_s2m_median_m"] < 0.0025 and r["d_m2s_median_m"] < 0.0025, r
+    assert r["initial_pose"] == "searched pose" and "heading_check" in r, r
+
+
 @pytest.mark.slow
 def test_fit_an_arbitrary_pose_scan(shipped):
     # bench fit's hardest any-pose body, built as the bench builds it (test identity 19, seed

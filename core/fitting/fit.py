@@ -236,6 +236,7 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
     initial_pose = "A-pose"
     # the search places whole skeletons by the cloud's centroid: meaningless for a bust or an upper body
     explained = 0.0
+    heading_rival = None  # a body facing the other way, fitted beside the best (below)
     if cfg.pose_search and not partial:
         search_gen = torch.Generator().manual_seed(cfg.seed + 7919)
         # a fair race: the aligned A-pose gets the same short pose refinement as each candidate
@@ -291,25 +292,47 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
                 best = closest
         total += (len(raced) - 1 - cfg.search_keep) * cfg.search_steps  # the rival's race
         rival = _facing_away(best, raced)
-        if rival is not None and cfg.search_tie_steps and not info["closed_scan"]:
-            # as the tie, not on a closed scan: its inside and outside should judge there (not built)
-            total += 2 * cfg.search_tie_steps
-            best = _heading_check(bundle, best, rival, pts, cfg, info, rival_gen, run)
+        if rival is not None and not info["closed_scan"] and rival[0] * cfg.search_margin <= best[0]:
+            # a body facing the other way within the search's margin: both are fitted to the end and the better
+            # kept (below). A body's front and back differ in a few centimetres (face, chest, feet), which the race
+            # barely sees, nor 60 or 120 more steps of either (measured: a dense scan of a person with an arm raised,
+            # 0.776 backwards against 0.800; 60 more steps each judged 0.672 against 0.735, 120 in the pose stage
+            # 0.637 against 0.651, both for the backward body, which ended 5.3 mm from the scan with its feet
+            # pointing back; fitted to the end the other ends at 1.2 mm). Not on a closed scan, as the tie
+            heading_rival = rival[1]
         if best[1] is not aligned:
             initial_pose = "searched pose"
         body = best[1]
-    # a clothed scan (much of it well outside the posed body: a coat, a dress) pulls the body out
-    # less from here on, so the body settles inside the clothes (measured on the long coat: body
-    # inside 94.5 -> 97.7 %); bare scans keep the full pull (lowering it everywhere cost the seated
-    # body 9.3 -> 13.1 mm and the A-pose 1.9 -> 2.2 mm)
-    info["clothed_fraction"] = clothed = _outside_fraction(bundle, body, pts, cfg.clothed_m)
-    if clothed > cfg.clothed_fraction:
-        outside_weight[0] = cfg.outside_weight * cfg.clothed_outside_scale
-    # (2) pose, (3) shape, (4) jointly
-    run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose", decay=cfg.lr_final)
-    run(body, [*body.shape_params(), body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final)
-    run(body, [*body.pose_params(), body.orient, body.trans, *body.shape_params(), body.z_joint], cfg.joint_steps,
-        "joint", decay=cfg.lr_final)
+
+    def finish(body: Body, gen: torch.Generator | None = None) -> float:
+        """(2) pose, (3) shape, (4) jointly; returns the clothed fraction the stages were run with."""
+        # a clothed scan (much of it well outside the posed body: a coat, a dress) pulls the body out
+        # less from here on, so the body settles inside the clothes (measured on the long coat: body
+        # inside 94.5 -> 97.7 %); bare scans keep the full pull (lowering it everywhere cost the seated
+        # body 9.3 -> 13.1 mm and the A-pose 1.9 -> 2.2 mm)
+        clothed = _outside_fraction(bundle, body, pts, cfg.clothed_m)
+        outside_weight[0] = cfg.outside_weight * (cfg.clothed_outside_scale if clothed > cfg.clothed_fraction else 1.0)
+        run(body, [*body.pose_params(), body.orient, body.trans], cfg.pose_steps, "pose", decay=cfg.lr_final, gen=gen)
+        run(body, [*body.shape_params(), body.z_joint, body.trans], cfg.shape_steps, "shape", decay=cfg.lr_final,
+            gen=gen)
+        run(body, [*body.pose_params(), body.orient, body.trans, *body.shape_params(), body.z_joint], cfg.joint_steps,
+            "joint", decay=cfg.lr_final, gen=gen)
+        return clothed
+
+    info["clothed_fraction"] = finish(body)
+    if heading_rival is not None:
+        total += cfg.pose_steps + cfg.shape_steps + cfg.joint_steps
+        weight = outside_weight[0]
+        other_clothed = finish(heading_rival, rival_gen)  # batches of its own: the first body's fit is as without it
+        judge = pts[torch.randperm(len(pts), generator=torch.Generator().manual_seed(cfg.seed + 2))[:4096]]
+        with torch.no_grad():
+            scores = [float(data_loss(bundle, b, judge, None, cfg.robust_scale_m, 0.0, cfg.outside_weight)[0])
+                      for b in (body, heading_rival)]
+        info["heading_check"] = [round(x, 4) for x in scores]
+        if scores[1] < scores[0]:
+            body, info["clothed_fraction"] = heading_rival, other_clothed
+        else:
+            outside_weight[0] = weight
     with torch.no_grad():
         theta, joints, code = body.theta(), body.joints(), body.shape_code()
     result = FitResult(shape_code=code.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),
@@ -384,33 +407,6 @@ def _facing_away(best: tuple, raced: list[tuple]) -> tuple | None:
     fwd = _forward(best[1])
     away = [t for t in raced if float(_forward(t[1]) @ fwd) < 0]
     return min(away, key=lambda t: t[0]) if away else None
-
-
-def _heading_check(bundle, best: tuple, rival: tuple, pts: torch.Tensor, cfg: FitConfig, info: dict, gen,
-                   run) -> tuple:
-    """The race's winner against the best body of the race that faces the other way (pose_search
-    adds one when all its best candidates face alike): a body's front and back differ in a few
-    centimetres (face, chest, feet), which the race's coarse-to-fine loss after a few steps barely
-    sees (measured: a dense scan of a person with an arm raised, 0.7382 facing the right way against
-    0.7434 backwards; the backward body ended 5.2 mm from the scan with its feet pointing back, the
-    other 1.2 mm). Both are refined ``search_tie_steps`` more on batches of their own and judged on
-    the same fixed points at the fine robust scale (as a tie is); returns the better (loss, body),
-    the winner as the race left it when it stays."""
-    judge = pts[torch.randperm(len(pts), generator=torch.Generator().manual_seed(cfg.seed + 2))[:4096]]
-    scores = []
-    params = [*best[1].pose_params(), best[1].orient, best[1].trans]
-    kept = [p.detach().clone() for p in params]
-    for _, b in (best, rival):
-        run(b, [*b.pose_params(), b.orient, b.trans], cfg.search_tie_steps, "pose search", gen=gen)
-        with torch.no_grad():
-            scores.append(float(data_loss(bundle, b, judge, None, cfg.robust_scale_m, 0.0, cfg.outside_weight)[0]))
-    info["heading_check"] = [round(x, 4) for x in scores]
-    if scores[1] < scores[0]:
-        return rival
-    with torch.no_grad():  # the winner as the race left it: the check's extra steps only judged
-        for p, v in zip(params, kept, strict=True):
-            p.copy_(v)
-    return best
 
 
 def _forward(body: Body) -> np.ndarray:
