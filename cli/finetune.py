@@ -21,7 +21,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def add_finetune_options(p: argparse.ArgumentParser) -> None:
     """The fine-tune's options (``finetune``, ``bench finetune``), their defaults FinetuneConfig's."""
-    from ..core.training.finetune_config import ADAPT
     from ..core.training.finetune_config import FinetuneConfig as C
 
     p.add_argument("--steps", type=int, default=C.steps, help="(default: %(default)s)")
@@ -44,9 +43,6 @@ def add_finetune_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tangent-mm", type=float, default=round(C.tangent_sdf_m * 1000, 6),
                    help="near points within this of the scans take the signed distance to their tangent planes "
                         "(0: off; default: %(default)s)")
-    p.add_argument("--adapt", choices=list(ADAPT), default=C.adapt,
-                   help="the network's parameters that adapt: all, all but the pose features (no-pose), or only the "
-                        "part MLPs' gains and biases (scales) (default: %(default)s)")
 
 
 def finetune_config(args: argparse.Namespace, **more):
@@ -56,8 +52,7 @@ def finetune_config(args: argparse.Namespace, **more):
     return FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes,
                           dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
                           tangent_sdf_m=args.tangent_mm / 1000, codes_steps=args.codes_steps,
-                          check_every=args.check_every, patience=args.patience,
-                          adapt=args.adapt, **more)
+                          check_every=args.check_every, patience=args.patience, **more)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -30,7 +30,7 @@ from ..model.checkpoint import save_checkpoint
 from ..model.network import ModelConfig
 from ..progress import Progress
 from .dataset import open_dataset
-from .finetune_config import ADAPT, FinetuneConfig
+from .finetune_config import FinetuneConfig
 from .held_out import HeldOutJudge, aside_samples
 from .losses import LossWeights
 from .trainer import TrainConfig, Trainer, TrainingData, dataset_paths, losses_used
@@ -66,8 +66,6 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     cfg = cfg or FinetuneConfig()
     if cfg.steps < 1 or cfg.network_lr < 0 or cfg.lr_codes <= 0:
         raise UserInputError("--steps must be at least 1, --network-lr at least 0 and --lr-codes above 0")
-    if cfg.adapt not in ADAPT:
-        raise UserInputError(f"unknown --adapt {cfg.adapt!r}; use {', '.join(ADAPT)}")
     out = Path(out)
     if out.suffix != ".safetensors":
         raise UserInputError(f"{out}: the fine-tuned model is a .safetensors file")
@@ -83,7 +81,6 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
                      box_per_body=cfg.box_per_body, lr=cfg.network_lr, lr_codes=cfg.lr_codes, lr_halve_every=10**9,
                      pe_anneal_steps=1, checkpoint_minutes=cfg.checkpoint_minutes, seed=cfg.seed, threads=cfg.threads,
                      net_frozen_steps=cfg.codes_steps if cfg.network_lr > 0 else 0,
-                     net_fixed=ADAPT[cfg.adapt],
                      model=ModelConfig(**bundle.header["model"]),
                      losses=LossWeights(dual_manifold=cfg.dual_manifold, normal=cfg.normal_weight,
                                         eikonal=cfg.eikonal_weight))

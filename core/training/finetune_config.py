@@ -45,15 +45,3 @@ class FinetuneConfig:
     #: and 8 neighbours (a thin ear smoothed away), held-out scans 6 / 8 / 5 1.65 / 1.72 / 1.43 -> 1.59 /
     #: 1.49 / 1.39 mm with 5 mm and 4
     tangent_sdf_m: float = 0.005
-    #: which of the network's parameters adapt (:data:`ADAPT`): "all"; "no-pose": the base model's pose
-    #: features (Pi_b of Eq. 1) kept - a person's few scans show a few poses, too few to relearn how a pose
-    #: shapes each part; "scales": only the part MLPs' weight-norm gains and biases (a few thousand numbers)
-    adapt: str = "all"
-
-
-#: FinetuneConfig.adapt -> the network parameters kept as the base model has them
-ADAPT: dict[str, tuple[str, ...]] = {
-    "all": (),
-    "no-pose": ("pose_proj", "pose_bias"),
-    "scales": ("pose_proj", "pose_bias", *(f"mlps.v.{i}" for i in range(5))),
-}

@@ -62,8 +62,6 @@ class TrainConfig:
     far_parts: int = 0  #: random extra parts per point held above the body SDF (see part_bound_loss)
     init_from: str = ""  #: start from another run's train_state.pt (network and codes; fine-tuning)
     net_frozen_steps: int = 0  #: the network's learning rate is 0 for this many steps (fine-tuning: codes first)
-    #: network parameters (names, e.g. ``pose_proj``) kept as they start, never trained (fine-tuning)
-    net_fixed: tuple[str, ...] = ()
     model: ModelConfig = field(default_factory=ModelConfig)
     losses: LossWeights = field(default_factory=LossWeights)
 
@@ -230,14 +228,8 @@ class Trainer:
         self.codes = torch.nn.Parameter(torch.randn(len(self.data.identities), cfg.model.shape_dim) * cfg.code_init_std)
         if init_codes is not None:
             self.codes.data.copy_(torch.as_tensor(init_codes, dtype=torch.float32))
-        named = dict(self.model.named_parameters())
-        unknown = sorted(set(cfg.net_fixed) - set(named))
-        if unknown:
-            raise UserInputError(f"no network parameters named {', '.join(unknown)}")
-        for name in cfg.net_fixed:
-            named[name].requires_grad_(False)
         self.opt = torch.optim.Adam([
-            {"params": [p for n, p in named.items() if n not in cfg.net_fixed], "lr": cfg.lr, "name": "net"},
+            {"params": list(self.model.parameters()), "lr": cfg.lr, "name": "net"},
             {"params": [self.codes], "lr": cfg.lr_codes, "name": "codes"},
         ])
         self.gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank)
@@ -279,7 +271,7 @@ class Trainer:
         if not path.exists():
             return
         st = torch.load(path, weights_only=True)
-        if _trajectory_config(json.loads(st["config"])) != _trajectory_config(json.loads(json.dumps(asdict(self.cfg)))):
+        if _trajectory_config(json.loads(st["config"])) != _trajectory_config(asdict(self.cfg)):
             raise UserInputError(f"{path} was made with another config; use a new --out folder or the same config")
         self.model.load_state_dict(st["model"])
         self.codes.data.copy_(st["codes"])
