@@ -14,7 +14,7 @@ and 3 mm vertex noise, depth-view clouds and dense whole-body clouds, each scan 
 and heading.
 
 Per person: :data:`SCANS` scans; the first :data:`IMPORTED` go through ``data import-scans`` as a
-user's would (which keeps the last of them aside to judge the fine-tune), the fine-tune runs on
+user's would (which keeps one of them aside to judge the fine-tune), the fine-tune runs on
 that dataset, and the other scans are fitted by the base model (as anyone) and by the fine-tuned
 one (as the known person, ``fit --person``). Scans, datasets, base fits and fine-tuned models are
 cached under the work folder (a fine-tuned model per settings), so choosing settings re-runs only
@@ -35,7 +35,7 @@ from ..training.finetune_config import FinetuneConfig
 
 FRESH_SEED = 36  #: the dataset seed of the benchmark's fresh people (the shipped model's data: seed 0)
 SCANS = 7  #: scans made of each person
-IMPORTED = 5  #: of which imported and fine-tuned on (the import keeps the last of these aside)
+IMPORTED = 5  #: of which imported and fine-tuned on (the import keeps one of these aside)
 
 
 @dataclass(frozen=True)
@@ -169,10 +169,11 @@ def fit_error(bundle, truth: Truth, person_id: int | None, mesh_resolution: int,
     return {**out, "_mesh": (v, np.asarray(r.mesh.faces))}
 
 
-def settings_key(base_path: str | None, cfg: FinetuneConfig) -> str:
-    """A short name for a fine-tune's settings (what its cached model is filed under)."""
+def settings_key(base_path: str | None, cfg: FinetuneConfig, aside: list[str] | None = None) -> str:
+    """A short name for a fine-tune's settings and the scans kept aside to judge it (what its cached
+    model is filed under)."""
     d = {k: v for k, v in asdict(cfg).items() if k not in ("threads", "checkpoint_minutes")}
-    blob = json.dumps({"base": str(base_path or "shipped"), **d}, sort_keys=True)
+    blob = json.dumps({"base": str(base_path or "shipped"), **d, **({"aside": aside} if aside else {})}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:10]
 
 
@@ -195,8 +196,8 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
         if not link.exists():
             link.symlink_to(t.path.resolve())
     dataset = folder / f"dataset_{surface_points}"
-    import_scans(staging, dataset, base, ImportConfig(sampling=SamplingConfig(surface_points=surface_points)),
-                 log=lambda m: log(f"  {person.label}: {m}"))
+    manifest = import_scans(staging, dataset, base, ImportConfig(sampling=SamplingConfig(surface_points=surface_points)),
+                            log=lambda m: log(f"  {person.label}: {m}"))
     base_key = hashlib.sha1(f"{base_path or 'shipped'}:{mesh_resolution}".encode()).hexdigest()[:10]
     base_file = folder / f"base_fits_{base_key}.json"
     base_rows = json.loads(base_file.read_text()) if base_file.exists() else None
@@ -212,7 +213,8 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
     for i in range(len(held)):
         with np.load(folder / f"base_mesh_{base_key}_{i}.npz") as z:
             meshes["base"].append((z["vertices"], z["faces"]))
-    run = folder / "runs" / f"{settings_key(base_path, cfg)}_{surface_points}"
+    aside = sorted(a["source"] for a in manifest["aside"])  # the scans that judge it: another split, another run
+    run = folder / "runs" / f"{settings_key(base_path, cfg, aside)}_{surface_points}"
     run.mkdir(parents=True, exist_ok=True)
     model = run / "finetuned.safetensors"
     result_file = run / "finetune.json"
