@@ -258,32 +258,6 @@ def test_the_import_keeps_each_persons_last_imported_scan_aside():
     assert set_aside(m, 1) == [] and set_aside(m, 0) == []
 
 
-def test_the_scan_kept_aside_is_the_one_in_a_pose_of_its_own():
-    """A judge that sees only a pose the training scans also show cannot tell a fine-tune that learns the person
-    from one that learns their poses: the scan whose fitted pose is least like the others' is kept aside; when
-    every pose has a twin, the last one; a new import of the same folder chooses again (the new scan stands apart)."""
-    from latenthuman.core.model.poses import casual_apose
-    from latenthuman.core.training.import_scans import set_aside
-
-    rng = np.random.default_rng(0)
-    apose = casual_apose().numpy().reshape(24, 3)
-
-    def scan(i, bent=False):
-        th = apose + rng.normal(scale=0.02, size=(24, 3))
-        if bent:
-            th[[1, 4, 16, 18]] += [[1.2, 0, 0], [1.4, 0, 0], [0, 0, 1.0], [0, 1.2, 0]]  # a leg raised, an arm bent
-        return {"source": f"anna/{i}.ply", "file": f"scan_{i:05d}.npz", "identity": 1, "theta": th.tolist()}
-
-    m = {"shards": [scan(0), scan(1, bent=True), scan(2), scan(3)], "aside": [], "skipped": []}
-    assert [s["source"] for s in set_aside(m, 1)] == ["anna/1.ply"]
-    assert [s["source"] for s in m["shards"]] == ["anna/0.ply", "anna/2.ply", "anna/3.ply"]
-    twins = {"shards": [scan(0), scan(1), scan(2)], "aside": [], "skipped": []}
-    assert [s["source"] for s in set_aside(twins, 1)] == ["anna/2.ply"]
-    twins["shards"].append(scan(3, bent=True))  # imported later: the new pose stands apart, the last one returns
-    assert [s["source"] for s in set_aside(twins, 1)] == ["anna/3.ply"]
-    assert [s["source"] for s in twins["aside"]] == ["anna/3.ply"] and len(twins["shards"]) == 3
-
-
 def test_the_finetune_benchmarks_halves_each_hold_every_capture_kind_and_both_kinds_of_people():
     """bench finetune's design (core.evaluation.finetune_bench): settings are chosen on one half and
     reported on the other, so each half must hold every capture kind, test-split identities and

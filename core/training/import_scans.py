@@ -16,11 +16,10 @@ identity's label, its scans, the mean of its fitted codes and joints (the fine-t
 every scan it skipped with the reason; a scan is one shard, written once it is done, so an
 interrupted import resumes at the next scan.
 
-Held-out scans: of a person with at least :data:`MIN_SCANS_FOR_ASIDE` scans, ``keep_aside`` (the
-ones in the poses least like the person's other scans', else the last) are imported the same way but
-listed under the manifest's ``aside``, not its ``shards``: training never sees them, and the
-fine-tune judges itself on them (its stopping rule and whether it beats the base model at all:
-core.training.finetune).
+Held-out scans: of a person with at least :data:`MIN_SCANS_FOR_ASIDE` scans, the last
+(``keep_aside``) are imported the same way but listed under the manifest's ``aside``, not its
+``shards``: training never sees them, and the fine-tune judges itself on them (its stopping rule
+and whether it beats the base model at all: core.training.finetune).
 """
 
 from __future__ import annotations
@@ -194,7 +193,7 @@ def import_scans(folder: str | Path, out_dir: str | Path, bundle, cfg: ImportCon
         manifest["identities"] = _identities(manifest, labels)
         write_json(manifest_path, manifest)
         notify(progress, i + 1, len(files), source)
-    for shard in set_aside(manifest, cfg.keep_aside, out):
+    for shard in set_aside(manifest, cfg.keep_aside):
         log(f"{shard['source']}: kept aside (not trained on: the fine-tune is judged on it)")
     manifest["samples"] = len(manifest["shards"])
     manifest["identities"] = _identities(manifest, labels)
@@ -205,70 +204,21 @@ def import_scans(folder: str | Path, out_dir: str | Path, bundle, cfg: ImportCon
     return manifest
 
 
-def set_aside(manifest: dict, keep_aside: int, root: str | Path | None = None) -> list[dict]:
-    """Choose each person's ``keep_aside`` held-out scans among their imported ones (of people with at
-    least :data:`MIN_SCANS_FOR_ASIDE`; a skipped file is never one) and list them under the manifest's
-    ``aside`` (the others under ``shards``); returns the scans newly moved aside. The scans kept aside are
-    those whose fitted pose is least like the person's other scans' (:func:`unlike_poses`): a judge that
-    sees only a pose the training scans also show cannot tell a fine-tune that learns this person's poses
-    from one that learns the person (measured, ``bench finetune``: held-out A-pose scans gained 19 % while
-    the same person's scan in a pose of its own lost 18 %). When no scan's pose stands apart (every pose
-    has a twin within :data:`POSE_TWIN_DEG`) the last imported ones are kept aside. Poses are the
-    entries' ``theta`` or their shard's (under ``root``); without either, the last ones."""
+def set_aside(manifest: dict, keep_aside: int) -> list[dict]:
+    """Move each person's last ``keep_aside`` imported scans from the manifest's ``shards`` to its
+    ``aside`` (of people with at least :data:`MIN_SCANS_FOR_ASIDE` imported scans; a skipped file is
+    never the one kept aside); returns the moved ones."""
     moved = []
-    aside_before = {s["source"] for s in manifest["aside"]}
-    everyone = manifest["shards"] + manifest["aside"]
-    for identity in sorted({s["identity"] for s in everyone}):
-        mine = sorted((s for s in everyone if s["identity"] == identity), key=_import_order)
-        if keep_aside <= 0 or len(mine) < max(MIN_SCANS_FOR_ASIDE, keep_aside + 2):
-            chosen = [s for s in mine if s["source"] in aside_before]  # kept as they were
-        else:
-            chosen = unlike_poses(mine, keep_aside, root)
-        names = {s["source"] for s in chosen}
-        for s in mine:
-            if s["source"] in names and s in manifest["shards"]:
+    for identity in sorted({s["identity"] for s in manifest["shards"]}):
+        mine = [s for s in manifest["shards"] if s["identity"] == identity]
+        have = sum(s["identity"] == identity for s in manifest["aside"])
+        need = keep_aside - have
+        if need > 0 and len(mine) + have >= max(MIN_SCANS_FOR_ASIDE, keep_aside + 2):
+            for s in mine[-need:]:
                 manifest["shards"].remove(s)
                 manifest["aside"].append(s)
                 moved.append(s)
-            elif s["source"] not in names and s in manifest["aside"]:
-                manifest["aside"].remove(s)
-                manifest["shards"].append(s)
-    manifest["shards"].sort(key=_import_order)
     return moved
-
-
-def _import_order(scan: dict) -> str:
-    return scan.get("file", scan["source"])  # scan_00012.npz: the import's index
-
-
-POSE_TWIN_DEG = 10.0  #: a scan whose pose is within this (mean joint angle) of another's stands apart from none
-
-
-def unlike_poses(scans: list[dict], count: int, root: str | Path | None = None) -> list[dict]:
-    """The ``count`` scans whose fitted poses (joints 1-23, the root's turn left out) are farthest from
-    every other scan's (the largest smallest mean joint angle), in import order; the last ``count``
-    when no pose stands apart by :data:`POSE_TWIN_DEG` or a pose is unknown."""
-    from ..rotations import axis_angle_to_matrix
-
-    thetas = []
-    for s in scans:
-        th = s.get("theta")
-        if th is None and root is not None and "file" in s and (Path(root) / s["file"]).exists():
-            with np.load(Path(root) / s["file"], allow_pickle=False) as z:
-                th = z["theta"][0] if "theta" in z.files else None
-        if th is None:
-            return scans[-count:]
-        thetas.append(np.asarray(th, np.float64).reshape(-1, 3)[1:])
-    rot = axis_angle_to_matrix(torch.from_numpy(np.stack(thetas)))  # (S, 23, 3, 3)
-    rel = torch.einsum("ajxy,bjxz->abjyz", rot, rot)  # R_a^T R_b per joint
-    cos = ((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)
-    angle = torch.rad2deg(torch.arccos(cos)).mean(-1).numpy()  # (S, S) mean joint angle
-    np.fill_diagonal(angle, np.inf)
-    apart = angle.min(1)
-    if apart.max() < POSE_TWIN_DEG:
-        return scans[-count:]
-    pick = sorted(np.argsort(-apart, kind="stable")[:count].tolist())
-    return [scans[i] for i in pick]
 
 
 def _identities(manifest: dict, labels: list[str]) -> dict:
