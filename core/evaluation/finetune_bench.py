@@ -169,6 +169,16 @@ def fit_error(bundle, truth: Truth, person_id: int | None, mesh_resolution: int,
     return {**out, "_mesh": (v, np.asarray(r.mesh.faces))}
 
 
+def fit_code_fingerprint() -> str:
+    """A digest of the fit's own code (core/fitting/*.py): cached base fits are refitted when the fit changes
+    (a mended pose search changes what the base model gets, and with it every fine-tune's figure)."""
+    folder = Path(__file__).resolve().parent.parent / "fitting"
+    h = hashlib.sha1()
+    for f in sorted(folder.glob("*.py")):
+        h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()[:10]
+
+
 def settings_key(base_path: str | None, cfg: FinetuneConfig, aside: list[str] | None = None) -> str:
     """A short name for a fine-tune's settings and the scans kept aside to judge it (what its cached
     model is filed under)."""
@@ -198,7 +208,7 @@ def run_person(person: Person, work: Path, base_path: str | None, base, cfg: Fin
     dataset = folder / f"dataset_{surface_points}"
     manifest = import_scans(staging, dataset, base, ImportConfig(sampling=SamplingConfig(surface_points=surface_points)),
                             log=lambda m: log(f"  {person.label}: {m}"))
-    base_key = hashlib.sha1(f"{base_path or 'shipped'}:{mesh_resolution}".encode()).hexdigest()[:10]
+    base_key = hashlib.sha1(f"{base_path or 'shipped'}:{mesh_resolution}:{fit_code_fingerprint()}".encode()).hexdigest()[:10]
     base_file = folder / f"base_fits_{base_key}.json"
     base_rows = json.loads(base_file.read_text()) if base_file.exists() else None
     meshes: dict[str, list] = {"base": [], "finetuned": []}
