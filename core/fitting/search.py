@@ -10,8 +10,9 @@ from ..geometry import point_segment_distance, point_segment_distance_batched
 from ..model.bundle import ModelBundle
 from ..model.capsules import bone_segments
 from ..model.poses import casual_apose
-from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..rotations import matrix_to_axis_angle
 from .body import bone_samples, capsule_radius, uncovered
+from .quality import root_axis
 
 
 def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarray], centroid: np.ndarray,
@@ -49,7 +50,7 @@ def pose_search(bundle: ModelBundle, points: np.ndarray, orients: list[np.ndarra
     order = torch.argsort(scores)
     best = order[:keep]
     if rival:
-        front = (axis_angle_to_matrix(theta[:, 0].double()) @ torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64))
+        front = torch.from_numpy(root_axis(theta[:, 0].numpy(), (0.0, -1.0, 0.0)))  # (C, 3) where each faces
         away = order[(front[order] @ front[order[0]]) < 0]
         if len(away) and not bool((front[best] @ front[order[0]] < 0).any()):
             best = torch.cat([best, away[:1]])
