@@ -280,13 +280,9 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
             # held-out people: one coat's body 98.7 -> 89.5 % inside, joints 10 -> 95 mm); its inside and
             # outside should judge there (not built)
             total += 2 * cfg.search_tie_steps
-            judge = pts[torch.randperm(len(pts), generator=torch.Generator().manual_seed(cfg.seed + 1))[:4096]]
-            scores = []
             for _, b in (best, closest):
                 run(b, [*b.pose_params(), b.orient, b.trans], cfg.search_tie_steps, "pose search", gen=search_gen)
-                with torch.no_grad():
-                    scores.append(float(data_loss(bundle, b, judge, None, cfg.robust_scale_m, 0.0,
-                                                  cfg.outside_weight)[0]))
+            scores = _judged(bundle, [best[1], closest[1]], pts, cfg, cfg.seed + 1)
             info["search_tie"] = [round(x, 4) for x in scores]
             if scores[1] < scores[0]:
                 best = closest
@@ -322,17 +318,11 @@ def _fit(bundle: ModelBundle, points: np.ndarray, normals: np.ndarray | None, cf
     info["clothed_fraction"] = finish(body)
     if heading_rival is not None:
         total += cfg.pose_steps + cfg.shape_steps + cfg.joint_steps
-        weight = outside_weight[0]
         other_clothed = finish(heading_rival, rival_gen)  # batches of its own: the first body's fit is as without it
-        judge = pts[torch.randperm(len(pts), generator=torch.Generator().manual_seed(cfg.seed + 2))[:4096]]
-        with torch.no_grad():
-            scores = [float(data_loss(bundle, b, judge, None, cfg.robust_scale_m, 0.0, cfg.outside_weight)[0])
-                      for b in (body, heading_rival)]
+        scores = _judged(bundle, [body, heading_rival], pts, cfg, cfg.seed + 2)
         info["heading_check"] = [round(x, 4) for x in scores]
         if scores[1] < scores[0]:
             body, info["clothed_fraction"] = heading_rival, other_clothed
-        else:
-            outside_weight[0] = weight
     with torch.no_grad():
         theta, joints, code = body.theta(), body.joints(), body.shape_code()
     result = FitResult(shape_code=code.detach().numpy().copy(), joint_latent=body.z_joint.detach().numpy().copy(),
@@ -400,6 +390,14 @@ def _explained_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, with
 def _outside_fraction(bundle: ModelBundle, body: Body, pts: torch.Tensor, beyond_m: float) -> float:
     """The fraction of scan points more than ``beyond_m`` outside the body."""
     return float((_scan_sdf(bundle, body, pts) > beyond_m).float().mean())
+
+
+def _judged(bundle: ModelBundle, bodies: list[Body], pts: torch.Tensor, cfg: FitConfig, seed: int) -> list[float]:
+    """Each body's data term at the fine robust scale on the same fixed 4096 of the points (drawn with
+    ``seed``): how bodies refined apart are compared (a tie, a heading check)."""
+    judge = pts[torch.randperm(len(pts), generator=torch.Generator().manual_seed(seed))[:4096]]
+    with torch.no_grad():
+        return [float(data_loss(bundle, b, judge, None, cfg.robust_scale_m, 0.0, cfg.outside_weight)[0]) for b in bodies]
 
 
 def _facing_away(best: tuple, raced: list[tuple]) -> tuple | None:
