@@ -120,6 +120,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     mk.add_argument("--counts", type=int, nargs="+", default=[45, 85])
     mk.add_argument("--people", type=int, default=2)
     mk.add_argument("--picture", help="PNG: the first person's tracked body with the markers over it, three frames")
+    mk.add_argument("--body", nargs="+", choices=("scan", "markers"), default=["scan", "markers"],
+                    help="where the tracked body's shape comes from: a scan fit of the first pose, the markers alone")
     mk.add_argument("--checkpoint")
     mk.add_argument("--json", dest="json_out")
     add_threads_option(mk)
@@ -284,7 +286,8 @@ def run_markers(args: argparse.Namespace) -> int:
     from ..core.threads import running_on
 
     with running_on(args.threads):
-        result = run(args.checkpoint, args.frames, tuple(args.counts), args.people, log=_log, picture=args.picture)
+        result = run(args.checkpoint, args.frames, tuple(args.counts), args.people, log=_log, picture=args.picture,
+                     bodies=tuple(args.body))
     return _written(args, result)
 
 

@@ -1,4 +1,5 @@
-"""``latenthuman fit SCAN --out CODES.npz`` and ``latenthuman track DIR|--markers FILE --shape CODES.npz --out MOTION.npz``."""
+"""``latenthuman fit SCAN|--markers FILE --out CODES.npz`` and ``latenthuman track DIR|--markers FILE [--shape CODES.npz]
+--out MOTION.npz``."""
 
 from __future__ import annotations
 
@@ -12,8 +13,13 @@ from . import CommandError, add_threads_option
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud")
-    p.add_argument("scan", help="PLY, OBJ (a mesh or points), PCD (a VIEWPOINT is used), NPY (N x 3, or N x 6 with "
-                                "normals) or a 16-bit depth PNG (millimetres; with --intrinsics or a JSON beside it)")
+    p.add_argument("scan", nargs="?", help="PLY, OBJ (a mesh or points), PCD (a VIEWPOINT is used), NPY (N x 3, or N x 6 "
+                                           "with normals) or a 16-bit depth PNG (millimetres; with --intrinsics or a "
+                                           "JSON beside it)")
+    p.add_argument("--markers", help="instead of a scan: optical mocap markers (a C3D file, an AMASS .npz with "
+                                     "marker_data, or a (T, M, 3) .npy); the body's shape and skeleton from them alone")
+    p.add_argument("--marker-units", default="auto", choices=("auto", "m", "cm", "mm"),
+                   help="the markers' units (auto: metres unless they span more than a person)")
     p.add_argument("--out", required=True, help="code file (.npz) to write")
     p.add_argument("--checkpoint", help="model file (default: the shipped one)")
     p.add_argument("--units", default="auto",
@@ -52,9 +58,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--marker-units", default="auto", choices=("auto", "m", "cm", "mm"),
                    help="the markers' units (auto: metres unless they span more than a person)")
     t.add_argument("--shape", help="code file of the body (from 'latenthuman fit'); without it, a depth camera's "
-                                   "frames fit it on their first frame, the room the sequence shows taken out")
-    t.add_argument("--save-shape", help="with a folder of depth frames and no --shape: write the body fitted to the "
-                                        "first frame here (a code file)")
+                                   "frames fit it on their first frame, the room the sequence shows taken out, and "
+                                   "markers fit it from the markers themselves")
+    t.add_argument("--save-shape", help="without --shape: write the body fitted to the first frame (depth frames) or to "
+                                        "the markers here (a code file)")
     t.add_argument("--out", required=True, help="AMASS-style motion .npz to write")
     t.add_argument("--checkpoint")
     t.add_argument("--fps", type=float, help="frame rate of the sequence (default: a marker file's own, else 30)")
@@ -80,6 +87,10 @@ def run_fit(args: argparse.Namespace) -> int:
     from .progress import bar, reporter
 
     check_fit_outputs(args.out, args.mesh)
+    if (args.scan is None) == (args.markers is None):
+        raise CommandError("give a scan or --markers FILE (one of them)")
+    if args.markers:
+        return _fit_markers(args)
     intrinsics = None
     if args.intrinsics:
         from ..core.io.depth import Intrinsics
@@ -165,8 +176,6 @@ def run_track(args: argparse.Namespace) -> int:
 
     if (args.folder is None) == (args.markers is None):
         raise CommandError("give a folder of clouds or --markers FILE (one of them)")
-    if args.shape is None and args.markers:
-        raise CommandError("tracking markers needs the body: give --shape CODES.npz (from 'latenthuman fit')")
     codes = load_codes(args.shape) if args.shape else None
     bundle = ModelBundle.load(args.checkpoint)
     if args.markers:
@@ -232,6 +241,12 @@ def _track_markers(args: argparse.Namespace, bundle, codes) -> int:
     from .progress import bar, reporter
 
     data = read_markers(args.markers, args.marker_units)
+    if codes is None:
+        codes, _ = _marker_body(args, bundle, data)
+        if args.save_shape:
+            from ..core.io.codes import save_codes
+
+            save_codes(args.save_shape, codes)
     with bar(len(data.markers), "tracking markers", unit="frame") as pbar:
         res = track_markers(bundle, data.markers, codes.shape_code, codes.joints, MarkerConfig(threads=args.threads),
                             progress=reporter(pbar))
@@ -242,4 +257,61 @@ def _track_markers(args: argparse.Namespace, bundle, codes) -> int:
     print(f"tracked {len(res.theta)} frames of {data.markers.shape[1]} markers ({data.units}) at {res.fps:.2f} "
           f"frames/s; markers {1000 * np.nanmedian(res.residual_m):.1f} mm from the body's attachments (median), "
           f"{1000 * np.nanmedian(res.surface_m):.1f} mm off their own distance from the skin{skipped}; wrote {args.out}")
+    return 0
+
+
+def _marker_body(args: argparse.Namespace, bundle, data):
+    """The body of a marker capture fitted from its markers alone (core.fitting.marker_body), its verdict printed:
+    (its codes, the MarkerBody)."""
+    from ..core.fitting.marker_body import fit_marker_body
+    from ..core.fitting.markers import MarkerConfig
+    from ..core.io.codes import BodyCodes
+    from .progress import bar, reporter
+
+    cfg = MarkerConfig(threads=args.threads)
+    with bar(100, "fitting the body to the markers", unit="%") as pbar:
+        body = fit_marker_body(bundle, data.markers, cfg, reporter(pbar, percent=True, show_what=True))
+    print(marker_body_text(body, cfg, data))
+    return BodyCodes(shape_code=body.shape_code, joints=body.joints, joint_latent=body.joint_latent, theta=body.theta,
+                     root=body.root, source=f"markers:{Path(args.markers).name}"), body
+
+
+def marker_body_text(body, cfg, data) -> str:
+    """The marker body's report in a line or two: how far the markers stand from their distance to the skin."""
+    text = (f"body from {data.markers.shape[1]} markers ({data.units}) on {len(body.key_frames)} key frames of "
+            f"{len(data.markers)}: the markers {1000 * body.surface_m:.1f} mm from their {1000 * cfg.offset_m:.1f} mm "
+            f"off the skin (median; 90 % within {1000 * body.surface_p90_m:.1f} mm), the skeleton "
+            f"{1000 * body.moved_joints_m:.0f} mm from the mean body's; {body.seconds:.0f} s")
+    if body.surface_m > cfg.poor_body_m:
+        text += ("\nPOOR FIT: the markers stand more than "
+                 f"{1000 * cfg.poor_body_m:.0f} mm from where a body carries them. Check --marker-units and that "
+                 "the file holds one person's markers")
+    return text
+
+
+def _fit_markers(args: argparse.Namespace) -> int:
+    """``latenthuman fit --markers FILE --out CODES.npz``: the body's shape and skeleton from the markers."""
+    from ..core.fitting.markers import MarkerConfig
+    from ..core.io.codes import save_codes
+    from ..core.io.files import atomic_path, write_json
+    from ..core.io.markers import read_markers
+    from ..core.model.bundle import ModelBundle
+
+    data = read_markers(args.markers, args.marker_units)
+    bundle = ModelBundle.load(args.checkpoint)
+    codes, body = _marker_body(args, bundle, data)
+    save_codes(args.out, codes)
+    if args.mesh:
+        import trimesh
+
+        from ..core.model.extract import extract
+
+        mesh = extract(bundle.sdf, codes.shape_code, codes.joints, codes.theta, codes.root)
+        with atomic_path(args.mesh, keep_suffix=True) as tmp:
+            trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).export(tmp)
+    if args.report:
+        write_json(args.report, {**body.report(), "markers": int(data.markers.shape[1]),
+                                 "frames": int(len(data.markers)), "units": data.units,
+                                 "poor_fit": bool(body.surface_m > MarkerConfig().poor_body_m)})
+    print(f"wrote {args.out}")
     return 0

@@ -84,6 +84,20 @@ def test_fit_refuses_outputs_it_could_not_write_before_fitting(tmp_path, monkeyp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]
 
 
+def test_fit_takes_a_scan_or_markers_not_both(tmp_path, capsys):
+    """``fit`` fits a scan or, with ``--markers``, a marker capture: both or neither is refused before anything is read
+    or written."""
+    import numpy as np
+
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.random.default_rng(0).normal(size=(500, 3)))
+    assert main(["fit", str(scan), "--markers", str(scan), "--out", str(tmp_path / "codes.npz")]) == 1
+    assert "one of them" in capsys.readouterr().err
+    assert main(["fit", "--out", str(tmp_path / "codes.npz")]) == 1
+    assert "one of them" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]
+
+
 def test_progress_in_a_log_is_a_line_every_few_seconds(monkeypatch):
     """Not a terminal (a log file, CI): plain lines at most every interval, and the last state at
     the end - not thousands of carriage-return frames."""

@@ -1,6 +1,7 @@
 """Optical mocap markers (core/fitting/markers.py, core/io/markers.py): skin-attached markers 8-12 mm off the skin,
 2 % lost per frame, on a person in an unseen motion, tracked; the AMASS marker format read, and through the CLI.
-`latenthuman bench markers` measures held-out people with fitted shapes."""
+The body's shape and skeleton from the markers alone (core/fitting/marker_body.py). `latenthuman bench markers`
+measures held-out people with bodies fitted to a scan and to the markers."""
 
 import subprocess
 import sys
@@ -75,6 +76,73 @@ def test_the_amass_marker_format_and_the_cli(capture, tmp_path):
     assert "tracked 4 frames of 45 markers (mm)" in r.stdout, r.stdout
     with np.load(tmp_path / "motion.npz") as z:
         assert z["poses"].shape == (4, 72) and float(z["mocap_framerate"]) == 120.0
+
+
+def test_the_markers_alone_move_the_mean_body_toward_the_person(capture):
+    """A short fit from the markers (one round, few steps): the skeleton moves from the model's mean body toward the
+    person's own (a training identity, so its skeleton is known), and the markers end nearer their offset off the
+    skin than the report calls poor."""
+    from latenthuman.core.fitting.marker_body import fit_marker_body
+    from latenthuman.core.fitting.markers import MarkerConfig
+
+    bundle, person, markers, _ = capture
+    cfg = MarkerConfig(body_frames=5, key_frames=3, body_steps=100, body_rounds=1, first_frame_steps=60, headings=4,
+                       probe_people=(0.3, 0.7))
+    mb = fit_marker_body(bundle, markers, cfg)
+    own = bundle.identity_joints(person).numpy()
+    mean = bundle.mean_joints.numpy()
+
+    def rest_error(j):
+        return float(np.linalg.norm((j - j[0]) - (own - own[0]), axis=1).mean())
+
+    assert rest_error(mb.joints) < 0.7 * rest_error(mean), (rest_error(mb.joints), rest_error(mean))
+    assert mb.surface_m < cfg.poor_body_m and len(mb.key_frames) == 3 and mb.markers_used > 100  # not reported poor
+    assert mb.shape_code.shape == (64,) and np.isfinite(mb.shape_code).all()
+
+
+@pytest.mark.slow
+def test_a_held_out_persons_body_from_markers_alone(tmp_path):
+    """A person no split of the model holds (a test identity), 45 markers, 30 frames: `latenthuman fit --markers` gives
+    a skeleton within 15 mm of the person's (rest, from the pelvis; the mean body's is 76 mm off), and `latenthuman
+    track --markers` without --shape tracks the capture within 25 mm MPJPE (the issue's bar)."""
+    from latenthuman.core.evaluation.marker_bench import marker_sequence
+    from latenthuman.core.io.amass import read_amass
+    from latenthuman.core.io.codes import load_codes
+    from latenthuman.core.io.frames import amass_trans_to_root, smpl_pose_to_project
+    from latenthuman.core.model.kinematics import forward_kinematics
+    from latenthuman.core.model.poses import smooth_motion
+    from latenthuman.core.training.anny import AnnyRig
+    from latenthuman.core.training.identities import sample_identity, test_identities
+
+    pytest.importorskip("anny")
+    rig = AnnyRig()
+    person = test_identities(6)[5]  # 59: short, unlike the mean body; not a person the benchmark reports
+    ident = sample_identity(person, 0, rig.local_change_labels)
+    body = rig.canonical(ident.phenotype, ident.local_changes)
+    frames = 30
+    theta = smooth_motion(frames, 321 + person)
+    root = np.stack([np.zeros(frames), -np.linspace(0, 0.4, frames), np.full(frames, 1.0)], axis=1)
+    markers, true_joints, _ = marker_sequence(body, theta, root, 85, np.random.default_rng([person, 11]))
+    np.save(tmp_path / "capture.npy", markers)
+    r = subprocess.run([sys.executable, "-m", "latenthuman", "fit", "--markers", str(tmp_path / "capture.npy"),
+                        "--out", str(tmp_path / "body.npz")], capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "body from 85 markers" in r.stdout and "POOR" not in r.stdout, r.stdout
+    joints = load_codes(tmp_path / "body.npz").joints
+    _, rest = body.pose(torch.zeros(1, 24, 3, dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64))
+    rest = rest.joints[0].numpy()
+    assert np.linalg.norm((joints - joints[0]) - (rest - rest[0]), axis=1).mean() < 0.015
+    r = subprocess.run([sys.executable, "-m", "latenthuman", "track", "--markers", str(tmp_path / "capture.npy"),
+                        "--out", str(tmp_path / "motion.npz"), "--save-shape", str(tmp_path / "again.npz")],
+                       capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "body from 85 markers" in r.stdout and "tracked 30 frames" in r.stdout, r.stdout
+    again = load_codes(tmp_path / "again.npz").joints
+    poses, trans, _ = read_amass(tmp_path / "motion.npz")
+    smpl = torch.from_numpy(poses)
+    fk = forward_kinematics(smpl_pose_to_project(smpl).float(), torch.from_numpy(again).float()[None].expand(
+        frames, -1, -1), amass_trans_to_root(torch.from_numpy(trans), smpl).float())
+    assert np.linalg.norm(fk.joints.numpy() - true_joints, axis=-1).mean() < 0.025
 
 
 @pytest.mark.filterwarnings("ignore:No analog data")  # the writer's: a marker file need not carry any

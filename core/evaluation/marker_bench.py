@@ -4,7 +4,8 @@ The markers are made as a capture would make them: ``count`` places on the perso
 body (farthest-point sampling of the rest mesh's vertices, the same places every frame, as a marker set is taped
 on), each 8-12 mm out along the skin's normal (a marker's radius plus soft tissue), carried by the body's own
 skinning through an unseen motion, with ``missing`` of them lost per frame (NaN). The body's shape comes from a fit
-of a dense scan of the person in the first pose, as it would in a studio (a scan, then the capture)."""
+of a dense scan of the person in the first pose, as it would in a studio (a scan, then the capture: ``scan``), or
+from the markers themselves (core/fitting/marker_body.py: ``markers``)."""
 
 from __future__ import annotations
 
@@ -45,13 +46,15 @@ def marker_sequence(body, theta: np.ndarray, root: np.ndarray, count: int, rng: 
 
 
 def run(checkpoint: str | None = None, frames: int = 30, counts: tuple[int, ...] = (45, 85), people: int = 2,
-        log=print, picture: str | None = None) -> dict:
-    """Per marker count and held-out person: MPJPE against the true joints, the markers' median distance from
-    where the tracked body carries them (body to marker) and from the skin against their own offset, frames/s.
+        log=print, picture: str | None = None, bodies: tuple[str, ...] = ("scan", "markers")) -> dict:
+    """Per marker count, held-out person and where the body came from (``bodies``: a scan fit, the markers alone):
+    MPJPE against the true joints, the body's own rest-skeleton error, the markers' median distance from where the
+    tracked body carries them (body to marker) and from the skin against their own offset, frames/s.
     ``picture``: a PNG of the first person's tracked body with the most markers at three frames, the markers over
-    it."""
+    it (the first of ``bodies``)."""
     from ..fitting.config import FitConfig
     from ..fitting.fit import fit
+    from ..fitting.marker_body import fit_marker_body
     from ..fitting.markers import track_markers
     from ..geometry import sample_surface
     from ..model.bundle import ModelBundle
@@ -76,29 +79,41 @@ def run(checkpoint: str | None = None, frames: int = 30, counts: tuple[int, ...]
         # the scan fit's own joint error (its skeleton and first pose): the floor under any tracking error
         _, skel0 = body.pose(torch.from_numpy(motion[0]), torch.from_numpy(root[0]))
         scan_fit_mpjpe = float(np.linalg.norm(fitted_joints(shape) - skel0.joints[0].numpy(), axis=-1).mean())
+        _, rest = body.pose(torch.zeros(1, 24, 3, dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64))
+        rest = rest.joints[0].numpy()
         for count in counts:
             markers, true_joints, _ = marker_sequence(body, motion, root, count, rng)
-            res = track_markers(bundle, markers, shape.shape_code, shape.joints)
-            fk = forward_kinematics(torch.from_numpy(res.theta).float(),
-                                    torch.from_numpy(shape.joints).float()[None].expand(frames, -1, -1),
-                                    torch.from_numpy(res.root).float())
-            mpjpe = float(np.linalg.norm(fk.joints.numpy() - true_joints, axis=-1).mean())
-            row = {"person": int(person), "markers": count, "frames": frames, "mpjpe_m": mpjpe,
-                   "scan_fit_mpjpe_m": scan_fit_mpjpe,
-                   "body_to_marker_median_m": float(np.nanmedian(res.residual_m)),
-                   "surface_median_m": float(np.nanmedian(res.surface_m)), "fps": res.fps,
-                   "skipped": res.skipped, "missing_pct": float(100 * np.isnan(markers[..., 0]).mean())}
-            out[f"{person}/{count}"] = row
-            if picture and k == 0 and count == max(counts):
-                _picture(bundle, shape, res, markers, picture)
-            log(f"person {person}, {count} markers: MPJPE {1000 * mpjpe:.1f} mm (the scan fit's own, first pose: "
-                f"{1000 * scan_fit_mpjpe:.1f} mm), markers "
-                f"{1000 * row['body_to_marker_median_m']:.1f} mm from the tracked body (median), "
-                f"{1000 * row['surface_median_m']:.1f} mm off their offset from the skin, {res.fps:.1f} frames/s")
+            for source in bodies:
+                if source == "scan":
+                    code, joints, seconds = shape.shape_code, shape.joints, shape.report["seconds"]
+                elif source == "markers":
+                    mb = fit_marker_body(bundle, markers)
+                    code, joints, seconds = mb.shape_code, mb.joints, mb.seconds
+                else:
+                    raise ValueError(f"unknown body source {source!r}: scan or markers")
+                res = track_markers(bundle, markers, code, joints)
+                fk = forward_kinematics(torch.from_numpy(res.theta).float(),
+                                        torch.from_numpy(joints).float()[None].expand(frames, -1, -1),
+                                        torch.from_numpy(res.root).float())
+                mpjpe = float(np.linalg.norm(fk.joints.numpy() - true_joints, axis=-1).mean())
+                rest_err = float(np.linalg.norm((joints - joints[0]) - (rest - rest[0]), axis=-1).mean())
+                row = {"person": int(person), "markers": count, "body": source, "frames": frames, "mpjpe_m": mpjpe,
+                       "scan_fit_mpjpe_m": scan_fit_mpjpe, "rest_skeleton_m": rest_err, "body_seconds": seconds,
+                       "body_to_marker_median_m": float(np.nanmedian(res.residual_m)),
+                       "surface_median_m": float(np.nanmedian(res.surface_m)), "fps": res.fps,
+                       "skipped": res.skipped, "missing_pct": float(100 * np.isnan(markers[..., 0]).mean())}
+                out[f"{person}/{count}/{source}"] = row
+                if picture and k == 0 and count == max(counts) and source == bodies[0]:
+                    _picture(bundle, code, joints, res, markers, picture)
+                log(f"person {person}, {count} markers, body from the {source}: MPJPE {1000 * mpjpe:.1f} mm (the body's "
+                    f"rest skeleton {1000 * rest_err:.1f} mm off; the scan fit's own, first pose: "
+                    f"{1000 * scan_fit_mpjpe:.1f} mm), markers {1000 * row['body_to_marker_median_m']:.1f} mm from the "
+                    f"tracked body (median), {1000 * row['surface_median_m']:.1f} mm off their offset from the skin, "
+                    f"{res.fps:.1f} frames/s (the body: {seconds:.0f} s)")
     return out
 
 
-def _picture(bundle, shape, res, markers: np.ndarray, path: str) -> None:
+def _picture(bundle, code, joints, res, markers: np.ndarray, path: str) -> None:
     """The tracked body (marching cubes at 96^3) at the first, middle and last frame, the seen markers over it."""
     from ..model.extract import ExtractConfig, extract
     from ..plots import skin_sheet
@@ -106,7 +121,7 @@ def _picture(bundle, shape, res, markers: np.ndarray, path: str) -> None:
     T = len(res.theta)
     panels, marks = [], []
     for t in (0, T // 2, T - 1):
-        m = extract(bundle.sdf, shape.shape_code, shape.joints, res.theta[t], res.root[t],
+        m = extract(bundle.sdf, code, joints, res.theta[t], res.root[t],
                     cfg=ExtractConfig(resolution=96))
         panels.append((f"frame {t + 1}", np.asarray(m.vertices), np.asarray(m.faces)))
         marks.append(markers[t])

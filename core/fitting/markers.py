@@ -55,6 +55,23 @@ class MarkerConfig:
     extrapolate: float = 0.5  #: constant-velocity warm start (as TrackConfig.extrapolate)
     min_markers: int = 12  #: fewer valid markers than this: the frame is carried from the last one
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)  #: the markers' up axis (AMASS: Z)
+    #: the body from the markers alone (core/fitting/marker_body.py): frames tracked per round (spread over the
+    #: capture), key frames solved together, their steps, rounds. Chosen on held-out people the benchmark does not
+    #: report (test identities 59, 69, 79; 45 markers), before the starting body and the pose hold: one round left
+    #: person 69's tracked joints 33.8 mm off, two 23.5, three 23.9; 15 key frames 26.6 against 6's 23.5; 600 steps
+    #: no better than 300
+    body_frames: int = 30
+    key_frames: int = 6
+    body_steps: int = 300
+    body_rounds: int = 2
+    #: the starting body's candidates: training people at these quantiles of their skeletons' height
+    probe_people: tuple[float, ...] = (0.02, 0.2, 0.4, 0.6, 0.8, 0.98)
+    #: each key frame's pose held near the tracker's (squared 6D difference). Chosen on the same people (tracked
+    #: joints, 45 markers, 59 / 69 / 79): 10: 21.0 / 16.7 / 24.3 mm; 1: 20.7 / 26.1 / 19.0
+    body_pose_hold: float = 10.0
+    #: a body from the markers whose key-frame markers stand farther than this (median) from their offset off its skin
+    #: is reported poor (the tracked body's markers stand 3-4 mm from where it carries them)
+    poor_body_m: float = 0.005
     threads: int = 0  #: 0: core.threads chooses
     seed: int = 0
 
@@ -67,6 +84,8 @@ class MarkerTrackResult:
     surface_m: np.ndarray  #: (T,) median |distance from the skin - the marker's own offset|
     offsets_m: np.ndarray  #: (M,) each marker's calibrated distance from the skin
     bones: np.ndarray  #: (M, 2) the joints (SMPL indices) whose bones carry each marker (-1: never attached)
+    attach_local: np.ndarray | None = None  #: (M, 2, 3) each marker's point in each of its two bones' canonical frame
+    attach_weights: np.ndarray | None = None  #: (M, 2) how its two bones share it
     skipped: list[int] = field(default_factory=list)
     first_frame: int = 0
     seconds: float = 0.0
@@ -234,7 +253,8 @@ def _track(bundle, markers, valid, shape_code, joints, cfg, init_theta, init_roo
             done[0] += 1
             notify(progress, done[0], T, f"frame {t + 1}/{T}")
     return MarkerTrackResult(theta=thetas, root=roots, residual_m=resid, surface_m=surf, offsets_m=offsets,
-                             bones=bones, skipped=sorted(skipped), first_frame=first,
+                             bones=bones, attach_local=local_all.numpy(), attach_weights=weights_all.numpy(),
+                             skipped=sorted(skipped), first_frame=first,
                              seconds=time.perf_counter() - t0)
 
 
