@@ -90,6 +90,11 @@ def run_fit(args: argparse.Namespace) -> int:
     if (args.scan is None) == (args.markers is None):
         raise CommandError("give a scan or --markers FILE (one of them)")
     if args.markers:
+        scan_only = [flag for flag, used in (("--units", args.units != "auto"), ("--intrinsics", args.intrinsics),
+                                             ("--person", args.person is not None), ("--keep-props", args.keep_props),
+                                             ("--statue-scale", args.statue_scale != 1.0)) if used]
+        if scan_only:
+            raise CommandError(f"{', '.join(scan_only)}: for scans; markers take --marker-units")
         return _fit_markers(args)
     intrinsics = None
     if args.intrinsics:

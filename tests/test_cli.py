@@ -95,6 +95,8 @@ def test_fit_takes_a_scan_or_markers_not_both(tmp_path, capsys):
     assert "one of them" in capsys.readouterr().err
     assert main(["fit", "--out", str(tmp_path / "codes.npz")]) == 1
     assert "one of them" in capsys.readouterr().err
+    assert main(["fit", "--markers", str(scan), "--units", "cm", "--out", str(tmp_path / "codes.npz")]) == 1
+    assert "--marker-units" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scan.npy"]
 
 

@@ -87,7 +87,7 @@ def test_the_markers_alone_move_the_mean_body_toward_the_person(capture):
 
     bundle, person, markers, _ = capture
     cfg = MarkerConfig(body_frames=5, key_frames=3, body_steps=100, body_rounds=1, first_frame_steps=60, headings=4,
-                       probe_people=(0.3, 0.7))
+                       probe_heights_m=(1.6, 1.75))
     mb = fit_marker_body(bundle, markers, cfg)
     own = bundle.identity_joints(person).numpy()
     mean = bundle.mean_joints.numpy()

@@ -6,8 +6,8 @@ the skin in every frame. Over frames in different poses the markers say where th
 one shape code, one skeleton and a pose per frame that put every marker at that distance from the surface (the
 paper's SDF, Eq. 3, shifted by the offset; section 4.4's fit with its priors) are the person. In rounds:
 
-0. **A starting body of about the right size**: the model's training people at ``MarkerConfig.probe_people``
-   quantiles of their skeletons' height, each tracked over three frames (the first calibrates the markers'
+0. **A starting body of about the right size**: the semantic map's bodies at ``MarkerConfig.probe_heights_m``
+   (or training people of those heights' quantiles), each tracked over three frames (the first calibrates the markers'
    attachments to its bones, :func:`.markers.track_markers`); the one whose bones carry the markers best on the
    other two is kept. Their distances from the skin cannot tell a tall body from a short one (a pose bends a long
    leg onto the markers; person 39, 1.44 m: 1.75-2.83 mm at every height from 1.45 to 1.95 m), the rigid
@@ -82,7 +82,7 @@ def fit_marker_body(bundle: ModelBundle, markers: np.ndarray, cfg: MarkerConfig 
         mean_joints = bundle.mean_joints.float()
         # progress in work units: a tracked frame, ten steps of the key frames' solve (the heading search of the
         # first probe counted as its frames)
-        probes = 3 * len(cfg.probe_people)
+        probes = 3 * len(cfg.probe_heights_m)
         per_round = len(frames) + cfg.body_steps // 10
         total = probes + cfg.body_rounds * per_round
 
@@ -109,31 +109,49 @@ def fit_marker_body(bundle: ModelBundle, markers: np.ndarray, cfg: MarkerConfig 
 
 def starting_body(bundle: ModelBundle, markers: np.ndarray, frames: np.ndarray, cfg: MarkerConfig,
                   progress: Progress | None = None) -> tuple[torch.Tensor, torch.Tensor, tuple[np.ndarray, np.ndarray]]:
-    """(shape code, canonical joints, (pose, root) on the first of ``frames``) of the training person whose bones
-    carry the markers best over three of ``frames``, among people of ``cfg.probe_people`` heights; the first probed
-    searches the headings, the others start from its pose."""
-    codes, skeletons = bundle.train_codes.float(), bundle.train_joints
-    if skeletons is None:
-        return bundle.mean_code.float(), bundle.mean_joints.float(), (None, None)
-    skeletons = skeletons.float()
-    height = skeletons[:, 15, 2] - skeletons[:, :, 2].min(1).values  # head joint over the lowest (the feet)
-    order = torch.argsort(height)
-    people = [int(order[int(round(q * (len(order) - 1)))]) for q in cfg.probe_people]
-    people = sorted(set(people), key=lambda i: abs(float(height[i] - height.median())))  # the middle one first
-    probe = frames[np.linspace(0, len(frames) - 1, 3).round().astype(int)]
-    best, start = None, (None, None)
-    for n, i in enumerate(people):
-        notify(progress, 3 * n, 3 * len(people), "the body's size")
-        res = track_markers(bundle, markers[probe], codes[i].numpy(), skeletons[i].numpy(), cfg, init_theta=start[0],
-                            init_root=start[1])
-        if start[0] is None:
-            start = (res.theta[res.first_frame], res.root[res.first_frame])
+    """(shape code, canonical joints, (pose, root) on the first of ``frames``) of the candidate body whose bones
+    carry the markers best over three of ``frames`` (the first calibrates the attachments): the semantic map's bodies
+    of ``cfg.probe_heights_m`` (core.model.phenotypes: the other phenotypes at the training people's mean, a smooth
+    family), else (no map for this model) training people at those quantiles of their skeletons' height. Each
+    searches its own first pose."""
+    candidates = _candidates(bundle, cfg)
+    probe = frames[np.linspace(0, len(frames) - 1, 4).round().astype(int)[:3]]
+    best = None
+    for n, (code, joints) in enumerate(candidates):
+        notify(progress, 3 * n, 3 * len(candidates), "the body's size")
+        res = track_markers(bundle, markers[probe], code.numpy(), joints.numpy(), cfg)
         carried = np.nanmedian(np.delete(res.residual_m, res.first_frame))
         if np.isfinite(carried) and (best is None or carried < best[0]):
-            best = (carried, i, (res.theta[res.first_frame], res.root[res.first_frame]))
+            best = (carried, code, joints, (res.theta[res.first_frame], res.root[res.first_frame]))
     if best is None:
         return bundle.mean_code.float(), bundle.mean_joints.float(), (None, None)
-    return codes[best[1]], skeletons[best[1]], best[2]
+    return best[1], best[2], best[3]
+
+
+def _candidates(bundle: ModelBundle, cfg: MarkerConfig) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    from ..model.phenotypes import PhenotypeMap, ShapeRequest
+
+    try:
+        semantic = PhenotypeMap.load()
+        semantic.check_model(bundle)
+    except UserInputError:
+        semantic = None
+    if semantic is not None:
+        out = []
+        for h in cfg.probe_heights_m:
+            a = semantic.solve(ShapeRequest(height_m=h))
+            if not a.clamped:  # beyond the training people's heights: the same body as the last
+                out.append((torch.from_numpy(a.code).float(), torch.from_numpy(a.joints).float()))
+        if out:
+            return out
+    skeletons = bundle.train_joints
+    if skeletons is None:
+        return [(bundle.mean_code.float(), bundle.mean_joints.float())]
+    skeletons = skeletons.float()
+    height = skeletons[:, 15, 2] - skeletons[:, :, 2].min(1).values  # the head joint over the lowest (the feet)
+    order = torch.argsort(height)
+    picks = sorted({int(order[int(round(q * (len(order) - 1)))]) for q in np.linspace(0.02, 0.98, len(cfg.probe_heights_m))})
+    return [(bundle.train_codes[i].float(), skeletons[i]) for i in picks]
 
 
 def spread_frames(markers: np.ndarray, cfg: MarkerConfig) -> np.ndarray:

@@ -64,8 +64,8 @@ class MarkerConfig:
     key_frames: int = 6
     body_steps: int = 300
     body_rounds: int = 2
-    #: the starting body's candidates: training people at these quantiles of their skeletons' height
-    probe_people: tuple[float, ...] = (0.02, 0.2, 0.4, 0.6, 0.8, 0.98)
+    #: the starting body's candidates (core/fitting/marker_body.py): the semantic map's bodies of these heights
+    probe_heights_m: tuple[float, ...] = (1.45, 1.55, 1.65, 1.75, 1.85, 1.95)
     #: each key frame's pose held near the tracker's (squared 6D difference). Chosen on the same people (tracked
     #: joints, 45 markers, 59 / 69 / 79): 10: 21.0 / 16.7 / 24.3 mm; 1: 20.7 / 26.1 / 19.0
     body_pose_hold: float = 10.0
