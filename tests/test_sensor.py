@@ -369,8 +369,8 @@ def _track_cli(*args):
 
 
 def test_tracking_without_a_body_needs_a_depth_cameras_frames(tmp_path):
-    """Without --shape only a depth camera's frames can give the body; other clouds are refused with what to do,
-    and nothing is written."""
+    """Without --shape only a depth camera's frames (or markers, which fit the body themselves) can give the body; other
+    clouds are refused with what to do, and nothing is written."""
     rng = np.random.default_rng(0)
     for i in range(2):
         np.save(tmp_path / f"f{i}.npy", rng.normal(size=(2000, 3)) * [0.2, 0.15, 0.5] + [0.0, 0.0, 1.0])
@@ -378,8 +378,9 @@ def test_tracking_without_a_body_needs_a_depth_cameras_frames(tmp_path):
     assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
     assert "--shape" in r.stderr and "depth camera" in r.stderr, r.stderr
     assert not (tmp_path / "motion.npz").exists()
-    r = _track_cli("--markers", tmp_path / "f0.npy", "--out", tmp_path / "motion.npz")
-    assert r.returncode != 0 and "--shape" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = _track_cli("--markers", tmp_path / "f0.npy", "--out", tmp_path / "motion.npz")  # a cloud, not markers
+    assert r.returncode != 0 and "(frames, markers, 3)" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "motion.npz").exists()
 
 
 @pytest.mark.slow

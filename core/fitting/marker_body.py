@@ -22,10 +22,8 @@ paper's SDF, Eq. 3, shifted by the offset; section 4.4's fit with its priors) ar
    and 45 markers a frame let free poses bend the body onto them (from a scan fit's body, 3.3 mm from the person's
    skeleton, free poses moved it to 21.4 mm; held, 5.0 mm).
 
-Measured and not kept (docs/track-and-retarget.md, "Figures"): the markers' bone attachments as a term of the key
-frames' solve (MoSh's marker-to-body term with free canonical points: no better, the points absorb the skeleton),
-and the skeleton tied to the shape by a regression from the training people (no better: the surface itself came
-out too tall). What is left is a skeleton a little too tall on some people with few markers (45): their shins.
+Not yet within its bar (docs/track-and-retarget.md, "Figures"; docs/design.md, "Cost facts": what was measured,
+tried and not kept, and the proposed next step).
 """
 
 from __future__ import annotations

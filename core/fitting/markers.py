@@ -67,7 +67,8 @@ class MarkerConfig:
     #: the starting body's candidates (core/fitting/marker_body.py): the semantic map's bodies of these heights
     probe_heights_m: tuple[float, ...] = (1.45, 1.55, 1.65, 1.75, 1.85, 1.95)
     #: each key frame's pose held near the tracker's (squared 6D difference). Chosen on the same people (tracked
-    #: joints, 45 markers, 59 / 69 / 79): 10: 21.0 / 16.7 / 24.3 mm; 1: 20.7 / 26.1 / 19.0
+    #: joints, 45 markers, 59 / 69 / 79; starting from training people, before the semantic map's bodies):
+    #: 10: 21.0 / 16.7 / 24.3 mm; 1: 20.7 / 26.1 / 19.0
     body_pose_hold: float = 10.0
     #: a body from the markers whose key-frame markers stand farther than this (median) from their offset off its skin
     #: is reported poor (the tracked body's markers stand 3-4 mm from where it carries them)
