@@ -12,7 +12,7 @@ from . import CommandError, add_threads_option
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud")
+    p = sub.add_parser("fit", help="fit shape and pose codes to a scan or point cloud, or to mocap markers")
     p.add_argument("scan", nargs="?", help="PLY, OBJ (a mesh or points), PCD (a VIEWPOINT is used), NPY (N x 3, or N x 6 "
                                            "with normals) or a 16-bit depth PNG (millimetres; with --intrinsics or a "
                                            "JSON beside it)")
