@@ -98,6 +98,7 @@ def test_the_markers_alone_move_the_mean_body_toward_the_person(capture):
     assert rest_error(mb.joints) < 0.7 * rest_error(mean), (rest_error(mb.joints), rest_error(mean))
     assert mb.surface_m < cfg.poor_body_m and len(mb.key_frames) == 3 and mb.markers_used > 100  # not reported poor
     assert mb.shape_code.shape == (64,) and np.isfinite(mb.shape_code).all()
+    assert 0 <= mb.far_markers < mb.markers_used and mb.worst_m >= mb.surface_p90_m
 
 
 @pytest.mark.slow

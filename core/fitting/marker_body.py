@@ -42,6 +42,8 @@ from .body import Body, body_sdf, posed_state, prior_loss
 from .config import FitConfig
 from .markers import MarkerConfig, MarkerTrackResult, _cauchy, track_markers
 
+FAR_M = 0.03  #: a marker this far from its offset off the skin is not where the body carries it (the report counts them)
+
 
 @dataclass
 class MarkerBody:
@@ -56,6 +58,10 @@ class MarkerBody:
     surface_m: float = float("nan")  #: median |a marker's distance from the skin - the offset| on the key frames
     surface_p90_m: float = float("nan")  #: its 90th percentile
     markers_used: int = 0  #: markers seen on the key frames, all together
+    #: of those, how many stand more than FAR_M from their offset off the skin (a robust fit lets a few go: a bowed
+    #: head under its crown marker), and the worst
+    far_markers: int = 0
+    worst_m: float = float("nan")
     moved_joints_m: float = float("nan")  #: mean distance of the rest joints from the model's mean body's
     rounds: int = 0
     seconds: float = 0.0
@@ -63,7 +69,8 @@ class MarkerBody:
 
     def report(self) -> dict:
         return {"key_frames": self.key_frames, "surface_median_m": self.surface_m, "surface_p90_m": self.surface_p90_m,
-                "markers_used": self.markers_used, "moved_joints_m": self.moved_joints_m, "rounds": self.rounds,
+                "markers_used": self.markers_used, "far_markers": self.far_markers, "far_m": FAR_M,
+                "worst_m": self.worst_m, "moved_joints_m": self.moved_joints_m, "rounds": self.rounds,
                 "seconds": self.seconds, "threads": self.threads}
 
 
@@ -218,7 +225,7 @@ def _solve_key_frames(bundle: ModelBundle, markers: np.ndarray, frames: np.ndarr
                           joint_latent=z_joint.detach().numpy().copy(), theta=first.theta().numpy().copy(),
                           root=first.trans.detach().numpy().copy(), key_frames=[int(frames[k]) for k in keys],
                           surface_m=float(off.median()), surface_p90_m=float(torch.quantile(off, 0.9)),
-                          markers_used=int(len(off)))
+                          markers_used=int(len(off)), far_markers=int((off > FAR_M).sum()), worst_m=float(off.max()))
 
 
-__all__ = ["MarkerBody", "fit_marker_body", "key_frames", "spread_frames", "starting_body"]
+__all__ = ["FAR_M", "MarkerBody", "fit_marker_body", "key_frames", "spread_frames", "starting_body"]
