@@ -81,7 +81,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..core.fitting.config import FitConfig
     from ..core.fitting.fit import fit
     from ..core.io.codes import BodyCodes, save_codes
-    from ..core.io.files import atomic_path, write_json
+    from ..core.io.files import write_json
     from ..core.io.scans import read_scan
     from ..core.model.bundle import ModelBundle
     from .progress import bar, reporter
@@ -112,10 +112,7 @@ def run_fit(args: argparse.Namespace) -> int:
     save_codes(args.out, BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent,
                                    theta=res.theta, root=res.root, source=f"fit:{Path(args.scan).name}"))
     if args.mesh:
-        import trimesh
-
-        with atomic_path(args.mesh, keep_suffix=True) as tmp:
-            trimesh.Trimesh(res.mesh.vertices / res.scale_to_m, res.mesh.faces, process=False).export(tmp)
+        write_mesh(args.mesh, res.mesh.vertices / res.scale_to_m, res.mesh.faces)
     r = res.report
     if args.report:
         write_json(args.report, r)
@@ -124,6 +121,16 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".glb", ".off")  #: what ``fit --mesh`` writes (trimesh's exporters)
+
+
+def write_mesh(path: str, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """A fitted body's mesh written atomically in the format its suffix names (trimesh's exporters)."""
+    import trimesh
+
+    from ..core.io.files import atomic_path
+
+    with atomic_path(path, keep_suffix=True) as tmp:
+        trimesh.Trimesh(vertices, faces, process=False).export(tmp)
 
 
 def check_fit_outputs(out: str, mesh: str | None) -> None:
@@ -294,7 +301,7 @@ def marker_body_text(body, cfg, data) -> str:
         text += (f"\n{body.far_markers} of {body.markers_used} markers seen on the key frames stand more than "
                  f"{1000 * FAR_M:.0f} mm from it (worst {1000 * body.worst_m:.0f} mm): the body is not where they are "
                  "there (look at it beside them)")
-    if body.surface_m > cfg.poor_body_m:
+    if body.poor:
         text += ("\nPOOR FIT: the markers stand more than "
                  f"{1000 * cfg.poor_body_m:.0f} mm from where a body carries them. Check --marker-units and that "
                  "the file holds one person's markers")
@@ -303,9 +310,8 @@ def marker_body_text(body, cfg, data) -> str:
 
 def _fit_markers(args: argparse.Namespace) -> int:
     """``latenthuman fit --markers FILE --out CODES.npz``: the body's shape and skeleton from the markers."""
-    from ..core.fitting.markers import MarkerConfig
     from ..core.io.codes import save_codes
-    from ..core.io.files import atomic_path, write_json
+    from ..core.io.files import write_json
     from ..core.io.markers import read_markers
     from ..core.model.bundle import ModelBundle
 
@@ -314,16 +320,12 @@ def _fit_markers(args: argparse.Namespace) -> int:
     codes, body = _marker_body(args, bundle, data)
     save_codes(args.out, codes)
     if args.mesh:
-        import trimesh
-
         from ..core.model.extract import extract
 
         mesh = extract(bundle.sdf, codes.shape_code, codes.joints, codes.theta, codes.root)
-        with atomic_path(args.mesh, keep_suffix=True) as tmp:
-            trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).export(tmp)
+        write_mesh(args.mesh, np.asarray(mesh.vertices), np.asarray(mesh.faces))
     if args.report:
         write_json(args.report, {**body.report(), "markers": int(data.markers.shape[1]),
-                                 "frames": int(len(data.markers)), "units": data.units,
-                                 "poor_fit": bool(body.surface_m > MarkerConfig().poor_body_m)})
+                                 "frames": int(len(data.markers)), "units": data.units})
     print(f"wrote {args.out}")
     return 0

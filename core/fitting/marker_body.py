@@ -40,7 +40,7 @@ from ..progress import Progress, notify
 from ..threads import running_on
 from .body import Body, body_sdf, posed_state, prior_loss
 from .config import FitConfig
-from .markers import MarkerConfig, MarkerTrackResult, _cauchy, track_markers
+from .markers import MarkerConfig, MarkerTrackResult, _cauchy, marker_array, track_markers
 
 FAR_M = 0.03  #: a marker this far from its offset off the skin is not where the body carries it (the report counts them)
 
@@ -63,6 +63,7 @@ class MarkerBody:
     far_markers: int = 0
     worst_m: float = float("nan")
     moved_joints_m: float = float("nan")  #: mean distance of the rest joints from the model's mean body's
+    poor: bool = False  #: the markers' median distance from their offset over MarkerConfig.poor_body_m
     rounds: int = 0
     seconds: float = 0.0
     threads: int = 0
@@ -70,7 +71,8 @@ class MarkerBody:
     def report(self) -> dict:
         return {"key_frames": self.key_frames, "surface_median_m": self.surface_m, "surface_p90_m": self.surface_p90_m,
                 "markers_used": self.markers_used, "far_markers": self.far_markers, "far_m": FAR_M,
-                "worst_m": self.worst_m, "moved_joints_m": self.moved_joints_m, "rounds": self.rounds,
+                "worst_m": self.worst_m, "moved_joints_m": self.moved_joints_m, "poor_fit": self.poor,
+                "rounds": self.rounds,
                 "seconds": self.seconds, "threads": self.threads}
 
 
@@ -78,9 +80,7 @@ def fit_marker_body(bundle: ModelBundle, markers: np.ndarray, cfg: MarkerConfig 
                     progress: Progress | None = None) -> MarkerBody:
     """The shape and skeleton of the person in ``markers`` (T, M, 3) metres, NaN where a marker was lost."""
     cfg = cfg or MarkerConfig()
-    markers = np.asarray(markers, dtype=np.float64)
-    if markers.ndim != 3 or markers.shape[2] != 3:
-        raise UserInputError(f"markers must be (frames, markers, 3), got {markers.shape}")
+    markers = marker_array(markers)
     t0 = time.perf_counter()
     frames = spread_frames(markers, cfg)
     with running_on(cfg.threads) as th:
@@ -106,6 +106,7 @@ def fit_marker_body(bundle: ModelBundle, markers: np.ndarray, cfg: MarkerConfig 
             code, joints = torch.from_numpy(body.shape_code).float(), torch.from_numpy(body.joints).float()
             start = (first.theta[first.first_frame], first.root[first.first_frame])
     body.rounds = cfg.body_rounds
+    body.poor = body.surface_m > cfg.poor_body_m
     body.moved_joints_m = float(torch.linalg.norm(joints - mean_joints, dim=1).mean())
     body.seconds = time.perf_counter() - t0
     body.threads = th.threads

@@ -85,8 +85,6 @@ class MarkerTrackResult:
     surface_m: np.ndarray  #: (T,) median |distance from the skin - the marker's own offset|
     offsets_m: np.ndarray  #: (M,) each marker's calibrated distance from the skin
     bones: np.ndarray  #: (M, 2) the joints (SMPL indices) whose bones carry each marker (-1: never attached)
-    attach_local: np.ndarray | None = None  #: (M, 2, 3) each marker's point in each of its two bones' canonical frame
-    attach_weights: np.ndarray | None = None  #: (M, 2) how its two bones share it
     skipped: list[int] = field(default_factory=list)
     first_frame: int = 0
     seconds: float = 0.0
@@ -102,6 +100,14 @@ def _cauchy(x: torch.Tensor, scale: float) -> torch.Tensor:
     return torch.log1p((x / scale) ** 2)
 
 
+def marker_array(markers) -> np.ndarray:
+    """``markers`` as a (frames, markers, 3) float64 array, or the error that says what was given."""
+    markers = np.asarray(markers, dtype=np.float64)
+    if markers.ndim != 3 or markers.shape[2] != 3:
+        raise UserInputError(f"markers must be (frames, markers, 3), got {markers.shape}")
+    return markers
+
+
 def track_markers(bundle: ModelBundle, markers: np.ndarray, shape_code: np.ndarray, joints: np.ndarray,
                   cfg: MarkerConfig | None = None, init_theta: np.ndarray | None = None,
                   init_root: np.ndarray | None = None, progress: Progress | None = None) -> MarkerTrackResult:
@@ -109,9 +115,7 @@ def track_markers(bundle: ModelBundle, markers: np.ndarray, shape_code: np.ndarr
     (``shape_code``, canonical ``joints``); ``init_theta`` / ``init_root``: a pose near the first tracked frame's
     (else one is searched from the markers)."""
     cfg = cfg or MarkerConfig()
-    markers = np.asarray(markers, dtype=np.float64)
-    if markers.ndim != 3 or markers.shape[2] != 3:
-        raise UserInputError(f"markers must be (frames, markers, 3), got {markers.shape}")
+    markers = marker_array(markers)
     valid = np.isfinite(markers).all(2)
     counts = valid.sum(1)
     if counts.max(initial=0) < cfg.min_markers:
@@ -254,8 +258,7 @@ def _track(bundle, markers, valid, shape_code, joints, cfg, init_theta, init_roo
             done[0] += 1
             notify(progress, done[0], T, f"frame {t + 1}/{T}")
     return MarkerTrackResult(theta=thetas, root=roots, residual_m=resid, surface_m=surf, offsets_m=offsets,
-                             bones=bones, attach_local=local_all.numpy(), attach_weights=weights_all.numpy(),
-                             skipped=sorted(skipped), first_frame=first,
+                             bones=bones, skipped=sorted(skipped), first_frame=first,
                              seconds=time.perf_counter() - t0)
 
 
@@ -287,4 +290,4 @@ def _matrix_to_rotvec(m: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(m).as_rotvec()
 
 
-__all__ = ["MarkerConfig", "MarkerTrackResult", "track_markers"]
+__all__ = ["MarkerConfig", "MarkerTrackResult", "marker_array", "track_markers"]
