@@ -33,10 +33,6 @@ def add_finetune_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep-base-cm", type=float, default=round(C.keep_base_m * 100, 6),
                    help="off-surface points farther than this from the scans keep the base model's SDF (0: off; "
                         "default: %(default)s)")
-    p.add_argument("--edge-cos", type=float, default=C.edge_cos,
-                   help="nearer off-surface points whose offset runs along the scan's surface (cosine to its normals "
-                        "under this: over a hole, past an edge) keep the base model's SDF too (0: off; default: "
-                        "%(default)s)")
     p.add_argument("--codes-steps", type=int, default=C.codes_steps,
                    help="first steps on the codes alone, the network frozen (default: %(default)s)")
     p.add_argument("--check-every", type=int, default=C.check_every,
@@ -54,7 +50,7 @@ def finetune_config(args: argparse.Namespace, **more):
     from ..core.training.finetune_config import FinetuneConfig
 
     return FinetuneConfig(steps=args.steps, network_lr=args.network_lr, lr_codes=args.lr_codes,
-                          dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100, edge_cos=args.edge_cos,
+                          dual_manifold=args.dual_manifold, keep_base_m=args.keep_base_cm / 100,
                           tangent_sdf_m=args.tangent_mm / 1000, codes_steps=args.codes_steps,
                           check_every=args.check_every, patience=args.patience, **more)
 

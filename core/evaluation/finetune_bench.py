@@ -183,8 +183,6 @@ def settings_key(base_path: str | None, cfg: FinetuneConfig, aside: list[str] | 
     """A short name for a fine-tune's settings and the scans kept aside to judge it (what its cached
     model is filed under)."""
     d = {k: v for k, v in asdict(cfg).items() if k not in ("threads", "checkpoint_minutes")}
-    if not d["edge_cos"]:  # off: filed as before the option existed (the cached fine-tunes stay valid)
-        del d["edge_cos"]
     blob = json.dumps({"base": str(base_path or "shipped"), **d, **({"aside": aside} if aside else {})}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:10]
 

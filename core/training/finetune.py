@@ -74,8 +74,7 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
     td = TrainingData(paths)
     people = dataset_people(paths)
     codes, joints = initial_codes(bundle, td, people)
-    anchored = anchor_to_base(bundle, td, codes, cfg.keep_base_m, cfg.edge_cos, cfg.tangent_sdf_m) \
-        if cfg.keep_base_m > 0 else 0
+    anchored = anchor_to_base(bundle, td, codes, cfg.keep_base_m) if cfg.keep_base_m > 0 else 0
     tangent = tangent_targets(td, cfg.tangent_sdf_m) if cfg.tangent_sdf_m > 0 else 0
     tc = TrainConfig(data=paths, steps=cfg.steps, bodies_per_step=cfg.bodies_per_step,
                      surface_per_body=cfg.surface_per_body, near_per_body=cfg.near_per_body,
@@ -114,18 +113,12 @@ def finetune(base_path: str | None, data: str | list, out: str | Path, cfg: Fine
             "people": {label: int(e["id"]) for label, e in people}}
 
 
-def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: float, edge_cos: float = 0.0,
-                   edge_from_m: float = 0.005, k: int = 4) -> int:
+def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: float) -> int:
     """Give the raw samples' near and box points farther than ``keep_base_m`` from every point of
     their scan the base model's SDF (its blend, at the sample's pose, with the identity's first
     code) as a regression target, in place; returns how many. A raw scan says nothing there, and a
     network fine-tuned on it alone drifts where no camera looked (measured: the soles and the
-    shoulders of a person seen by three depth views).
-
-    ``edge_cos`` > 0: so do the box points nearer than that but farther than ``edge_from_m`` whose offset from
-    their ``k`` nearest scan points runs along the scan's surface (its component along those points'
-    normals under ``edge_cos`` of its length): they lie over a hole or past the scan's edge, where the
-    surface may well run, and the non-manifold term (Eq. 8) would push it away from them."""
+    shoulders of a person seen by three depth views)."""
     from scipy.spatial import cKDTree
 
     from ..model.posed_sdf import BodyEvaluator
@@ -133,19 +126,12 @@ def anchor_to_base(bundle, data: TrainingData, codes: np.ndarray, keep_base_m: f
     t = data.t
     count = 0
     for i in np.flatnonzero(data.raw):
-        surf, normals = t["surf_points"][i].double().numpy(), t["surf_normals"][i].double().numpy()
-        tree = cKDTree(surf)
+        tree = cKDTree(t["surf_points"][i].numpy())
         ev = BodyEvaluator(bundle.sdf, torch.from_numpy(codes[int(data.code_index[i])]).float(), t["joints"][i],
                            t["theta"][i])
         for pts_key, sdf_key in (("near_points", "near_sdf"), ("box_points", "box_sdf")):
             pts = t[pts_key][i]
-            x = pts.double().numpy()
-            dist, idx = tree.query(x, k=k)
-            far = dist[:, 0] > keep_base_m
-            if edge_cos > 0 and pts_key == "box_points":  # near points lie along their scan point's normal
-                along = np.abs(np.einsum("nkc,nkc->nk", x[:, None, :] - surf[idx], normals[idx]).mean(1))
-                far |= (dist[:, 0] > edge_from_m) & (along < edge_cos * dist[:, 0]) & np.isnan(t[sdf_key][i].numpy())
-            far = torch.from_numpy(far)
+            far = torch.from_numpy(tree.query(pts.numpy())[0] > keep_base_m)
             if far.any():
                 t[sdf_key][i, far] = ev.sdf(pts[far])
                 count += int(far.sum())

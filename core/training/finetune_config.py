@@ -38,9 +38,6 @@ class FinetuneConfig:
     #: model's SDF as their target: where the scans saw nothing (soles, under the arms) the base stays
     #: (0: off)
     keep_base_m: float = 0.02
-    #: ... and so do the nearer ones (beyond ``tangent_sdf_m``) whose offset from the scan runs along its surface
-    #: (the cosine of its angle to the scan's normals under this): over a hole, past the scan's edge (0: off)
-    edge_cos: float = 0.0
     #: raw samples' near points within this of their scan take Hoppe et al.'s (1992) signed distance
     #: to the scan's tangent planes as their target (averaged over the nearest scan points: IMLS);
     #: the points farther along a plane than this from every scan point keep no target (0: off)
