@@ -3,8 +3,12 @@ the motion keyed on its armature with each frame's residual."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
+from ..core.io.codes import BodyCodes
 from . import bodies
 from .model_cache import get_bundle
 
@@ -32,18 +36,48 @@ def tracking_job(context, arm, clouds: list, pose_space: str = "direct"):
                                   init_root=root0, progress=progress, floor=floor)
 
 
-def markers_job(context, arm, path):
-    """An AMASS file's optical markers (world coordinates) -> work(progress) -> MarkerTrackResult in the armature's
-    space, with its shape kept (core/fitting/markers.py; the first frame's pose is searched from the markers)."""
-    from ..core.fitting.markers import track_markers
+@dataclass
+class MarkerWork:
+    """What Track Sequence's marker work gives: the motion and, when the body was fitted to the markers first, that
+    body (core.fitting.marker_body.MarkerBody) and its verdict."""
+
+    track: object  #: core.fitting.markers.MarkerTrackResult, in the armature's space
+    body: object | None = None
+    codes: BodyCodes | None = None  #: the body's codes for the armature (``body``'s)
+    verdict: str = ""
+
+
+def markers_job(context, arm, path, fit_body: bool = False):
+    """A marker file's optical markers (world coordinates) -> work(progress) -> :class:`MarkerWork` in the armature's
+    space: tracked with the body's shape kept (core/fitting/markers.py; the first frame's pose is searched from the
+    markers), or, with ``fit_body``, with a shape and skeleton fitted to the markers first
+    (core/fitting/marker_body.py; the armature takes it when the work is done)."""
+    from ..core.fitting.marker_body import fit_marker_body
+    from ..core.fitting.markers import MarkerConfig, marker_array, track_markers
     from ..core.io.markers import read_markers
 
     data = read_markers(path)
     inv = np.linalg.inv(np.array(arm.matrix_world))
-    local = data.markers @ inv[:3, :3].T + inv[:3, 3]
+    local = marker_array(data.markers @ inv[:3, :3].T + inv[:3, 3])
     codes = bodies.codes_of(arm)
     bundle = get_bundle(context)
-    return lambda progress: track_markers(bundle, local, codes.shape_code, codes.joints, progress=progress)
+    cfg = MarkerConfig()
+
+    def work(progress) -> MarkerWork:
+        if not fit_body:
+            return MarkerWork(track_markers(bundle, local, codes.shape_code, codes.joints, cfg, progress=progress))
+        # the body's fit is most of the work: two thirds of the bar, the tracking the last third
+        body = fit_marker_body(bundle, local, cfg, progress=lambda d, t, w="": progress(2 * d, 3 * max(t, 1), w)
+                               if progress else None)
+        fitted = BodyCodes(shape_code=body.shape_code, joints=body.joints, joint_latent=body.joint_latent,
+                           source=f"markers:{Path(path).name}").validate()
+        track = track_markers(bundle, local, fitted.shape_code, fitted.joints, cfg,
+                              progress=lambda d, t, w="": progress(2 * t + d, 3 * max(t, 1), w) if progress else None)
+        verdict = body.describe(cfg.offset_m, cfg.poor_body_m, local.shape[1], len(local), data.units,
+                                "the file's units (C3D: POINT:UNITS)")
+        return MarkerWork(track, body, fitted, verdict)
+
+    return work
 
 
 def key_tracking(arm, res, start: int, action_name: str = "tracked") -> tuple[str, bool]:

@@ -283,29 +283,10 @@ def _marker_body(args: argparse.Namespace, bundle, data):
     cfg = MarkerConfig(threads=args.threads)
     with bar(100, "fitting the body to the markers", unit="%") as pbar:
         body = fit_marker_body(bundle, data.markers, cfg, reporter(pbar, percent=True, show_what=True))
-    print(marker_body_text(body, cfg, data))
+    print(body.describe(cfg.offset_m, cfg.poor_body_m, data.markers.shape[1], len(data.markers), data.units,
+                        "--marker-units"))
     return BodyCodes(shape_code=body.shape_code, joints=body.joints, joint_latent=body.joint_latent, theta=body.theta,
                      root=body.root, source=f"markers:{Path(args.markers).name}"), body
-
-
-def marker_body_text(body, cfg, data) -> str:
-    """The marker body's report in a line or two: how far the markers stand from their distance to the skin, and how
-    many stand far from it."""
-    from ..core.fitting.marker_body import FAR_M
-
-    text = (f"body from {data.markers.shape[1]} markers ({data.units}) on {len(body.key_frames)} key frames of "
-            f"{len(data.markers)}: the markers {1000 * body.surface_m:.1f} mm from their {1000 * cfg.offset_m:.1f} mm "
-            f"off the skin (median; 90 % within {1000 * body.surface_p90_m:.1f} mm), the skeleton "
-            f"{1000 * body.moved_joints_m:.0f} mm from the mean body's; {body.seconds:.0f} s")
-    if body.far_markers:
-        text += (f"\n{body.far_markers} of {body.markers_used} markers seen on the key frames stand more than "
-                 f"{1000 * FAR_M:.0f} mm from it (worst {1000 * body.worst_m:.0f} mm): the body is not where they are "
-                 "there (look at it beside them)")
-    if body.poor:
-        text += ("\nPOOR FIT: the markers stand more than "
-                 f"{1000 * cfg.poor_body_m:.0f} mm from where a body carries them. Check --marker-units and that "
-                 "the file holds one person's markers")
-    return text
 
 
 def _fit_markers(args: argparse.Namespace) -> int:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from ..blender import bodies
 from ..blender.scene_clouds import scan_points
-from ..blender.tracking import key_tracking, markers_job, tracking_job
+from ..blender.tracking import MarkerWork, key_tracking, markers_job, tracking_job
 from ..core.errors import UserInputError
 from ..core.io.scans import read_cloud_folder
 from .common import WorkerOperator
@@ -33,8 +33,19 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
             ("MARKERS", "Mocap Markers", "Optical markers: a C3D file, an AMASS .npz with marker_data (or a (T, M, 3) "
                                          ".npy), tracked as points taped to the skin")),
         default="FOLDER")
-    directory: StringProperty(name="Folder", subtype="DIR_PATH")  # type: ignore[valid-type]
-    marker_file: StringProperty(name="Marker File", subtype="FILE_PATH")  # type: ignore[valid-type]
+    # not remembered between runs: the panel's buttons ask for them each time (a script passes them)
+    directory: StringProperty(name="Folder", subtype="DIR_PATH", options={"SKIP_SAVE"})  # type: ignore[valid-type]
+    marker_file: StringProperty(name="Marker File", subtype="FILE_PATH",  # type: ignore[valid-type]
+                                options={"SKIP_SAVE"})
+    #: what the file browser chose (the panel's buttons open it when no folder or marker file is set)
+    filepath: StringProperty(subtype="FILE_PATH", options={"HIDDEN", "SKIP_SAVE"})  # type: ignore[valid-type]
+    filter_glob: StringProperty(default="*.npz;*.c3d;*.npy;*.ply;*.obj;*.pcd",  # type: ignore[valid-type]
+                                options={"HIDDEN"})
+    fit_body: BoolProperty(  # type: ignore[valid-type]
+        name="Body from the Markers",
+        description="Fit the body's shape and skeleton to the markers before tracking (a few minutes; the armature "
+                    "takes them) instead of keeping the active body's. Not yet reliable: 28-56 mm joint error on "
+                    "held-out people, against 7-14 mm with the shape of a scan of the person", default=False)
     frame_start: IntProperty(name="First Frame", description="Frame of the first key (0: the scene's start)",
                              default=0)  # type: ignore[valid-type]
     pose_space: EnumProperty(  # type: ignore[valid-type]
@@ -44,6 +55,15 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
                                   ("hybrid", "Prior + Corrections", "The pose prior with small per-joint corrections")),
         default="direct")
     action_name: StringProperty(name="Action", default="tracked")  # type: ignore[valid-type]
+
+    def draw(self, context):
+        layout = self.layout
+        if self.frames_from == "MARKERS":
+            layout.prop(self, "fit_body")
+        else:
+            layout.prop(self, "pose_space")
+        layout.prop(self, "frame_start")
+        layout.prop(self, "action_name")
 
     def _clouds(self, context, arm) -> list[np.ndarray | None]:
         scene = context.scene
@@ -70,19 +90,37 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
             scene.frame_set(current)
         return clouds
 
+    def invoke(self, context, event):
+        # from the panel: the folder or the marker file chosen in the file browser first (its sidebar shows the
+        # options: the first frame, the pose space, Body from the Markers); it then runs the operator
+        if not bpy.app.background and (self.frames_from == "FOLDER" and not self.directory
+                                       or self.frames_from == "MARKERS" and not self.marker_file):
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return super().invoke(context, event)
+
     def prepare(self, context):
         arm = bodies.require_active_body(context, "to track with (its shape is kept)")
         self._arm = arm
         if self.frames_from == "MARKERS":
-            path = Path(bpy.path.abspath(self.marker_file)) if self.marker_file else None
+            chosen = self.marker_file or self.filepath
+            path = Path(bpy.path.abspath(chosen)) if chosen else None
             if path is None or not path.is_file():
-                raise UserInputError(f"choose a marker file ({self.marker_file or 'none chosen'})")
-            return markers_job(context, arm, path)
+                raise UserInputError(f"choose a marker file ({chosen or 'none chosen'})")
+            return markers_job(context, arm, path, self.fit_body)
         return tracking_job(context, arm, self._clouds(context, arm), self.pose_space)
 
     def finish(self, context, res):
+        verdict, poor = "", False
+        if isinstance(res, MarkerWork):
+            if res.codes is not None:  # the body fitted to the markers: the armature takes its shape and skeleton
+                from .body import reshape
+
+                reshape(context, self._arm, res.codes)
+                verdict, poor = res.verdict.replace("\n", "; ") + ". ", bool(res.body.poor or res.body.far_markers)
+            res = res.track
         msg, attention = key_tracking(self._arm, res, self.frame_start or context.scene.frame_start, self.action_name)
-        self.report({"WARNING"} if attention else {"INFO"}, msg)
+        self.report({"WARNING"} if attention or poor else {"INFO"}, verdict + msg)
         return {"FINISHED"}
 
 

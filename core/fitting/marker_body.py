@@ -68,6 +68,24 @@ class MarkerBody:
     seconds: float = 0.0
     threads: int = 0
 
+    def describe(self, offset_m: float, poor_body_m: float, markers: int, frames: int, units: str = "m",
+                 units_hint: str = "the markers' units") -> str:
+        """The body's verdict in a line or two (the CLI prints it, Blender reports it): how far the markers stand from
+        their distance ``offset_m`` to the skin, how many stand far from it, POOR over ``poor_body_m`` (then what to
+        check: ``units_hint``, the option or setting that gives the units)."""
+        text = (f"body from {markers} markers ({units}) on {len(self.key_frames)} key frames of {frames}: the markers "
+                f"{1000 * self.surface_m:.1f} mm from their {1000 * offset_m:.1f} mm off the skin (median; 90 % within "
+                f"{1000 * self.surface_p90_m:.1f} mm), the skeleton {1000 * self.moved_joints_m:.0f} mm from the mean "
+                f"body's; {self.seconds:.0f} s")
+        if self.far_markers:
+            text += (f"\n{self.far_markers} of {self.markers_used} markers seen on the key frames stand more than "
+                     f"{1000 * FAR_M:.0f} mm from it (worst {1000 * self.worst_m:.0f} mm): the body is not where they "
+                     "are there (look at it beside them)")
+        if self.poor:
+            text += (f"\nPOOR FIT: the markers stand more than {1000 * poor_body_m:.0f} mm from where a body carries "
+                     f"them. Check {units_hint} and that the file holds one person's markers")
+        return text
+
     def report(self) -> dict:
         return {"key_frames": self.key_frames, "surface_median_m": self.surface_m, "surface_p90_m": self.surface_p90_m,
                 "markers_used": self.markers_used, "far_markers": self.far_markers, "far_m": FAR_M,
