@@ -44,7 +44,7 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
     fit_body: BoolProperty(  # type: ignore[valid-type]
         name="Body from the Markers",
         description="Fit the body's shape and skeleton to the markers before tracking (a few minutes; the armature "
-                    "takes them) instead of keeping the active body's. Not yet reliable: 28-56 mm joint error on "
+                    "takes them) instead of keeping the active body's. Not yet reliable: 28-85 mm joint error on "
                     "held-out people, against 7-14 mm with the shape of a scan of the person", default=False)
     frame_start: IntProperty(name="First Frame", description="Frame of the first key (0: the scene's start)",
                              default=0)  # type: ignore[valid-type]
