@@ -11,7 +11,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from ..blender import bodies
 from ..blender.bodies import canonical_mesh
-from ..blender.body_edits import add_body, apply_shapes, codes_from_source, shape_plan
+from ..blender.body_edits import add_body, apply_shapes, codes_from_source, reshape, shape_plan
 from ..blender.model_cache import checkpoint_file_id, get_bundle
 from ..core.errors import UserInputError
 from ..core.io.codes import BodyCodes, load_codes, save_codes
@@ -354,47 +354,6 @@ class LATENTHUMAN_OT_set_shape(bpy.types.Operator):
         else:
             self.report({"INFO"}, text)
         return {"FINISHED"}
-
-
-#: body name -> (vertices, shape code, joints) of the template mesh :func:`reshape` made last: Blender's redo panel
-#: undoes an operator before it runs it again with the changed value, so while a value is dragged the body's own
-#: mesh is the one from before the drag; the last value's mesh is the nearer start
-_LAST_MADE: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-#: whether the last :func:`reshape` started from a mesh of a nearby shape (a drag's small step)
-last_reshape_warm = False
-
-
-def reshape(context, arm, codes: BodyCodes):
-    """Give the body ``arm`` the shape ``codes``: a template body's mesh moved from its current vertices (its
-    basis shape: the artist's keys stay offsets), or from the mesh this made last for the body when that shape
-    is nearer (a value dragged in the redo panel: a small change each time, about one network pass), another
-    body's mesh made anew by marching cubes; the rest skeleton follows, the pose and animation play on.
-    Returns the mesh made."""
-    from ..core.model.template import shipped_template
-
-    bundle = get_bundle(context)
-    mesh_obj = bodies.body_mesh(arm)
-    template = shipped_template()
-    on_template = mesh_obj is not None and bodies.same_topology(mesh_obj.data, template.vertices, template.faces)
-    previous = None
-    if on_template:
-        old = bodies.codes_of(arm)
-        previous = (bodies.rest_geometry(mesh_obj.data)[0], old.shape_code, old.joints)
-        last = _LAST_MADE.get(arm.name_full)
-        target = np.asarray(codes.shape_code, np.float64)
-        if last is not None and len(last[0]) == len(template.vertices) and \
-                np.linalg.norm(last[1] - target) < np.linalg.norm(np.asarray(old.shape_code, np.float64) - target):
-            previous = last
-    mesh = canonical_mesh(bundle, codes, 128, "TEMPLATE" if on_template else "MARCHING_CUBES", previous)
-    bodies.rebuild_body(context, arm, codes, mesh.vertices, mesh.faces, mesh.weights, mesh.uvs)
-    global last_reshape_warm
-    last_reshape_warm = bool(on_template and mesh.fit.warm)
-    if on_template:
-        if len(_LAST_MADE) > 16:
-            _LAST_MADE.clear()
-        _LAST_MADE[arm.name_full] = (np.asarray(mesh.vertices), np.asarray(codes.shape_code, np.float64),
-                                     np.asarray(codes.joints))
-    return mesh
 
 
 def _component(k: int):

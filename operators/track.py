@@ -114,7 +114,7 @@ class LATENTHUMAN_OT_track_sequence(WorkerOperator, bpy.types.Operator):
         verdict, poor = "", False
         if isinstance(res, MarkerWork):
             if res.codes is not None:  # the body fitted to the markers: the armature takes its shape and skeleton
-                from .body import reshape
+                from ..blender.body_edits import reshape
 
                 reshape(context, self._arm, res.codes)
                 verdict, poor = res.verdict.replace("\n", "; ") + ". ", bool(res.body.poor or res.body.far_markers)

@@ -104,7 +104,7 @@ def shape_checks(bpy, bodies) -> dict:
     out["undo_two"] = state()
     # a value dragged in the redo panel: Blender undoes the operator and runs it again with the next value, so
     # the body's own mesh is the one from before the drag; the next step starts from the last value's mesh
-    body_ops = importlib.import_module("bl_ext.user_default.latenthuman.operators.body")
+    body_ops = importlib.import_module("bl_ext.user_default.latenthuman.blender.body_edits")
     bpy.context.view_layer.objects.active = bpy.data.objects["S"]
     bpy.ops.ed.undo_push(message="before the drag")
     drag = []
