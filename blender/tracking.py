@@ -53,12 +53,12 @@ def markers_job(context, arm, path, fit_body: bool = False):
     markers), or, with ``fit_body``, with a shape and skeleton fitted to the markers first
     (core/fitting/marker_body.py; the armature takes it when the work is done)."""
     from ..core.fitting.marker_body import fit_marker_body
-    from ..core.fitting.markers import MarkerConfig, marker_array, track_markers
+    from ..core.fitting.markers import MarkerConfig, track_markers
     from ..core.io.markers import read_markers
 
     data = read_markers(path)
     inv = np.linalg.inv(np.array(arm.matrix_world))
-    local = marker_array(data.markers @ inv[:3, :3].T + inv[:3, 3])
+    local = data.markers @ inv[:3, :3].T + inv[:3, 3]  # read_markers gives (frames, markers, 3)
     codes = bodies.codes_of(arm)
     bundle = get_bundle(context)
     cfg = MarkerConfig()
@@ -69,8 +69,7 @@ def markers_job(context, arm, path, fit_body: bool = False):
         # the body's fit is most of the work: two thirds of the bar, the tracking the last third
         body = fit_marker_body(bundle, local, cfg, progress=lambda d, t, w="": progress(2 * d, 3 * max(t, 1), w)
                                if progress else None)
-        fitted = BodyCodes(shape_code=body.shape_code, joints=body.joints, joint_latent=body.joint_latent,
-                           source=f"markers:{Path(path).name}").validate()
+        fitted = BodyCodes.of(body, f"markers:{Path(path).name}").validate()
         track = track_markers(bundle, local, fitted.shape_code, fitted.joints, cfg,
                               progress=lambda d, t, w="": progress(2 * t + d, 3 * max(t, 1), w) if progress else None)
         verdict = body.describe(cfg.offset_m, cfg.poor_body_m, local.shape[1], len(local), data.units,

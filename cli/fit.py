@@ -109,8 +109,7 @@ def run_fit(args: argparse.Namespace) -> int:
     with bar(100, "fitting", unit="%") as pbar:
         res = fit(bundle, scan.points, None if args.no_normals else scan.normals, cfg,
                   reporter(pbar, percent=True, show_what=True), faces=scan.faces, viewpoint=scan.viewpoint)
-    save_codes(args.out, BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent,
-                                   theta=res.theta, root=res.root, source=f"fit:{Path(args.scan).name}"))
+    save_codes(args.out, BodyCodes.of(res, f"fit:{Path(args.scan).name}"))
     if args.mesh:
         write_mesh(args.mesh, res.mesh.vertices / res.scale_to_m, res.mesh.faces)
     r = res.report
@@ -239,8 +238,7 @@ def _fit_first_frame(args: argparse.Namespace, bundle, clouds: list, room: list)
     verdict = ("POOR: " + "; ".join(r["poor_fit_reasons"])) if r["poor_fit"] else "not flagged poor"
     print(f"fitted the body to frame {first}: scan to body {1000 * r['d_s2m_median_m']:.1f} mm, body to scan "
           f"{1000 * (r.get('d_m2s_median_m') or float('nan')):.1f} mm (medians), {verdict}")
-    codes = BodyCodes(shape_code=res.shape_code, joints=res.joints, joint_latent=res.joint_latent, theta=res.theta,
-                      root=res.root, source=f"fit:frame {first} of {Path(args.folder).name}")
+    codes = BodyCodes.of(res, f"fit:frame {first} of {Path(args.folder).name}")
     if args.save_shape:
         save_codes(args.save_shape, codes)
     return codes
@@ -285,8 +283,7 @@ def _marker_body(args: argparse.Namespace, bundle, data):
         body = fit_marker_body(bundle, data.markers, cfg, reporter(pbar, percent=True, show_what=True))
     print(body.describe(cfg.offset_m, cfg.poor_body_m, data.markers.shape[1], len(data.markers), data.units,
                         "--marker-units"))
-    return BodyCodes(shape_code=body.shape_code, joints=body.joints, joint_latent=body.joint_latent, theta=body.theta,
-                     root=body.root, source=f"markers:{Path(args.markers).name}"), body
+    return BodyCodes.of(body, f"markers:{Path(args.markers).name}"), body
 
 
 def _fit_markers(args: argparse.Namespace) -> int:

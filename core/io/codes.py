@@ -29,6 +29,13 @@ class BodyCodes:
     source: str = ""
     checkpoint: str = ""
 
+    @classmethod
+    def of(cls, fitted, source: str) -> BodyCodes:
+        """The codes of a fitted body: anything with ``shape_code``, ``joints``, ``joint_latent``, ``theta`` and ``root``
+        (a scan fit's result, a body fitted to markers)."""
+        return cls(shape_code=fitted.shape_code, joints=fitted.joints, joint_latent=fitted.joint_latent,
+                   theta=fitted.theta, root=fitted.root, source=source)
+
     def validate(self, shape_dim: int = 64) -> BodyCodes:
         checks = [("shape_code", (shape_dim,)), ("joints", (24, 3)), ("joint_latent", (32,)), ("theta", (24, 3)),
                   ("root", (3,))]
